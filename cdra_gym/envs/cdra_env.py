@@ -1,0 +1,427 @@
+"""Gymnasium environments for end-effector tracking with the cable-driven arm.
+
+The physics lives in ``cdra_gym.physics``; this module holds only the task: the reference, the
+observation, the reward and rendering.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cdra_gym.envs import references as refs
+from cdra_gym.physics import ArmParams, ArmSim, ArmState, holding_pulley_angles, inverse_kinematics
+
+ACTION_MODES = ("rate", "position")
+
+_DOC_COMMON = """
+    ## Action Space
+
+    ``Box(-1, 1, (3,), float32)``, one entry per pulley (C, B, A). Values outside [-1, 1] are
+    clipped; a NaN or infinite action, or one of the wrong shape, raises ``ValueError``.
+
+    | action_mode | meaning of a_i |
+    |---|---|
+    | ``"rate"`` (default) | move pulley i by a_i * pulley_rate_limit (pi/16 rad per 5 ms step, Table 3) |
+    | ``"position"`` | command pulley i to a_i * pulley_range (rad), reached at the rate limit |
+
+    The pulley angle always stays within +-pulley_range (pi, Table 1).
+
+    ## Observation Space
+
+    ``Box(float32)`` with finite bounds; values are clipped to them (only joint speeds during hard
+    impacts can reach the bound). K = ``preview_length``, s = ``preview_stride``.
+
+    | index | entry | unit | bound |
+    |---|---|---|---|
+    | 0-1 | end-effector position x, y | m | +-2.5 |
+    | 2-3 | current reference r_t | m | +-2.5 |
+    | 4-5 | tracking error r_t - ee | m | +-5 |
+    | 6 .. 5+2K | preview r_{t+ks} - ee for k = 1..K (x, y pairs) | m | +-5 |
+    | +3 | pulley angles C, B, A | rad | +-pulley_range |
+    | +3 | pulley speeds over the last step | rad/s | +-pulley_rate_limit / dt |
+    | +3 | relative joint angles C, B, A | rad | +-(joint_limit + 0.1) |
+    | +3 | joint speeds | rad/s | +-50 |
+    | +3 | cable deflection: pulley angle minus absolute link angle | rad | +-(2 pi + 0.1) |
+
+    The preview repeats the last reference point past the end.
+
+    ## Rewards
+
+    ``reward = reward_track + reward_smooth`` with
+
+    * ``reward_track = -tracking_weight * ||r_{t+1} - ee_{t+1}||`` (error in m),
+    * ``reward_smooth = -smooth_weight * ||a_t - a_{t-1}||^2`` (a in action units; a_{-1} = 0).
+
+    Each term is in ``info``; the reward equals their sum exactly.
+
+    ## Starting State
+
+    At rest with the end effector on the reference's first point: the joint angles come from the
+    inverse kinematics (the home pose, all joints 0, for the paper tasks) and the pulleys sit at
+    the angles that hold that pose with the backlash taken up against gravity. Opt-in and seeded
+    from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
+    ``randomize`` draws ArmParams fields from uniform ranges on every reset.
+
+    ## Episode End
+
+    Never terminated. Truncated when the reference ends (paper tasks: 4000 steps of 5 ms, also the
+    registered ``max_episode_steps``). A diverged simulation raises ``FloatingPointError``.
+
+    ## Info
+
+    After every reset and step, fresh arrays: ``ee_pos``, ``ref_pos`` (m), ``tracking_error`` (m,
+    the norm), ``pulley_angles``, ``joint_angles`` (relative), ``link_angles`` (absolute) (rad),
+    ``joint_velocities`` (rad/s), ``cable_tension`` (N, signed: positive turns the link
+    counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track`` and
+    ``reward_smooth`` (0 after reset).
+
+    ## Arguments
+
+    | argument | default | meaning |
+    |---|---|---|
+    | params | None | an ArmParams, or a dict of field overrides (None: Table 1 defaults) |
+    | action_mode | "rate" | "rate" or "position" (see Action Space) |
+    | render_mode | None | None, "human" or "rgb_array" |
+    | preview_length | 10 | K, number of future reference points in the observation |
+    | preview_stride | 10 | s, steps between preview points (10 steps = 50 ms) |
+    | tracking_weight | 10.0 | weight of the tracking term, per m |
+    | smooth_weight | 0.01 | weight of the action-change term |
+    | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
+    | randomize | None | dict of ArmParams field -> (low, high), drawn uniformly on every reset |
+"""
+
+_DOC_HISTORY = """
+    ## Version History
+
+    * v0: initial release.
+"""
+
+
+class CDRAEnv(gym.Env):
+    __doc__ = (
+        """End-effector tracking with the planar cable-driven arm (base class of all CDRA envs).
+
+    ## Description
+
+    Four rigid links (D fixed along +x from the origin; C, B, A on revolute joints limited to
+    +-pi/3) are driven by three base pulleys through cables with elasticity and pi/3 of backlash,
+    as in the paper's Fig. 1 and Table 1. The arm hangs in a vertical plane (gravity along -y).
+    The end effector, the tip of link A, must follow a reference given one point per 5 ms control
+    step. The subclasses fix the reference: CDRA-Rhombus-v0, CDRA-Circle-v0, CDRA-Track-v0.
+"""
+        + _DOC_COMMON
+        + _DOC_HISTORY
+    )
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}
+
+    def __init__(
+        self,
+        reference: np.ndarray | None = None,
+        params: ArmParams | Mapping[str, Any] | None = None,
+        action_mode: str = "rate",
+        render_mode: str | None = None,
+        preview_length: int = 10,
+        preview_stride: int = 10,
+        tracking_weight: float = 10.0,
+        smooth_weight: float = 0.01,
+        init_noise: float = 0.0,
+        randomize: Mapping[str, tuple[float, float]] | None = None,
+    ) -> None:
+        self.base_params = ArmParams.from_any(params)
+        self.params = self.base_params
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if int(preview_length) != preview_length or preview_length < 0:
+            raise ValueError(f"preview_length must be a non-negative integer, got {preview_length!r}")
+        if int(preview_stride) != preview_stride or preview_stride < 1:
+            raise ValueError(f"preview_stride must be a positive integer, got {preview_stride!r}")
+        for name, value in (
+            ("tracking_weight", tracking_weight),
+            ("smooth_weight", smooth_weight),
+            ("init_noise", init_noise),
+        ):
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        self.randomize = _check_randomize(randomize, self.base_params)
+        self.action_mode = action_mode
+        self.render_mode = render_mode
+        self.preview_length = int(preview_length)
+        self.preview_stride = int(preview_stride)
+        self.tracking_weight = float(tracking_weight)
+        self.smooth_weight = float(smooth_weight)
+        self.init_noise = float(init_noise)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.base_params.control_dt))}
+        self._fixed_reference = None if reference is None else refs.validate_reference(reference)
+
+        p = self.base_params
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        k = self.preview_length
+        pos, err = 2.5, 5.0
+        high = np.concatenate(
+            [
+                np.full(4, pos),
+                np.full(2 + 2 * k, err),
+                np.full(3, p.pulley_range),
+                np.full(3, p.pulley_max_speed),
+                np.full(3, p.joint_limit + 0.1),
+                np.full(3, 50.0),
+                np.full(3, 2 * np.pi + 0.1),
+            ]
+        ).astype(np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self._obs_high = high
+        self._preview_offsets = np.arange(1, k + 1) * self.preview_stride
+
+        self.sim: ArmSim | None = None
+        self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
+        self.t = 0
+        self._state: ArmState | None = None
+        self._prev_action = np.zeros(3)
+        self._renderer = None
+        self._trace: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.sim is None or self._state is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        p = self.params
+        if self.action_mode == "rate":
+            target = self._state.pulley_angles + a * p.pulley_rate_limit
+        else:
+            target = a * p.pulley_range
+        self._state = self.sim.step(target)
+        self.t += 1
+        reward, terms = self._get_rew(a)
+        self._prev_action = a
+        truncated = self.t >= len(self.reference) - 1
+        if self.render_mode is not None:
+            self._trace.append(self._state.ee_pos)
+            if self.render_mode == "human":
+                self.render()
+        return self._get_obs(), reward, False, truncated, self._get_info(terms)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        rng = self.np_random
+        self.params = self.base_params
+        if self.randomize:
+            draws = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in self.randomize.items()}
+            self.params = self.base_params.replace(**draws)
+        self.reference = self._make_reference(rng)
+        q = inverse_kinematics(self.reference[0], self.params)
+        if self.init_noise > 0:
+            lim = self.params.joint_limit
+            q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
+        self.sim = ArmSim(self.params, joint_angles=q, pulley_angles=holding_pulley_angles(q, self.params))
+        self._state = self.sim.state()
+        self.t = 0
+        self._prev_action = np.zeros(3)
+        self._trace = [self._state.ee_pos]
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), self._get_info({"reward_track": 0.0, "reward_smooth": 0.0})
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human' to gym.make"
+            )
+            return None
+        if self._renderer is None:
+            from cdra_gym.envs.rendering import Renderer
+
+            self._renderer = Renderer(self.base_params, self.render_mode, self.metadata["render_fps"])
+        return self._renderer.draw(self)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ task helpers
+    @property
+    def ref_pos(self) -> np.ndarray:
+        """The reference point for the current step, in m."""
+        return self.reference[min(self.t, len(self.reference) - 1)].copy()
+
+    def reference_window(self, length: int, start: int | None = None) -> np.ndarray:
+        """The next ``length`` reference points from step ``start`` (default: t + 1), repeating the
+        last point past the end: what a controller with a preview horizon needs, shape (length, 2)."""
+        first = self.t + 1 if start is None else start
+        idx = np.minimum(np.arange(first, first + length), len(self.reference) - 1)
+        return self.reference[idx].copy()
+
+    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
+        if self._fixed_reference is None:
+            raise ValueError("CDRAEnv needs a reference; use CDRA-Track-v0 for random references")
+        return self._fixed_reference
+
+    def _get_rew(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
+        err = self.reference[self.t] - self._state.ee_pos
+        track = -self.tracking_weight * math.hypot(err[0], err[1])
+        da = action - self._prev_action
+        smooth = -self.smooth_weight * float(da @ da)
+        return track + smooth, {"reward_track": track, "reward_smooth": smooth}
+
+    def _get_obs(self) -> np.ndarray:
+        s = self._state
+        ref = self.reference
+        n = len(ref)
+        t = min(self.t, n - 1)
+        r = ref[t]
+        preview = ref[np.minimum(t + self._preview_offsets, n - 1)] - s.ee_pos
+        obs = np.concatenate(
+            [
+                s.ee_pos,
+                r,
+                r - s.ee_pos,
+                preview.ravel(),
+                s.pulley_angles,
+                s.pulley_velocities,
+                s.joint_angles,
+                s.joint_velocities,
+                s.pulley_angles - s.link_angles,
+            ]
+        )
+        return np.clip(obs, -self._obs_high, self._obs_high).astype(np.float32)
+
+    def _get_info(self, terms: dict[str, float]) -> dict[str, Any]:
+        s = self._state
+        r = self.ref_pos
+        e = r - s.ee_pos
+        return {
+            "ee_pos": s.ee_pos,
+            "ref_pos": r,
+            "tracking_error": math.hypot(e[0], e[1]),
+            "pulley_angles": s.pulley_angles,
+            "joint_angles": s.joint_angles,
+            "link_angles": s.link_angles,
+            "joint_velocities": s.joint_velocities,
+            "cable_tension": s.cable_tension,
+            "time": s.time,
+            "step": self.t,
+            **terms,
+        }
+
+
+class RhombusEnv(CDRAEnv):
+    __doc__ = (
+        """The paper's rhombus (section 3.1): CDRA-Rhombus-v0.
+
+    ## Description
+
+    From rest at (1.6, 0) through (1.4, 0.4), (1.2, 0), (1.4, -0.4) back to (1.6, 0) m, at constant
+    speed along each side, in 20 s (4000 steps). See CDRAEnv for the arm.
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Rhombus-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> info["ee_pos"].round(3).tolist(), env.unwrapped.reference.shape
+    ([1.6, 0.0], (4001, 2))
+"""
+        + _DOC_COMMON
+        + _DOC_HISTORY
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        params = ArmParams.from_any(kwargs.pop("params", None))
+        super().__init__(reference=refs.rhombus(params.control_dt), params=params, **kwargs)
+
+
+class CircleEnv(CDRAEnv):
+    __doc__ = (
+        """The paper's circle (section 3.2): CDRA-Circle-v0.
+
+    ## Description
+
+    Radius 0.15 m about (1.45, 0), one counter-clockwise turn from (1.6, 0) in 20 s (4000 steps).
+    See CDRAEnv for the arm.
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Circle-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, env.action_space.shape
+    ((41,), (3,))
+"""
+        + _DOC_COMMON
+        + _DOC_HISTORY
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        params = ArmParams.from_any(kwargs.pop("params", None))
+        super().__init__(reference=refs.circle(params.control_dt), params=params, **kwargs)
+
+
+class TrackEnv(CDRAEnv):
+    __doc__ = (
+        """Any reference: CDRA-Track-v0.
+
+    ## Description
+
+    ``reference`` takes an (N, 2) array of end-effector targets in m, one per control step (a wrong
+    shape or non-finite values raise ``ValueError``; a point outside the workspace raises it at
+    reset). Without it, every reset draws a smooth random reference of ``duration`` seconds from
+    ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
+    generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None) and ``duration`` (10.0 s).
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Track-v0")
+    >>> _, info = env.reset(seed=1)
+    >>> env.unwrapped.reference.shape
+    (2001, 2)
+"""
+        + _DOC_COMMON.replace(
+            "    | params | None |",
+            "    | reference | None | (N, 2) targets in m; None draws a random one on each reset |\n"
+            "    | duration | 10.0 | length of a random reference, in s |\n"
+            "    | params | None |",
+        )
+        + _DOC_HISTORY
+    )
+
+    def __init__(self, reference: np.ndarray | None = None, duration: float = 10.0, **kwargs: Any) -> None:
+        if not math.isfinite(duration) or duration <= 0:
+            raise ValueError(f"duration must be > 0 s, got {duration!r}")
+        self.duration = float(duration)
+        super().__init__(reference=reference, **kwargs)
+
+    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
+        if self._fixed_reference is not None:
+            return self._fixed_reference
+        return refs.random_reference(rng, self.params, duration=self.duration)
+
+
+def _check_randomize(
+    randomize: Mapping[str, tuple[float, float]] | None, params: ArmParams
+) -> dict[str, tuple[float, float]]:
+    if not randomize:
+        return {}
+    out = {}
+    for name, bounds in randomize.items():
+        try:
+            lo, hi = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"randomize[{name!r}] must be a (low, high) pair, got {bounds!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {bounds!r}")
+        params.replace(**{name: lo})  # unknown field or invalid value -> ValueError naming it
+        params.replace(**{name: hi})
+        out[name] = (lo, hi)
+    return out

@@ -1,0 +1,128 @@
+"""Kinematics of the planar arm and the cable coupling (no simulator needed).
+
+Joint angles q = (q_C, q_B, q_A) are relative: q_C is link C against the base link D, q_B is
+link B against link C, q_A is link A against link B. The absolute angle of link i is the sum of
+the joint angles up to it, phi = COUPLING @ q. With pulley and idler radii equal, cable i takes up
+r * phi_i when the arm moves, so pulley i acts on phi_i through the elasto-backlash.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cdra_gym.physics.params import ArmParams
+
+COUPLING = np.tril(np.ones((3, 3)))
+"""phi = COUPLING @ q: the cable coupling matrix (cable C, B, A against joints C, B, A)."""
+
+
+def absolute_angles(q: np.ndarray) -> np.ndarray:
+    """Absolute link angles phi (rad) from relative joint angles q (rad); works on (..., 3)."""
+    return np.cumsum(np.asarray(q, dtype=float), axis=-1)
+
+
+def forward_kinematics(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """End-effector position (m) for joint angles q (rad); q may have shape (3,) or (N, 3)."""
+    p = params or ArmParams()
+    phi = absolute_angles(q)
+    length = p.link_length
+    x = length + length * np.cos(phi).sum(axis=-1)
+    y = length * np.sin(phi).sum(axis=-1)
+    return np.stack([x, y], axis=-1)
+
+
+def joint_positions(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """Positions (m) of the base, the pivots of C, B, A and the end effector: shape (5, 2)."""
+    p = params or ArmParams()
+    phi = absolute_angles(q)
+    pts = [np.zeros(2), np.array([p.link_length, 0.0])]
+    for a in phi:
+        pts.append(pts[-1] + p.link_length * np.array([np.cos(a), np.sin(a)]))
+    return np.array(pts)
+
+
+def jacobian(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """d(ee)/dq, shape (2, 3)."""
+    p = params or ArmParams()
+    phi = absolute_angles(q)
+    s = p.link_length * np.sin(phi)
+    c = p.link_length * np.cos(phi)
+    # column j: sum over links i >= j
+    jx = -np.cumsum(s[::-1])[::-1]
+    jy = np.cumsum(c[::-1])[::-1]
+    return np.stack([jx, jy])
+
+
+def inverse_kinematics(
+    target: np.ndarray,
+    params: ArmParams | None = None,
+    q0: np.ndarray | None = None,
+    iterations: int = 200,
+    tol: float = 1e-10,
+) -> np.ndarray:
+    """Joint angles (rad) within the joint limits that put the end effector at target (m).
+
+    Damped least squares from q0 (default: home), pulled gently towards q0 in the null space,
+    with the limits enforced by clipping. Raises ValueError when the target is not reached to
+    1e-6 m (outside the workspace).
+    """
+    p = params or ArmParams()
+    target = np.asarray(target, dtype=float)
+    if target.shape != (2,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"IK target must be a finite (2,) array, got {target!r}")
+    lim = p.joint_limit
+    q = np.zeros(3) if q0 is None else np.clip(np.asarray(q0, dtype=float), -lim, lim)
+    lam = 1e-3
+    for _ in range(iterations):
+        err = target - forward_kinematics(q, p)
+        if float(err @ err) < tol**2:
+            break
+        jac = jacobian(q, p)
+        dq = jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(2), err)
+        q = np.clip(q + dq, -lim, lim)
+    err = float(np.linalg.norm(target - forward_kinematics(q, p)))
+    if err > 1e-6:
+        raise ValueError(
+            f"target {target.tolist()} is outside the workspace (closest reach {err * 1e3:.2f} mm away "
+            f"with joint limits +-{lim:.3f} rad)"
+        )
+    return q
+
+
+def gravity_torques(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """Generalised gravity torque (N m) on the absolute angles (phi_C, phi_B, phi_A).
+
+    Each cable must supply minus this to hold the arm still: it is what the pulleys carry.
+    """
+    p = params or ArmParams()
+    phi = absolute_angles(q)
+    m = np.full(3, p.link_mass)
+    # mass outboard of each link's pivot that it carries through its far end
+    outboard = np.array([2 * p.link_mass + p.payload_mass, p.link_mass + p.payload_mass, p.payload_mass])
+    lever = m * p.link_length / 2 + outboard * p.link_length
+    return -p.gravity * lever * np.cos(phi)
+
+
+def holding_pulley_angles(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """Pulley angles (rad) that hold the arm at q with the backlash taken up against the load.
+
+    Under gravity each link rests on the side of its deadband that opposes its weight; with no load
+    (gravity 0, or a link standing straight up) the same side as a horizontal arm under gravity is
+    used, so the convention does not jump.
+    """
+    p = params or ArmParams()
+    phi = absolute_angles(q)
+    tau = gravity_torques(q, p)
+    side = np.where(tau > 0, -1.0, 1.0)
+    return phi + side * p.backlash / 2
+
+
+def pulley_positions(params: ArmParams | None = None) -> np.ndarray:
+    """Where the three base pulleys C, B, A sit, left of the base, in m: shape (3, 2).
+
+    Only the renderer uses them: with equal radii the routing makes each cable act on the absolute
+    angle of its link wherever its pulley is.
+    """
+    p = params or ArmParams()
+    x = -1.5 * p.pulley_radius
+    return np.array([[x, (1 - i) * 2.5 * p.pulley_radius] for i in range(3)])

@@ -1,0 +1,323 @@
+"""The CDRA plant: a pymunk world with constrained links and elasto-backlash cables.
+
+Design (explained at length in docs/physics.md):
+
+* Links C, B, A are dynamic pymunk bodies hinged by ``PivotJoint``s whose error is corrected in a
+  single step, with ``RotaryLimitJoint`` stops at +-joint_limit and a ``DampedRotarySpring`` of zero
+  stiffness for the joint friction.
+* Each pulley is a kinematic body (a position servo that moves at most pulley_rate_limit per
+  control step). Cable i is a ``RotaryLimitJoint`` between pulley i and link i: no torque while the
+  link's absolute angle is within backlash/2 of the pulley angle, and beyond it a constraint whose
+  error relaxes with the time constant cable_damping / cable_stiffness. That is the elasto-backlash
+  law in its overdamped limit (the paper's cable has a damping ratio of about 20, so its inertial mode
+  lasts microseconds), solved implicitly, which keeps the chain whole where an explicit 1e5 N m/rad
+  spring tears pymunk's pivots apart.
+* A cable transmits at most cable_max_tension; beyond it the cable slips, so a pulley pulling a
+  link into its joint stop can never overpower the stop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from cdra_gym.physics.kinematics import (
+    absolute_angles,
+    forward_kinematics,
+    holding_pulley_angles,
+    pulley_positions,
+)
+from cdra_gym.physics.params import ArmParams
+
+# Fraction of pivot error left after one second: ~0 means fix it within one step.
+_PIVOT_ERROR_BIAS = 1e-300
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """A snapshot of the plant (all arrays are fresh copies)."""
+
+    time: float
+    """Simulated time since reset, in s."""
+    ee_pos: np.ndarray
+    """End-effector position (tip of link A), in m, shape (2,)."""
+    joint_angles: np.ndarray
+    """Relative joint angles (C vs D, B vs C, A vs B), in rad, shape (3,)."""
+    joint_velocities: np.ndarray
+    """Relative joint velocities, in rad/s, shape (3,)."""
+    link_angles: np.ndarray
+    """Absolute angles of links C, B, A, in rad, shape (3,)."""
+    pulley_angles: np.ndarray
+    """Pulley angles C, B, A, in rad, shape (3,)."""
+    pulley_velocities: np.ndarray
+    """Pulley speeds over the last control step, in rad/s, shape (3,)."""
+    cable_tension: np.ndarray
+    """Signed cable tension, in N: the torque the cable puts on its link divided by pulley_radius
+    (positive turns the link counter-clockwise). 0 inside the deadband."""
+
+
+class ArmSim:
+    """The physics plant. ``step(pulley_targets)`` advances one control step.
+
+    Args:
+        params: physical parameters (defaults from the paper's Table 1).
+        joint_angles: initial relative joint angles in rad (default: home pose).
+        pulley_angles: initial pulley angles in rad (default: those that hold the pose with the
+            backlash taken up against gravity).
+        joint_velocities: initial joint velocities in rad/s (default: rest).
+    """
+
+    def __init__(
+        self,
+        params: ArmParams | None = None,
+        joint_angles: np.ndarray | None = None,
+        pulley_angles: np.ndarray | None = None,
+        joint_velocities: np.ndarray | None = None,
+    ) -> None:
+        self.params = params or ArmParams()
+        self.reset(joint_angles, pulley_angles, joint_velocities)
+
+    # ------------------------------------------------------------------ public API
+    def reset(
+        self,
+        joint_angles: np.ndarray | None = None,
+        pulley_angles: np.ndarray | None = None,
+        joint_velocities: np.ndarray | None = None,
+    ) -> ArmState:
+        """Rebuild the pymunk space at the given state (a rebuilt space replays bit for bit)."""
+        p = self.params
+        q = np.zeros(3) if joint_angles is None else _vec3(joint_angles, "joint_angles")
+        if np.any(np.abs(q) > p.joint_limit + 1e-9):
+            raise ValueError(f"joint_angles {q.tolist()} exceed the joint limit +-{p.joint_limit:.4f} rad")
+        qd = np.zeros(3) if joint_velocities is None else _vec3(joint_velocities, "joint_velocities")
+        u = holding_pulley_angles(q, p) if pulley_angles is None else _vec3(pulley_angles, "pulley_angles")
+        u = np.clip(u, -p.pulley_range, p.pulley_range)
+        self._build(q, qd, u)
+        self.time = 0.0
+        self._pulley = u.copy()
+        self._pulley_vel = np.zeros(3)
+        return self.state()
+
+    def step(self, pulley_targets: np.ndarray) -> ArmState:
+        """Move each pulley towards its target (clipped to the range, at most the rate limit) over
+        one control step and integrate the arm. Returns the new state."""
+        p = self.params
+        target = np.clip(_vec3(pulley_targets, "pulley_targets"), -p.pulley_range, p.pulley_range)
+        move = np.clip(target - self._pulley, -p.pulley_rate_limit, p.pulley_rate_limit)
+        vel = move / p.control_dt
+        for body, w in zip(self._pulleys, vel, strict=True):
+            body.angular_velocity = float(w)
+        dt = p.sim_dt
+        space = self._space
+        for _ in range(p.substeps):
+            space.step(dt)
+            self._project()
+        new = self._pulley + move
+        for body, a in zip(self._pulleys, new, strict=True):
+            body.angle = float(a)  # remove float drift of the kinematic integration
+        self._pulley = new
+        self._pulley_vel = vel
+        self.time += p.control_dt
+        state = self.state()
+        if not (np.all(np.isfinite(state.ee_pos)) and np.all(np.isfinite(state.joint_velocities))):
+            raise FloatingPointError(f"the simulation diverged at t={self.time:.3f} s (state {state})")
+        return state
+
+    def state(self) -> ArmState:
+        """The current state, as fresh arrays."""
+        p = self.params
+        a, b, c = self._links
+        pa, pb, pc = a.angle, b.angle, c.angle
+        wa, wb, wc = a.angular_velocity, b.angular_velocity, c.angular_velocity
+        # tip of link A from its body (the body origin is the link centre)
+        pos = c.position
+        half = p.link_length / 2
+        return ArmState(
+            time=self.time,
+            ee_pos=np.array([pos.x + half * math.cos(pc), pos.y + half * math.sin(pc)]),
+            joint_angles=np.array([pa, pb - pa, pc - pb]),
+            joint_velocities=np.array([wa, wb - wa, wc - wb]),
+            link_angles=np.array([pa, pb, pc]),
+            pulley_angles=self._pulley.copy(),
+            pulley_velocities=self._pulley_vel.copy(),
+            cable_tension=self._tension((pa, pb, pc)),
+        )
+
+    def cable_tension(self) -> np.ndarray:
+        """Signed cable tensions, in N, over the last pymunk step."""
+        return self._tension(tuple(b.angle for b in self._links))
+
+    def _tension(self, phi: tuple[float, float, float]) -> np.ndarray:
+        scale = 1.0 / (self.params.sim_dt * self.params.pulley_radius)
+        out = []
+        for cable, angle, pulley in zip(self._cables, phi, self._pulley.tolist(), strict=True):
+            # pymunk reports the magnitude; the cable pushes its link back towards the pulley
+            j = cable.impulse * scale
+            out.append(-j if angle > pulley else j)
+        return np.array(out)
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of the moving links, in J."""
+        total = 0.0
+        for b in self._links:
+            total += 0.5 * b.mass * b.velocity.get_length_sqrd() + 0.5 * b.moment * b.angular_velocity**2
+        return total
+
+    def potential_energy(self) -> float:
+        """Gravitational potential energy of the moving links (zero at y = 0), in J."""
+        g = self.params.gravity
+        return sum(b.mass * g * b.local_to_world(b.center_of_gravity).y for b in self._links)
+
+    def pivot_positions(self) -> np.ndarray:
+        """World positions (m) of the pivots and the tip as carried by each body: shape (3, 2, 2),
+        [link, (near end, far end), xy]. Used by tests of chain integrity and by the renderer."""
+        half = self.params.link_length / 2
+        out = np.empty((3, 2, 2))
+        for i, b in enumerate(self._links):
+            for j, x in enumerate((-half, half)):
+                v = b.local_to_world((x, 0.0))
+                out[i, j] = (v.x, v.y)
+        return out
+
+    def fk_error(self) -> float:
+        """Distance (m) between the simulated end effector and the forward kinematics of the
+        simulated joint angles: zero for a chain that holds together."""
+        s = self.state()
+        return float(np.linalg.norm(s.ee_pos - forward_kinematics(s.joint_angles, self.params)))
+
+    # ------------------------------------------------------------------ post-stabilisation
+    def _project(self) -> None:
+        """Project the bodies back onto the chain (post-stabilisation after each pymunk step).
+
+        pymunk's iterative solver leaves a residual where a saturated cable pushes a link into its
+        stop; this puts every body back where its angle says (pivots coincide), makes the stops
+        hard (a relative angle past the limit is clamped and its outward speed removed, an inelastic
+        stop) and gives each body the velocity its joint rates imply. The residual it removes is
+        kept in ``last_projection`` (m and rad) for diagnostics and tests.
+        """
+        p = self.params
+        lim = p.joint_limit
+        half = p.link_length / 2
+        links = self._links
+        prev_phi = 0.0
+        prev_w = 0.0
+        px, py = p.link_length, 0.0
+        vx, vy = 0.0, 0.0
+        drift = 0.0
+        overshoot = 0.0
+        for body in links:
+            phi = body.angle
+            w = body.angular_velocity
+            q = phi - prev_phi
+            if q > lim or q < -lim:
+                overshoot = max(overshoot, abs(q) - lim)
+                q = lim if q > 0 else -lim
+                phi = prev_phi + q
+                if (w - prev_w) * q > 0:
+                    w = prev_w
+                body.angle = phi
+                body.angular_velocity = w
+            c, s = math.cos(phi), math.sin(phi)
+            cx, cy = px + half * c, py + half * s
+            old = body.position
+            drift = max(drift, math.hypot(old.x - cx, old.y - cy))
+            body.position = (cx, cy)
+            # velocity of the centre of gravity: pivot velocity + w x (cog - pivot)
+            gx, gy = body.center_of_gravity
+            rx, ry = half * c + gx * c, half * s + gx * s
+            body.velocity = (vx - w * ry, vy + w * rx)
+            prev_phi, prev_w = phi, w
+            px, py = px + 2 * half * c, py + 2 * half * s
+            vx, vy = vx - w * 2 * half * s, vy + w * 2 * half * c
+        self.last_projection = (drift, overshoot)
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
+        p = self.params
+        space = pymunk.Space()
+        space.gravity = (0.0, -p.gravity)
+        space.iterations = p.solver_iterations
+        length, half = p.link_length, p.link_length / 2
+        phi = absolute_angles(q)
+        omega = absolute_angles(qd)
+
+        links: list[pymunk.Body] = []
+        hard: list[pymunk.Constraint] = []
+        soft: list[pymunk.Constraint] = []
+        prev = space.static_body  # link D, along +x from the origin
+        prev_anchor = (length, 0.0)
+        pivot = np.array([length, 0.0])
+        pivot_vel = np.zeros(2)
+        for i in range(3):
+            mass, moment, cog = p.link_mass, p.link_moment, (0.0, 0.0)
+            if i == 2 and p.payload_mass > 0:
+                # point payload at the tip of link A: shift the centre of gravity towards it
+                mass = p.link_mass + p.payload_mass
+                xc = p.payload_mass * half / mass
+                moment = p.link_moment + p.link_mass * xc**2 + p.payload_mass * (half - xc) ** 2
+                cog = (xc, 0.0)
+            body = pymunk.Body(mass, moment)
+            body.center_of_gravity = cog
+            direction = np.array([math.cos(phi[i]), math.sin(phi[i])])
+            normal = np.array([-direction[1], direction[0]])
+            centre = pivot + half * direction
+            body.position = (float(centre[0]), float(centre[1]))
+            body.angle = float(phi[i])
+            # velocity of the body origin (link centre) from the pivot's velocity and the spin
+            centre_vel = pivot_vel + omega[i] * half * normal
+            cog_world = np.array(body.local_to_world(cog)) - centre
+            cog_vel = centre_vel + omega[i] * np.array([-cog_world[1], cog_world[0]])
+            body.velocity = (float(cog_vel[0]), float(cog_vel[1]))
+            body.angular_velocity = float(omega[i])
+            space.add(body)
+
+            joint = pymunk.PivotJoint(prev, body, prev_anchor, (-half, 0.0))
+            joint.error_bias = _PIVOT_ERROR_BIAS
+            joint.collide_bodies = False
+            stop = pymunk.RotaryLimitJoint(prev, body, -p.joint_limit, p.joint_limit)
+            stop.error_bias = _PIVOT_ERROR_BIAS
+            hard.extend([stop, joint])
+            if p.joint_damping > 0:
+                soft.append(pymunk.DampedRotarySpring(prev, body, 0.0, 0.0, p.joint_damping))
+
+            links.append(body)
+            prev, prev_anchor = body, (half, 0.0)
+            pivot = pivot + length * direction
+            pivot_vel = pivot_vel + omega[i] * length * normal
+
+        pulleys: list[pymunk.Body] = []
+        cables: list[pymunk.Constraint] = []
+        cable_bias = math.exp(-1.0 / p.cable_time_constant)
+        for i, where in enumerate(pulley_positions(p)):
+            pulley = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            pulley.position = (float(where[0]), float(where[1]))
+            pulley.angle = float(u[i])
+            space.add(pulley)
+            if p.backlash > 0:
+                cable: pymunk.Constraint = pymunk.RotaryLimitJoint(pulley, links[i], -p.backlash / 2, p.backlash / 2)
+            else:
+                cable = pymunk.GearJoint(pulley, links[i], 0.0, 1.0)
+            cable.error_bias = cable_bias
+            cable.max_force = p.cable_max_torque
+            soft.append(cable)
+            pulleys.append(pulley)
+            cables.append(cable)
+
+        # pymunk solves constraints in the order added: the stops and pivots get the last word
+        space.add(*soft, *hard)
+        self._space = space
+        self._links = links
+        self._pulleys = pulleys
+        self._cables = cables
+
+
+def _vec3(x: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr.copy()
