@@ -1,0 +1,73 @@
+"""One evaluation loop for every agent: run an episode and collect what the metrics need."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.base import Agent
+
+
+@dataclass
+class Episode:
+    """Per-step records of one episode (arrays of shape (T, ...))."""
+
+    time: np.ndarray
+    ee_pos: np.ndarray
+    ref_pos: np.ndarray
+    pulley_angles: np.ndarray
+    joint_angles: np.ndarray
+    cable_tension: np.ndarray
+    actions: np.ndarray
+    step_ms: np.ndarray
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def metrics(self) -> dict[str, float]:
+        """The paper's Eq. 3 MSE (m^2, mean over steps and both coordinates), RMSE and max error
+        (mm, Euclidean), and controller time per step (ms). Step 0 (the start) is excluded."""
+        err = self.ref_pos[1:] - self.ee_pos[1:]
+        dist = np.linalg.norm(err, axis=1)
+        return {
+            "mse": float(np.mean(err**2)),
+            "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
+            "max_error_mm": float(dist.max() * 1e3),
+            "ms_per_step": float(np.median(self.step_ms)),
+            "ms_per_step_p99": float(np.percentile(self.step_ms, 99)),
+            "steps": int(len(self.actions)),
+        }
+
+
+def run_episode(env: gym.Env, agent: Agent, seed: int | None = 0, max_steps: int | None = None) -> Episode:
+    """Reset env (with seed) and agent, then step until the episode ends (or max_steps)."""
+    obs, info = env.reset(seed=seed)
+    agent.reset(env)
+    rec: dict[str, list] = {
+        k: [info[k]] for k in ("ee_pos", "ref_pos", "pulley_angles", "joint_angles", "cable_tension")
+    }
+    rec["time"] = [info["time"]]
+    actions, step_ms = [], []
+    done = False
+    while not done:
+        t0 = time.perf_counter()
+        action = agent.act(obs, info)
+        step_ms.append((time.perf_counter() - t0) * 1e3)
+        obs, _, terminated, truncated, info = env.step(action)
+        actions.append(np.asarray(action, dtype=float))
+        for k in ("ee_pos", "ref_pos", "pulley_angles", "joint_angles", "cable_tension"):
+            rec[k].append(info[k])
+        rec["time"].append(info["time"])
+        done = terminated or truncated or (max_steps is not None and len(actions) >= max_steps)
+    return Episode(
+        time=np.array(rec["time"]),
+        ee_pos=np.array(rec["ee_pos"]),
+        ref_pos=np.array(rec["ref_pos"]),
+        pulley_angles=np.array(rec["pulley_angles"]),
+        joint_angles=np.array(rec["joint_angles"]),
+        cable_tension=np.array(rec["cable_tension"]),
+        actions=np.array(actions),
+        step_ms=np.array(step_ms),
+    )
