@@ -62,8 +62,7 @@ def inverse_kinematics(
 ) -> np.ndarray:
     """Joint angles (rad) within the joint limits that put the end effector at target (m).
 
-    Damped least squares from q0 (default: home), pulled gently towards q0 in the null space,
-    with the limits enforced by clipping. Raises ValueError when the target is not reached to
+    Damped least squares from q0 (default: home), with the limits enforced by clipping. Raises ValueError when the target is not reached to
     1e-6 m (outside the workspace).
     """
     p = params or ArmParams()
@@ -71,7 +70,27 @@ def inverse_kinematics(
     if target.shape != (2,) or not np.all(np.isfinite(target)):
         raise ValueError(f"IK target must be a finite (2,) array, got {target!r}")
     lim = p.joint_limit
-    q = np.zeros(3) if q0 is None else np.clip(np.asarray(q0, dtype=float), -lim, lim)
+    first = np.zeros(3) if q0 is None else np.clip(np.asarray(q0, dtype=float), -lim, lim)
+    # the stretched arm is singular along itself: fall back to bent starts
+    starts = [first, np.array([0.4, -0.4, 0.4]), np.array([-0.4, 0.4, -0.4]), np.array([0.3, 0.3, 0.3])]
+    best, best_err = first, np.inf
+    for q in starts:
+        q = _solve_ik(target, p, q.copy(), iterations, tol)
+        err = float(np.linalg.norm(target - forward_kinematics(q, p)))
+        if err < best_err:
+            best, best_err = q, err
+        if err <= 1e-9:
+            break
+    if best_err > 1e-6:
+        raise ValueError(
+            f"target {target.tolist()} is outside the workspace (closest reach {best_err * 1e3:.2f} mm away "
+            f"with joint limits +-{lim:.3f} rad)"
+        )
+    return best
+
+
+def _solve_ik(target: np.ndarray, p: ArmParams, q: np.ndarray, iterations: int, tol: float) -> np.ndarray:
+    lim = p.joint_limit
     lam = 1e-3
     for _ in range(iterations):
         err = target - forward_kinematics(q, p)
@@ -80,12 +99,6 @@ def inverse_kinematics(
         jac = jacobian(q, p)
         dq = jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(2), err)
         q = np.clip(q + dq, -lim, lim)
-    err = float(np.linalg.norm(target - forward_kinematics(q, p)))
-    if err > 1e-6:
-        raise ValueError(
-            f"target {target.tolist()} is outside the workspace (closest reach {err * 1e3:.2f} mm away "
-            f"with joint limits +-{lim:.3f} rad)"
-        )
     return q
 
 

@@ -32,8 +32,11 @@ from cdra_gym.physics.kinematics import (
 )
 from cdra_gym.physics.params import ArmParams
 
-# Fraction of pivot error left after one second: ~0 means fix it within one step.
-_PIVOT_ERROR_BIAS = 1e-300
+# Largest correction speed (rad/s, m/s) a constraint may add: position errors are fixed in
+# ArmSim._project instead, so that no constraint turns an error into kinetic energy.
+_MAX_BIAS = 1e-9
+# Depth (rad) at which a corrected contact is left inside its limit, so pymunk keeps it active.
+_CONTACT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -163,7 +166,7 @@ class ArmSim:
         """Kinetic energy of the moving links, in J."""
         total = 0.0
         for b in self._links:
-            total += 0.5 * b.mass * b.velocity.get_length_sqrd() + 0.5 * b.moment * b.angular_velocity**2
+            total += 0.5 * b.mass * b.velocity.length_squared + 0.5 * b.moment * b.angular_velocity**2
         return total
 
     def potential_energy(self) -> float:
@@ -190,49 +193,98 @@ class ArmSim:
 
     # ------------------------------------------------------------------ post-stabilisation
     def _project(self) -> None:
-        """Project the bodies back onto the chain (post-stabilisation after each pymunk step).
+        """Position-level correction after each pymunk step (post-stabilisation).
 
-        pymunk's iterative solver leaves a residual where a saturated cable pushes a link into its
-        stop; this puts every body back where its angle says (pivots coincide), makes the stops
-        hard (a relative angle past the limit is clamped and its outward speed removed, an inelastic
-        stop) and gives each body the velocity its joint rates imply. The residual it removes is
-        kept in ``last_projection`` (m and rad) for diagnostics and tests.
+        The constraints in the pymunk space act on velocities only (their bias, which would turn a
+        position error into a velocity and so into kinetic energy, is capped at ``_MAX_BIAS``). Their
+        position errors are removed here instead, without touching velocities:
+
+        * cable i: a link past the edge of its deadband by e relaxes towards the static deflection
+          tau / cable_stiffness (tau the cable torque) with the cable's time constant
+          cable_damping / cable_stiffness: e <- e_s + (e - e_s) exp(-dt / time constant);
+        * joint stops are hard: a relative angle past +-joint_limit is put back on the limit;
+        * every body is put where its angle says along the chain (the pivots coincide) and given the
+          velocity its joint rates imply.
+
+        Each corrected contact is left ``_CONTACT`` rad inside its constraint, so that pymunk keeps
+        it active next step and resting contacts carry their load. ``last_projection`` keeps the
+        largest pivot residual (m) and stop overshoot (rad) it removed, for diagnostics.
         """
         p = self.params
         lim = p.joint_limit
+        edge = p.backlash / 2
         half = p.link_length / 2
+        decay = self._cable_decay
+        inv_k_dt = 1.0 / (p.cable_stiffness * p.sim_dt)
         links = self._links
+        # joint rates: the M-orthogonal projection of the bodies' velocities onto the chain,
+        # which never adds kinetic energy (pymunk's velocities carry a small pivot residual)
+        vel = np.empty(9)
+        phis = np.empty(3)
+        for i, body in enumerate(links):
+            v = body.velocity
+            vel[3 * i], vel[3 * i + 1], vel[3 * i + 2] = v.x, v.y, body.angular_velocity
+            phis[i] = body.angle
+        jac = self._chain_jacobian(phis)
+        mj = self._mass_diag[:, None] * jac
+        omega = np.linalg.solve(jac.T @ mj, mj.T @ vel)  # absolute link rates
         prev_phi = 0.0
         prev_w = 0.0
-        px, py = p.link_length, 0.0
-        vx, vy = 0.0, 0.0
-        drift = 0.0
         overshoot = 0.0
-        for body in links:
-            phi = body.angle
-            w = body.angular_velocity
+        new_phi = np.empty(3)
+        for i, (body, pulley, cable) in enumerate(zip(links, self._pulleys, self._cables, strict=True)):
+            phi = phis[i]
+            w = float(omega[i])
+            # cable: elastic relaxation of the deflection beyond the deadband edge
+            d = phi - pulley.angle
+            if d > edge or d < -edge:
+                sign = 1.0 if d > 0 else -1.0
+                e = sign * d - edge
+                static = cable.impulse * inv_k_dt
+                e = static + (e - static) * decay
+                phi = pulley.angle + sign * (edge + max(e, _CONTACT))
+            # joint stop: hard and inelastic
             q = phi - prev_phi
             if q > lim or q < -lim:
                 overshoot = max(overshoot, abs(q) - lim)
-                q = lim if q > 0 else -lim
-                phi = prev_phi + q
-                if (w - prev_w) * q > 0:
-                    w = prev_w
-                body.angle = phi
-                body.angular_velocity = w
+                sign = 1.0 if q > 0 else -1.0
+                phi = prev_phi + sign * (lim + _CONTACT)
+            new_phi[i] = phi
+            omega[i] = w
+            prev_phi, prev_w = phi, w
+        # put every body where its angle says along the chain, with the velocity the rates imply
+        jac = self._chain_jacobian(new_phi)
+        v = jac @ omega
+        px, py = p.link_length, 0.0
+        drift = 0.0
+        for i, body in enumerate(links):
+            phi = float(new_phi[i])
             c, s = math.cos(phi), math.sin(phi)
+            gx = body.center_of_gravity.x
             cx, cy = px + half * c, py + half * s
             old = body.position
             drift = max(drift, math.hypot(old.x - cx, old.y - cy))
+            body.angle = phi
             body.position = (cx, cy)
-            # velocity of the centre of gravity: pivot velocity + w x (cog - pivot)
-            gx, gy = body.center_of_gravity
-            rx, ry = half * c + gx * c, half * s + gx * s
-            body.velocity = (vx - w * ry, vy + w * rx)
-            prev_phi, prev_w = phi, w
+            body.velocity = (float(v[3 * i]), float(v[3 * i + 1]))
+            body.angular_velocity = float(omega[i])
             px, py = px + 2 * half * c, py + 2 * half * s
-            vx, vy = vx - w * 2 * half * s, vy + w * 2 * half * c
+            del gx
         self.last_projection = (drift, overshoot)
+
+    def _chain_jacobian(self, phi: np.ndarray) -> np.ndarray:
+        """d(vx, vy, w of each body's centre of gravity)/d(absolute link rates): shape (9, 3)."""
+        length = self.params.link_length
+        c, s = np.cos(phi), np.sin(phi)
+        jac = np.zeros((9, 3))
+        for i in range(3):
+            reach = self._cog_reach[i]
+            for j in range(i + 1):
+                arm = reach if j == i else length
+                jac[3 * i, j] = -arm * s[j]
+                jac[3 * i + 1, j] = arm * c[j]
+            jac[3 * i + 2, i] = 1.0
+        return jac
 
     # ------------------------------------------------------------------ construction
     def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
@@ -275,10 +327,10 @@ class ArmSim:
             space.add(body)
 
             joint = pymunk.PivotJoint(prev, body, prev_anchor, (-half, 0.0))
-            joint.error_bias = _PIVOT_ERROR_BIAS
+            joint.max_bias = _MAX_BIAS
             joint.collide_bodies = False
             stop = pymunk.RotaryLimitJoint(prev, body, -p.joint_limit, p.joint_limit)
-            stop.error_bias = _PIVOT_ERROR_BIAS
+            stop.max_bias = _MAX_BIAS
             hard.extend([stop, joint])
             if p.joint_damping > 0:
                 soft.append(pymunk.DampedRotarySpring(prev, body, 0.0, 0.0, p.joint_damping))
@@ -290,7 +342,6 @@ class ArmSim:
 
         pulleys: list[pymunk.Body] = []
         cables: list[pymunk.Constraint] = []
-        cable_bias = math.exp(-1.0 / p.cable_time_constant)
         for i, where in enumerate(pulley_positions(p)):
             pulley = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             pulley.position = (float(where[0]), float(where[1]))
@@ -300,7 +351,7 @@ class ArmSim:
                 cable: pymunk.Constraint = pymunk.RotaryLimitJoint(pulley, links[i], -p.backlash / 2, p.backlash / 2)
             else:
                 cable = pymunk.GearJoint(pulley, links[i], 0.0, 1.0)
-            cable.error_bias = cable_bias
+            cable.max_bias = _MAX_BIAS
             cable.max_force = p.cable_max_torque
             soft.append(cable)
             pulleys.append(pulley)
@@ -309,6 +360,9 @@ class ArmSim:
         # pymunk solves constraints in the order added: the stops and pivots get the last word
         space.add(*soft, *hard)
         self._space = space
+        self._mass_diag = np.array([v for b in links for v in (b.mass, b.mass, b.moment)])
+        self._cog_reach = [half + b.center_of_gravity.x for b in links]
+        self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
         self._links = links
         self._pulleys = pulleys
         self._cables = cables
