@@ -229,12 +229,10 @@ class ArmSim:
         mj = self._mass_diag[:, None] * jac
         omega = np.linalg.solve(jac.T @ mj, mj.T @ vel)  # absolute link rates
         prev_phi = 0.0
-        prev_w = 0.0
         overshoot = 0.0
         new_phi = np.empty(3)
-        for i, (body, pulley, cable) in enumerate(zip(links, self._pulleys, self._cables, strict=True)):
+        for i, (pulley, cable) in enumerate(zip(self._pulleys, self._cables, strict=True)):
             phi = phis[i]
-            w = float(omega[i])
             # cable: elastic relaxation of the deflection beyond the deadband edge
             d = phi - pulley.angle
             if d > edge or d < -edge:
@@ -250,8 +248,7 @@ class ArmSim:
                 sign = 1.0 if q > 0 else -1.0
                 phi = prev_phi + sign * (lim + _CONTACT)
             new_phi[i] = phi
-            omega[i] = w
-            prev_phi, prev_w = phi, w
+            prev_phi = phi
         # put every body where its angle says along the chain, with the velocity the rates imply
         jac = self._chain_jacobian(new_phi)
         v = jac @ omega
@@ -260,7 +257,6 @@ class ArmSim:
         for i, body in enumerate(links):
             phi = float(new_phi[i])
             c, s = math.cos(phi), math.sin(phi)
-            gx = body.center_of_gravity.x
             cx, cy = px + half * c, py + half * s
             old = body.position
             drift = max(drift, math.hypot(old.x - cx, old.y - cy))
@@ -269,7 +265,6 @@ class ArmSim:
             body.velocity = (float(v[3 * i]), float(v[3 * i + 1]))
             body.angular_velocity = float(omega[i])
             px, py = px + 2 * half * c, py + 2 * half * s
-            del gx
         self.last_projection = (drift, overshoot)
 
     def _chain_jacobian(self, phi: np.ndarray) -> np.ndarray:
