@@ -99,6 +99,8 @@ class ArmSim:
         u = holding_pulley_angles(q, p) if pulley_angles is None else _vec3(pulley_angles, "pulley_angles")
         u = np.clip(u, -p.pulley_range, p.pulley_range)
         self._build(q, qd, u)
+        self._initial = {"joint_angles": q.copy(), "pulley_angles": u.copy(), "joint_velocities": qd.copy()}
+        self._targets: list[np.ndarray] = []
         self.time = 0.0
         self._pulley = u.copy()
         self._pulley_vel = np.zeros(3)
@@ -109,6 +111,7 @@ class ArmSim:
         one control step and integrate the arm. Returns the new state."""
         p = self.params
         target = np.clip(_vec3(pulley_targets, "pulley_targets"), -p.pulley_range, p.pulley_range)
+        self._targets.append(target)
         move = np.clip(target - self._pulley, -p.pulley_rate_limit, p.pulley_rate_limit)
         vel = move / p.control_dt
         for body, w in zip(self._pulleys, vel, strict=True):
@@ -266,6 +269,17 @@ class ArmSim:
             body.angular_velocity = float(omega[i])
             px, py = px + 2 * half * c, py + 2 * half * s
         self.last_projection = (drift, overshoot)
+
+    # pymunk does not pickle its solver's warm-start impulses, so a pickled space would not step
+    # like the original; a pickle holds the episode's start and pulley targets and replays them.
+    def __getstate__(self) -> dict:
+        return {"params": self.params, "initial": self._initial, "targets": self._targets}
+
+    def __setstate__(self, state: dict) -> None:
+        self.params = state["params"]
+        self.reset(**state["initial"])
+        for target in state["targets"]:
+            self.step(target)
 
     def _chain_jacobian(self, phi: np.ndarray) -> np.ndarray:
         """d(vx, vy, w of each body's centre of gravity)/d(absolute link rates): shape (9, 3)."""

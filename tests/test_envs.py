@@ -1,0 +1,219 @@
+"""The Gymnasium environments: API conformance, determinism, rewards, bad input, docs."""
+
+from __future__ import annotations
+
+import inspect
+import pickle
+import re
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import cdra_gym
+from cdra_gym.envs import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
+
+INFO_KEYS = (
+    "ee_pos",
+    "ref_pos",
+    "tracking_error",
+    "pulley_angles",
+    "joint_angles",
+    "joint_velocities",
+    "cable_tension",
+)
+
+
+@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
+def test_gymnasium_check_env(env_id):
+    check_env(gym.make(env_id).unwrapped, skip_render_check=False)
+
+
+@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
+def test_sb3_check_env(env_id):
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    sb3_check(gym.make(env_id).unwrapped, warn=True)
+
+
+def _rollout(env, seed, n=300):
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = [obs]
+    for _ in range(n):
+        obs, reward, _, _, info = env.step(env.action_space.sample())
+        out.append(np.concatenate([obs, [reward], info["cable_tension"]]))
+    return out
+
+
+@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
+def test_same_seed_same_rollout(env_id):
+    a = _rollout(gym.make(env_id), 7)
+    b = _rollout(gym.make(env_id), 7)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_track_seeds_draw_different_references():
+    env = gym.make("CDRA-Track-v0")
+    env.reset(seed=1)
+    r1 = env.unwrapped.reference.copy()
+    env.reset(seed=2)
+    assert not np.allclose(r1, env.unwrapped.reference)
+
+
+def test_pickled_env_steps_like_the_original():
+    env = gym.make("CDRA-Circle-v0")
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step(np.array([0.5, -0.3, 0.2]))
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(50):
+        a = np.array([-0.2, 0.4, 0.9])
+        o1, r1, *_ = env.step(a)
+        o2, r2, *_ = clone.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
+def test_async_vector_env():
+    envs = gym.make_vec("CDRA-Rhombus-v0", 2, vectorization_mode="async")
+    try:
+        obs, info = envs.reset(seed=0)
+        assert obs.shape == (2, 41)
+        obs, reward, term, trunc, info = envs.step(np.zeros((2, 3), dtype=np.float32))
+        assert reward.shape == (2,) and np.all(np.isfinite(obs))
+    finally:
+        envs.close()
+
+
+def test_paper_tasks_start_at_home_and_last_4000_steps():
+    for env_id, first in (("CDRA-Rhombus-v0", (1.6, 0.0)), ("CDRA-Circle-v0", (1.6, 0.0))):
+        env = gym.make(env_id)
+        _, info = env.reset(seed=0)
+        np.testing.assert_allclose(info["ee_pos"], first, atol=1e-9)
+        np.testing.assert_allclose(info["joint_angles"], 0.0, atol=1e-12)
+        steps, done = 0, False
+        while not done:
+            _, _, term, trunc, info = env.step(np.zeros(3))
+            steps += 1
+            done = term or trunc
+        assert steps == 4000 and trunc and not term
+        np.testing.assert_allclose(info["ref_pos"], first, atol=1e-9)
+
+
+def test_rhombus_and_circle_pass_through_the_papers_points():
+    ref = gym.make("CDRA-Rhombus-v0").unwrapped.reference
+    for k, point in zip(
+        (0, 1000, 2000, 3000, 4000), ((1.6, 0), (1.4, 0.4), (1.2, 0), (1.4, -0.4), (1.6, 0)), strict=True
+    ):
+        np.testing.assert_allclose(ref[k], point, atol=1e-12)
+    circ = gym.make("CDRA-Circle-v0").unwrapped.reference
+    np.testing.assert_allclose(np.linalg.norm(circ - [1.45, 0.0], axis=1), 0.15)
+    assert circ[1000, 1] > 0.149  # counter-clockwise: a quarter turn later it is at the top
+
+
+def test_reward_equals_the_sum_of_its_terms_and_info_is_fresh():
+    env = gym.make("CDRA-Circle-v0", smooth_weight=0.5)
+    obs, info = env.reset(seed=0)
+    for key in INFO_KEYS:
+        assert key in info
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        obs, reward, _, _, info = env.step(rng.uniform(-1.5, 1.5, 3))
+        assert reward == info["reward_track"] + info["reward_smooth"]
+        assert info["tracking_error"] == pytest.approx(np.linalg.norm(info["ref_pos"] - info["ee_pos"]))
+        assert env.observation_space.contains(obs)
+    info["ee_pos"][:] = 99.0  # changing what we were given must not touch the env
+    _, _, _, _, info2 = env.step(np.zeros(3))
+    assert np.all(np.abs(info2["ee_pos"]) < 2.0)
+
+
+@pytest.mark.parametrize("bad", [np.array([np.nan, 0, 0]), np.array([np.inf, 0, 0]), np.zeros(2), np.zeros((3, 1))])
+def test_bad_actions_raise(bad):
+    env = gym.make("CDRA-Rhombus-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+
+
+def test_out_of_range_actions_are_clipped():
+    a, b = gym.make("CDRA-Rhombus-v0").unwrapped, gym.make("CDRA-Rhombus-v0").unwrapped
+    a.reset(seed=0)
+    b.reset(seed=0)
+    oa, *_ = a.step(np.array([5.0, -7.0, 1.0]))
+    ob, *_ = b.step(np.array([1.0, -1.0, 1.0]))
+    np.testing.assert_array_equal(oa, ob)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"reference": np.zeros((10, 3))}, "shape"),
+        ({"reference": np.array([[1.6, 0.0], [np.nan, 0.0]])}, "finite"),
+        ({"action_mode": "torque"}, "action_mode"),
+        ({"params": {"no_such_field": 1}}, "no_such_field"),
+        ({"randomize": {"payload_mass": (0.2, 0.1)}}, "payload_mass"),
+        ({"duration": -1.0}, "duration"),
+    ],
+)
+def test_bad_kwargs_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("CDRA-Track-v0", **kwargs)
+
+
+def test_custom_reference_and_unreachable_start():
+    ref = np.stack([np.linspace(1.5, 1.3, 200), np.linspace(0.0, 0.2, 200)], axis=1)
+    env = gym.make("CDRA-Track-v0", reference=ref)
+    _, info = env.reset(seed=0)
+    np.testing.assert_allclose(info["ee_pos"], ref[0], atol=1e-9)
+    with pytest.raises(ValueError, match="workspace"):
+        gym.make("CDRA-Track-v0", reference=np.full((5, 2), 3.0)).reset(seed=0)
+
+
+def test_randomisation_is_opt_in_and_seeded():
+    env = gym.make("CDRA-Circle-v0", randomize={"payload_mass": (0.0, 0.2)}, init_noise=0.05).unwrapped
+    env.reset(seed=3)
+    m1, q1 = env.params.payload_mass, env.sim.state().joint_angles
+    env.reset(seed=3)
+    assert env.params.payload_mass == m1 and 0.0 <= m1 <= 0.2
+    np.testing.assert_array_equal(env.sim.state().joint_angles, q1)
+    plain = gym.make("CDRA-Circle-v0").unwrapped
+    plain.reset(seed=3)
+    assert plain.params == cdra_gym.ArmParams()
+
+
+def test_rgb_array_render_draws_the_arm():
+    env = gym.make("CDRA-Rhombus-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step(np.array([1.0, 0.0, -1.0]))
+    frame = env.render()
+    assert frame.shape == (640, 640, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5
+    env.close()
+
+
+def _documented_defaults(doc: str) -> dict[str, str]:
+    section = doc.split("## Arguments", 1)[1].split("##", 1)[0]
+    return {
+        m.group(1): m.group(2).strip()
+        for m in re.finditer(r"^\s*\| (\w+) \| ([^|]+) \|", section, re.M)
+        if m.group(1) != "argument"
+    }
+
+
+@pytest.mark.parametrize("cls", [CDRAEnv, RhombusEnv, CircleEnv, TrackEnv])
+def test_docstring_arguments_match_the_signature(cls):
+    documented = _documented_defaults(cls.__doc__)
+    params = dict(inspect.signature(CDRAEnv.__init__).parameters)
+    params.pop("self")
+    params.pop("reference")
+    if cls is TrackEnv:
+        params.update(
+            {k: v for k, v in inspect.signature(TrackEnv.__init__).parameters.items() if k in ("reference", "duration")}
+        )
+    assert set(documented) == set(params), f"documented {sorted(documented)} vs signature {sorted(params)}"
+    for name, param in params.items():
+        assert documented[name] == repr(param.default).replace("'", '"'), name
