@@ -220,20 +220,11 @@ class ArmSim:
         decay = self._cable_decay
         inv_k_dt = 1.0 / (p.cable_stiffness * p.sim_dt)
         links = self._links
-        # joint rates: the M-orthogonal projection of the bodies' velocities onto the chain,
-        # which never adds kinetic energy (pymunk's velocities carry a small pivot residual)
-        vel = np.empty(9)
-        phis = np.empty(3)
-        for i, body in enumerate(links):
-            v = body.velocity
-            vel[3 * i], vel[3 * i + 1], vel[3 * i + 2] = v.x, v.y, body.angular_velocity
-            phis[i] = body.angle
-        jac = self._chain_jacobian(phis)
-        mj = self._mass_diag[:, None] * jac
-        omega = np.linalg.solve(jac.T @ mj, mj.T @ vel)  # absolute link rates
+        phis = [b.angle for b in links]
+        omega = self._chain_rates(phis)
         prev_phi = 0.0
         overshoot = 0.0
-        new_phi = np.empty(3)
+        new_phi = [0.0, 0.0, 0.0]
         for i, (pulley, cable) in enumerate(zip(self._pulleys, self._cables, strict=True)):
             phi = phis[i]
             # cable: elastic relaxation of the deflection beyond the deadband edge
@@ -244,7 +235,7 @@ class ArmSim:
                 static = cable.impulse * inv_k_dt
                 e = static + (e - static) * decay
                 phi = pulley.angle + sign * (edge + max(e, _CONTACT))
-            # joint stop: hard and inelastic
+            # joint stop: hard (pymunk makes the contact inelastic)
             q = phi - prev_phi
             if q > lim or q < -lim:
                 overshoot = max(overshoot, abs(q) - lim)
@@ -253,21 +244,21 @@ class ArmSim:
             new_phi[i] = phi
             prev_phi = phi
         # put every body where its angle says along the chain, with the velocity the rates imply
-        jac = self._chain_jacobian(new_phi)
-        v = jac @ omega
-        px, py = p.link_length, 0.0
+        length = p.link_length
+        px, py = length, 0.0
+        vx, vy = 0.0, 0.0
         drift = 0.0
-        for i, body in enumerate(links):
-            phi = float(new_phi[i])
+        for body, phi, w, reach in zip(links, new_phi, omega, self._cog_reach, strict=True):
             c, s = math.cos(phi), math.sin(phi)
             cx, cy = px + half * c, py + half * s
             old = body.position
             drift = max(drift, math.hypot(old.x - cx, old.y - cy))
             body.angle = phi
             body.position = (cx, cy)
-            body.velocity = (float(v[3 * i]), float(v[3 * i + 1]))
-            body.angular_velocity = float(omega[i])
-            px, py = px + 2 * half * c, py + 2 * half * s
+            body.velocity = (vx - w * reach * s, vy + w * reach * c)
+            body.angular_velocity = w
+            px, py = px + length * c, py + length * s
+            vx, vy = vx - w * length * s, vy + w * length * c
         self.last_projection = (drift, overshoot)
 
     # pymunk does not pickle its solver's warm-start impulses, so a pickled space would not step
@@ -281,19 +272,31 @@ class ArmSim:
         for target in state["targets"]:
             self.step(target)
 
-    def _chain_jacobian(self, phi: np.ndarray) -> np.ndarray:
-        """d(vx, vy, w of each body's centre of gravity)/d(absolute link rates): shape (9, 3)."""
+    def _chain_rates(self, phi: list[float]) -> list[float]:
+        """Absolute link rates from the bodies' velocities: the projection onto the chain that is
+        orthogonal in the mass metric, so it never adds kinetic energy (pymunk's velocities carry a
+        small pivot residual). Solves the 3x3 normal equations (J^T M J) w = J^T M v by hand."""
         length = self.params.link_length
-        c, s = np.cos(phi), np.sin(phi)
-        jac = np.zeros((9, 3))
-        for i in range(3):
-            reach = self._cog_reach[i]
+        links = self._links
+        nx = [-math.sin(a) for a in phi]
+        ny = [math.cos(a) for a in phi]
+        mat = [[0.0] * 3 for _ in range(3)]
+        rhs = [0.0, 0.0, 0.0]
+        for i, body in enumerate(links):
+            m = body.mass
+            v = body.velocity
+            arms = [length] * i + [self._cog_reach[i]]
             for j in range(i + 1):
-                arm = reach if j == i else length
-                jac[3 * i, j] = -arm * s[j]
-                jac[3 * i + 1, j] = arm * c[j]
-            jac[3 * i + 2, i] = 1.0
-        return jac
+                aj = m * arms[j]
+                rhs[j] += aj * (nx[j] * v.x + ny[j] * v.y)
+                for k in range(j + 1):
+                    mat[j][k] += aj * arms[k] * (nx[j] * nx[k] + ny[j] * ny[k])
+            rhs[i] += body.moment * body.angular_velocity
+            mat[i][i] += body.moment
+        for j in range(3):
+            for k in range(j):
+                mat[k][j] = mat[j][k]
+        return _solve3(mat, rhs)
 
     # ------------------------------------------------------------------ construction
     def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
@@ -369,12 +372,24 @@ class ArmSim:
         # pymunk solves constraints in the order added: the stops and pivots get the last word
         space.add(*soft, *hard)
         self._space = space
-        self._mass_diag = np.array([v for b in links for v in (b.mass, b.mass, b.moment)])
         self._cog_reach = [half + b.center_of_gravity.x for b in links]
         self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
         self._links = links
         self._pulleys = pulleys
         self._cables = cables
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> list[float]:
+    """Cramer's rule for a 3x3 system (the mass matrix here is symmetric positive definite)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    c0 = a11 * a22 - a12 * a21
+    c1 = a10 * a22 - a12 * a20
+    c2 = a10 * a21 - a11 * a20
+    det = a00 * c0 - a01 * c1 + a02 * c2
+    x0 = (b[0] * c0 - a01 * (b[1] * a22 - a12 * b[2]) + a02 * (b[1] * a21 - a11 * b[2])) / det
+    x1 = (a00 * (b[1] * a22 - a12 * b[2]) - b[0] * c1 + a02 * (a10 * b[2] - b[1] * a20)) / det
+    x2 = (a00 * (a11 * b[2] - b[1] * a21) - a01 * (a10 * b[2] - b[1] * a20) + b[0] * c2) / det
+    return [x0, x1, x2]
 
 
 def _vec3(x: np.ndarray, name: str) -> np.ndarray:
