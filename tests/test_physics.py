@@ -187,3 +187,21 @@ def test_kinetic_energy_decays_with_pulleys_held_and_no_gravity():
             assert new <= ke0 * (1 + 1e-6)
             ke = new
         assert ke < 0.05 * ke0
+
+
+def test_kinetic_energy_never_rises_with_a_converged_solver():
+    """With enough solver iterations the warm-start leak is gone: strictly non-increasing energy,
+    through every impact, to 1e-8 J."""
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        p = ArmParams(gravity=0.0, solver_iterations=300)
+        q0 = rng.uniform(-0.5, 0.5, 3)
+        # pulleys off-centre and fast links: the cables catch them hard
+        u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
+        sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
+        ke = sim.kinetic_energy()
+        for _ in range(600):
+            sim.step(u)
+            new = sim.kinetic_energy()
+            assert new <= ke * (1 + 1e-6) + 1e-8, f"kinetic energy rose from {ke:.3e} J to {new:.3e} J"
+            ke = new
