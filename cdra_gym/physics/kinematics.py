@@ -59,11 +59,14 @@ def inverse_kinematics(
     q0: np.ndarray | None = None,
     iterations: int = 200,
     tol: float = 1e-10,
+    strict: bool = True,
 ) -> np.ndarray:
     """Joint angles (rad) within the joint limits that put the end effector at target (m).
 
     Damped least squares from q0 (default: home), with the limits enforced by clipping. Raises ValueError when the target is not reached to
-    1e-6 m (outside the workspace).
+    1e-6 m (outside the workspace), unless strict is False: then the closest reach is returned.
+    The paper's rhombus vertex (1.2, 0) lies on the workspace boundary: it needs every joint at its
+    limit.
     """
     p = params or ArmParams()
     target = np.asarray(target, dtype=float)
@@ -81,7 +84,7 @@ def inverse_kinematics(
             best, best_err = q, err
         if err <= 1e-9:
             break
-    if best_err > 1e-6:
+    if strict and best_err > 1e-6:
         raise ValueError(
             f"target {target.tolist()} is outside the workspace (closest reach {best_err * 1e3:.2f} mm away "
             f"with joint limits +-{lim:.3f} rad)"

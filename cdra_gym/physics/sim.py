@@ -217,6 +217,7 @@ class ArmSim:
         lim = p.joint_limit
         edge = p.backlash / 2
         half = p.link_length / 2
+        length = p.link_length
         decay = self._cable_decay
         inv_k_dt = 1.0 / (p.cable_stiffness * p.sim_dt)
         links = self._links
@@ -224,31 +225,29 @@ class ArmSim:
         omega = self._chain_rates(phis)
         prev_phi = 0.0
         overshoot = 0.0
-        new_phi = [0.0, 0.0, 0.0]
-        for i, (pulley, cable) in enumerate(zip(self._pulleys, self._cables, strict=True)):
+        px, py = length, 0.0
+        vx, vy = 0.0, 0.0
+        drift = 0.0
+        for i in range(3):
+            body = links[i]
             phi = phis[i]
             # cable: elastic relaxation of the deflection beyond the deadband edge
-            d = phi - pulley.angle
+            u = self._pulleys[i].angle
+            d = phi - u
             if d > edge or d < -edge:
                 sign = 1.0 if d > 0 else -1.0
-                e = sign * d - edge
-                static = cable.impulse * inv_k_dt
-                e = static + (e - static) * decay
-                phi = pulley.angle + sign * (edge + max(e, _CONTACT))
+                static = self._cables[i].impulse * inv_k_dt
+                e = static + (sign * d - edge - static) * decay
+                phi = u + sign * (edge + (e if e > _CONTACT else _CONTACT))
             # joint stop: hard (pymunk makes the contact inelastic)
             q = phi - prev_phi
             if q > lim or q < -lim:
                 overshoot = max(overshoot, abs(q) - lim)
-                sign = 1.0 if q > 0 else -1.0
-                phi = prev_phi + sign * (lim + _CONTACT)
-            new_phi[i] = phi
+                phi = prev_phi + (lim + _CONTACT if q > 0 else -lim - _CONTACT)
             prev_phi = phi
-        # put every body where its angle says along the chain, with the velocity the rates imply
-        length = p.link_length
-        px, py = length, 0.0
-        vx, vy = 0.0, 0.0
-        drift = 0.0
-        for body, phi, w, reach in zip(links, new_phi, omega, self._cog_reach, strict=True):
+            # put the body where its angle says along the chain, with the velocity the rates imply
+            w = omega[i]
+            reach = self._cog_reach[i]
             c, s = math.cos(phi), math.sin(phi)
             cx, cy = px + half * c, py + half * s
             old = body.position
@@ -283,7 +282,7 @@ class ArmSim:
         mat = [[0.0] * 3 for _ in range(3)]
         rhs = [0.0, 0.0, 0.0]
         for i, body in enumerate(links):
-            m = body.mass
+            m = self._masses[i]
             v = body.velocity
             arms = [length] * i + [self._cog_reach[i]]
             for j in range(i + 1):
@@ -291,8 +290,8 @@ class ArmSim:
                 rhs[j] += aj * (nx[j] * v.x + ny[j] * v.y)
                 for k in range(j + 1):
                     mat[j][k] += aj * arms[k] * (nx[j] * nx[k] + ny[j] * ny[k])
-            rhs[i] += body.moment * body.angular_velocity
-            mat[i][i] += body.moment
+            rhs[i] += self._moments[i] * body.angular_velocity
+            mat[i][i] += self._moments[i]
         for j in range(3):
             for k in range(j):
                 mat[k][j] = mat[j][k]
@@ -373,6 +372,8 @@ class ArmSim:
         space.add(*soft, *hard)
         self._space = space
         self._cog_reach = [half + b.center_of_gravity.x for b in links]
+        self._masses = [b.mass for b in links]
+        self._moments = [b.moment for b in links]
         self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
         self._links = links
         self._pulleys = pulleys
