@@ -1,0 +1,300 @@
+"""The NN-MPC agent (the paper's section 2.4): linearise the surrogate, solve the QP, act.
+
+Every 5 ms step: read the measured end effector y_t and pulley angles u_t from ``info``, update the
+output-disturbance estimate d = y_t - model(y_t) (offset-free feedback, MATLAB MPC's default), build
+the QP of Eq. (2) with Table 3's settings around u_t, solve it (hand-condensed DAQP by default, or
+the cvxpy DPP formulation), and return the first move as an action in the env's action space. A
+failed or infeasible solve never stops the loop: the shifted previous plan is applied instead, and
+counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
+from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
+from cdra_gym.physics import ArmParams
+
+PRESETS = ("default", "paper")
+BACKENDS = ("daqp", "cvxpy")
+ONLINE_UPDATES = ("none", "rls")
+INPUT_TARGETS = ("reference", "nominal")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """NN-MPC settings (Table 3 unless said otherwise). Bounds of None are read from ``ArmParams``."""
+
+    preset: str = "default"
+    """"paper": |u| <= joint_limit (pi/3, Table 3's input bound); "default": |u| <= pulley_range (pi),
+    the bound the pulleys really have (with gravity the links hang pi/6 below their pulleys, so the
+    tasks need pulley angles beyond pi/3; docs/mpc.md measures it)."""
+    prediction_horizon: int = 60
+    """Np (Table 3)."""
+    control_horizon: int = 10
+    """Nc (Table 3)."""
+    u_bound: float | None = None
+    """|u| bound in rad; None: from the preset and ArmParams."""
+    du_bound: float | None = None
+    """|du| bound per step in rad; None: ArmParams.pulley_rate_limit (pi/16, Table 3)."""
+    y_bound: float = 1.6
+    """Soft |y| bound, m (Table 3)."""
+    output_weight: float = 1.0
+    """Table 3."""
+    input_weight: float = 1e-4
+    """Table 3; the input target is the pulley angles at reset (the nominal operating point)."""
+    rate_weight: float = 5e-5
+    """Table 3."""
+    slack_weight: float = 1e5
+    """Weight of the soft output bound's slack, per m^2."""
+    backend: str = "daqp"
+    """"daqp" (hand-condensed QP, fast) or "cvxpy" (DPP formulation, the reference)."""
+    cvxpy_solver: str = "OSQP"
+    """Solver behind the cvxpy backend (OSQP with tight tolerances and polishing matched DAQP)."""
+    input_target: str = "reference"
+    """Target of the input weight: "reference", the surrogate inverted along the previewed reference
+    (feed-forward; it also moves the arm off the stretched, singular home pose), or "nominal", the
+    pulley angles at reset (Table 3's "Target: nominal")."""
+    target_speed: float | None = 1.0
+    """Largest speed of the input target, rad/s (None: unlimited); see ReferenceInverse.max_step."""
+    centring_gain: float = 0.02
+    """Null-space gain that keeps the input target's joints mid-range; see ReferenceInverse.null_gain."""
+    disturbance_gain: float = 0.1
+    """Gain of the output-disturbance estimator d += gain (y - model - d), in (0, 1]: 1 takes the whole
+    last model error (deadbeat); 0.1 (a 50 ms time constant) because gains of 0.5 and more made the loop
+    unstable on the physics plant, whose links lag their cables and lift off them (docs/mpc.md)."""
+    online_update: str = "none"
+    """"none", or "rls": recursive least squares on an affine output correction beside the surrogate."""
+    rls_forgetting: float = 0.998
+    """Forgetting factor of the RLS update (memory ~ 1 / (1 - lambda) steps)."""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.online_update not in ONLINE_UPDATES:
+            raise ValueError(f"online_update must be one of {ONLINE_UPDATES}, got {self.online_update!r}")
+        if self.input_target not in INPUT_TARGETS:
+            raise ValueError(f"input_target must be one of {INPUT_TARGETS}, got {self.input_target!r}")
+        if not 0.0 < self.disturbance_gain <= 1.0:
+            raise ValueError(f"disturbance_gain must be in (0, 1], got {self.disturbance_gain!r}")
+        for name in ("u_bound", "du_bound"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be None or finite and > 0, got {v!r}")
+
+    def qp_settings(self, params: ArmParams) -> QPSettings:
+        """The QP's settings for a plant: the bounds come from ArmParams unless set here."""
+        if self.u_bound is not None:
+            ub = self.u_bound
+        else:
+            ub = params.joint_limit if self.preset == "paper" else params.pulley_range
+        dub = self.du_bound if self.du_bound is not None else params.pulley_rate_limit
+        return QPSettings(
+            prediction_horizon=self.prediction_horizon,
+            control_horizon=self.control_horizon,
+            u_min=-ub,
+            u_max=ub,
+            du_max=dub,
+            y_min=-self.y_bound,
+            y_max=self.y_bound,
+            output_weight=self.output_weight,
+            input_weight=self.input_weight,
+            rate_weight=self.rate_weight,
+            slack_weight=self.slack_weight,
+        )
+
+
+class NNMPCAgent:
+    """The NN-MPC reference controller, an Agent (``reset(env)``, ``act(obs, info)``).
+
+    Args:
+        surrogate: a surrogate object (``kind`` "static" or "dynamic", see ``agents.surrogates``), a
+            path to a saved one, or None for the shipped default static surrogate.
+        config: the MPC settings (``MPCConfig``); keyword overrides may be given instead.
+        name: the agent's name in results.
+        **overrides: MPCConfig fields, e.g. ``preset="paper"``, ``backend="cvxpy"``.
+
+    After an episode, ``stats()`` reports solver failures, slack use and the disturbance estimate.
+    """
+
+    def __init__(
+        self,
+        surrogate: Any = None,
+        config: MPCConfig | None = None,
+        name: str = "nn-mpc",
+        static_surrogate: Any = None,
+        **overrides: Any,
+    ) -> None:
+        cfg = config or MPCConfig()
+        if overrides:
+            cfg = replace(cfg, **overrides)
+        self.config = cfg
+        self.name = name
+        self._surrogate_spec = surrogate
+        self.static_surrogate = static_surrogate
+        self.surrogate = surrogate if _is_surrogate(surrogate) else None
+        self._qp: CondensedMPC | CvxpyMPC | None = None
+        self._qp_key: tuple | None = None
+        self.env: gym.Env | None = None
+        self.failures = 0
+        self.failure_steps: list[int] = []
+        self._plan: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ Agent API
+    def reset(self, env: gym.Env) -> None:
+        """Read the env's params, action mode and reference; build the QP (once per settings)."""
+        base = env.unwrapped
+        for attr in ("params", "action_mode", "reference", "reference_window"):
+            if not hasattr(base, attr):
+                raise ValueError(f"NNMPCAgent needs an env with .{attr} (a CDRA env), got {type(base).__name__}")
+        self.env = base
+        self.params: ArmParams = base.params
+        self.action_mode = base.action_mode
+        if self.surrogate is None:
+            self.surrogate = _load(self._surrogate_spec, base.params)
+        self.settings = self.config.qp_settings(self.params)
+        online = AffineRLS(self.config.rls_forgetting) if self.config.online_update == "rls" else None
+        self.predictor = make_predictor(self.surrogate, online)
+        self.inverse = None
+        if self.config.input_target == "reference":
+            static = self.surrogate if getattr(self.surrogate, "kind", None) == "static" else self._static_for_target()
+            max_step = None if self.config.target_speed is None else self.config.target_speed * self.params.control_dt
+            self.inverse = ReferenceInverse(
+                static, self.settings.u_min, self.settings.u_max, null_gain=self.config.centring_gain, max_step=max_step
+            )
+        key = (self.settings, self.config.backend, self.predictor.na, self.predictor.nb)
+        if self._qp is None or self._qp_key != key:
+            kwargs: dict[str, Any] = {}
+            if self.config.backend == "cvxpy":
+                kwargs = {
+                    "solver": self.config.cvxpy_solver,
+                    "solver_options": _cvxpy_options(self.config.cvxpy_solver),
+                }
+            self._qp = make_qp(self.settings, self.config.backend, na=self.predictor.na, nb=self.predictor.nb, **kwargs)
+            self._qp_key = key
+        self.failures = 0
+        self.failure_steps = []
+        self._plan = None
+        self._u_nominal: np.ndarray | None = None
+        self._d = np.zeros(2)
+        self._started = False
+        self._log: dict[str, list] = {"disturbance": [], "slack": [], "du": []}
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The first move of the optimal plan, as an action in the env's action space."""
+        if self.env is None:
+            raise RuntimeError("call reset(env) before act()")
+        y = np.asarray(info["ee_pos"], float)
+        u = np.asarray(info["pulley_angles"], float)
+        t = int(info["step"])
+        s = self.settings
+        if not self._started:
+            self.predictor.reset(y, u)
+            self._u_nominal = u.copy()  # Table 3: input target "nominal", the operating point at reset
+            if self.inverse is not None:
+                self.inverse.reset(u)
+            self._started = True
+        y_model = self.predictor.observe(y, u)
+        self._d += self.config.disturbance_gain * (y - y_model - self._d)
+        free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, u)
+        ref = self.env.reference_window(s.prediction_horizon, start=t + 1)
+        if self.inverse is not None:
+            u_target = self.inverse.window(ref, t + 1)
+        else:
+            u_target = np.tile(self._u_nominal, (s.prediction_horizon, 1))
+        data = StepData(
+            y_free=free + self._d,
+            A=a_mats,
+            B=b_mats,
+            reference=ref,
+            u_prev=u,
+            u_nominal=u_target,
+        )
+        res = self._solve(data)
+        if res.ok:
+            plan = res.moves
+        else:
+            self.failures += 1
+            self.failure_steps.append(t)
+            plan = self._fallback_plan(u)
+        du = np.clip(plan[0], -s.du_max, s.du_max)
+        du = np.clip(u + du, s.u_min, s.u_max) - u  # never leave the input bounds, even on fallback
+        self._plan = plan
+        self._log["disturbance"].append(self._d.copy())
+        self._log["slack"].append(res.slack if res.ok else np.nan)
+        self._log["du"].append(du)
+        return self._to_action(u, du)
+
+    # ------------------------------------------------------------------ reporting
+    def stats(self) -> dict[str, Any]:
+        """Solver failures, their steps, the largest slack (m) and disturbance estimate (m)."""
+        dist = np.array(self._log["disturbance"]) if self._log["disturbance"] else np.zeros((0, 2))
+        slack = np.array(self._log["slack"], float)
+        return {
+            "solver_failures": int(self.failures),
+            "failure_steps": list(self.failure_steps[:50]),
+            "max_slack_m": float(np.nanmax(slack)) if np.any(np.isfinite(slack)) else 0.0,
+            "max_disturbance_m": float(np.abs(dist).max()) if len(dist) else 0.0,
+            "config": asdict(self.config),
+        }
+
+    # ------------------------------------------------------------------ helpers
+    def _solve(self, data: StepData) -> QPResult:
+        return self._qp.solve(data)
+
+    def _static_for_target(self) -> Any:
+        """The static surrogate that feeds the input target when the prediction model is dynamic."""
+        if self.static_surrogate is None:
+            self.static_surrogate = _load(None, self.params)
+        return self.static_surrogate
+
+    def _fallback_plan(self, u: np.ndarray) -> np.ndarray:
+        """The previous plan shifted by one step (its last move repeated as zero), or hold."""
+        s = self.settings
+        if self._plan is None:
+            return np.zeros((s.control_horizon, s.n_u))
+        return np.vstack([self._plan[1:], np.zeros((1, s.n_u))])
+
+    def _to_action(self, u: np.ndarray, du: np.ndarray) -> np.ndarray:
+        p = self.params
+        if self.action_mode == "rate":
+            a = du / p.pulley_rate_limit
+        elif self.action_mode == "position":
+            a = (u + du) / p.pulley_range
+        else:
+            raise ValueError(f"unsupported action_mode {self.action_mode!r}; expected 'rate' or 'position'")
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def _cvxpy_options(solver: str) -> dict[str, Any]:
+    # OSQP at its default eps (1e-3) gets the first move wrong by tenths of a rad: tighten and polish
+    if solver == "OSQP":
+        return {"eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True, "max_iter": 20000}
+    if solver == "CLARABEL":
+        return {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+    return {}
+
+
+def _is_surrogate(obj: Any) -> bool:
+    return obj is not None and hasattr(obj, "kind")
+
+
+def _load(spec: Any, params: ArmParams) -> Any:
+    """A surrogate from a path or None (the shipped default), via agents.surrogates."""
+    try:
+        from agents.surrogates import load_surrogate
+    except ImportError as exc:  # the system-identification module is missing
+        raise ImportError(
+            "the NN-MPC needs agents.surrogates (load_surrogate) for its default surrogate; pass a surrogate object instead"
+        ) from exc
+    if spec is None:
+        return load_surrogate(None, kind="static", params=params)
+    return load_surrogate(spec, params=params)
