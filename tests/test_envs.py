@@ -217,3 +217,12 @@ def test_docstring_arguments_match_the_signature(cls):
     assert set(documented) == set(params), f"documented {sorted(documented)} vs signature {sorted(params)}"
     for name, param in params.items():
         assert documented[name] == repr(param.default).replace("'", '"'), name
+
+
+def test_human_render_opens_a_window(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = gym.make("CDRA-Circle-v0", render_mode="human")
+    env.reset(seed=0)
+    env.step(np.zeros(3))
+    assert env.render() is None
+    env.close()
