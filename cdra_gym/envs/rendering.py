@@ -56,6 +56,11 @@ class Renderer:
             self.window = None
             self.clock = None
         self.surface = pygame.Surface((SIZE, SIZE))
+        try:
+            pygame.font.init()
+            self.font = pygame.font.Font(None, 24)
+        except Exception:  # no font support in this pygame build: draw without the caption
+            self.font = None
 
     def to_px(self, xy: np.ndarray) -> tuple[int, int]:
         x = (xy[0] - X_RANGE[0]) * self.scale
@@ -82,7 +87,15 @@ class Renderer:
         pts = env.sim.pivot_positions()  # as the bodies carry them
         joints = [np.array([p.link_length, 0.0])] + [pts[i, 1] for i in range(3)]
 
-        # pulleys and cables: pulley -> base pivot -> along the links -> middle of link i
+        # moving links and joints
+        for i in range(3):
+            pg.draw.line(surf, LINK, px(pts[i, 0]), px(pts[i, 1]), width)
+        for j in joints[:3]:
+            pg.draw.circle(surf, JOINT, px(j), max(3, width // 3))
+
+        # pulleys and cables, drawn over the links: pulley -> base pivot -> along the links (offset
+        # to one side so that the three stay apart) -> the middle of link i, where it ends.
+        # Orange: engaged (at a deadband edge); pale: slack.
         cable_w = max(1, int(2 * p.cable_radius * self.scale))
         for i, centre in enumerate(pulley_positions(p)):
             r = p.pulley_radius * self.scale
@@ -92,21 +105,23 @@ class Renderer:
             pg.draw.line(surf, PULLEY, px(centre), px(tip), 3)
             deflection = state.pulley_angles[i] - state.link_angles[i]
             engaged = abs(deflection) >= p.backlash / 2 - 1e-6
-            path = [centre + np.array([0.0, p.pulley_radius]), joints[0]] + joints[1 : i + 1]
-            path.append(0.5 * (pts[i, 0] + pts[i, 1]))
-            # cables are numbered C, B, A = links 0, 1, 2 from the base
+            offset = (i - 1) * 0.012
+            path = [centre + np.array([0.0, p.pulley_radius])]
+            for k in range(i + 1):
+                a, b = pts[k, 0], (pts[k, 1] if k < i else 0.5 * (pts[k, 0] + pts[k, 1]))
+                n = np.array([-(b - a)[1], (b - a)[0]])
+                n = n / (np.linalg.norm(n) + 1e-12) * offset
+                path += [a + n, b + n]
             pg.draw.lines(surf, CABLE if engaged else SLACK, False, [px(v) for v in path], cable_w)
-
-        # moving links and joints
-        for i in range(3):
-            pg.draw.line(surf, LINK, px(pts[i, 0]), px(pts[i, 1]), width)
-        for j in joints[:3]:
-            pg.draw.circle(surf, JOINT, px(j), max(3, width // 3))
 
         # end-effector trace
         if len(env._trace) > 1:
             pg.draw.lines(surf, TRACE, False, [px(v) for v in env._trace[-4000:]], 2)
         pg.draw.circle(surf, TRACE, px(state.ee_pos), 4)
+        if self.font is not None:
+            err = np.linalg.norm(env.ref_pos - state.ee_pos) * 1e3
+            text = f"t = {state.time:5.2f} s   error = {err:6.1f} mm"
+            surf.blit(self.font.render(text, True, JOINT), (10, 10))
 
         if self.mode == "human":
             self.window.blit(surf, (0, 0))
