@@ -123,6 +123,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     ratio = bare / rhombus
     verdict = "met" if ratio <= 2 else "missed"
     lines.append(f"- The env costs at most 2x the bare pymunk stepping it wraps: {ratio:.2f}x ({verdict}).")
+    sim_ratio = med["ArmSim.step (physics, no env)"] / rhombus
+    lines.append(
+        f"- The env against the physics step it wraps (ArmSim.step, pymunk plus the post-stabilisation): {sim_ratio:.2f}x."
+    )
     lines.append(
         f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's post-stabilisation and read-out "
         f"{1e6 / med['ArmSim.step (physics, no env)'] - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
