@@ -264,20 +264,28 @@ class NNMPCAgent:
         return np.vstack([self._plan[1:], np.zeros((1, s.n_u))])
 
     def _to_action(self, u: np.ndarray, du: np.ndarray) -> np.ndarray:
-        p = self.params
+        """du (rad) as an action; float32 rounding is pushed towards 0 where it would cross a bound."""
+        p, s = self.params, self.settings
         if self.action_mode == "rate":
-            a = du / p.pulley_rate_limit
+            scale, a = p.pulley_rate_limit, du / p.pulley_rate_limit
         elif self.action_mode == "position":
-            a = (u + du) / p.pulley_range
+            scale, a = p.pulley_range, (u + du) / p.pulley_range
         else:
             raise ValueError(f"unsupported action_mode {self.action_mode!r}; expected 'rate' or 'position'")
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        a32 = np.clip(a, -1.0, 1.0).astype(np.float32)
+        for _ in range(4):
+            realised = a32.astype(float) * scale + (u if self.action_mode == "rate" else 0.0)
+            over = (realised > s.u_max) | (realised < s.u_min)
+            if not over.any():
+                break
+            a32[over] = np.nextafter(a32[over], np.float32(0.0))
+        return a32
 
 
 def _cvxpy_options(solver: str) -> dict[str, Any]:
     # OSQP at its default eps (1e-3) gets the first move wrong by tenths of a rad: tighten and polish
     if solver == "OSQP":
-        return {"eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True, "max_iter": 20000}
+        return {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True, "max_iter": 20000}
     if solver == "CLARABEL":
         return {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
     return {}

@@ -305,3 +305,65 @@ class ReferenceInverse:
         for old in [i for i in self._cache if i < first - 1]:
             del self._cache[old]
         return out
+
+
+# ----------------------------------------------------------------------------- analytic Jacobian
+
+
+class TanhMLP:
+    """A one-hidden-layer tanh net with MATLAB ``mapminmax`` scaling, evaluated in numpy.
+
+    y = unscale(W2 tanh(W1 scale(u) + b1) + b2), where scale maps [x_min, x_max] to [-1, 1] per input
+    and unscale maps [-1, 1] back to [y_min, y_max] per output. ``jacobian`` is analytic:
+    dy/du = diag(y_gain^-1) W2 diag(1 - h^2) W1 diag(x_gain); measured faster than torch autograd for
+    a net this small (``python -m benchmarks.mpc_speed``), and checked against finite differences.
+
+    Args:
+        w1: (H, n_in), b1: (H,), w2: (n_out, H), b2: (n_out,): the layers.
+        x_min, x_max: (n_in,) input ranges; y_min, y_max: (n_out,) output ranges of the scaling.
+    """
+
+    kind = "static"
+
+    def __init__(self, w1, b1, w2, b2, x_min, x_max, y_min, y_max) -> None:
+        self.w1, self.b1 = np.asarray(w1, float), np.asarray(b1, float)
+        self.w2, self.b2 = np.asarray(w2, float), np.asarray(b2, float)
+        x_min, x_max = np.asarray(x_min, float), np.asarray(x_max, float)
+        y_min, y_max = np.asarray(y_min, float), np.asarray(y_max, float)
+        if self.w1.ndim != 2 or self.w2.ndim != 2 or self.w2.shape[1] != self.w1.shape[0]:
+            raise ValueError(f"layer shapes do not chain: w1 {self.w1.shape}, w2 {self.w2.shape}")
+        if np.any(x_max <= x_min) or np.any(y_max <= y_min):
+            raise ValueError("mapminmax ranges must have max > min for every entry")
+        self.x_gain = 2.0 / (x_max - x_min)
+        self.x_min = x_min
+        self.y_gain = 2.0 / (y_max - y_min)
+        self.y_min = y_min
+        self._jscale = (self.w2 / self.y_gain[:, None], self.w1 * self.x_gain[None, :])
+
+    def predict(self, u: np.ndarray) -> np.ndarray:
+        """End effector (m) for pulley angles u (rad); (3,) or (N, 3)."""
+        xs = (np.asarray(u, float) - self.x_min) * self.x_gain - 1.0
+        h = np.tanh(xs @ self.w1.T + self.b1)
+        return (h @ self.w2.T + self.b2 + 1.0) / self.y_gain + self.y_min
+
+    def jacobian(self, u: np.ndarray) -> np.ndarray:
+        """dy/du at u (3,), (2, 3), analytic."""
+        xs = (np.asarray(u, float) - self.x_min) * self.x_gain - 1.0
+        h = np.tanh(self.w1 @ xs + self.b1)
+        w2s, w1s = self._jscale
+        return (w2s * (1.0 - h * h)) @ w1s
+
+    def torch_module(self):
+        """The same net as a torch function of u (for the autograd comparison)."""
+        import torch
+
+        w1, b1 = torch.tensor(self.w1), torch.tensor(self.b1)
+        w2, b2 = torch.tensor(self.w2), torch.tensor(self.b2)
+        xg, xm = torch.tensor(self.x_gain), torch.tensor(self.x_min)
+        yg, ym = torch.tensor(self.y_gain), torch.tensor(self.y_min)
+
+        def f(u):
+            h = torch.tanh(w1 @ ((u - xm) * xg - 1.0) + b1)
+            return (w2 @ h + b2 + 1.0) / yg + ym
+
+        return f

@@ -1,0 +1,153 @@
+"""One NN-MPC closed loop on a task, with its metrics and the paper's figures (Figs. 9-14)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.evaluate import Episode, run_episode
+from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
+from agents.nn_mpc.plant import SurrogatePlantEnv
+from cdra_gym.envs import references as refs
+from cdra_gym.physics import ArmParams
+
+TASKS = ("rhombus", "circle", "track")
+PLANTS = ("physics", "surrogate")
+_ENV_IDS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0", "track": "CDRA-Track-v0"}
+
+
+@dataclass
+class RunSpec:
+    """One closed loop: what to track, on which plant, with which controller."""
+
+    task: str = "rhombus"
+    """rhombus, circle (the paper's) or track (a random CDRA-Track-v0 reference drawn from ``seed``)."""
+    plant: str = "physics"
+    """physics (the pymunk plant) or surrogate (the network itself, as the paper's Fig. 8)."""
+    config: MPCConfig = field(default_factory=MPCConfig)
+    """The controller's settings (preset, backend, online update...)."""
+    params: dict[str, Any] = field(default_factory=dict)
+    """ArmParams overrides of the plant (robustness: payload_mass, cable_stiffness, backlash)."""
+    seed: int = 0
+    """Env seed (the random reference of task track)."""
+    steps: int | None = None
+    """Stop after this many steps (None: the whole reference)."""
+    action_mode: str = "rate"
+    """The env's action mode."""
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant must be one of {PLANTS}, got {self.plant!r}")
+        if self.steps is not None and self.steps < 1:
+            raise ValueError(f"steps must be >= 1 or None, got {self.steps!r}")
+
+
+def make_env(spec: RunSpec, surrogate: Any) -> gym.Env:
+    """The env of a run: the physics env for the task, or the surrogate plant on its reference."""
+    params = ArmParams().replace(**spec.params)
+    if spec.plant == "physics":
+        return gym.make(_ENV_IDS[spec.task], params=params, action_mode=spec.action_mode)
+    if spec.task == "rhombus":
+        ref = refs.rhombus(params.control_dt)
+    elif spec.task == "circle":
+        ref = refs.circle(params.control_dt)
+    else:
+        ref = refs.random_reference(np.random.default_rng(spec.seed), params)
+    return SurrogatePlantEnv(surrogate, ref, params=params, action_mode=spec.action_mode)
+
+
+def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> tuple[dict[str, Any], Episode]:
+    """Run one closed loop; returns (metrics, episode). ``surrogate`` None loads the shipped default."""
+    agent = NNMPCAgent(surrogate=surrogate, config=spec.config, static_surrogate=static_surrogate)
+    if spec.plant == "surrogate" and agent.surrogate is None:
+        agent.surrogate = _default_surrogate()
+    env = make_env(spec, agent.surrogate)
+    ep = run_episode(env, agent, seed=spec.seed, max_steps=spec.steps)
+    m = ep.metrics()
+    stats = agent.stats()
+    metrics = {
+        "mse": m["mse"],
+        "rmse_mm": m["rmse_mm"],
+        "max_error_mm": m["max_error_mm"],
+        "step_ms_median": m["ms_per_step"],
+        "step_ms_p99": m["ms_per_step_p99"],
+        "solver_failures": stats["solver_failures"],
+        "steps": m["steps"],
+        "max_abs_pulley_rad": float(np.abs(ep.pulley_angles).max()),
+        "max_slack_m": stats["max_slack_m"],
+        "max_disturbance_m": stats["max_disturbance_m"],
+        "task": spec.task,
+        "plant": spec.plant,
+        "seed": spec.seed,
+        "params_overrides": dict(spec.params),
+        "config": stats["config"],
+        "surrogate": getattr(agent.surrogate, "name", type(agent.surrogate).__name__),
+        "git_rev": _git_rev(),
+    }
+    env.close()
+    return metrics, ep
+
+
+def write_outputs(out: Path, metrics: dict[str, Any], ep: Episode, title: str = "") -> None:
+    """DIR/metrics.json and the paper's figures: trajectory (Figs. 9, 12), x/y error (10, 13), pulleys (11, 14)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    t = ep.time
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(ep.ref_pos[:, 0], ep.ref_pos[:, 1], "k--", lw=1, label="reference")
+    ax.plot(ep.ee_pos[:, 0], ep.ee_pos[:, 1], "C0", lw=1, label="end effector")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=title or "trajectory", aspect="equal")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "trajectory.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3))
+    err = (ep.ref_pos - ep.ee_pos) * 1e3
+    ax.plot(t, err[:, 0], lw=0.8, label="x error")
+    ax.plot(t, err[:, 1], lw=0.8, label="y error")
+    ax.set(xlabel="time (s)", ylabel="error (mm)", title="position error (reference - end effector)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "error.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for i, name in enumerate("CBA"):
+        ax.plot(t, ep.pulley_angles[:, i], lw=0.8, label=f"pulley {name}")
+    bound = metrics["config"].get("u_bound")
+    ax.axhline(np.pi / 3, color="grey", ls=":", lw=0.8)
+    ax.axhline(-np.pi / 3, color="grey", ls=":", lw=0.8, label="|u| = pi/3 (Table 3)")
+    if bound is not None:
+        ax.axhline(bound, color="k", ls=":", lw=0.8)
+    ax.set(xlabel="time (s)", ylabel="angle (rad)", title="pulley inputs")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "pulleys.png", dpi=110)
+    plt.close(fig)
+
+
+def _default_surrogate() -> Any:
+    from agents.surrogates import load_surrogate
+
+    return load_surrogate(None, kind="static")
+
+
+def _git_rev() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, timeout=5
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

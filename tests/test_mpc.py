@@ -1,0 +1,308 @@
+"""NN-MPC: the QP (DPP, the condensed DAQP path against cvxpy), the closed loop on known plants, the
+Jacobians, the solver-failure fallback and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cdra_gym  # noqa: F401  (registers the envs)
+from agents.evaluate import run_episode
+from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
+from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
+from agents.nn_mpc.controller import _cvxpy_options
+from agents.nn_mpc.plant import SurrogatePlantEnv
+from agents.nn_mpc.predictors import DynamicPredictor, TanhMLP
+from cdra_gym.physics import ArmParams, forward_kinematics
+from cdra_gym.physics.kinematics import COUPLING
+from cdra_gym.physics.kinematics import jacobian as kin_jacobian
+
+# ----------------------------------------------------------------------------- test doubles
+
+
+class KinematicStatic:
+    """Test double of a static surrogate: the nominal kinematics with the links backlash/2 below
+    their pulleys (gravity holds them on the lower side of the deadband)."""
+
+    kind = "static"
+    name = "kinematic-test-double"
+
+    def __init__(self, params: ArmParams | None = None) -> None:
+        self.p = params or ArmParams()
+
+    def _q(self, u):
+        phi = np.asarray(u, float) - self.p.backlash / 2
+        return np.concatenate([phi[..., :1], np.diff(phi, axis=-1)], axis=-1)
+
+    def predict(self, u):
+        return forward_kinematics(self._q(u), self.p)
+
+    def jacobian(self, u):
+        return kin_jacobian(self._q(u), self.p) @ np.linalg.inv(COUPLING)
+
+
+class LinearStatic:
+    """A known linear plant y = y0 + M (u - u0)."""
+
+    kind = "static"
+    name = "linear"
+
+    def __init__(self, m: np.ndarray, y0: np.ndarray, u0: np.ndarray) -> None:
+        self.m, self.y0, self.u0 = np.asarray(m, float), np.asarray(y0, float), np.asarray(u0, float)
+
+    def predict(self, u):
+        return self.y0 + (np.asarray(u, float) - self.u0) @ self.m.T
+
+    def jacobian(self, u):
+        return self.m.copy()
+
+
+class LinearNARX:
+    """A known linear NARX y_{k+1} = a y_k + (1 - a) M u_{k+1} + c (na = 1, nb = 2; u_k has weight 0)."""
+
+    kind = "dynamic"
+    na, nb = 1, 2
+
+    def __init__(self, a: float, m: np.ndarray, c: np.ndarray) -> None:
+        self.a, self.m, self.c = a, np.asarray(m, float), np.asarray(c, float)
+
+    def step(self, y_hist, u_hist):
+        return self.a * y_hist[-1] + (1 - self.a) * self.m @ u_hist[-1] + self.c
+
+    def jacobians(self, y_hist, u_hist):
+        return self.a * np.eye(2), np.hstack([np.zeros((2, 3)), (1 - self.a) * self.m])
+
+
+def _random_step(rng: np.random.Generator, s: QPSettings, na: int = 0, nb: int = 1, far: float = 0.3) -> StepData:
+    y0 = np.array([1.4, 0.0]) + rng.normal(size=2) * 0.05
+    ref = y0 + np.linspace(0, 1, s.prediction_horizon)[:, None] * rng.normal(size=2) * far
+    return StepData(
+        y_free=np.tile(y0, (s.prediction_horizon, 1)),
+        A=rng.normal(size=(na, 2, 2)) * 0.3,
+        B=rng.normal(size=(nb, 2, 3)) * 0.5,
+        reference=ref,
+        u_prev=rng.uniform(-0.9, 0.9, 3),
+        u_nominal=np.zeros(3),
+    )
+
+
+# ----------------------------------------------------------------------------- the QP
+
+
+@pytest.mark.parametrize(("na", "nb"), [(0, 1), (2, 3)])
+def test_cvxpy_problem_is_dpp(na, nb):
+    qp = CvxpyMPC(QPSettings(), na=na, nb=nb)
+    assert qp.problem.is_dpp()
+    assert qp.v_du.shape == (10, 3)  # Table 3: Nc = 10 moves of 3 pulleys
+
+
+@pytest.mark.parametrize(("na", "nb"), [(0, 1), (1, 2)])
+def test_condensed_daqp_matches_cvxpy(na, nb):
+    """Same QP, two solvers: first move within 1e-5 rad, including steps where bounds are active."""
+    s = QPSettings()  # Table 3: |u| <= pi/3, |du| <= pi/16
+    rng = np.random.default_rng(1)
+    cv = CvxpyMPC(s, na=na, nb=nb, solver="OSQP", solver_options=_cvxpy_options("OSQP"))
+    fast = CondensedMPC(s)
+    rate_active = 0
+    for _ in range(8):
+        d = _random_step(rng, s, na, nb)
+        a, b = cv.solve(d), fast.solve(d)
+        assert a.ok and b.ok
+        assert np.abs(a.moves[0] - b.moves[0]).max() < 1e-5
+        rate_active += int(np.isclose(np.abs(b.moves).max(), s.du_max))
+    assert rate_active > 0  # the comparison covered active rate bounds
+
+
+def test_forced_response_matches_simulation():
+    """G from condensing equals the linear recursion simulated move by move."""
+    s = QPSettings(prediction_horizon=12, control_horizon=4)
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(2, 2, 2)) * 0.4, rng.normal(size=(3, 2, 3))
+    g = forced_response(s, a, b)
+    moves = rng.normal(size=(4, 3))
+    du = np.cumsum(np.vstack([moves, np.zeros((8, 3))]), axis=0)  # u_{t+j} - u_t, held after Nc
+    dy = np.zeros((12, 2))
+    for j in range(12):
+        acc = sum(b[i] @ du[j - i] for i in range(3) if j - i >= 0)
+        acc = acc + sum(a[i - 1] @ dy[j - i] for i in range(1, 3) if j - i >= 0)
+        dy[j] = acc
+    np.testing.assert_allclose(g @ moves.ravel(), dy.ravel(), atol=1e-12)
+
+
+def test_step_data_is_checked():
+    s = QPSettings()
+    d = _random_step(np.random.default_rng(0), s)
+    d.reference = d.reference[:10]
+    with pytest.raises(ValueError, match="reference"):
+        CondensedMPC(s).solve(d)
+    with pytest.raises(ValueError, match="control_horizon"):
+        QPSettings(prediction_horizon=5, control_horizon=10)
+    with pytest.raises(ValueError, match="preset"):
+        MPCConfig(preset="fast")
+
+
+# ----------------------------------------------------------------------------- Jacobians
+
+
+def test_mlp_jacobian_matches_finite_differences_and_torch():
+    rng = np.random.default_rng(3)
+    net = TanhMLP(
+        rng.normal(size=(20, 3)),
+        rng.normal(size=20),
+        rng.normal(size=(2, 20)) * 0.3,
+        rng.normal(size=2) * 0.1,
+        x_min=[-1.0, -1.2, -0.8],
+        x_max=[2.0, 1.9, 2.2],
+        y_min=[0.5, -1.0],
+        y_max=[1.6, 1.0],
+    )
+    import torch
+
+    f = net.torch_module()
+    for u in rng.uniform(-1, 2, (5, 3)):
+        jac = net.jacobian(u)
+        h = 1e-6
+        fd = np.stack([(net.predict(u + h * e) - net.predict(u - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+        np.testing.assert_allclose(jac, fd, atol=1e-7)
+        jt = torch.autograd.functional.jacobian(f, torch.tensor(u)).numpy()
+        np.testing.assert_allclose(jac, jt, atol=1e-12)
+        np.testing.assert_allclose(net.predict(u), f(torch.tensor(u)).numpy(), atol=1e-12)
+
+
+def test_kinematic_double_jacobian_matches_finite_differences():
+    k = KinematicStatic()
+    u = np.array([0.7, 0.3, 0.9])
+    h = 1e-6
+    fd = np.stack([(k.predict(u + h * e) - k.predict(u - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(k.jacobian(u), fd, atol=1e-8)
+
+
+def test_dynamic_predictor_free_response_is_the_model():
+    """With a linear NARX the linearised free response is exact: it equals the model simulated."""
+    m = np.array([[0.2, -0.4, 0.1], [0.9, 0.5, 0.3]])
+    model = LinearNARX(0.6, m, np.array([0.5, 0.0]))
+    pred = DynamicPredictor(model)
+    u0 = np.array([0.3, 0.2, 0.1])
+    pred.reset(np.array([1.5, 0.1]), u0)
+    u = u0.copy()
+    for k in range(5):
+        u = u + 0.01 * (k + 1)
+        y_model = pred.observe(np.array([1.5, 0.1]) + 0.001 * k, u)
+    free, a, b = pred.linearise(8, y_model, u)
+    y, sim = pred._y_hist.copy(), []
+    for _ in range(8):
+        y = np.vstack([y[1:], model.step(y, np.vstack([u, u]))])
+        sim.append(y[-1])
+    np.testing.assert_allclose(free, np.array(sim), atol=1e-12)
+    np.testing.assert_allclose(a[0], 0.6 * np.eye(2))
+    np.testing.assert_allclose(b[0], 0.4 * m)
+
+
+# ----------------------------------------------------------------------------- closed loops
+
+
+def _constant_reference(start: np.ndarray, target: np.ndarray, n: int) -> np.ndarray:
+    ref = np.tile(target, (n, 1))
+    ref[0] = start
+    return ref
+
+
+@pytest.mark.parametrize("backend", ["daqp", "cvxpy"])
+def test_linear_plant_offset_free_and_bounds_exact(backend):
+    """A mismatched model of a known linear plant reaches a constant reference without offset,
+    and the inputs and their rates never leave their bounds. (The input weight is set to 0: it
+    trades a small steady error for input effort by design, 7e-5 m here with Table 3's 1e-4.)"""
+    p = ArmParams()
+    u0 = np.full(3, p.backlash / 2)
+    m_true = np.array([[-0.3, 0.1, 0.4], [1.2, 0.8, 0.4]])
+    plant = LinearStatic(m_true, np.array([1.6, 0.0]), u0)
+    model = LinearStatic(0.7 * m_true + 0.05, np.array([1.58, 0.02]), u0)  # wrong gain and offset
+    ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.45, 0.30]), 400)
+    env = SurrogatePlantEnv(plant, ref, params=p)
+    agent = NNMPCAgent(model, backend=backend, u_bound=0.9, input_target="nominal", input_weight=0.0)
+    ep = run_episode(env, agent, seed=0)
+    err = np.abs(ep.ref_pos[-1] - ep.ee_pos[-1])
+    assert err.max() < 1e-6  # offset-free despite the 30 % gain error and the bias
+    du = np.diff(ep.pulley_angles, axis=0)
+    assert np.abs(ep.pulley_angles).max() <= 0.9 + 1e-9
+    assert np.abs(du).max() <= p.pulley_rate_limit + 1e-9
+    assert np.isclose(np.abs(du).max(), p.pulley_rate_limit, atol=1e-6)  # the rate bound was active
+    assert agent.stats()["solver_failures"] == 0
+
+
+def test_input_bound_holds_when_the_target_is_out_of_reach():
+    p = ArmParams()
+    u0 = np.full(3, p.backlash / 2)
+    m = np.array([[-0.3, -0.2, -0.1], [1.2, 0.8, 0.4]])
+    plant = LinearStatic(m, np.array([1.6, 0.0]), u0)
+    ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.6, 3.0]), 200)  # needs u >> bound
+    env = SurrogatePlantEnv(plant, ref, params=p)
+    ep = run_episode(env, make_paper(surrogate=plant), seed=0)
+    assert np.abs(ep.pulley_angles).max() <= p.joint_limit + 1e-9  # Table 3: |u| <= pi/3
+    assert np.isclose(ep.pulley_angles.max(), p.joint_limit, atol=1e-6)
+
+
+def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
+    k = KinematicStatic()
+    env = gym.make("CDRA-Circle-v0")
+    agent = make_default(surrogate=k)
+    obs, info = env.reset(seed=0)
+    agent.reset(env)
+    real = agent._qp.solve
+    calls = {"n": 0}
+
+    def flaky(data):
+        calls["n"] += 1
+        if calls["n"] % 7 == 0:
+            return QPResult(np.zeros((10, 3)), 0.0, False, "forced failure")
+        return real(data)
+
+    monkeypatch.setattr(agent._qp, "solve", flaky)
+    errors = []
+    for _ in range(140):
+        a = agent.act(obs, info)
+        assert env.action_space.contains(a)
+        obs, _, _, _, info = env.step(a)
+        errors.append(info["tracking_error"])
+    assert agent.stats()["solver_failures"] == 20
+    assert agent.failure_steps[:2] == [6, 13]
+    assert max(errors) < 5e-3  # the shifted previous plan carried the loop through
+
+
+def test_physics_plant_short_circle_and_position_mode():
+    """On the physics plant, a kinematic model tracks the first second of the circle within a few mm,
+    in both action modes, with the same pulley moves."""
+    out = {}
+    for mode in ("rate", "position"):
+        env = gym.make("CDRA-Circle-v0", action_mode=mode)
+        ep = run_episode(env, make_default(surrogate=KinematicStatic()), seed=0, max_steps=200)
+        out[mode] = ep
+        assert ep.metrics()["max_error_mm"] < 3.0
+    np.testing.assert_allclose(out["rate"].pulley_angles, out["position"].pulley_angles, atol=1e-5)
+
+
+def test_agent_rejects_a_non_cdra_env():
+    with pytest.raises(ValueError, match="CDRA env"):
+        make_default(surrogate=KinematicStatic()).reset(gym.make("CartPole-v1"))
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_end_to_end(tmp_path, monkeypatch):
+    import agents.nn_mpc.controller as controller
+    from agents.nn_mpc.__main__ import main
+
+    monkeypatch.setattr(controller, "_load", lambda spec, params: KinematicStatic(params))
+    out = tmp_path / "run"
+    assert main(["--task", "rhombus", "--steps", "40", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("mse", "rmse_mm", "max_error_mm", "step_ms_median", "step_ms_p99", "solver_failures"):
+        assert key in metrics and math.isfinite(metrics[key])
+    assert metrics["steps"] == 40
+    for fig in ("trajectory.png", "error.png", "pulleys.png"):
+        assert (out / fig).stat().st_size > 1000
