@@ -1,0 +1,211 @@
+"""What training and evaluation share: the hyperparameter file, the policy transform and the
+training env, so that a loaded policy sees exactly what it was trained on."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import subprocess
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+HYPERPARAMS = Path(__file__).with_name("hyperparams.yaml")
+ALGOS = ("ppo", "sac", "td3")
+ERROR_SLICE_START = 4
+"""Observation index where the tracking error (then the reference preview) starts (CDRAEnv)."""
+
+_ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
+
+
+@dataclass(frozen=True)
+class PolicyTransform:
+    """Fixed scaling between the env and the policy network (no running statistics to save)."""
+
+    error_gain: float = 1.0
+    """Multiplies the tracking error and preview entries of the observation (1/m)."""
+    action_scale: float = 1.0
+    """Multiplies the network's action in [-1, 1] before it reaches the env (dimensionless)."""
+    preview_length: int = 10
+    """The env's preview_length the policy was trained with (sets the observation layout)."""
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.error_gain) and self.error_gain > 0):
+            raise ValueError(f"error_gain must be finite and > 0, got {self.error_gain!r}")
+        if not (0 < self.action_scale <= 1):
+            raise ValueError(f"action_scale must be in (0, 1], got {self.action_scale!r}")
+
+    @property
+    def error_slice(self) -> slice:
+        """Observation entries holding the error and the preview (both in m relative to the ee)."""
+        return slice(ERROR_SLICE_START, ERROR_SLICE_START + 2 + 2 * self.preview_length)
+
+    def obs(self, obs: np.ndarray) -> np.ndarray:
+        """The env observation as the network sees it (float32)."""
+        out = np.array(obs, dtype=np.float32, copy=True)
+        out[..., self.error_slice] *= self.error_gain
+        return out
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        """The network's action as the env receives it."""
+        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0) * np.float32(self.action_scale)
+
+
+class TransformWrapper(gym.Wrapper):
+    """Applies a PolicyTransform to an env for training (observation space bounds scaled too)."""
+
+    def __init__(self, env: gym.Env, transform: PolicyTransform) -> None:
+        super().__init__(env)
+        self.transform = transform
+        low = transform.obs(env.observation_space.low)
+        high = transform.obs(env.observation_space.high)
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.action_space = env.action_space
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        return self.transform.obs(obs), info
+
+    def step(self, action: np.ndarray):
+        obs, reward, terminated, truncated, info = self.env.step(self.transform.action(action))
+        return self.transform.obs(obs), reward, terminated, truncated, info
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines one training run (written beside the model as config.json)."""
+
+    algo: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    transform: PolicyTransform
+    n_envs: int
+    hyperparams: dict[str, Any]
+    """Keyword arguments of the stable-baselines3 class, as in the YAML (activation by name)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["transform"] = asdict(self.transform)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        return cls(
+            algo=d["algo"],
+            env_id=d["env_id"],
+            env_kwargs=dict(d["env_kwargs"]),
+            transform=PolicyTransform(**d["transform"]),
+            n_envs=int(d["n_envs"]),
+            hyperparams=dict(d["hyperparams"]),
+        )
+
+
+def algo_class(algo: str) -> type:
+    """The stable-baselines3 class of ``algo`` (one of ALGOS)."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    if algo not in classes:
+        raise ValueError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
+    return classes[algo]
+
+
+def load_config(
+    algo: str, env_id: str, path: Path | str = HYPERPARAMS, overrides: dict[str, Any] | None = None
+) -> TrainConfig:
+    """The training configuration of ``algo`` on ``env_id`` from the YAML file (safe_load only).
+
+    ``overrides`` replaces top-level SB3 keywords (e.g. ``{"learning_starts": 100}`` in tests).
+    Unknown env ids, algorithms or keywords raise ValueError naming them.
+    """
+    import yaml
+
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping of env ids, got {type(data).__name__}")
+    envs = {k: v for k, v in data.items() if not str(k).startswith("_")}
+    if env_id not in envs:
+        raise ValueError(f"{path}: no hyperparameters for env {env_id!r}; have {', '.join(sorted(envs))}")
+    section = envs[env_id]
+    if algo not in section:
+        raise ValueError(
+            f"{path}: no {algo!r} section under {env_id!r}; have {', '.join(k for k in section if k in ALGOS)}"
+        )
+    hp = dict(section[algo])
+    hp.update(overrides or {})
+    n_envs = int(hp.pop("n_envs", 1))
+    if n_envs < 1:
+        raise ValueError(f"{path}: {env_id}.{algo}.n_envs must be >= 1, got {n_envs}")
+    allowed = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env", "policy"}
+    allowed |= {"action_noise_std"}
+    unknown = sorted(set(hp) - allowed)
+    if unknown:
+        raise ValueError(f"{path}: {env_id}.{algo} has unknown keys {unknown}")
+    pk = hp.get("policy_kwargs") or {}
+    act = pk.get("activation_fn")
+    if act is not None and act not in _ACTIVATIONS:
+        raise ValueError(f"{path}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
+    env_kwargs = dict(section.get("env_kwargs") or {})
+    transform = PolicyTransform(
+        **(section.get("transform") or {}), preview_length=int(env_kwargs.get("preview_length", 10))
+    )
+    return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp)
+
+
+def sb3_kwargs(cfg: TrainConfig, n_actions: int = 3) -> dict[str, Any]:
+    """The config's hyperparameters as stable-baselines3 constructor keywords (objects built)."""
+    import torch.nn as nn
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kw = json.loads(json.dumps(cfg.hyperparams))  # deep copy
+    pk = kw.get("policy_kwargs")
+    if pk and "activation_fn" in pk:
+        pk["activation_fn"] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[
+            pk["activation_fn"]
+        ]
+    std = kw.pop("action_noise_std", None)
+    if std:
+        kw["action_noise"] = NormalActionNoise(np.zeros(n_actions), np.full(n_actions, float(std)))
+    return kw
+
+
+def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None):
+    """A seeded VecEnv of cfg.n_envs transformed envs (DummyVecEnv: the machine has 2 cores)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import cdra_gym  # noqa: F401  (registers the envs)
+
+    return make_vec_env(
+        cfg.env_id,
+        n_envs=cfg.n_envs,
+        seed=seed,
+        env_kwargs=cfg.env_kwargs,
+        monitor_dir=None if monitor_dir is None else str(monitor_dir),
+        wrapper_class=TransformWrapper,
+        wrapper_kwargs={"transform": cfg.transform},
+        monitor_kwargs={"info_keywords": ()},
+    )
+
+
+def git_revision(repo: Path | None = None) -> str:
+    """The git commit of the code (with "-dirty" when the tree has changes), or "unknown"."""
+    cwd = repo or Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return rev + ("-dirty" if dirty else "")

@@ -1,0 +1,98 @@
+# RL hyperparameters keyed by env id, then by algorithm (read with yaml.safe_load; nothing here is
+# executed). Each env section holds:
+#   env_kwargs: keyword arguments for gym.make(env_id, ...) during training
+#   transform:  the fixed observation/action scaling between the env and the policy network
+#               (agents.rl.common.PolicyTransform): error_gain multiplies the tracking error and the
+#               reference preview (m -> policy units), action_scale multiplies the policy's output
+#               before it reaches the env (rate mode: 1.0 is the full pi/16 rad per step).
+#   ppo / sac / td3: n_envs, policy_kwargs (net_arch, activation_fn by name) and any other
+#               keyword of the stable-baselines3 class; "action_noise_std" (TD3) becomes Gaussian
+#               exploration noise of that standard deviation.
+#
+# Why these choices (measured here): in action_mode "rate" the policy must integrate pulley
+# increments and learn a feedback law on millimetre errors; SAC trained so for 60k steps tracked the
+# paper tasks no better than holding still (RMSE ~200-260 mm). In action_mode "position" the action
+# at step t sets the pulley angles, and so almost directly the end effector at t + 1 (stiff cables,
+# the backlash held by gravity): the policy learns a smooth static map from the reference (in the
+# observation, metres) to pulley angles, with a nearly immediate reward, hence gamma 0.9. The full
+# pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
+# 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
+
+_transform: &transform
+  error_gain: 20.0
+  action_scale: 1.0
+
+_sac: &sac
+  n_envs: 1
+  learning_rate: 0.0007
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.9
+  tau: 0.02
+  train_freq: 4
+  gradient_steps: 2
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
+
+_td3: &td3
+  n_envs: 1
+  learning_rate: 0.001
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.9
+  tau: 0.005
+  train_freq: 4
+  gradient_steps: 2
+  policy_delay: 2
+  action_noise_std: 0.1
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
+
+_ppo: &ppo
+  n_envs: 4
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.9
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  use_sde: true
+  sde_sample_freq: 4
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -2.0
+
+# The main setting: random smooth references, evaluated on the paper tasks (generalisation).
+CDRA-Track-v0:
+  env_kwargs:
+    duration: 5.0
+    action_mode: position
+  transform: *transform
+  ppo: *ppo
+  sac: *sac
+  td3: *td3
+
+# The second, labelled setting: training on the paper task itself.
+CDRA-Rhombus-v0:
+  env_kwargs:
+    action_mode: position
+  transform: *transform
+  ppo: *ppo
+  sac: *sac
+  td3: *td3
+
+CDRA-Circle-v0:
+  env_kwargs:
+    action_mode: position
+  transform: *transform
+  ppo: *ppo
+  sac: *sac
+  td3: *td3

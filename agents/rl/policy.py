@@ -1,0 +1,117 @@
+"""Trained stable-baselines3 policies as agents: ``agents.make("sac", path=...)``.
+
+``path`` is a training output directory (``model.zip`` + ``config.json``, as written by
+``agents.rl.train``) or a model ``.zip`` with its ``.json`` config beside it (the shipped
+checkpoints in ``agents/rl/checkpoints/``: ``<algo>-<env id>.zip`` and ``.json``). Without
+``path``, the shipped checkpoint trained on CDRA-Track-v0 is used; a missing one raises
+FileNotFoundError saying how to train it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class
+
+CHECKPOINTS = Path(__file__).with_name("checkpoints")
+
+
+def shipped_checkpoint(algo: str, env_id: str = "CDRA-Track-v0") -> Path:
+    """Where the shipped checkpoint of ``algo`` trained on ``env_id`` lives (it may be absent)."""
+    return CHECKPOINTS / f"{algo}-{env_id}.zip"
+
+
+def resolve(path: Path | str) -> tuple[Path, Path]:
+    """(model zip, config json) for a run directory or a model zip; FileNotFoundError if absent."""
+    path = Path(path)
+    if path.is_dir():
+        model, config = path / "model.zip", path / "config.json"
+    else:
+        model = path if path.suffix == ".zip" else path.with_suffix(".zip")
+        config = model.with_suffix(".json")
+    for f in (model, config):
+        if not f.exists():
+            raise FileNotFoundError(f"no {f.name} at {f.parent}: train one with python -m agents.rl.train")
+    return model, config
+
+
+class SB3Agent:
+    """A trained SB3 policy behind the Agent interface, acting deterministically.
+
+    The observation and action pass through the same PolicyTransform as in training, so the
+    policy runs on the plain registered envs.
+
+    Args:
+        algo: "ppo", "sac" or "td3".
+        path: a training run directory or a model zip (see the module docstring).
+        name: the agent's name in tables (default: algo).
+    """
+
+    def __init__(self, algo: str, path: Path | str, name: str | None = None) -> None:
+        import torch
+
+        torch.set_num_threads(1)
+        model_path, config_path = resolve(path)
+        meta = json.loads(config_path.read_text())
+        self.cfg = TrainConfig.from_dict(meta["config"])
+        if self.cfg.algo != algo:
+            raise ValueError(f"{model_path} holds a {self.cfg.algo} model, not {algo}")
+        self.meta = meta
+        self.name = name or algo
+        self.path = model_path
+        self.transform: PolicyTransform = self.cfg.transform
+        self.model = algo_class(algo).load(model_path, device="cpu")
+        self.training_steps = int(meta.get("num_timesteps", 0))
+        self.training_wall_time_s = float(meta.get("wall_time_s", 0.0))
+        self.action_mode: str = self.cfg.env_kwargs.get("action_mode", "rate")
+        """The env action mode the policy was trained in (and must be evaluated in)."""
+
+    def reset(self, env: gym.Env) -> None:
+        """Check that the env matches the training setting (observation layout, action mode)."""
+        base = env.unwrapped
+        want_mode = self.action_mode
+        if getattr(base, "action_mode", want_mode) != want_mode:
+            raise ValueError(f"{self.name} was trained with action_mode={want_mode!r}, env has {base.action_mode!r}")
+        expected = self.model.observation_space.shape
+        if env.observation_space.shape != expected:
+            raise ValueError(
+                f"{self.name} expects observations of shape {expected} (preview_length "
+                f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
+            )
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        action, _ = self.model.predict(self.transform.obs(obs), deterministic=True)
+        return self.transform.action(action)
+
+
+def _make(algo: str, path: Path | str | None, label: str | None) -> SB3Agent:
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algo {algo!r}; valid: {', '.join(ALGOS)}")
+    if path is None:
+        path = shipped_checkpoint(algo)
+        if not path.exists():
+            raise FileNotFoundError(
+                f"no shipped {algo} checkpoint at {path}; pass path=<run dir> or train one with "
+                f"python -m agents.rl.train --algo {algo} --env CDRA-Track-v0 --timesteps N --out DIR"
+            )
+    return SB3Agent(algo, path, label)
+
+
+def make_ppo(path: Path | str | None = None, label: str | None = None) -> SB3Agent:
+    """The PPO agent from ``path`` (default: the shipped CDRA-Track-v0 checkpoint)."""
+    return _make("ppo", path, label)
+
+
+def make_sac(path: Path | str | None = None, label: str | None = None) -> SB3Agent:
+    """The SAC agent from ``path`` (default: the shipped CDRA-Track-v0 checkpoint)."""
+    return _make("sac", path, label)
+
+
+def make_td3(path: Path | str | None = None, label: str | None = None) -> SB3Agent:
+    """The TD3 agent from ``path`` (default: the shipped CDRA-Track-v0 checkpoint)."""
+    return _make("td3", path, label)

@@ -1,0 +1,247 @@
+"""Train a stable-baselines3 baseline on a CDRA env.
+
+    python -m agents.rl.train --algo sac --env CDRA-Track-v0 --timesteps 200000 --seed 0 --out runs/sac
+
+Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
+git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
+timesteps, mean tracking error in mm, return), ``checkpoints/`` (model and replay buffer every
+``--checkpoint-freq`` steps, for ``--resume``), ``tb/`` (TensorBoard) and ``monitor/`` (SB3 Monitor
+CSVs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.rl.common import (
+    ALGOS,
+    HYPERPARAMS,
+    algo_class,
+    git_revision,
+    load_config,
+    make_train_env,
+    sb3_kwargs,
+)
+
+_CKPT = re.compile(r"rl_model_(\d+)_steps\.zip$")
+
+
+def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+
+    class LearningCurve(BaseCallback):
+        """Per finished training episode: mean tracking error (mm) and return, to CSV and TensorBoard."""
+
+        def __init__(self, path: Path, prior_wall: float) -> None:
+            super().__init__()
+            self.path = path
+            self._t0 = time.perf_counter() - prior_wall
+            self._sum = np.zeros(n_envs)
+            self._n = np.zeros(n_envs)
+            self._ret = np.zeros(n_envs)
+
+        def _on_training_start(self) -> None:
+            new = not self.path.exists()
+            self._file = open(self.path, "a", newline="")  # noqa: SIM115 (closed in _on_training_end)
+            self._csv = csv.writer(self._file)
+            if new:
+                self._csv.writerow(["timesteps", "mean_error_mm", "return", "length", "wall_time_s"])
+
+        def _on_step(self) -> bool:
+            for i, (info, done) in enumerate(zip(self.locals["infos"], self.locals["dones"], strict=True)):
+                self._sum[i] += info["tracking_error"]
+                self._n[i] += 1
+                self._ret[i] += float(self.locals["rewards"][i])
+                if done:
+                    err_mm = 1e3 * self._sum[i] / max(self._n[i], 1)
+                    wall = time.perf_counter() - self._t0
+                    row = [self.num_timesteps, f"{err_mm:.4f}", f"{self._ret[i]:.4f}", int(self._n[i]), f"{wall:.1f}"]
+                    self._csv.writerow(row)
+                    self._file.flush()
+                    self.logger.record_mean("rollout/ep_track_error_mm", err_mm)
+                    self._sum[i] = self._n[i] = self._ret[i] = 0.0
+            return True
+
+        def _on_training_end(self) -> None:
+            self._file.close()
+
+    freq = max(checkpoint_freq // n_envs, 1)
+    ckpt = CheckpointCallback(freq, str(out / "checkpoints"), save_replay_buffer=True, verbose=0)
+    return [LearningCurve(out / "learning_curve.csv", prior_wall), ckpt]
+
+
+def latest_checkpoint(out: Path) -> tuple[Path, int] | None:
+    """The newest ``checkpoints/rl_model_<steps>_steps.zip`` in ``out`` and its step count."""
+    found = [
+        (int(m.group(1)), p) for p in (out / "checkpoints").glob("rl_model_*_steps.zip") if (m := _CKPT.search(p.name))
+    ]
+    if not found:
+        return None
+    steps, path = max(found)
+    return path, steps
+
+
+def train(
+    algo: str,
+    env_id: str,
+    timesteps: int,
+    seed: int,
+    out: Path | str,
+    resume: bool = False,
+    progress_bar: bool = True,
+    checkpoint_freq: int = 25_000,
+    hyperparams: Path | str = HYPERPARAMS,
+    overrides: dict[str, Any] | None = None,
+    verbose: int = 0,
+    extra_callbacks: list | None = None,
+) -> dict[str, Any]:
+    """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``.
+
+    With ``resume``, continue from the newest checkpoint in ``out`` (model and replay buffer) up to
+    the same total; a finished run (model.zip with that many steps) is left as it is.
+    ``overrides`` replaces SB3 keywords of the YAML (tests use it for tiny runs); ``extra_callbacks``
+    are SB3 callbacks added to the run. Returns the metadata written to ``out/config.json``.
+    """
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    torch.set_num_threads(1)  # 2 shared cores: one thread per process
+    if timesteps < 1:
+        raise ValueError(f"timesteps must be >= 1, got {timesteps}")
+    out = Path(out)
+    cfg = load_config(algo, env_id, hyperparams, overrides)
+    meta_path = out / "config.json"
+    prior_wall = 0.0
+    if resume and meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+        if meta.get("finished") and meta.get("num_timesteps", 0) >= timesteps and (out / "model.zip").exists():
+            return meta
+        prior_wall = float(meta.get("wall_time_s", 0.0))
+    elif resume:
+        prior_wall = _curve_wall_time(out / "learning_curve.csv")
+    elif not resume and (out / "model.zip").exists():
+        raise FileExistsError(f"{out} already holds a model; pass --resume to continue it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+
+    env = make_train_env(cfg, seed, monitor_dir=out / "monitor")
+    cls = algo_class(algo)
+    ckpt = latest_checkpoint(out) if resume else None
+    if ckpt is not None:
+        model = cls.load(ckpt[0], env=env, device="cpu")
+        buffer = ckpt[0].with_name(f"rl_model_replay_buffer_{ckpt[1]}_steps.pkl")
+        if hasattr(model, "load_replay_buffer") and buffer.exists():
+            model.load_replay_buffer(buffer)
+    else:
+        model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=verbose, **sb3_kwargs(cfg))
+    model.set_logger(configure(str(out / "tb"), ["csv", "tensorboard"]))
+
+    meta = {
+        "config": cfg.to_dict(),
+        "seed": seed,
+        "timesteps": timesteps,
+        "git_revision": git_revision(),
+        "versions": _versions(),
+        "command": " ".join(sys.argv) if Path(sys.argv[0]).stem == "train" else None,
+        "resumed_from": None if ckpt is None else int(ckpt[1]),
+        "finished": False,
+    }
+    t0 = time.perf_counter()
+    remaining = timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=_callbacks(out, checkpoint_freq, cfg.n_envs, prior_wall) + list(extra_callbacks or []),
+            progress_bar=progress_bar,
+            reset_num_timesteps=ckpt is None,
+        )
+    model.save(out / "model.zip")
+    env.close()
+    meta.update(
+        num_timesteps=int(model.num_timesteps),
+        wall_time_s=prior_wall + time.perf_counter() - t0,
+        finished=True,
+    )
+    tmp = meta_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, indent=2))
+    tmp.replace(meta_path)
+    return meta
+
+
+def _curve_wall_time(path: Path) -> float:
+    """Wall time (s) of the last episode logged in a learning curve (an interrupted run's cost)."""
+    if not path.exists():
+        return 0.0
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return float(rows[-1]["wall_time_s"]) if rows else 0.0
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    import cdra_gym
+
+    return {
+        "cdra_gym": cdra_gym.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m agents.rl.train",
+        description="Train a stable-baselines3 baseline on a CDRA env with the hyperparameters of "
+        "agents/rl/hyperparams.yaml (keyed by env id).",
+    )
+    ap.add_argument("--algo", required=True, choices=ALGOS, help="the stable-baselines3 algorithm")
+    ap.add_argument(
+        "--env",
+        default="CDRA-Track-v0",
+        help="env id to train on (default CDRA-Track-v0, random references; a paper task id is the second setting)",
+    )
+    ap.add_argument("--timesteps", type=int, required=True, help="total env steps to train for (5 ms each)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
+    ap.add_argument("--out", type=Path, required=True, help="output directory (model.zip, config.json, logs)")
+    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    ap.add_argument(
+        "--checkpoint-freq", type=int, default=25_000, help="save model and replay buffer every N steps (default 25000)"
+    )
+    ap.add_argument("--hyperparams", type=Path, default=HYPERPARAMS, help="the YAML file (default: the shipped one)")
+    ap.add_argument("--no-progress", action="store_true", help="hide SB3's progress bar (e.g. in log files)")
+    args = ap.parse_args(argv)
+    try:
+        meta = train(
+            args.algo,
+            args.env,
+            args.timesteps,
+            args.seed,
+            args.out,
+            resume=args.resume,
+            progress_bar=not args.no_progress,
+            checkpoint_freq=args.checkpoint_freq,
+            hyperparams=args.hyperparams,
+        )
+    except (ValueError, FileExistsError) as exc:
+        ap.error(str(exc))
+    print(
+        f"trained {args.algo} on {args.env}: {meta['num_timesteps']} steps in {meta['wall_time_s']:.0f} s -> {args.out}/model.zip"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,180 @@
+"""Leaderboard jobs: train one RL baseline, or evaluate one agent on one task. Each job is a plain
+dict in and a plain dict out (picklable, so a process pool or a Ray task can run it).
+
+Evaluation protocol (stated in every leaderboard.md): deterministic policies; every agent meets
+the same env seed and the same references, in its own action mode (an RL policy in the one it was
+trained in, the classical agents in "rate"); metrics from ``info`` through ``agents.evaluate``
+(MSE in m^2 as the paper's Eq. 3 over both coordinates, RMSE and max error in mm, controller time
+per step in ms).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+EVAL_SEED = 0
+"""Env seed of every evaluation episode (the paper tasks and held-out references are fixed anyway)."""
+PAPER_TASKS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}
+HELDOUT = "heldout"
+TRAIN_ENV = "CDRA-Track-v0"
+RL_ALGOS = ("ppo", "sac", "td3")
+VARIANTS = ("budget", "shipped", "task")
+"""How an RL agent gets its policy: trained at the budget on CDRA-Track-v0 ("budget", the default),
+the checkpoint shipped in agents/rl/checkpoints ("shipped"), or trained at the budget on the
+evaluated paper task itself ("task", the second, labelled setting)."""
+
+
+# ---------------------------------------------------------------------------- file helpers
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to a temporary file beside ``path``, then os.replace it (never half a file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=True))
+    os.replace(tmp, path)
+
+
+def heldout_references(seeds: list[int], duration: float) -> list[np.ndarray]:
+    """The held-out references: CDRA-Track-v0's random reference drawn from each fixed seed."""
+    from cdra_gym.envs.references import random_reference
+    from cdra_gym.physics import ArmParams
+
+    return [random_reference(np.random.default_rng(s), ArmParams(), duration=duration) for s in seeds]
+
+
+class _Progress(gym.Wrapper):
+    """Writes {"done": steps, "total": N} to a file every ``every`` steps (the progress display)."""
+
+    def __init__(self, env: gym.Env, path: Path | None, total: int, offset: int = 0, every: int = 200) -> None:
+        super().__init__(env)
+        self.path, self.total, self.offset, self.every, self.n = path, total, offset, every, 0
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.n += 1
+        if self.path is not None and self.n % self.every == 0:
+            write_json_atomic(self.path, {"done": self.offset + self.n, "total": self.total})
+        return out
+
+
+# ---------------------------------------------------------------------------- jobs
+def job_id(job: dict[str, Any]) -> str:
+    """A file-name-safe unique id of a job."""
+    if job["kind"] == "train":
+        return f"train__{job['algo']}__{job['env_id']}__s{job['seed']}"
+    return f"eval__{job['agent'].replace(':', '-')}__{job['task']}__s{job['seed']}"
+
+
+def run_job(job: dict[str, Any]) -> dict[str, Any]:
+    """Run a train or eval job; never raises: a failure comes back as status "skipped" (the agent's
+    module or checkpoint is missing) or "error" (anything else), with the reason."""
+    t0 = time.perf_counter()
+    try:
+        result = _train(job) if job["kind"] == "train" else _evaluate(job)
+        result["status"] = "ok"
+    except (ImportError, FileNotFoundError) as exc:  # the agent's module, model or checkpoint is absent
+        result = {"status": "skipped", "reason": f"{type(exc).__name__}: {exc}"}
+    except Exception as exc:  # a job's failure must not stop the others; it is reported in the table
+        result = {"status": "error", "reason": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    result.update(job=job, id=job_id(job), job_wall_time_s=time.perf_counter() - t0)
+    if job.get("progress"):
+        Path(job["progress"]).unlink(missing_ok=True)
+    return result
+
+
+def _train(job: dict[str, Any]) -> dict[str, Any]:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.rl.train import train
+
+    progress = Path(job["progress"]) if job.get("progress") else None
+
+    class Report(BaseCallback):
+        def _on_step(self) -> bool:
+            if progress is not None and self.num_timesteps % 500 < self.training_env.num_envs:
+                write_json_atomic(progress, {"done": self.num_timesteps, "total": job["steps"]})
+            return True
+
+    meta = train(
+        job["algo"],
+        job["env_id"],
+        job["steps"],
+        job["seed"],
+        job["dir"],
+        resume=True,
+        progress_bar=False,
+        checkpoint_freq=max(job["steps"] // 4, 1000),
+        overrides=job.get("overrides") or None,
+        extra_callbacks=[Report()],
+    )
+    return {"num_timesteps": meta["num_timesteps"], "wall_time_s": meta["wall_time_s"], "dir": job["dir"]}
+
+
+def _make_agent(job: dict[str, Any]):
+    import agents
+
+    name, _, variant = job["agent"].partition(":")
+    if name in RL_ALGOS:
+        variant = variant or "budget"
+        if variant == "shipped":
+            return agents.make(name, label=job["agent"])
+        return agents.make(name, path=job["model_dir"], label=job["agent"])
+    if variant:
+        raise ValueError(f"agent {name!r} has no variant {variant!r} (only RL agents do: {', '.join(VARIANTS)})")
+    return agents.make(name)
+
+
+def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
+    import cdra_gym  # noqa: F401  (registers the envs)
+    from agents.evaluate import run_episode
+
+    agent = _make_agent(job)
+    task, max_steps = job["task"], job.get("max_steps")
+    progress = Path(job["progress"]) if job.get("progress") else None
+    mode = getattr(agent, "action_mode", "rate")  # RL policies act in the mode they were trained in
+    if task in PAPER_TASKS:
+        envs = [gym.make(PAPER_TASKS[task], action_mode=mode)]
+    elif task == HELDOUT:
+        refs = heldout_references(job["heldout_seeds"], job["heldout_duration"])
+        envs = [gym.make(TRAIN_ENV, reference=r, action_mode=mode) for r in refs]
+    else:
+        raise ValueError(f"unknown task {task!r}; valid: {', '.join([*PAPER_TASKS, HELDOUT])}")
+    lengths = [min(e.unwrapped.reference.shape[0] - 1, max_steps or 10**9) for e in envs]
+    episodes, done = [], 0
+    for env, n in zip(envs, lengths, strict=True):
+        wrapped = _Progress(env, progress, sum(lengths), offset=done)
+        episodes.append(run_episode(wrapped, agent, seed=EVAL_SEED, max_steps=max_steps))
+        done += n
+        env.close()
+    per_ref = [ep.metrics() for ep in episodes]
+    err = np.concatenate([ep.ref_pos[1:] - ep.ee_pos[1:] for ep in episodes])
+    dist = np.linalg.norm(err, axis=1)
+    step_ms = np.concatenate([ep.step_ms for ep in episodes])
+    metrics = {
+        "mse": float(np.mean(err**2)),
+        "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
+        "max_error_mm": float(dist.max() * 1e3),
+        "ms_per_step": float(np.median(step_ms)),
+        "ms_per_step_p99": float(np.percentile(step_ms, 99)),
+        "steps": int(sum(len(ep.actions) for ep in episodes)),
+        "per_reference": per_ref if task == HELDOUT else None,
+        "action_mode": mode,
+        "training_steps": int(getattr(agent, "training_steps", 0)),
+        "training_wall_time_s": float(getattr(agent, "training_wall_time_s", 0.0)),
+    }
+    ep = episodes[0]  # the figures show the first episode of a job
+    metrics["episode"] = {
+        "time": ep.time.tolist(),
+        "ee_pos": ep.ee_pos.tolist(),
+        "ref_pos": ep.ref_pos.tolist(),
+        "pulley_angles": ep.pulley_angles.tolist(),
+    }
+    return metrics

@@ -1,0 +1,648 @@
+"""The benchmark leaderboard: every agent on the same tasks under the same protocol.
+
+    python -m benchmarks.leaderboard --budget smoke --out runs/smoke
+
+Runs every (agent, training seed, task) job, writes each finished job as ``DIR/jobs/<id>.json``
+at once (atomically), then ``DIR/leaderboard.json`` (``{"rows": [...]}``), ``DIR/leaderboard.md``
+(mean +- std over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in
+``DIR/figures/``. ``--resume`` skips the jobs already done. See ``--help`` and docs/leaderboard.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.aggregate import summarize
+from benchmarks.jobs import (
+    EVAL_SEED,
+    HELDOUT,
+    PAPER_TASKS,
+    RL_ALGOS,
+    TRAIN_ENV,
+    VARIANTS,
+    job_id,
+    run_job,
+    write_json_atomic,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+TASKS = (*PAPER_TASKS, HELDOUT)
+CLASSICAL = ("hold", "ik-pi", "nn-mpc", "nn-mpc-paper")
+DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
+MSE_TARGET = 1e-3
+"""Issue target: the best RL baseline reaches MSE <= 1e-3 m^2 on both paper tasks at the quick budget."""
+PAPER_MSE = {"rhombus": 1e-4, "circle": 4.99e-5}
+"""The paper's tracking MSEs (its MPC on its own surrogate), m^2."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much compute a leaderboard run spends."""
+
+    name: str
+    seeds: int
+    """Training seeds of each RL agent (the non-learning agents are deterministic: one run)."""
+    train_steps: dict[str, int]
+    """Env steps of RL training per run, by algorithm."""
+    heldout_seeds: tuple[int, ...]
+    """Seeds of the held-out CDRA-Track-v0 references (never the training draws)."""
+    heldout_duration: float
+    """Length of each held-out reference, in s."""
+    agents: tuple[str, ...] = DEFAULT_AGENTS
+    max_steps: int | None = None
+    """Cap on evaluation episode length in steps (only the test budget uses it: truncated tasks)."""
+    train_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """SB3 keyword overrides by algorithm (tiny runs only)."""
+    cost: str = ""
+    """Measured or estimated cost on the reference 2-core machine."""
+
+
+BUDGETS: dict[str, Budget] = {
+    "smoke": Budget(
+        "smoke",
+        seeds=1,
+        train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
+        heldout_seeds=(1001,),
+        heldout_duration=5.0,
+        cost="under 5 min on 2 cores (tiny training: it proves the pipeline, not the policies)",
+    ),
+    "quick": Budget(
+        "quick",
+        seeds=3,
+        train_steps={"ppo": 150_000, "sac": 100_000, "td3": 100_000},
+        heldout_seeds=(1001, 1002, 1003),
+        heldout_duration=10.0,
+        cost="about 60 min with --workers 2 on 2 otherwise idle cores (9 training runs, ~1.05M env steps)",
+    ),
+    "full": Budget(
+        "full",
+        seeds=10,
+        train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
+        heldout_seeds=tuple(range(1001, 1011)),
+        heldout_duration=20.0,
+        agents=(*DEFAULT_AGENTS, *(f"{a}:task" for a in RL_ALGOS)),
+        cost="about 40M env steps of training (~2 days on 2 cores at ~250 steps/s per SAC/TD3 process); "
+        "meant for --backend ray on a cluster",
+    ),
+    # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
+    "tiny": Budget(
+        "tiny",
+        seeds=1,
+        train_steps={"ppo": 128, "sac": 200, "td3": 200},
+        heldout_seeds=(1001,),
+        heldout_duration=0.25,
+        max_steps=40,
+        train_overrides={
+            "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
+            "sac": {"learning_starts": 100, "batch_size": 32},
+            "td3": {"learning_starts": 100, "batch_size": 32},
+        },
+        cost="seconds (tests only)",
+    ),
+}
+
+
+# ---------------------------------------------------------------------------- planning
+def parse_agent(spec: str) -> tuple[str, str]:
+    """(name, variant) of an agent spec NAME or NAME:VARIANT; ValueError naming the valid ones."""
+    import agents
+
+    name, _, variant = spec.partition(":")
+    if name not in agents.REGISTRY:
+        raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(agents.names())}")
+    if variant and (name not in RL_ALGOS or variant not in VARIANTS):
+        raise ValueError(
+            f"bad agent spec {spec!r}: only {', '.join(RL_ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
+        )
+    return name, variant or ("budget" if name in RL_ALGOS else "")
+
+
+def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: int) -> tuple[list, list]:
+    """(train jobs, eval jobs) for the run; eval jobs of trained agents name their model dir."""
+    train, evals = {}, []
+    for spec in agents:
+        name, variant = parse_agent(spec)
+        learning = name in RL_ALGOS and variant != "shipped"
+        for seed in range(seeds) if learning else [0]:
+            for task in tasks:
+                if variant == "task" and task not in PAPER_TASKS:
+                    continue  # trained on a paper task: evaluated there only
+                job = {"kind": "eval", "agent": spec, "task": task, "seed": seed}
+                if learning:
+                    env_id = PAPER_TASKS[task] if variant == "task" else TRAIN_ENV
+                    tj = {
+                        "kind": "train",
+                        "algo": name,
+                        "env_id": env_id,
+                        "seed": seed,
+                        "steps": budget.train_steps[name],
+                        "overrides": budget.train_overrides.get(name, {}),
+                        "dir": str(out / "models" / f"{name}-{env_id}-s{seed}"),
+                    }
+                    train[job_id(tj)] = tj
+                    job["model_dir"] = tj["dir"]
+                    job["needs"] = job_id(tj)
+                if task == HELDOUT:
+                    job["heldout_seeds"] = list(budget.heldout_seeds)
+                    job["heldout_duration"] = budget.heldout_duration
+                job["max_steps"] = budget.max_steps
+                evals.append(job)
+    return list(train.values()), evals
+
+
+# ---------------------------------------------------------------------------- execution
+def _executor(backend: str, workers: int, ray_address: str | None):
+    """A submit(fn, job) -> Future function and a shutdown function for the chosen engine."""
+    if backend == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(
+                address=ray_address,
+                num_cpus=None if ray_address else workers,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": {"PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}},
+            )
+        remote = ray.remote(num_cpus=1)(run_job)
+        return (lambda job: remote.remote(job).future()), (lambda: None)
+    if workers <= 1:
+        pool = cf.ThreadPoolExecutor(max_workers=1)  # in-process, the main thread keeps the display
+    else:
+        import multiprocessing as mp
+
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return (lambda job: pool.submit(run_job, job)), (lambda: pool.shutdown(wait=True, cancel_futures=True))
+
+
+def execute(jobs: list[dict], submit, out: Path, progress, label: str) -> dict[str, dict]:
+    """Hand every job to the engine, show progress, write each result the moment it arrives."""
+    results = {}
+    overall = progress.add_task(f"[bold]{label}", total=len(jobs))
+    running: dict[str, int] = {}
+    futures = {}
+    for job in jobs:
+        job["progress"] = str(out / "progress" / f"{job_id(job)}.json")
+        futures[submit(job)] = job
+    pending = set(futures)
+    while pending:
+        done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            job = futures[fut]
+            res = fut.result()
+            _store(res, out)
+            results[res["id"]] = res
+            progress.advance(overall)
+            if res["id"] in running:
+                progress.remove_task(running.pop(res["id"]))
+            progress.console.print(_describe(res))
+        for fut in pending:  # per-job progress, from the files the jobs write
+            jid = job_id(futures[fut])
+            pf = out / "progress" / f"{jid}.json"
+            try:
+                state = json.loads(pf.read_text())
+            except (OSError, ValueError):
+                continue
+            if jid not in running:
+                running[jid] = progress.add_task(jid, total=state["total"])
+            progress.update(running[jid], completed=state["done"], total=state["total"])
+    return results
+
+
+def _store(res: dict, out: Path) -> None:
+    episode = res.pop("episode", None)
+    if episode is not None:
+        ep_dir = out / "episodes"
+        ep_dir.mkdir(parents=True, exist_ok=True)
+        tmp = ep_dir / f".{res['id']}.tmp.npz"
+        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in episode.items()})
+        os.replace(tmp, ep_dir / f"{res['id']}.npz")
+    write_json_atomic(out / "jobs" / f"{res['id']}.json", res)
+
+
+def _describe(res: dict) -> str:
+    if res["status"] != "ok":
+        return f"{res['id']}: {res['status']} ({res['reason'].splitlines()[0][:160]})"
+    if res["job"]["kind"] == "train":
+        return f"{res['id']}: {res['num_timesteps']} steps in {res['wall_time_s']:.0f} s"
+    return f"{res['id']}: MSE {res['mse']:.3g} m^2, RMSE {res['rmse_mm']:.1f} mm ({res['job_wall_time_s']:.0f} s)"
+
+
+def load_done(out: Path) -> dict[str, dict]:
+    """The results already in DIR/jobs with status ok (what --resume skips)."""
+    done = {}
+    for p in sorted((out / "jobs").glob("*.json")):
+        try:
+            res = json.loads(p.read_text())
+        except ValueError:
+            continue  # never half-written (atomic), but a foreign file is not ours to trust
+        if res.get("status") == "ok":
+            done[res["id"]] = res
+    return done
+
+
+def run(
+    budget: Budget,
+    out: Path,
+    agents: list[str] | None = None,
+    tasks: list[str] | None = None,
+    seeds: int | None = None,
+    workers: int = 1,
+    resume: bool = False,
+    backend: str = "local",
+    ray_address: str | None = None,
+    command: str | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run the leaderboard and write its outputs into ``out``; returns the leaderboard.json data."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    agents = list(agents or budget.agents)
+    tasks = list(tasks or TASKS)
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise ValueError(f"unknown tasks {bad}; valid: {', '.join(TASKS)}")
+    seeds = budget.seeds if seeds is None else seeds
+    if seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {seeds}")
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    out.mkdir(parents=True, exist_ok=True)
+    train_jobs, eval_jobs = plan(budget, out, agents, tasks, seeds)
+    done = load_done(out) if resume else {}
+    if not resume:
+        for job in train_jobs:  # a fresh run retrains: stale models must not be picked up
+            shutil.rmtree(job["dir"], ignore_errors=True)
+        shutil.rmtree(out / "jobs", ignore_errors=True)
+    t0 = time.perf_counter()
+    submit, shutdown = _executor(backend, workers, ray_address)
+    console = Console(stderr=True, quiet=quiet)
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+    try:
+        with Progress(*columns, console=console, transient=False) as progress:
+            todo = [j for j in train_jobs if job_id(j) not in done]
+            results = {**done, **execute(todo, submit, out, progress, "training")}
+            ready, blocked = [], []
+            for job in eval_jobs:
+                if job_id(job) in done:
+                    continue
+                need = job.get("needs")
+                if need and results.get(need, {}).get("status") != "ok":
+                    reason = results.get(need, {}).get("reason", "training did not run")
+                    blocked.append(
+                        {"status": "skipped", "reason": f"training failed: {reason}", "job": job, "id": job_id(job)}
+                    )
+                else:
+                    ready.append(job)
+            for res in blocked:
+                _store(res, out)
+                results[res["id"]] = res
+            results.update(execute(ready, submit, out, progress, "evaluation"))
+    finally:
+        shutdown()
+    wall = time.perf_counter() - t0
+    evals = [results.get(job_id(j), {"status": "missing", "job": j, "id": job_id(j)}) for j in eval_jobs]
+    meta = {
+        "budget": budget.name,
+        "command": command,
+        "seeds": seeds,
+        "tasks": tasks,
+        "agents": agents,
+        "wall_time_s": wall,
+        "resumed": resume,
+        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "git_revision": _git_revision(),
+        "heldout_seeds": list(budget.heldout_seeds),
+        "heldout_duration": budget.heldout_duration,
+        "max_steps": budget.max_steps,
+        "train_steps": budget.train_steps,
+    }
+    data = report(evals, [results[job_id(j)] for j in train_jobs if job_id(j) in results], meta, out)
+    return data
+
+
+def _git_revision() -> str:
+    from agents.rl.common import git_revision
+
+    return git_revision(REPO)
+
+
+# ---------------------------------------------------------------------------- report
+ROW_KEYS = (
+    "action_mode",
+    "mse",
+    "rmse_mm",
+    "max_error_mm",
+    "ms_per_step",
+    "ms_per_step_p99",
+    "steps",
+    "training_steps",
+    "training_wall_time_s",
+)
+
+
+def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures: Path | None = None) -> dict:
+    """Write leaderboard.json, leaderboard.md and the figures from the job results."""
+    rows = [
+        {"agent": r["job"]["agent"], "task": r["job"]["task"], "seed": r["job"]["seed"], **{k: r[k] for k in ROW_KEYS}}
+        for r in evals
+        if r["status"] == "ok"
+    ]
+    skipped = [
+        {
+            "agent": r["job"]["agent"],
+            "task": r["job"]["task"],
+            "seed": r["job"]["seed"],
+            "status": r["status"],
+            "reason": r.get("reason", ""),
+        }
+        for r in evals
+        if r["status"] != "ok"
+    ]
+    data = {"rows": rows, "skipped": skipped, "meta": meta}
+    write_json_atomic(out / "leaderboard.json", data)
+    fig_dir = figures or out / "figures"
+    figs = make_figures(out, rows, trains, fig_dir)
+    md = render_markdown(data, figs, fig_dir.name)
+    (out / "leaderboard.md").write_text(md)
+    return data
+
+
+def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path) -> dict[str, Any]:
+    """Per agent and paper task (seed 0): the paper's three panels; per task: every agent
+    overlaid; the learning curves of every RL run."""
+    from benchmarks.plots import episode_figure, learning_curves_figure, overlay_figure
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figs: dict[str, Any] = {"episodes": {}, "overlays": {}, "curves": None}
+    by_task: dict[str, dict] = defaultdict(dict)
+    for row in rows:
+        if row["seed"] != min(r["seed"] for r in rows if r["agent"] == row["agent"]):
+            continue
+        jid = job_id({"kind": "eval", **row})
+        npz = out / "episodes" / f"{jid}.npz"
+        if not npz.exists():
+            continue
+        ep = dict(np.load(npz))
+        by_task[row["task"]][row["agent"]] = ep
+        if row["task"] in PAPER_TASKS:
+            name = f"{row['agent'].replace(':', '-')}_{row['task']}.png"
+            title = f"{row['agent']} on {row['task']} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
+            figs["episodes"][(row["agent"], row["task"])] = episode_figure(ep, title, fig_dir / name).name
+    for task, eps in by_task.items():
+        figs["overlays"][task] = overlay_figure(eps, task, fig_dir / f"all_{task}.png").name
+    curves: dict[str, list[Path]] = defaultdict(list)
+    for t in trains:
+        if t.get("status") == "ok":
+            curves[f"{t['job']['algo']} ({t['job']['env_id']})"].append(Path(t["dir"]) / "learning_curve.csv")
+    from agents.rl.policy import shipped_checkpoint
+
+    for algo in RL_ALGOS:
+        csv_path = shipped_checkpoint(algo).with_suffix(".curve.csv")
+        if csv_path.exists():
+            curves[f"{algo} (shipped)"].append(csv_path)
+    path = learning_curves_figure(curves, fig_dir / "learning_curves.png")
+    figs["curves"] = None if path is None else path.name
+    return figs
+
+
+def _fmt(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
+
+
+def _cell(values: list[float]) -> str:
+    s = summarize(values)
+    if s.n == 1:
+        return f"{_fmt(s.mean)} (n=1)"
+    return f"{_fmt(s.mean)} ± {_fmt(s.std)}; IQM {_fmt(s.iqm)} [{_fmt(s.ci_low)}, {_fmt(s.ci_high)}] (n={s.n})"
+
+
+def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
+    """leaderboard.md: protocol, the MSE table, the other metrics, skipped jobs, figures."""
+    meta, rows = data["meta"], data["rows"]
+    cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in rows:
+        cells[(r["agent"], r["task"])].append(r)
+    tasks = [t for t in meta["tasks"]]
+    agents = [a for a in meta["agents"] if any((a, t) in cells for t in tasks)]
+    lines = [
+        f"# Leaderboard ({meta['budget']} budget)",
+        "",
+        "Generated by `benchmarks/leaderboard.py`; do not edit by hand.",
+        "",
+        f"- Command: `{meta['command']}`" if meta.get("command") else "- Command: (called from Python)",
+        f"- Budget: `{meta['budget']}`; RL training steps per run: "
+        + ", ".join(f"{k} {v:,}" for k, v in meta["train_steps"].items())
+        + f"; {meta['seeds']} training seed(s) per RL agent.",
+        f"- Run: {meta['date']}, git {meta['git_revision']}, {meta['wall_time_s'] / 60:.1f} min wall"
+        + (" (resumed: the time of earlier sessions is not included)" if meta.get("resumed") else "")
+        + ".",
+        "",
+        "## Evaluation protocol",
+        "",
+        "- Deterministic policies (SB3 `predict(deterministic=True)`; the classical agents are deterministic).",
+        f"- The same env seed ({EVAL_SEED}) and references for every agent, each in its own action mode (RL policies in "
+        "the one they were trained in, the classical agents in `rate`); the paper tasks are fixed references; "
+        f"`heldout` is {len(meta['heldout_seeds'])} CDRA-Track-v0 random reference(s) of {meta['heldout_duration']:g} s "
+        f"drawn from the fixed seeds {meta['heldout_seeds']} (never the training draws), its metrics pooled over them.",
+        "- Metrics from `info` through `agents.evaluate.run_episode`: MSE in m^2 as the paper's Eq. 3 (mean over steps and "
+        "both coordinates, step 0 excluded); RMSE and max error of the Euclidean error in mm; controller time per step "
+        "(median, ms) of `agent.act`; training steps and wall time of the policy.",
+        "- A cell is mean ± sample std over training seeds, then the interquartile mean (IQM) with its 95% percentile-bootstrap "
+        "interval (2000 resamples, as rliable recommends), and n, the seeds behind it. Non-learning agents are "
+        "deterministic and so run once (n=1). `sac` etc. are trained at this budget on CDRA-Track-v0 random references; "
+        "`sac:shipped` is the checkpoint in `agents/rl/checkpoints/` (a single run, its own training budget shown "
+        "below); `sac:task` is trained on the evaluated paper task itself (the second, labelled setting).",
+    ]
+    if meta.get("max_steps"):
+        lines.append(f"- Episodes truncated to {meta['max_steps']} steps (test budget): not comparable with the paper.")
+    lines += ["", "## Tracking MSE (m^2)", "", "| agent | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+    for a in agents:
+        lines.append(
+            f"| {a} | "
+            + " | ".join(_cell([r["mse"] for r in cells[(a, t)]]) if cells[(a, t)] else "-" for t in tasks)
+            + " |"
+        )
+    lines += [
+        "",
+        f"Paper (its MPC on its own surrogate, not on a physics plant): rhombus {PAPER_MSE['rhombus']:g}, circle {PAPER_MSE['circle']:g} m^2.",
+        "",
+    ]
+    if meta.get("max_steps"):
+        lines.append("Target not judged: the episodes were truncated.")
+    else:
+        lines += _target_lines(cells, agents, meta["budget"])
+    lines += [
+        "",
+        "## Other metrics (mean over seeds)",
+        "",
+        "| agent | task | n | RMSE (mm) | max error (mm) | ms/step (median) | ms/step (p99) | training steps | training wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in agents:
+        for t in tasks:
+            rs = cells[(a, t)]
+            if not rs:
+                continue
+
+            def m(k, rs=rs):
+                return float(np.mean([r[k] for r in rs]))
+
+            lines.append(
+                f"| {a} | {t} | {len(rs)} | {m('rmse_mm'):.2f} | {m('max_error_mm'):.1f} | {m('ms_per_step'):.3f} | "
+                f"{m('ms_per_step_p99'):.3f} | {int(m('training_steps')):,} | {m('training_wall_time_s'):.0f} |"
+            )
+    if data["skipped"]:
+        lines += ["", "## Not run", ""]
+        seen = set()
+        for s in data["skipped"]:
+            key = (s["agent"], s["reason"].splitlines()[0] if s["reason"] else "")
+            if key in seen:
+                continue
+            seen.add(key)
+            lines.append(f"- `{s['agent']}`: {s['status']}: {key[1][:300]}")
+    lines += ["", "## Figures", ""]
+    if figs.get("curves"):
+        lines += [
+            "Learning curves (training episodes, with exploration):",
+            "",
+            f"![learning curves]({fig_prefix}/{figs['curves']})",
+            "",
+        ]
+    for task, name in sorted(figs["overlays"].items()):
+        lines += [f"Every agent on {task}:", "", f"![{task}]({fig_prefix}/{name})", ""]
+    if figs["episodes"]:
+        lines += ["Per agent (the paper's Figs. 9-14: trajectory, x/y error, pulley inputs):", ""]
+        for (agent, task), name in sorted(figs["episodes"].items()):
+            lines.append(f"- [{agent} on {task}]({fig_prefix}/{name})")
+    return "\n".join(lines) + "\n"
+
+
+def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
+    rl = [a for a in agents if a.partition(":")[0] in RL_ALGOS]
+    if not rl:
+        return []
+    out = [
+        f"Target (set for the quick budget; this is the {budget} budget): the best RL baseline at "
+        f"MSE <= {MSE_TARGET:g} m^2 on both paper tasks.",
+        "",
+    ]
+    best = None
+    for a in rl:
+        means = [np.mean([r["mse"] for r in cells[(a, t)]]) for t in PAPER_TASKS if cells[(a, t)]]
+        if len(means) == len(PAPER_TASKS):
+            worst = max(means)
+            verdict = "meets" if worst <= MSE_TARGET else "misses"
+            out.append(f"- `{a}`: worst paper-task mean MSE {worst:.3g} m^2: {verdict} the target.")
+            if best is None or worst < best[1]:
+                best = (a, worst)
+    ref = [a for a in agents if a.startswith("nn-mpc") and all(cells[(a, t)] for t in PAPER_TASKS)]
+    for a in ref:
+        worst = max(np.mean([r["mse"] for r in cells[(a, t)]]) for t in PAPER_TASKS)
+        out.append(f"- reference `{a}`: worst paper-task MSE {worst:.3g} m^2.")
+    if best is not None:
+        out.append(f"- Best RL baseline: `{best[0]}` ({'met' if best[1] <= MSE_TARGET else 'not met'}).")
+    return out
+
+
+# ---------------------------------------------------------------------------- CLI
+def main(argv: list[str] | None = None) -> int:
+    visible = [b for b in BUDGETS if b != "tiny"]
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.leaderboard",
+        description="Run every agent on the same tasks under one protocol and write leaderboard.json, "
+        "leaderboard.md and figures into --out.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="budgets:\n"
+        + "\n".join(
+            f"  {b}: {BUDGETS[b].seeds} seed(s), RL steps {BUDGETS[b].train_steps}, {BUDGETS[b].cost}" for b in visible
+        ),
+    )
+    ap.add_argument(
+        "--budget",
+        required=True,
+        choices=list(BUDGETS),
+        metavar="{" + ",".join(visible) + "}",
+        help="compute budget (see below)",
+    )
+    ap.add_argument(
+        "--out", type=Path, required=True, help="output directory (jobs/, leaderboard.json, leaderboard.md, figures/)"
+    )
+    ap.add_argument(
+        "--agents",
+        nargs="+",
+        help="agents to run (default: the budget's list). NAME or, for ppo/sac/td3, NAME:VARIANT with VARIANT "
+        "budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints) or task "
+        "(train on the evaluated paper task)",
+    )
+    ap.add_argument("--tasks", nargs="+", choices=TASKS, help=f"tasks to run (default: all of {', '.join(TASKS)})")
+    ap.add_argument("--seeds", type=int, help="training seeds per RL agent (default: the budget's)")
+    ap.add_argument("--workers", type=int, default=1, help="parallel jobs: local processes, or Ray CPUs (default 1)")
+    ap.add_argument("--resume", action="store_true", help="keep finished jobs in --out and run only the rest")
+    ap.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks (default local)"
+    )
+    ap.add_argument("--ray-address", help="address of an existing Ray cluster (default: start a local Ray)")
+    ap.add_argument(
+        "--publish",
+        action="store_true",
+        help="also write docs/leaderboard.md, its figures in docs/leaderboard/ and docs/reproduction.md",
+    )
+    args = ap.parse_args(argv)
+    if args.ray_address and args.backend != "ray":
+        ap.error("--ray-address needs --backend ray")
+    command = "python -m benchmarks.leaderboard " + " ".join(sys.argv[1:] if argv is None else argv)
+    try:
+        data = run(
+            BUDGETS[args.budget],
+            args.out,
+            agents=args.agents,
+            tasks=args.tasks,
+            seeds=args.seeds,
+            workers=args.workers,
+            resume=args.resume,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            command=command,
+        )
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.publish:
+        publish(args.out)
+    n_ok, n_skip = len(data["rows"]), len(data["skipped"])
+    print(f"{n_ok} jobs ok, {n_skip} not run; {data['meta']['wall_time_s']:.0f} s. See {args.out / 'leaderboard.md'}")
+    return 0
+
+
+def publish(out: Path, docs: Path = REPO / "docs") -> None:
+    """Copy a finished run into docs/: leaderboard.md (figure links rewritten) with its figures in
+    docs/leaderboard/, then regenerate docs/reproduction.md."""
+    from benchmarks.reproduction import write_reproduction
+
+    data = json.loads((out / "leaderboard.json").read_text())
+    target = docs / "leaderboard"
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(out / "figures", target)
+    md = (out / "leaderboard.md").read_text().replace("](figures/", "](leaderboard/")
+    (docs / "leaderboard.md").write_text(md)
+    write_json_atomic(target / "leaderboard.json", data)
+    write_reproduction(docs, data)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,112 @@
+"""The leaderboard's figures: the paper's Figs. 9-14 for every agent (trajectory against reference,
+x/y error over time, pulley inputs over time) and the RL learning curves."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def episode_figure(episode: dict[str, Any], title: str, path: Path) -> Path:
+    """Three panels as the paper's Figs. 9/12 (trajectory), 10/13 (x, y error) and 11/14 (pulleys)."""
+    plt = _plt()
+    t = np.asarray(episode["time"])
+    ee, ref = np.asarray(episode["ee_pos"]), np.asarray(episode["ref_pos"])
+    pulley = np.asarray(episode["pulley_angles"])
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax[0].plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference")
+    ax[0].plot(ee[:, 0], ee[:, 1], "C0", lw=1.2, label="end effector")
+    ax[0].set(xlabel="x (m)", ylabel="y (m)", title="trajectory", aspect="equal")
+    ax[0].legend(loc="best", fontsize=8)
+    err = (ref - ee) * 1e3
+    ax[1].plot(t, err[:, 0], label="x error")
+    ax[1].plot(t, err[:, 1], label="y error")
+    ax[1].set(xlabel="time (s)", ylabel="error (mm)", title="position error")
+    ax[1].legend(loc="best", fontsize=8)
+    for i, name in enumerate("CBA"):
+        ax[2].plot(t, pulley[:, i], label=f"pulley {name}")
+    ax[2].set(xlabel="time (s)", ylabel="angle (rad)", title="pulley inputs")
+    ax[2].legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -> Path:
+    """Every agent's trajectory on one task, against the reference."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ref = None
+    for i, (agent, ep) in enumerate(sorted(episodes.items())):
+        ee = np.asarray(ep["ee_pos"])
+        ref = np.asarray(ep["ref_pos"])
+        ax.plot(ee[:, 0], ee[:, 1], color=f"C{i % 10}", lw=1, label=agent)
+    if ref is not None:
+        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.5, label="reference")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{task}: every agent (seed 0)", aspect="equal")
+    ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def read_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(timesteps, mean tracking error in mm) of an agents.rl.train learning_curve.csv."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    steps = np.array([float(r["timesteps"]) for r in rows])
+    err = np.array([float(r["mean_error_mm"]) for r in rows])
+    return steps, err
+
+
+def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: int = 10) -> Path | None:
+    """Mean tracking error of training episodes against env steps, one line per run (smoothed over
+    ``window`` episodes), one colour per agent."""
+    curves = {k: [p for p in v if Path(p).exists()] for k, v in curves.items()}
+    curves = {k: v for k, v in curves.items() if v}
+    if not curves:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    drawn = 0
+    for i, (agent, paths) in enumerate(sorted(curves.items())):
+        for j, p in enumerate(paths):
+            steps, err = read_curve(p)
+            if steps.size == 0:
+                continue
+            w = max(1, min(window, steps.size))
+            smooth = np.convolve(err, np.ones(w) / w, mode="valid")
+            ax.plot(steps[w - 1 :], smooth, color=f"C{i % 10}", lw=1, alpha=0.9, label=agent if j == 0 else None)
+            drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return None  # no training episode finished (tiny budgets)
+    ax.set(
+        xlabel="training env steps",
+        ylabel="mean tracking error per training episode (mm)",
+        yscale="log",
+        title="learning curves (CDRA-Track-v0 training episodes, exploration on)",
+    )
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path

@@ -1,0 +1,180 @@
+"""Agents: the registry, the classical baselines on the physics plant, RL training and loading."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import agents
+import cdra_gym  # noqa: F401  (registers the envs)
+from agents.classical import HoldAgent, IKPIAgent
+from agents.evaluate import run_episode
+from agents.rl.common import HYPERPARAMS, PolicyTransform, load_config
+from agents.rl.policy import make_sac
+from agents.rl.train import main as train_main
+from agents.rl.train import train
+
+
+def slow_circle(steps: int = 600, radius: float = 0.04) -> np.ndarray:
+    """A slow circle (0.04 m in 3 s) inside the workspace, away from the stretched home pose."""
+    theta = np.linspace(0, 2 * np.pi, steps + 1)
+    return np.array([1.35, 0.1]) + radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+
+
+# ---------------------------------------------------------------------------- registry
+def test_make_unknown_agent_lists_valid_names():
+    with pytest.raises(ValueError) as err:
+        agents.make("no-such-agent")
+    for name in ("ik-pi", "hold", "ppo", "sac", "td3", "nn-mpc"):
+        assert name in str(err.value)
+
+
+def test_make_returns_classical_agents():
+    assert isinstance(agents.make("ik-pi"), IKPIAgent)
+    assert isinstance(agents.make("hold"), HoldAgent)
+
+
+# ---------------------------------------------------------------------------- classical
+@pytest.mark.parametrize("mode", ["rate", "position"])
+def test_ikpi_tracks_slow_reference_on_physics_plant(mode):
+    env = gym.make("CDRA-Track-v0", reference=slow_circle(), action_mode=mode)
+    ep = run_episode(env, IKPIAgent(), seed=0)
+    dist_mm = np.linalg.norm(ep.ref_pos - ep.ee_pos, axis=1) * 1e3
+    assert dist_mm[50:].max() < 3.0, dist_mm.max()
+    assert ep.metrics()["rmse_mm"] < 2.0
+    assert np.all(np.abs(ep.actions) <= 1.0)
+
+
+def test_ikpi_respects_max_rate():
+    env = gym.make("CDRA-Track-v0", reference=slow_circle(100, radius=0.2))
+    ep = run_episode(env, IKPIAgent(max_rate=0.25), seed=0)
+    assert np.abs(ep.actions).max() <= 0.25 + 1e-6
+
+
+def test_ikpi_rejects_bad_gains():
+    with pytest.raises(ValueError, match="kp"):
+        IKPIAgent(kp=-1)
+    with pytest.raises(ValueError, match="max_rate"):
+        IKPIAgent(max_rate=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        IKPIAgent().act(np.zeros(41), {})
+
+
+@pytest.mark.parametrize("mode", ["rate", "position"])
+def test_hold_keeps_pulleys(mode):
+    env = gym.make("CDRA-Circle-v0", action_mode=mode)
+    ep = run_episode(env, HoldAgent(), seed=0, max_steps=50)
+    np.testing.assert_allclose(
+        ep.pulley_angles, np.broadcast_to(ep.pulley_angles[0], ep.pulley_angles.shape), atol=1e-6
+    )
+    # the reference moves away and the arm does not follow
+    assert np.linalg.norm(ep.ref_pos[-1] - ep.ee_pos[-1]) > 1e-3
+
+
+# ---------------------------------------------------------------------------- RL config
+def _tiny_yaml(tmp_path, duration=0.25):
+    data = yaml.safe_load(HYPERPARAMS.read_text())
+    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = duration
+    path = tmp_path / "hp.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_shipped_yaml_loads_for_every_env_and_algo():
+    for env_id in cdra_gym.ENV_IDS:
+        for algo in ("ppo", "sac", "td3"):
+            cfg = load_config(algo, env_id)
+            assert cfg.algo == algo and cfg.n_envs >= 1
+            assert "action_mode" in cfg.env_kwargs
+
+
+def test_yaml_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="CDRA-Nope"):
+        load_config("sac", "CDRA-Nope-v0")
+    with pytest.raises(ValueError, match="not_a_keyword"):
+        load_config("sac", "CDRA-Track-v0", overrides={"not_a_keyword": 1})
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("CDRA-Track-v0:\n  sac: !!python/object/apply:os.system ['echo no']\n")
+    with pytest.raises(yaml.YAMLError):
+        load_config("sac", "CDRA-Track-v0", path=bad)
+
+
+def test_policy_transform_round_trip():
+    t = PolicyTransform(error_gain=10.0, action_scale=0.5, preview_length=2)
+    obs = np.arange(20, dtype=np.float32)
+    out = t.obs(obs)
+    np.testing.assert_array_equal(out[:4], obs[:4])
+    np.testing.assert_allclose(out[4:10], obs[4:10] * 10)
+    np.testing.assert_array_equal(out[10:], obs[10:])
+    np.testing.assert_allclose(t.action(np.array([2.0, -0.5, 0.2])), [0.5, -0.25, 0.1])
+    with pytest.raises(ValueError):
+        PolicyTransform(action_scale=0)
+
+
+# ---------------------------------------------------------------------------- training
+def test_train_sac_smoke_writes_model_config_and_curve(tmp_path):
+    out = tmp_path / "sac"
+    meta = train(
+        "sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False, hyperparams=_tiny_yaml(tmp_path),
+        overrides={"learning_starts": 100, "batch_size": 32}, checkpoint_freq=100,
+    )  # fmt: skip
+    assert (out / "model.zip").exists() and (out / "tb").is_dir()
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["seed"] == 3 and cfg["num_timesteps"] == meta["num_timesteps"] == 300
+    assert cfg["git_revision"] and cfg["config"]["hyperparams"]["learning_starts"] == 100
+    assert cfg["config"]["env_kwargs"]["duration"] == 0.25
+    curve = (out / "learning_curve.csv").read_text().splitlines()
+    assert curve[0].startswith("timesteps,mean_error_mm") and len(curve) > 2
+    assert sorted(p.name for p in (out / "checkpoints").glob("rl_model_*_steps.zip"))
+    with pytest.raises(FileExistsError):
+        train("sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False)
+
+    # loaded as an agent: deterministic, in the action space, on the plain paper env
+    agent = make_sac(path=out)
+    env = gym.make("CDRA-Circle-v0", action_mode=cfg["config"]["env_kwargs"]["action_mode"])
+    obs, info = env.reset(seed=0)
+    agent.reset(env)
+    a1, a2 = agent.act(obs, info), agent.act(obs, info)
+    np.testing.assert_array_equal(a1, a2)
+    assert env.action_space.contains(a1)
+    assert agent.training_steps == 300
+    other = "rate" if cfg["config"]["env_kwargs"]["action_mode"] == "position" else "position"
+    with pytest.raises(ValueError, match="action_mode"):
+        agent.reset(gym.make("CDRA-Circle-v0", action_mode=other))
+
+
+def test_train_resume_continues_from_checkpoint(tmp_path):
+    hp = _tiny_yaml(tmp_path)
+    kw = dict(
+        progress_bar=False, hyperparams=hp, overrides={"learning_starts": 50, "batch_size": 16}, checkpoint_freq=100
+    )
+    out = tmp_path / "td3"
+    train("td3", "CDRA-Track-v0", 200, seed=0, out=out, **kw)
+    (out / "model.zip").unlink()
+    (out / "config.json").unlink()  # as if interrupted after the 200-step checkpoint
+    meta = train("td3", "CDRA-Track-v0", 300, seed=0, out=out, resume=True, **kw)
+    assert meta["resumed_from"] == 200 and meta["num_timesteps"] == 300
+    again = train("td3", "CDRA-Track-v0", 300, seed=0, out=out, resume=True, **kw)
+    assert again["num_timesteps"] == 300 and again["resumed_from"] == 200  # finished: left as it is
+
+
+def test_train_cli_ppo(tmp_path, capsys):
+    hp = tmp_path / "hp.yaml"
+    data = yaml.safe_load(HYPERPARAMS.read_text())
+    data["CDRA-Track-v0"]["ppo"].update(n_envs=2, n_steps=32, batch_size=32, n_epochs=1)
+    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = 0.2
+    hp.write_text(yaml.safe_dump(data))
+    out = tmp_path / "ppo"
+    args = ["--algo", "ppo", "--env", "CDRA-Track-v0", "--timesteps", "128", "--seed", "1", "--out", str(out)]
+    assert train_main([*args, "--hyperparams", str(hp), "--no-progress"]) == 0
+    assert "trained ppo" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["config"]["n_envs"] == 2
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="agents.rl.train"):
+        make_sac(path=tmp_path / "nothing-here")

@@ -1,0 +1,153 @@
+"""The leaderboard: aggregation on hand-made numbers, a tiny end-to-end run, --resume, Ray."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import benchmarks.leaderboard as lb
+from benchmarks.aggregate import bootstrap_ci, iqm, summarize
+from benchmarks.jobs import job_id, write_json_atomic
+
+
+# ---------------------------------------------------------------------------- aggregation
+def test_iqm_is_the_trimmed_mean_of_the_middle_half():
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 100]) == pytest.approx(4.5)  # drops 1, 2 and 7, 100
+    assert iqm([4, 1, 3, 2]) == pytest.approx(2.5)  # drops 1 and 4
+    assert iqm([1, 2, 9]) == pytest.approx(4.0)  # n < 4: nothing dropped
+    assert iqm([7.0]) == 7.0
+    with pytest.raises(ValueError):
+        iqm([])
+    with pytest.raises(ValueError):
+        iqm([1.0, math.nan])
+
+
+def test_summarize_hand_made_numbers():
+    s = summarize([1.0, 2.0, 3.0, 4.0])
+    assert (s.n, s.mean, s.iqm) == (4, 2.5, 2.5)
+    assert s.std == pytest.approx(math.sqrt(5 / 3))  # sample std, ddof=1
+    assert 1.0 <= s.ci_low <= s.iqm <= s.ci_high <= 4.0
+    one = summarize([0.5])
+    assert one.std == 0.0 and math.isnan(one.ci_low) and math.isnan(one.ci_high)
+
+
+def test_bootstrap_interval_is_seeded_and_degenerate_for_constants():
+    assert bootstrap_ci([3.0] * 6) == (3.0, 3.0)
+    x = np.random.default_rng(0).normal(size=10)
+    assert bootstrap_ci(x, seed=1) == bootstrap_ci(x, seed=1)
+    lo, hi = bootstrap_ci(x)
+    assert lo < iqm(x) < hi
+    wide = bootstrap_ci(x * 10)
+    assert wide[1] - wide[0] == pytest.approx(10 * (hi - lo))
+    with pytest.raises(ValueError):
+        bootstrap_ci(x, confidence=1.5)
+
+
+def test_write_json_atomic_leaves_no_temporary_files(tmp_path):
+    path = tmp_path / "a" / "job.json"
+    write_json_atomic(path, {"x": 1})
+    write_json_atomic(path, {"x": 2})
+    assert json.loads(path.read_text()) == {"x": 2}
+    assert [p.name for p in path.parent.iterdir()] == ["job.json"]
+
+
+# ---------------------------------------------------------------------------- planning and CLI
+def test_unknown_agent_and_bad_variant_name_valid_ones(tmp_path):
+    with pytest.raises(ValueError, match="valid agents: .*ik-pi"):
+        lb.plan(lb.BUDGETS["tiny"], tmp_path, ["nope"], ["rhombus"], 1)
+    with pytest.raises(ValueError, match="variant"):
+        lb.plan(lb.BUDGETS["tiny"], tmp_path, ["ik-pi:shipped"], ["rhombus"], 1)
+
+
+def test_plan_trains_once_per_algo_and_seed(tmp_path):
+    train, evals = lb.plan(lb.BUDGETS["tiny"], tmp_path, ["sac", "hold", "td3:task"], ["rhombus", "heldout"], 2)
+    ids = sorted(job_id(j) for j in train)
+    assert ids == sorted(
+        [f"train__sac__CDRA-Track-v0__s{s}" for s in (0, 1)] + [f"train__td3__CDRA-Rhombus-v0__s{s}" for s in (0, 1)]
+    )
+    # hold runs once (deterministic); sac on 2 seeds x 2 tasks; td3:task on the paper task only
+    assert sum(j["agent"] == "hold" for j in evals) == 2
+    assert sum(j["agent"] == "sac" for j in evals) == 4
+    assert {j["task"] for j in evals if j["agent"] == "td3:task"} == {"rhombus"}
+
+
+def test_help_names_every_flag(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        lb.main(["--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    for flag in (
+        "--budget",
+        "--out",
+        "--agents",
+        "--tasks",
+        "--seeds",
+        "--workers",
+        "--resume",
+        "--backend",
+        "--ray-address",
+    ):
+        assert flag in text
+    assert "smoke" in text and "quick" in text and "full" in text
+
+
+# ---------------------------------------------------------------------------- end to end
+def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
+    out = tmp_path / "lb"
+    agents = ["hold", "ik-pi", "sac", "td3:shipped", "nn-mpc"]
+    data = lb.run(lb.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], quiet=True)
+    rows = data["rows"]
+    keys = {"agent", "task", "seed", "mse", "rmse_mm", "max_error_mm", "ms_per_step", "training_steps"}
+    assert rows and all(keys <= set(r) for r in rows)
+    ran = {(r["agent"], r["task"]) for r in rows}
+    assert {("hold", "rhombus"), ("ik-pi", "circle"), ("sac", "rhombus"), ("sac", "circle")} <= ran
+    assert all(r["training_steps"] == 200 for r in rows if r["agent"] == "sac")
+    # every job has its own result file; an agent that cannot run is reported, not dropped
+    reported = {(r["agent"], r["task"]) for r in data["skipped"]} | ran
+    assert reported == {(a, t) for a in agents for t in ("rhombus", "circle")}
+    assert len(list((out / "jobs").glob("eval__*.json"))) == 10
+    assert json.loads((out / "leaderboard.json").read_text())["rows"] == rows
+    md = (out / "leaderboard.md").read_text()
+    assert "Evaluation protocol" in md and "IQM" in md and "(n=1)" in md
+    assert "nn-mpc" in md  # a row or a "Not run" line, never silence
+    assert (out / "figures" / "ik-pi_rhombus.png").exists() and (out / "figures" / "all_circle.png").exists()
+    # ik-pi beats holding still, even on 40 steps
+    mse = {(r["agent"], r["task"]): r["mse"] for r in rows}
+    assert mse[("ik-pi", "circle")] < mse[("hold", "circle")]
+
+    calls = []
+    real = lb.run_job
+    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
+    again = lb.run(lb.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], resume=True, quiet=True)
+    done_ok = {job_id({"kind": "eval", **r}) for r in rows}
+    assert not done_ok & set(calls)  # finished jobs are skipped
+    assert "train__sac__CDRA-Track-v0__s0" not in calls
+    assert {r["agent"] for r in again["rows"]} == {r["agent"] for r in rows}
+
+    calls.clear()
+    lb.run(lb.BUDGETS["tiny"], out, agents=["hold"], tasks=["circle"], quiet=True)
+    assert calls == ["eval__hold__circle__s0"]  # without --resume the job runs again
+
+
+@pytest.mark.slow
+def test_two_tiny_jobs_on_local_ray(tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    try:
+        data = lb.run(
+            lb.BUDGETS["tiny"],
+            tmp_path,
+            agents=["hold", "ik-pi"],
+            tasks=["circle"],
+            backend="ray",
+            workers=2,
+            quiet=True,
+        )
+    finally:
+        ray.shutdown()
+    assert sorted(r["agent"] for r in data["rows"]) == ["hold", "ik-pi"]
+    assert len(list((tmp_path / "jobs").glob("*.json"))) == 2
