@@ -1,0 +1,465 @@
+"""Neural surrogates of the plant, as the NN-MPC uses them (the paper's section 2.3).
+
+Signals, at the 5 ms control step (``ArmParams.control_dt``):
+
+* ``u`` (3,): the pulley angles C, B, A in rad *after* a control step, i.e. the commanded angles
+  after the plant's range and rate limits (``ArmState.pulley_angles``);
+* ``y`` (2,): the end-effector x, y in m at the same instant (``ArmState.ee_pos``).
+
+``StaticSurrogate`` is the paper's net, y = f(u): 3 -> H tanh -> 2 with MATLAB ``mapminmax``
+scaling of inputs and outputs inside. ``DynamicSurrogate`` is a NARX model built around a static
+net, y_{k+1} = s(u_{k+1}) + g(r_k, ..., r_{k-na+1}, u_{k+1}, du_{k+1}, ..., du_{k-nb+3}), with
+r_j = y_j - s(u_j) the static net's residual and du_j = u_j - u_{j-1}; ``u_hist[-1]`` is the pulley
+angle at the same instant as the predicted output (the command of the step being predicted).
+docs/sysid.md explains the choice and gives the measured errors.
+
+Models are stored as a torch ``state_dict`` (``.pt``) plus JSON metadata beside it (``.json``:
+architecture, scalings, the ArmParams they were fitted on, signal definitions, metrics and the
+SHA-256 of the ``.pt``); ``load_surrogate`` checks both.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdra_gym.physics import ArmParams
+
+FORMAT = "cdra-gym surrogate v1"
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+DEFAULT_FILES = {"static": MODELS_DIR / "static.pt", "dynamic": MODELS_DIR / "dynamic.pt"}
+"""The shipped default surrogates, reproduced by ``python -m agents.sysid``."""
+
+SIGNALS = {
+    "u": "pulley angles C, B, A (rad) after the control step: the commanded angles after the plant's "
+    "range and rate limits (ArmState.pulley_angles), sampled every control_dt",
+    "y": "end-effector x, y (m) at the same instant as u (ArmState.ee_pos)",
+    "dt": "control_dt of arm_params (s)",
+}
+
+
+# ---------------------------------------------------------------------------------------- scaling
+@dataclass(frozen=True)
+class MapMinMax:
+    """MATLAB's ``mapminmax``: each row x -> (ymax - ymin) (x - xmin) / (xmax - xmin) + ymin.
+
+    Fitted on the training inputs; [ymin, ymax] = [-1, 1]. A constant row (xmax == xmin) passes
+    through shifted by its value, as MATLAB does.
+    """
+
+    x_min: np.ndarray
+    x_max: np.ndarray
+    y_min: float = -1.0
+    y_max: float = 1.0
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> MapMinMax:
+        """The scaling for data x of shape (N, d)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 2 or x.shape[0] < 1 or not np.all(np.isfinite(x)):
+            raise ValueError(f"mapminmax needs a finite (N, d) array, got shape {x.shape}")
+        return cls(x.min(axis=0), x.max(axis=0))
+
+    @property
+    def gain(self) -> np.ndarray:
+        span = self.x_max - self.x_min
+        return np.where(span > 0, (self.y_max - self.y_min) / np.where(span > 0, span, 1.0), 1.0)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, dtype=float) - self.x_min) * self.gain + self.y_min
+
+    def reverse(self, z: np.ndarray) -> np.ndarray:
+        return (np.asarray(z, dtype=float) - self.y_min) / self.gain + self.x_min
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"x_min": self.x_min.tolist(), "x_max": self.x_max.tolist(), "y_min": self.y_min, "y_max": self.y_max}
+
+
+# ---------------------------------------------------------------------------------------- nets
+@dataclass(frozen=True)
+class TanhNet:
+    """Weights of n_in -> H tanh -> n_out in scaled coordinates, with the scalings around it."""
+
+    w1: np.ndarray
+    b1: np.ndarray
+    w2: np.ndarray
+    b2: np.ndarray
+    x_scale: MapMinMax
+    y_scale: MapMinMax
+
+    @property
+    def n_in(self) -> int:
+        return int(self.w1.shape[1])
+
+    @property
+    def hidden(self) -> int:
+        return int(self.w1.shape[0])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.w2.shape[0])
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Outputs (..., n_out) in physical units for inputs (..., n_in)."""
+        a = np.tanh(self.x_scale.apply(x) @ self.w1.T + self.b1)
+        return self.y_scale.reverse(a @ self.w2.T + self.b2)
+
+    def value_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Output (n_out,) and d output / d x (n_out, n_in) at one input x (n_in,)."""
+        a = np.tanh(self.w1 @ self.x_scale.apply(x) + self.b1)
+        out = self.y_scale.reverse(self.w2 @ a + self.b2)
+        jac = (self.w2 * (1.0 - a * a)) @ (self.w1 * self.x_scale.gain)
+        return out, jac / self.y_scale.gain[:, None]
+
+    def state_dict(self, prefix: str) -> dict[str, np.ndarray]:
+        return {
+            f"{prefix}hidden_layer.weight": self.w1,
+            f"{prefix}hidden_layer.bias": self.b1,
+            f"{prefix}output_layer.weight": self.w2,
+            f"{prefix}output_layer.bias": self.b2,
+            f"{prefix}x_min": self.x_scale.x_min,
+            f"{prefix}x_max": self.x_scale.x_max,
+            f"{prefix}y_min": self.y_scale.x_min,
+            f"{prefix}y_max": self.y_scale.x_max,
+        }
+
+    @classmethod
+    def from_state_dict(cls, sd: Mapping[str, np.ndarray], prefix: str, shape: tuple[int, int, int]) -> TanhNet:
+        """Rebuild from arrays; shape = (n_in, hidden, n_out) from the metadata, checked."""
+        n_in, hidden, n_out = shape
+        expect = {
+            "hidden_layer.weight": (hidden, n_in),
+            "hidden_layer.bias": (hidden,),
+            "output_layer.weight": (n_out, hidden),
+            "output_layer.bias": (n_out,),
+            "x_min": (n_in,),
+            "x_max": (n_in,),
+            "y_min": (n_out,),
+            "y_max": (n_out,),
+        }
+        arrays = {}
+        for name, shp in expect.items():
+            key = prefix + name
+            if key not in sd:
+                raise KeyError(f"missing tensor {key!r}")
+            arr = np.asarray(sd[key], dtype=float)
+            if arr.shape != shp:
+                raise KeyError(f"tensor {key!r} has shape {arr.shape}, the metadata says {shp}")
+            if not np.all(np.isfinite(arr)):
+                raise KeyError(f"tensor {key!r} is not finite")
+            arrays[name] = arr
+        return cls(
+            arrays["hidden_layer.weight"],
+            arrays["hidden_layer.bias"],
+            arrays["output_layer.weight"],
+            arrays["output_layer.bias"],
+            MapMinMax(arrays["x_min"], arrays["x_max"]),
+            MapMinMax(arrays["y_min"], arrays["y_max"]),
+        )
+
+
+def _as_inputs(u: np.ndarray, width: int, name: str) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(u, dtype=float)
+    single = arr.ndim == 1
+    if arr.shape[-1:] != (width,) or arr.ndim not in (1, 2):
+        raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return np.atleast_2d(arr), single
+
+
+# ---------------------------------------------------------------------------------------- static
+class StaticSurrogate:
+    """y = f(u): pulley angles (3,) rad -> end effector (2,) m, 3 -> H tanh -> 2 with mapminmax.
+
+    Args:
+        net: the weights and scalings (``TanhNet`` with n_in 3 and n_out 2).
+        metadata: the JSON metadata (arm_params, metrics, ...), kept as ``self.metadata``.
+    """
+
+    kind = "static"
+
+    def __init__(self, net: TanhNet, metadata: dict[str, Any] | None = None) -> None:
+        if (net.n_in, net.n_out) != (3, 2):
+            raise ValueError(f"a static surrogate maps 3 -> 2, got {net.n_in} -> {net.n_out}")
+        self.net = net
+        self.metadata = dict(metadata or {})
+
+    @property
+    def hidden(self) -> int:
+        return self.net.hidden
+
+    def predict(self, u: np.ndarray) -> np.ndarray:
+        """End-effector position (m): u (3,) -> (2,), or (N, 3) -> (N, 2)."""
+        arr, single = _as_inputs(u, 3, "u")
+        out = self.net(arr)
+        return out[0] if single else out
+
+    def jacobian(self, u: np.ndarray) -> np.ndarray:
+        """dy/du (m/rad) at u (3,): shape (2, 3); for u (N, 3), (N, 2, 3). Analytic."""
+        arr, single = _as_inputs(u, 3, "u")
+        jacs = np.stack([self.net.value_and_jacobian(x)[1] for x in arr])
+        return jacs[0] if single else jacs
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return self.net.state_dict("")
+
+    def architecture(self) -> dict[str, Any]:
+        return {"type": "mlp 3-H-2 tanh, mapminmax in and out", "n_in": 3, "hidden": self.hidden, "n_out": 2}
+
+    @classmethod
+    def from_state_dict(cls, sd: Mapping[str, np.ndarray], metadata: dict[str, Any]) -> StaticSurrogate:
+        arch = metadata["architecture"]
+        return cls(TanhNet.from_state_dict(sd, "", (3, int(arch["hidden"]), 2)), metadata)
+
+
+# ---------------------------------------------------------------------------------------- dynamic
+class DynamicSurrogate:
+    """NARX around a static net: y_{k+1} = s(u_{k+1}) + g(r_k..r_{k-na+1}, u_{k+1}, du_{k+1}..).
+
+    ``y_hist`` (na, 2) holds y_{k-na+1}..y_k and ``u_hist`` (nb, 3) holds u_{k-nb+2}..u_{k+1}, newest
+    last: ``u_hist[-1]`` is the pulley angle at the instant of the predicted y_{k+1} (the command of
+    the step being predicted, after the rate limit) and ``u_hist[-2]`` the one at y_k. nb >= na + 1
+    so that every residual r_j = y_j - s(u_j) in the history has its u_j. The residual net g sees
+    the residuals, the newest u and the nb - 1 newest input increments.
+
+    Args:
+        static: the inner static net s (3 -> 2).
+        residual: the residual net g, n_in = 2 na + 3 + 3 (nb - 1), n_out 2.
+        na, nb: output and input history lengths.
+        metadata: the JSON metadata, kept as ``self.metadata``.
+    """
+
+    kind = "dynamic"
+
+    def __init__(self, static: TanhNet, residual: TanhNet, na: int, nb: int, metadata: dict | None = None) -> None:
+        if na < 1 or nb < na + 1:
+            raise ValueError(f"need na >= 1 and nb >= na + 1, got na={na}, nb={nb}")
+        if (static.n_in, static.n_out) != (3, 2):
+            raise ValueError("the inner static net must map 3 -> 2")
+        n_in = 2 * na + 3 + 3 * (nb - 1)
+        if (residual.n_in, residual.n_out) != (n_in, 2):
+            raise ValueError(
+                f"residual net must map {n_in} -> 2 for na={na}, nb={nb}, got {residual.n_in} -> {residual.n_out}"
+            )
+        self.static, self.residual, self.na, self.nb = static, residual, int(na), int(nb)
+        self.metadata = dict(metadata or {})
+
+    # -------------------------------------------------------------------- features
+    def _check(self, y_hist: np.ndarray, u_hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        y = np.asarray(y_hist, dtype=float)
+        u = np.asarray(u_hist, dtype=float)
+        if y.shape != (self.na, 2):
+            raise ValueError(f"y_hist must have shape ({self.na}, 2) (newest last), got {y.shape}")
+        if u.shape != (self.nb, 3):
+            raise ValueError(f"u_hist must have shape ({self.nb}, 3) (newest last), got {u.shape}")
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u))):
+            raise ValueError("y_hist and u_hist must be finite")
+        return y, u
+
+    def _features(self, y: np.ndarray, u: np.ndarray, s_hist: np.ndarray) -> np.ndarray:
+        r = y - s_hist  # residuals at the instants of y_hist
+        du = np.diff(u, axis=0)
+        return np.concatenate([r.ravel(), u[-1], du.ravel()])
+
+    def step(self, y_hist: np.ndarray, u_hist: np.ndarray) -> np.ndarray:
+        """y_{k+1} (m), shape (2,), from y_hist (na, 2) and u_hist (nb, 3), newest last."""
+        y, u = self._check(y_hist, u_hist)
+        s_all = self.static(u[-self.na - 1 :])  # s(u_{k-na+1}) .. s(u_{k+1})
+        return s_all[-1] + self.residual(self._features(y, u, s_all[:-1]))
+
+    def jacobians(self, y_hist: np.ndarray, u_hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d y_{k+1} / d y_hist.ravel() (2, 2 na) and d y_{k+1} / d u_hist.ravel() (2, 3 nb)."""
+        y, u = self._check(y_hist, u_hist)
+        na, nb = self.na, self.nb
+        s_vals, s_jacs = zip(*(self.static.value_and_jacobian(x) for x in u[-na - 1 :]), strict=True)
+        s_vals = np.array(s_vals)
+        _, g_jac = self.residual.value_and_jacobian(self._features(y, u, s_vals[:-1]))
+        g_r, g_u = g_jac[:, : 2 * na], g_jac[:, 2 * na : 2 * na + 3]
+        g_du = g_jac[:, 2 * na + 3 :]
+        jy = g_r.copy()
+        ju = np.zeros((2, 3 * nb))
+        # du_j = u_j - u_{j-1}: row j of diff(u) adds +1 on u[j+1] and -1 on u[j]
+        for j in range(nb - 1):
+            blk = g_du[:, 3 * j : 3 * j + 3]
+            ju[:, 3 * (j + 1) : 3 * (j + 2)] += blk
+            ju[:, 3 * j : 3 * (j + 1)] -= blk
+        ju[:, 3 * (nb - 1) :] += g_u + s_jacs[-1]
+        # r_i = y_i - s(u_i) for the na residuals, whose u sit at u_hist[nb-na-1 .. nb-2]
+        for i in range(na):
+            col = nb - na - 1 + i
+            ju[:, 3 * col : 3 * col + 3] -= g_r[:, 2 * i : 2 * i + 2] @ s_jacs[i]
+        return jy, ju
+
+    def simulate(self, y0_hist: np.ndarray, u_seq: np.ndarray, u0_hist: np.ndarray | None = None) -> np.ndarray:
+        """Free run (the model fed its own outputs): y_1..y_N (N, 2) in m.
+
+        Args:
+            y0_hist: (na, 2) measured outputs up to y_0, newest last.
+            u_seq: (N, 3) pulley angles u_1..u_N, one per step to simulate.
+            u0_hist: (nb - 1, 3) pulley angles up to u_0, newest last; default: u_seq[0] repeated
+                (the arm at rest before the sequence).
+        """
+        y = np.array(y0_hist, dtype=float)
+        u_seq, _ = _as_inputs(u_seq, 3, "u_seq")
+        if u0_hist is None:
+            u0_hist = np.repeat(u_seq[:1], self.nb - 1, axis=0)
+        u_all = np.vstack([np.asarray(u0_hist, dtype=float).reshape(self.nb - 1, 3), u_seq])
+        s_all = self.static(u_all)
+        r = y - s_all[self.nb - 1 - self.na : self.nb - 1] if y.shape == (self.na, 2) else None
+        if r is None:
+            raise ValueError(f"y0_hist must have shape ({self.na}, 2), got {y.shape}")
+        out = np.empty((len(u_seq), 2))
+        g = self.residual
+        for k in range(len(u_seq)):
+            uh = u_all[k : k + self.nb]
+            r_next = g(np.concatenate([r.ravel(), uh[-1], np.diff(uh, axis=0).ravel()]))
+            out[k] = s_all[k + self.nb - 1] + r_next
+            r = np.vstack([r[1:], r_next])
+        return out
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {**self.static.state_dict("static."), **self.residual.state_dict("residual.")}
+
+    def architecture(self) -> dict[str, Any]:
+        return {
+            "type": "narx-residual: y[k+1] = s(u[k+1]) + g(r[k-na+1..k], u[k+1], du[k-nb+3..k+1])",
+            "na": self.na,
+            "nb": self.nb,
+            "static_hidden": self.static.hidden,
+            "residual_n_in": self.residual.n_in,
+            "residual_hidden": self.residual.hidden,
+        }
+
+    @classmethod
+    def from_state_dict(cls, sd: Mapping[str, np.ndarray], metadata: dict[str, Any]) -> DynamicSurrogate:
+        arch = metadata["architecture"]
+        na, nb = int(arch["na"]), int(arch["nb"])
+        static = TanhNet.from_state_dict(sd, "static.", (3, int(arch["static_hidden"]), 2))
+        n_in = 2 * na + 3 + 3 * (nb - 1)
+        residual = TanhNet.from_state_dict(sd, "residual.", (n_in, int(arch["residual_hidden"]), 2))
+        return cls(static, residual, na, nb, metadata)
+
+
+Surrogate = StaticSurrogate | DynamicSurrogate
+_CLASSES: dict[str, type] = {"static": StaticSurrogate, "dynamic": DynamicSurrogate}
+
+
+# ---------------------------------------------------------------------------------------- files
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix in (".pt", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".pt"), p.with_suffix(".json")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def save_surrogate(model: Surrogate, path: str | Path, metadata: dict[str, Any]) -> None:
+    """Write ``model`` as ``<path>.pt`` (torch state_dict, float64) and ``<path>.json``.
+
+    ``metadata`` must hold ``arm_params`` (the ArmParams dict the model was fitted on); anything
+    else in it (metrics, dataset, seed, git revision) is stored as given. The JSON adds the format,
+    kind, architecture, signal definitions and the SHA-256 of the ``.pt``.
+    """
+    import torch
+
+    if not isinstance(model, (StaticSurrogate, DynamicSurrogate)):
+        raise ValueError(f"model must be a StaticSurrogate or DynamicSurrogate, got {type(model).__name__}")
+    if "arm_params" not in metadata:
+        raise ValueError("metadata must hold 'arm_params' (the ArmParams dict the model was fitted on)")
+    ArmParams.from_any(metadata["arm_params"])  # validates the field names and values
+    pt, js = _paths(path)
+    pt.parent.mkdir(parents=True, exist_ok=True)
+    sd = {k: torch.as_tensor(np.ascontiguousarray(v), dtype=torch.float64) for k, v in model.state_dict().items()}
+    torch.save(sd, pt)
+    meta = {
+        **metadata,
+        "format": FORMAT,
+        "kind": model.kind,
+        "architecture": model.architecture(),
+        "signals": SIGNALS,
+        "state_dict_file": pt.name,
+        "state_dict_sha256": _sha256(pt),
+    }
+    js.write_text(json.dumps(meta, indent=1, default=_json_default) + "\n")
+    model.metadata = meta
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def load_surrogate(path: str | Path | None = None, kind: str = "static", params: ArmParams | None = None) -> Surrogate:
+    """Load a surrogate saved by ``save_surrogate``; None loads the shipped default of ``kind``.
+
+    Raises FileNotFoundError for a missing ``.pt`` or ``.json`` and ValueError for a corrupt or
+    mismatched file (bad JSON, other format or kind, a ``.pt`` whose hash or tensors do not match
+    the metadata), each naming the file. If ``params`` differ from the ArmParams the model was
+    fitted on, warns (``UserWarning``) naming the differing fields.
+    """
+    if kind not in _CLASSES:
+        raise ValueError(f"kind must be 'static' or 'dynamic', got {kind!r}")
+    pt, js = _paths(DEFAULT_FILES[kind] if path is None else path)
+    for f in (js, pt):
+        if not f.is_file():
+            raise FileNotFoundError(f"surrogate file {f} does not exist")
+    try:
+        meta = json.loads(js.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"surrogate metadata {js} is not valid JSON: {e}") from e
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ValueError(f"surrogate metadata {js} has format {got!r}, expected {FORMAT!r}")
+    if meta.get("kind") != kind:
+        raise ValueError(f"surrogate {js} is a {meta.get('kind')!r} model, but kind={kind!r} was asked for")
+    for key in ("architecture", "arm_params", "state_dict_sha256"):
+        if key not in meta:
+            raise ValueError(f"surrogate metadata {js} lacks {key!r}")
+    if _sha256(pt) != meta["state_dict_sha256"]:
+        raise ValueError(f"surrogate weights {pt} do not match their metadata {js.name} (SHA-256 differs)")
+    import torch
+
+    try:
+        sd = torch.load(pt, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several types for a corrupt archive
+        raise ValueError(f"surrogate weights {pt} cannot be read: {e}") from e
+    if not isinstance(sd, Mapping):
+        raise ValueError(f"surrogate weights {pt} are not a state_dict")
+    try:
+        arrays = {k: v.detach().cpu().numpy() for k, v in sd.items()}
+        model = _CLASSES[kind].from_state_dict(arrays, meta)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f"surrogate weights {pt} do not fit the architecture in {js.name}: {e}") from e
+    try:
+        fitted = ArmParams.from_any(meta["arm_params"])
+    except ValueError as e:
+        raise ValueError(f"surrogate metadata {js} has invalid arm_params: {e}") from e
+    if params is not None:
+        check_params(fitted, ArmParams.from_any(params), str(js))
+    return model
+
+
+def check_params(fitted: ArmParams, used: ArmParams, where: str) -> list[str]:
+    """Warn when ``used`` differs from the ArmParams a surrogate was ``fitted`` on; the differing
+    field names are returned and named in the warning."""
+    a, b = fitted.to_dict(), used.to_dict()
+    diff = [k for k in a if not math.isclose(float(a[k]), float(b[k]), rel_tol=1e-12, abs_tol=0.0)]
+    if diff:
+        detail = ", ".join(f"{k}: fitted {a[k]!r}, plant {b[k]!r}" for k in diff)
+        warnings.warn(f"surrogate {where} was fitted on other ArmParams than the plant ({detail})", stacklevel=3)
+    return diff

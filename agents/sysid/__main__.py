@@ -1,0 +1,428 @@
+"""``python -m agents.sysid --out DIR``: chirp data, the paper's three static experiments, LM against
+Adam, the dynamic surrogate and the open-loop replays; writes DIR/metrics.json, DIR/report.md,
+DIR/figures/*.png, DIR/dataset.npz and DIR/models/{static,dynamic}.{pt,json}."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import shlex
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from agents.surrogates import save_surrogate
+from agents.sysid import data as sysid_data
+from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
+from agents.sysid.metrics import fit_metrics
+from agents.sysid.replay import REFERENCES, replay
+from agents.sysid.report import figures, markdown
+from agents.sysid.static import divide_random, fit_static
+from cdra_gym.physics import ArmParams, forward_kinematics
+
+EXPERIMENTS = ((10, (0.70, 0.15, 0.15)), (20, (0.80, 0.10, 0.10)), (20, (0.70, 0.15, 0.15)))
+"""The paper's three experiments (section 2.3): hidden neurons and train/validation/test ratios."""
+
+
+def experiment_name(hidden: int, ratios: tuple[float, float, float]) -> str:
+    return f"static-h{hidden}-" + "/".join(str(round(r * 100)) for r in ratios)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    d = sysid_data.ChirpConfig()
+    ap = argparse.ArgumentParser(
+        prog="python -m agents.sysid",
+        description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    ap.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the data, the splits and the weights")
+    g = ap.add_argument_group("data (chirp excitation)")
+    g.add_argument("--records", type=int, default=d.n_records, help="number of chirp records, each from rest")
+    g.add_argument("--duration", type=float, default=d.record_duration, help="length of each record, s")
+    g.add_argument(
+        "--heldout", type=int, default=2, help="records held out of all fitting (dynamic test, static check)"
+    )
+    g.add_argument(
+        "--mode",
+        choices=("joint", "pulley"),
+        default=d.mode,
+        help="chirps per joint (default) or per pulley (the paper's literal setting)",
+    )
+    g.add_argument(
+        "--amplitude",
+        type=float,
+        nargs=2,
+        default=(d.amplitude_min, d.amplitude_max),
+        metavar=("MIN", "MAX"),
+        help="chirp amplitude range, fraction of joint_limit (joint mode) or of pi/2 (pulley mode)",
+    )
+    g.add_argument(
+        "--f-start",
+        type=float,
+        nargs=2,
+        default=(d.f_start_min, d.f_start_max),
+        metavar=("MIN", "MAX"),
+        help="range of the band's slow edge, Hz",
+    )
+    g.add_argument(
+        "--f-end",
+        type=float,
+        nargs=2,
+        default=(d.f_end_min, d.f_end_max),
+        metavar=("MIN", "MAX"),
+        help="range of the band's fast edge, Hz",
+    )
+    g.add_argument(
+        "--params", type=str, default=None, help="ArmParams overrides as JSON, e.g. '{\"payload_mass\": 0.05}'"
+    )
+    g = ap.add_argument_group("static nets (Levenberg-Marquardt)")
+    g.add_argument("--max-epochs", type=int, default=1000, help="LM epoch limit (trainlm's default)")
+    g.add_argument("--adam-epochs", type=int, default=3000, help="Adam epoch limit in the LM-vs-Adam comparison")
+    g.add_argument("--adam-time", type=float, default=15.0, help="Adam time limit, s")
+    g = ap.add_argument_group("dynamic net")
+    g.add_argument("--na", type=int, default=2, help="output (residual) history length")
+    g.add_argument("--nb", type=int, default=3, help="input history length (>= na + 1)")
+    g.add_argument("--dyn-hidden", type=int, default=16, help="hidden neurons of the residual net")
+    g.add_argument("--dyn-iters", type=int, default=300, help="Adam iterations of free-run training")
+    g.add_argument(
+        "--window", type=int, default=60, help="free-run training window, steps (Table 3's prediction horizon)"
+    )
+    g = ap.add_argument_group("outputs")
+    g.add_argument(
+        "--replay-steps",
+        type=int,
+        default=None,
+        help="replay only the first N steps of each reference (0: skip the replays)",
+    )
+    g.add_argument(
+        "--diagnostics",
+        type=int,
+        default=2,
+        help="records per diagnostic dataset (pulley-mode and fast-band excitation); 0 skips them",
+    )
+    g.add_argument(
+        "--models-dir",
+        type=Path,
+        default=None,
+        help="where to save the surrogates (default OUT/models; agents/models updates the shipped ones)",
+    )
+    g.add_argument(
+        "--docs", type=Path, default=None, help="also write the report as DOCS/sysid.md with figures in DOCS/sysid/"
+    )
+    g.add_argument("--threads", type=int, default=1, help="torch threads")
+    g.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    args = ap.parse_args(argv)
+    if args.heldout < 1 or args.records < args.heldout + 2:
+        ap.error(f"need --heldout >= 1 and --records >= heldout + 2 (got {args.records}, {args.heldout})")
+    return args
+
+
+def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
+    """Coverage and how static the data are (cables loaded, stops, the physics-only static map)."""
+    phi = ds.u - params.backlash / 2
+    q = np.diff(np.concatenate([np.zeros((len(phi), 1)), phi], axis=1), axis=1)
+    return {
+        "n_samples": int(len(ds.u)),
+        "u_min": ds.u.min(axis=0).tolist(),
+        "u_max": ds.u.max(axis=0).tolist(),
+        "y_min": ds.y.min(axis=0).tolist(),
+        "y_max": ds.y.max(axis=0).tolist(),
+        "slack_fraction": float(np.mean(np.any(np.abs(ds.extra["cable_tension"]) < 1e-6, axis=1))),
+        "stop_fraction": float(np.mean(np.any(np.abs(ds.extra["joint_angles"]) > params.joint_limit - 1e-3, axis=1))),
+        "physics_static_mse": float(np.mean((forward_kinematics(q, params) - ds.y) ** 2)),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    t_start = time.perf_counter()
+    torch.set_num_threads(args.threads)
+    show = not args.no_progress
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    params = ArmParams.from_any(json.loads(args.params) if args.params else None)
+    config = sysid_data.ChirpConfig(
+        mode=args.mode,
+        n_records=args.records,
+        record_duration=args.duration,
+        amplitude_min=args.amplitude[0],
+        amplitude_max=args.amplitude[1],
+        f_start_min=args.f_start[0],
+        f_start_max=args.f_start[1],
+        f_end_min=args.f_end[0],
+        f_end_max=args.f_end[1],
+    )
+    n_stages = 4 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
+    stages = tqdm(total=n_stages, desc="sysid", unit="stage", disable=not show)
+
+    # ---------------------------------------------------------------- data
+    stages.set_postfix_str("chirp data")
+    ds = sysid_data.generate(config, params, seed=args.seed, progress=show)
+    ds.save(out / "dataset.npz")
+    records = ds.records()
+    n_id = args.records - args.heldout
+    ident = ds.record < n_id
+    u_id, y_id = ds.u[ident], ds.y[ident]
+    heldout = records[n_id:]
+    metrics: dict = {"data": {**data_stats(ds, params), "excitation": asdict(config), "dt": params.control_dt}}
+    diagnostics = {}
+    if args.diagnostics > 0:
+        base = {"n_records": args.diagnostics, "record_duration": args.duration}
+        variants = {
+            "pulley-chirps": (
+                {"mode": "pulley", "amplitude_min": 0.55, "amplitude_max": 1.0, "f_end_min": 0.4, "f_end_max": 1.2},
+                "independent pulley chirps of up to +-pi/2 about the hold angle, 0.4-1.2 Hz",
+            ),
+            "fast-band": (
+                {"f_end_min": 0.6, "f_end_max": 0.8},
+                "the default joint chirps with the fast edge at 0.6-0.8 Hz",
+            ),
+        }
+        for name, (kw, what) in variants.items():
+            dd = sysid_data.generate(
+                sysid_data.ChirpConfig(**{**asdict(config), **base, **kw}),
+                params,
+                seed=args.seed + 1000,
+                progress=False,
+            )
+            st = data_stats(dd, params)
+            diagnostics[name] = {
+                "what": what,
+                **{k: st[k] for k in ("slack_fraction", "stop_fraction", "physics_static_mse")},
+            }
+    metrics["diagnostics"] = diagnostics
+    stages.update(1)
+
+    # ---------------------------------------------------------------- static experiments
+    split_rng = np.random.default_rng([args.seed, 1])
+    results = {}
+    for i, (hidden, ratios) in enumerate(EXPERIMENTS):
+        name = experiment_name(hidden, ratios)
+        stages.set_postfix_str(name)
+        split = divide_random(len(u_id), ratios, split_rng)
+        model, res, m = fit_static(
+            u_id,
+            y_id,
+            split,
+            hidden,
+            "lm",
+            seed=args.seed + i,
+            max_epochs=args.max_epochs,
+            progress=stages if show else None,
+        )
+        ho = static_on_records(model, heldout, 0)
+        m.update(
+            heldout_records=ho,
+            training={
+                "method": "lm",
+                "epochs": res.epochs,
+                "best_epoch": res.best_epoch,
+                "stop_reason": res.stop_reason,
+                "seconds": res.seconds,
+            },
+            sizes={k: int(len(v)) for k, v in split.parts().items()},
+        )
+        metrics[name] = m
+        results[name] = (model, split, res)
+        stages.update(1)
+    best = min((n for n in results if n.startswith("static-h20")), key=lambda n: metrics[n]["validation"]["mse"])
+    best_model, best_split, best_res = results[best]
+    metrics["best_static"] = best
+
+    # ---------------------------------------------------------------- LM against Adam
+    stages.set_postfix_str("adam")
+    hidden = int(best.split("-")[1][1:])
+    seed_best = args.seed + list(results).index(best)
+    _, adam_res, adam_m = fit_static(
+        u_id,
+        y_id,
+        best_split,
+        hidden,
+        "adam",
+        seed=seed_best,
+        max_epochs=args.adam_epochs,
+        time_limit=args.adam_time,
+        progress=stages if show else None,
+    )
+    lm_val = best_res.val_curve[best_res.best_epoch - 1] if best_res.best_epoch else float("inf")
+    reach = next((t for v, t in zip(adam_res.val_curve, adam_res.time_curve, strict=True) if v <= lm_val), None)
+    lm_test, adam_test = metrics[best]["test"]["mse"], adam_m["test"]["mse"]
+    winner = "LM" if lm_test <= adam_test else "Adam"
+    ratio = max(lm_test, adam_test) / max(min(lm_test, adam_test), 1e-300)
+    metrics["lm_vs_adam"] = {
+        "hidden": hidden,
+        "split": best.split("-", 2)[2],
+        "lm": {"epochs": best_res.epochs, "seconds": best_res.seconds, "test": metrics[best]["test"]},
+        "adam": {
+            "epochs": adam_res.epochs,
+            "seconds": adam_res.seconds,
+            "test": adam_m["test"],
+            "lr": 1e-2,
+            "max_epochs": args.adam_epochs,
+            "time_limit": args.adam_time,
+            "stop_reason": adam_res.stop_reason,
+        },
+        "adam_seconds_to_lm_val": reach,
+        "winner": winner,
+        "test_mse_ratio": ratio,
+        "verdict": f"{winner} wins: test MSE {ratio:.1f}x lower, in {best_res.seconds:.1f} s (LM) against {adam_res.seconds:.1f} s (Adam).",
+    }
+    stages.update(1)
+
+    # ---------------------------------------------------------------- dynamic model
+    stages.set_postfix_str("dynamic")
+    n_val = 1
+    dyn_train, dyn_val = records[: n_id - n_val], records[n_id - n_val : n_id]
+    dyn, dres = fit_dynamic(
+        best_model,
+        dyn_train,
+        dyn_val,
+        na=args.na,
+        nb=args.nb,
+        hidden=args.dyn_hidden,
+        iterations=args.dyn_iters,
+        window=args.window,
+        seed=args.seed,
+    )
+    k0 = dyn.nb - 1
+    dyn_name = "dynamic-narx-residual"
+    dm: dict = {"architecture": dyn.architecture()}
+    for part, recs in (("train", dyn_train), ("validation", dyn_val), ("test", heldout)):
+        dm[part] = free_run_metrics(dyn, recs)
+        dm[part + "_one_step"] = one_step_metrics(dyn, recs)
+        dm[part + "_static"] = static_on_records(best_model, recs, k0)
+    dm["training"] = {
+        "method": "adam, free run",
+        "iterations": dres.iterations,
+        "best_iteration": dres.best_iteration,
+        "seconds": dres.seconds,
+        "window": args.window,
+        "val_curve": dres.val_curve,
+    }
+    metrics[dyn_name] = dm
+    u_te, y_te = heldout[0]
+    trace = {
+        "trace_plant": y_te[k0 + 1 :],
+        "trace_static": best_model.predict(u_te[k0 + 1 :]),
+        "trace_dynamic": dyn.simulate(y_te[k0 - dyn.na + 1 : k0 + 1], u_te[k0 + 1 :], u0_hist=u_te[1 : k0 + 1]),
+    }
+    stages.update(1)
+
+    # ---------------------------------------------------------------- replays
+    replays = {}
+    if args.replay_steps != 0:
+        for name in REFERENCES:
+            stages.set_postfix_str(f"replay {name}")
+            rep = replay(name, params, best_model, dyn, steps=args.replay_steps)
+            replays[name] = rep
+            stages.update(1)
+    metrics["replay"] = {
+        n: {k: r[k] for k in ("gaps", "ik_points_nudged", "rate_limited_steps", "u_range")} for n, r in replays.items()
+    }
+
+    # ---------------------------------------------------------------- models, targets, report
+    stages.set_postfix_str("report")
+    models_dir = args.models_dir or out / "models"
+    common = {
+        "arm_params": params.to_dict(),
+        "dataset": {
+            "excitation": asdict(config),
+            "seed": args.seed,
+            "n_samples": int(len(ds.u)),
+            "identification_records": n_id,
+        },
+        "git_revision": ds.metadata["git_revision"],
+        "command": "python -m agents.sysid "
+        + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
+    }
+    save_surrogate(
+        best_model,
+        models_dir / "static.pt",
+        {
+            **common,
+            "experiment": best,
+            "metrics": {k: metrics[best][k] for k in ("train", "validation", "test", "heldout_records")},
+        },
+    )
+    save_surrogate(
+        dyn,
+        models_dir / "dynamic.pt",
+        {
+            **common,
+            "experiment": dyn_name,
+            "metrics": {k: dm[k] for k in ("train", "validation", "test", "test_one_step")},
+        },
+    )
+    best_test = metrics[best]["test"]
+    dyn_test = dm["test"]["mse"]
+    dyn_static_same = dm["test_static"]["mse"]
+    elapsed = time.perf_counter() - t_start
+    metrics["targets"] = [
+        {
+            "target": "best static 20-neuron test MSE <= 3.0e-4 m^2",
+            "measured": f"{best_test['mse']:.3e} ({best})",
+            "met": best_test["mse"] <= 3.0e-4,
+        },
+        {
+            "target": "best static 20-neuron test R >= 0.9998",
+            "measured": f"{best_test['r']:.6f}",
+            "met": best_test["r"] >= 0.9998,
+        },
+        {
+            "target": "dynamic free-run test MSE <= best static test MSE / 5",
+            "measured": f"{dyn_test:.3e} vs {best_test['mse']:.3e} / 5 = {best_test['mse'] / 5:.3e} (static on the same held-out samples: {dyn_static_same:.3e})",
+            "met": dyn_test <= best_test["mse"] / 5,
+        },
+        {
+            "target": "whole run <= 120 s",
+            "measured": f"{elapsed:.1f} s (before the report is written)",
+            "met": elapsed <= 120,
+        },
+    ]
+    metrics["run"] = {
+        "seconds": elapsed,
+        "seed": args.seed,
+        "git_revision": ds.metadata["git_revision"],
+        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+    }
+    fig_names = []
+    view = SimpleNamespace(u=ds.u, y=ds.y, record=ds.record, metadata=ds.metadata, u_ident=u_id, y_ident=y_id)
+    targets = [(out / "figures", "figures", out / "report.md")]
+    if args.docs is not None:
+        targets.append((args.docs / "sysid", "sysid", args.docs / "sysid.md"))
+    for fig_dir, rel, md_path in targets:
+        fig_names = figures(fig_dir, view, best, best_model, best_split, trace, replays)
+        md_path.parent.mkdir(parents=True, exist_ok=True)
+        md_path.write_text(markdown(metrics, rel, fig_names, common["command"]))
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
+    stages.update(stages.total - stages.n)
+    stages.close()
+    if show:
+        for t in metrics["targets"]:
+            print(f"{'met' if t['met'] else 'NOT MET'}: {t['target']}: {t['measured']}")
+        print(f"wrote {out / 'metrics.json'}, {out / 'report.md'}, {models_dir}")
+    return metrics
+
+
+def _json(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(type(obj).__name__)
+
+
+if __name__ == "__main__":
+    main()

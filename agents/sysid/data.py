@@ -1,0 +1,276 @@
+"""Chirp excitation of the plant and the recorded datasets (the paper's section 2.2).
+
+Each *record* starts at rest in the home pose, pulleys at the angles that hold it, then drives the
+three pulleys with independent linear chirps (instantaneous frequency rising or falling linearly in
+time), each with its own random band, direction, phase, amplitude and centre. Records are recorded
+at the control step: sample k holds the pulley angles after step k (the commanded angles after the
+plant's rate limit) and the end-effector position at the same instant, with the rest of the state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles
+
+STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "link_angles", "cable_tension")
+"""ArmState fields recorded per sample (arrays keyed by these names in a Dataset)."""
+
+
+@dataclass(frozen=True)
+class ChirpConfig:
+    """Excitation settings; every field is stored with the dataset.
+
+    The defaults sweep each joint over its range (chirp amplitudes 0.6-1.0 joint_limit, softly held
+    0.06 rad inside the stops) with no link past +-1.15 rad, and send the pulleys the angles that
+    hold that pose with the backlash taken up against gravity (link angle + pi/6). The pulleys then
+    span about [-0.6, 1.7] rad: the angles that hold the rhombus and the circle ([-0.55, 1.6]) and
+    the part of the MPC's range |u| <= pi/3 that holds the arm in the tasks' workspace. The band
+    (0.02-0.1 Hz rising or falling to 0.2-0.5 Hz) keeps the cables loaded; docs/sysid.md gives the
+    measurements behind these choices.
+    """
+
+    mode: str = "joint"
+    """"joint": a chirp per joint, mapped to the pulleys through the cable coupling and the holding
+    offset (each pulley's signal is the sum of the chirps of the joints inboard of its link);
+    "pulley": an independent chirp per pulley, the paper's literal setting (docs/sysid.md measures
+    why it is not the default: it drives the joints into their stops and slackens the cables)."""
+    n_records: int = 12
+    """Number of independent records, each from rest in the home pose."""
+    record_duration: float = 8.0
+    """Length of each record, in s."""
+    amplitude_min: float = 0.6
+    """Smallest chirp amplitude, as a fraction of joint_limit ("joint") or of pi/2 ("pulley"),
+    drawn uniformly per chirp and record."""
+    amplitude_max: float = 1.0
+    """Largest chirp amplitude, same unit as amplitude_min."""
+    centre_spread: float = 0.15
+    """Each chirp is centred on the home pose (joint 0 / its holding angle) plus a uniform draw in
+    +-centre_spread, in rad."""
+    link_angle_max: float = 1.15
+    """"joint" mode: absolute link angles are clipped to +-link_angle_max (rad) so that no link
+    passes the vertical, where gravity would flip it to the other side of its deadband."""
+    joint_margin: float = 0.06
+    """"joint" mode: commanded joint angles stay joint_margin (rad) inside the limits; a command
+    right at a stop lets the stop push the outer link off its cable (across the deadband)."""
+    f_start_min: float = 0.02
+    """Low end of the band's slow edge, in Hz."""
+    f_start_max: float = 0.1
+    """High end of the band's slow edge, in Hz."""
+    f_end_min: float = 0.2
+    """Low end of the band's fast edge, in Hz."""
+    f_end_max: float = 0.5
+    """High end of the band's fast edge, in Hz (from ~0.7 Hz the links leave their cables, see
+    docs/sysid.md)."""
+    ramp: float = 1.5
+    """Half-cosine fade-in from rest at the start of each record, in s."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "mode":
+                continue
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise ValueError(f"ChirpConfig.{f.name} must be a finite number, got {v!r}")
+        if self.n_records < 1 or int(self.n_records) != self.n_records:
+            raise ValueError(f"ChirpConfig.n_records must be a positive integer, got {self.n_records!r}")
+        if self.record_duration <= 0 or self.ramp < 0:
+            raise ValueError("ChirpConfig.record_duration must be > 0 and ramp >= 0")
+        if not 0 < self.amplitude_min <= self.amplitude_max:
+            raise ValueError(f"need 0 < amplitude_min <= amplitude_max, got {self.amplitude_min}, {self.amplitude_max}")
+        if not 0 < self.f_start_min <= self.f_start_max or not 0 < self.f_end_min <= self.f_end_max:
+            raise ValueError("chirp bands need 0 < f_*_min <= f_*_max")
+        if self.mode not in ("joint", "pulley"):
+            raise ValueError(f"ChirpConfig.mode must be 'joint' or 'pulley', got {self.mode!r}")
+        if self.joint_margin < 0 or self.link_angle_max <= 0:
+            raise ValueError("ChirpConfig.joint_margin must be >= 0 and link_angle_max > 0")
+        if self.centre_spread < 0:
+            raise ValueError(f"ChirpConfig.centre_spread must be >= 0, got {self.centre_spread}")
+
+
+def chirp(t: np.ndarray, f0: float, f1: float, duration: float, phase: float) -> np.ndarray:
+    """sin of a linear chirp: instantaneous frequency f0 -> f1 (Hz) linearly over duration (s)."""
+    return np.sin(2 * np.pi * (f0 * t + 0.5 * (f1 - f0) * t**2 / duration) + phase)
+
+
+def soft_clip(x: np.ndarray, limit: float, knee: float = 0.7) -> np.ndarray:
+    """Identity up to knee * limit, then a tanh that approaches +-limit with a continuous slope.
+
+    A hard clip stops a link instantly, and a link moving up at a few rad/s then flies off its cable
+    across the deadband (gravity decelerates it more slowly); the soft clip brakes it gradually.
+    """
+    x = np.asarray(x, dtype=float)
+    a = knee * limit
+    mag = np.abs(x)
+    over = a + (limit - a) * np.tanh((mag - a) / (limit - a))
+    return np.sign(x) * np.where(mag <= a, mag, over)
+
+
+def chirp_inputs(config: ChirpConfig, params: ArmParams, rng: np.random.Generator) -> tuple[np.ndarray, list[dict]]:
+    """Pulley commands (rad) for one record, shape (n_steps, 3), and the drawn settings per pulley."""
+    dt = params.control_dt
+    n = int(round(config.record_duration / dt))
+    t = np.arange(1, n + 1) * dt
+    ramp = np.ones(n) if config.ramp == 0 else 0.5 - 0.5 * np.cos(np.pi * np.clip(t / config.ramp, 0.0, 1.0))
+    unit = params.joint_limit if config.mode == "joint" else math.pi / 2
+    sig = np.empty((n, 3))
+    drawn = []
+    for i in range(3):
+        f_slow = rng.uniform(config.f_start_min, config.f_start_max)
+        f_fast = rng.uniform(config.f_end_min, config.f_end_max)
+        rising = bool(rng.integers(2))
+        f0, f1 = (f_slow, f_fast) if rising else (f_fast, f_slow)
+        amp = rng.uniform(config.amplitude_min, config.amplitude_max) * unit
+        centre = rng.uniform(-config.centre_spread, config.centre_spread)
+        phase = rng.uniform(0, 2 * np.pi)
+        sig[:, i] = ramp * (centre + amp * chirp(t, f0, f1, config.record_duration, phase))
+        drawn.append({"f0": f0, "f1": f1, "amplitude": amp, "centre": centre, "phase": phase})
+    if config.mode == "pulley":
+        return holding_pulley_angles(np.zeros(3), params) + sig, drawn
+    # joint mode: keep the pose inside the joint limits and every link below the vertical
+    lim, phi_max = params.joint_limit - config.joint_margin, config.link_angle_max
+    q = np.empty_like(sig)
+    phi_prev = np.zeros(n)
+    for i in range(3):
+        phi = soft_clip(phi_prev + soft_clip(sig[:, i], lim), phi_max)
+        q[:, i] = phi - phi_prev
+        phi_prev = phi
+    return np.array([holding_pulley_angles(qk, params) for qk in q]), drawn
+
+
+@dataclass
+class Dataset:
+    """Recorded chirp experiments: each array is (n_samples, dim), records stacked in time order.
+
+    ``record`` (n_samples,) says which record a sample belongs to; ``u`` are the pulley angles after
+    each step (rad), ``y`` the end-effector position at the same instant (m). ``u0`` and ``y0``
+    (n_records, 3/2) hold each record's initial rest state (before its first step).
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    record: np.ndarray
+    u0: np.ndarray
+    y0: np.ndarray
+    extra: dict[str, np.ndarray]
+    metadata: dict[str, Any]
+
+    @property
+    def n_records(self) -> int:
+        return int(self.u0.shape[0])
+
+    def records(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(u, y) of each record, each prefixed with its rest state (sample 0 is before step 1)."""
+        out = []
+        for r in range(self.n_records):
+            m = self.record == r
+            out.append((np.vstack([self.u0[r], self.u[m]]), np.vstack([self.y0[r], self.y[m]])))
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        """Write an .npz with every array and the metadata as JSON (key ``metadata``)."""
+        path = Path(path)
+        arrays = {"u": self.u, "y": self.y, "record": self.record, "u0": self.u0, "y0": self.y0}
+        arrays.update({f"state_{k}": v for k, v in self.extra.items()})
+        np.savez_compressed(path, metadata=np.array(json.dumps(self.metadata)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Dataset:
+        """Read a dataset written by ``save``; a missing or malformed file raises naming it."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"dataset {path} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+            metadata = json.loads(str(data.pop("metadata")))
+            base = {k: data.pop(k) for k in ("u", "y", "record", "u0", "y0")}
+        except (OSError, ValueError, KeyError) as e:
+            raise ValueError(f"dataset {path} is not a cdra-gym sysid dataset: {e}") from e
+        extra = {k.removeprefix("state_"): v for k, v in data.items()}
+        return cls(**base, extra=extra, metadata=metadata)
+
+
+def git_revision(cwd: str | Path | None = None) -> str | None:
+    """``git rev-parse HEAD`` of the code, or None outside a git checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=cwd or Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def generate(
+    config: ChirpConfig | None = None,
+    params: ArmParams | None = None,
+    seed: int = 0,
+    progress: bool = True,
+) -> Dataset:
+    """Run ``config.n_records`` chirp records on the plant and return the dataset.
+
+    Deterministic given (config, params, seed): the record r draws from
+    ``np.random.default_rng([seed, r])``.
+    """
+    config = config or ChirpConfig()
+    params = params or ArmParams()
+    n_rec = int(config.n_records)
+    n_steps = int(round(config.record_duration / params.control_dt))
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in STATE_FIELDS}
+    u0, y0, drawn_all = [], [], []
+    bar = tqdm(total=n_rec * n_steps, desc="chirp data", unit="step", disable=not progress, leave=False)
+    for r in range(n_rec):
+        rng = np.random.default_rng([seed, r])
+        commands, drawn = chirp_inputs(config, params, rng)
+        drawn_all.append(drawn)
+        sim = ArmSim(params)
+        s = sim.state()
+        u0.append(s.pulley_angles)
+        y0.append(s.ee_pos)
+        rows: dict[str, np.ndarray] = {k: np.empty((n_steps, 2 if k == "ee_pos" else 3)) for k in STATE_FIELDS}
+        for k, cmd in enumerate(commands):
+            s = sim.step(cmd)
+            for name in STATE_FIELDS:
+                rows[name][k] = getattr(s, name)
+            if k % 200 == 199:
+                bar.update(200)
+        bar.update(n_steps % 200)
+        for name in STATE_FIELDS:
+            cols[name].append(rows[name])
+    bar.close()
+    stacked = {k: np.vstack(v) for k, v in cols.items()}
+    metadata = {
+        "format": "cdra-gym sysid dataset v1",
+        "arm_params": params.to_dict(),
+        "excitation": {"kind": "linear chirp per pulley", **asdict(config)},
+        "drawn": drawn_all,
+        "seed": int(seed),
+        "git_revision": git_revision(),
+        "u": "pulley angles C, B, A after each control step (commanded, rate limited), rad",
+        "y": "end-effector x, y at the same instant, m",
+        "dt": params.control_dt,
+    }
+    return Dataset(
+        u=stacked.pop("pulley_angles"),
+        y=stacked.pop("ee_pos"),
+        record=np.repeat(np.arange(n_rec), n_steps),
+        u0=np.array(u0),
+        y0=np.array(y0),
+        extra=stacked,
+        metadata=metadata,
+    )

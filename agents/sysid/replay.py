@@ -1,0 +1,87 @@
+"""Open-loop replay of the paper's references through the plant and both surrogates."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.surrogates import DynamicSurrogate, StaticSurrogate
+from agents.sysid.metrics import fit_metrics
+from cdra_gym.envs.references import circle, rhombus
+from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
+
+REFERENCES = {"rhombus": rhombus, "circle": circle}
+
+
+def reference_pulley_angles(ref: np.ndarray, params: ArmParams) -> tuple[np.ndarray, np.ndarray, int]:
+    """Joint angles (N, 3) and holding pulley angles (N, 3), in rad, for each point of ``ref``.
+
+    IK is warm-started from the previous point (so the pose follows the path continuously) and
+    falls back to a start from home; points on the reach boundary where neither converges (the
+    circle touches full stretch at (1.6, 0)) are moved 0.1 mm towards the first pivot, and their
+    count is returned.
+    """
+    q_prev, qs, nudged = None, [], 0
+    pivot = np.array([params.link_length, 0.0])
+    for xy in np.asarray(ref, dtype=float):
+        q = None
+        inward = xy - 1e-4 * (xy - pivot) / np.linalg.norm(xy - pivot)
+        for kw in ({"q0": q_prev, "iterations": 200}, {"q0": None, "iterations": 3000}):
+            for target in (xy, inward):
+                try:
+                    q = inverse_kinematics(target, params, **kw)
+                except ValueError:
+                    continue
+                nudged += int(target is inward)
+                break
+            if q is not None:
+                break
+        if q is None:
+            raise ValueError(f"reference point {xy.tolist()} is outside the workspace")
+        qs.append(q)
+        q_prev = q
+    q = np.array(qs)
+    return q, np.array([holding_pulley_angles(qk, params) for qk in q]), nudged
+
+
+def replay(
+    name: str, params: ArmParams, static: StaticSurrogate, dynamic: DynamicSurrogate, steps: int | None = None
+) -> dict[str, object]:
+    """Drive the plant open loop with the holding angles of reference ``name`` (the plant applies
+    its rate limit), and feed the same applied pulley angles to both surrogates (the dynamic one in
+    free run from the rest state). Returns the traces and the gaps (metrics) between them."""
+    ref = REFERENCES[name](params.control_dt)
+    if steps is not None:
+        ref = ref[: steps + 1]
+    q, u_cmd, nudged = reference_pulley_angles(ref, params)
+    sim = ArmSim(params, joint_angles=q[0], pulley_angles=u_cmd[0])
+    s0 = sim.state()
+    u = [s0.pulley_angles]
+    y = [s0.ee_pos]
+    for cmd in u_cmd[1:]:
+        st = sim.step(cmd)
+        u.append(st.pulley_angles)
+        y.append(st.ee_pos)
+    u, y = np.array(u), np.array(y)
+    y_static = static.predict(u)
+    k0 = dynamic.nb - 1
+    hist_u = np.repeat(u[:1], k0, axis=0)  # at rest before the start
+    y_dyn = np.vstack([y[:1], dynamic.simulate(np.repeat(y[:1], dynamic.na, axis=0), u[1:], hist_u)])
+    rate_limited = int(np.sum(np.any(np.abs(np.diff(u_cmd, axis=0)) > params.pulley_rate_limit + 1e-12, axis=1)))
+    return {
+        "reference": ref,
+        "u_command": u_cmd,
+        "u": u,
+        "plant": y,
+        "static": y_static,
+        "dynamic": y_dyn,
+        "gaps": {
+            "plant_vs_reference": fit_metrics(y, ref),
+            "static_vs_plant": fit_metrics(y_static, y),
+            "dynamic_vs_plant": fit_metrics(y_dyn, y),
+            "static_vs_reference": fit_metrics(y_static, ref),
+            "dynamic_vs_reference": fit_metrics(y_dyn, ref),
+        },
+        "ik_points_nudged": nudged,
+        "rate_limited_steps": rate_limited,
+        "u_range": [u_cmd.min(axis=0).tolist(), u_cmd.max(axis=0).tolist()],
+    }

@@ -1,0 +1,307 @@
+"""Figures and the Markdown report of a sysid run (the paper's Figs. 3, 4, 6, 7 and Table 2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PAPER_TABLE2 = {
+    # Table 2 of the paper: (MSE, std, R, CI_s = R^2) per part
+    "static-h10-70/15/15": {
+        "train": (1.77553e-3, 7.9617e-04, 0.998903, 0.997807),
+        "validation": (1.82997e-3, 0.0017, 0.998893, 0.997787),
+        "test": (1.78486e-3, 0.0017, 0.998896, 0.997793),
+    },
+    "static-h20-80/10/10": {
+        "train": (4.56565e-4, 3.7767e-04, 0.999720, 0.999440),
+        "validation": (4.23544e-4, 0.0010, 0.999728, 0.999456),
+        "test": (6.12947e-4, 0.0012, 0.999620, 0.999240),
+    },
+    "static-h20-70/15/15": {
+        "train": (2.59517e-4, 3.0439e-04, 0.999840, 0.999680),
+        "validation": (2.49828e-4, 6.4528e-04, 0.999848, 0.999696),
+        "test": (3.00858e-4, 7.0812e-04, 0.999810, 0.999620),
+    },
+}
+
+
+def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynamic: dict, replays: dict) -> list[str]:
+    """Write the PNGs into ``out`` and return their file names."""
+    out.mkdir(parents=True, exist_ok=True)
+    names = []
+    dt = data.metadata["dt"]
+    rec0 = data.record == 0
+    t = np.arange(int(rec0.sum())) * dt
+
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for i, n in enumerate("CBA"):
+        ax.plot(t, data.u[rec0, i], lw=1, label=f"pulley {n}")
+    ax.set(xlabel="time (s)", ylabel="pulley angle (rad)", title="Input signals (record 0)")
+    ax.legend(loc="upper right", fontsize=8)
+    names.append(_save(fig, out / "inputs.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    ax.plot(t, data.y[rec0, 0], lw=1, label="x")
+    ax.plot(t, data.y[rec0, 1], lw=1, label="y")
+    ax.set(xlabel="time (s)", ylabel="end effector (m)", title="Output positions (record 0)")
+    ax.legend(loc="upper right", fontsize=8)
+    names.append(_save(fig, out / "outputs.png"))
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(data.y[:, 0], data.y[:, 1], ",", alpha=0.5, label="chirp data")
+    for name, rep in replays.items():
+        ax.plot(rep["reference"][:, 0], rep["reference"][:, 1], lw=1.5, label=name)
+    ax.set(xlabel="x (m)", ylabel="y (m)", title="Workspace covered", aspect="equal")
+    ax.legend(fontsize=8)
+    names.append(_save(fig, out / "workspace.png"))
+
+    pred = best_model.predict(data.u_ident)
+    err = pred - data.y_ident
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    bins = np.linspace(np.percentile(err, 0.5), np.percentile(err, 99.5), 41)
+    for part, idx in split.parts().items():
+        ax.hist(err[idx].ravel(), bins=bins, histtype="step", label=part)
+    ax.set(xlabel="target - output... error (m)", ylabel="count", title=f"Error histogram, {best}")
+    ax.set_xlabel("error = output - target (m)")
+    ax.legend(fontsize=8)
+    names.append(_save(fig, out / "error_histogram.png"))
+
+    fig, axes = plt.subplots(2, 2, figsize=(7, 7))
+    parts = {**split.parts(), "all": np.arange(len(pred))}
+    for ax, (part, idx) in zip(axes.ravel(), parts.items(), strict=True):
+        tt, oo = data.y_ident[idx].ravel(), pred[idx].ravel()
+        r = np.corrcoef(tt, oo)[0, 1]
+        ax.plot(tt, oo, ".", ms=1, alpha=0.4)
+        lim = [min(tt.min(), oo.min()), max(tt.max(), oo.max())]
+        ax.plot(lim, lim, "k--", lw=0.8)
+        ax.set(title=f"{part}: R = {r:.6f}", xlabel="target (m)", ylabel="output (m)")
+    fig.suptitle(f"Regression, {best}")
+    names.append(_save(fig, out / "regression.png"))
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    tr = np.arange(len(dynamic["trace_plant"])) * dt
+    for i, c in enumerate("xy"):
+        axes[i].plot(tr, dynamic["trace_plant"][:, i], "k", lw=1.2, label="plant")
+        axes[i].plot(tr, dynamic["trace_static"][:, i], lw=1, label="static")
+        axes[i].plot(tr, dynamic["trace_dynamic"][:, i], "--", lw=1, label="dynamic, free run")
+        axes[i].set_ylabel(f"{c} (m)")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title("Held-out record: plant and surrogates")
+    names.append(_save(fig, out / "free_run.png"))
+
+    if replays:
+        fig, axes = plt.subplots(1, len(replays), figsize=(5 * len(replays), 4.5), squeeze=False)
+        for ax, (name, rep) in zip(axes[0], replays.items(), strict=True):
+            ax.plot(rep["reference"][:, 0], rep["reference"][:, 1], "k:", lw=1, label="reference")
+            ax.plot(rep["plant"][:, 0], rep["plant"][:, 1], "k", lw=1.2, label="plant")
+            ax.plot(rep["static"][:, 0], rep["static"][:, 1], lw=1, label="static")
+            ax.plot(rep["dynamic"][:, 0], rep["dynamic"][:, 1], "--", lw=1, label="dynamic")
+            ax.set(title=f"{name}, open loop", xlabel="x (m)", ylabel="y (m)", aspect="equal")
+            ax.legend(fontsize=8)
+        names.append(_save(fig, out / "replay.png"))
+    return names
+
+
+def _save(fig: plt.Figure, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path.name
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3e}"
+
+
+def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) -> str:
+    """The report: Table 2 beside the paper's, LM vs Adam, the dynamic model, the replays, targets."""
+    run = metrics["run"]
+    lines = [
+        "# System identification: chirp data and neural surrogates",
+        "",
+        f"Generated by `{command}` on {run['date']} (git {run['git_revision'] or 'unknown'}), "
+        f"seed {run['seed']}, a single run. Wall time {run['seconds']:.1f} s on {run['cpus']} CPU core(s), "
+        f"{run['torch_threads']} torch thread(s); the machine was shared with other jobs, so timings are noisy. "
+        "Do not edit by hand: rerun the command.",
+        "",
+        "## Data",
+        "",
+    ]
+    d = metrics["data"]
+    exc = d["excitation"]
+    lines += [
+        f"{exc['n_records']} records of {exc['record_duration']} s, each from rest in the home pose, "
+        f"{d['n_samples']} samples at {d['dt'] * 1e3:.0f} ms: `u` = pulley angles after each control step "
+        "(commanded, rate limited), `y` = end-effector position at the same instant. "
+        f"Excitation mode `{exc['mode']}`: a linear chirp per joint (amplitude {exc['amplitude_min']:.2f}-"
+        f"{exc['amplitude_max']:.2f} x joint_limit, softly kept {exc['joint_margin']} rad inside the stops, "
+        f"links within +-{exc['link_angle_max']} rad), band from {exc['f_start_min']}-{exc['f_start_max']} Hz "
+        f"rising or falling to {exc['f_end_min']}-{exc['f_end_max']} Hz, random phase, {exc['ramp']} s fade-in; "
+        "the pulleys get the angles that hold that pose with the backlash taken up against gravity "
+        "(`holding_pulley_angles`: link angle + backlash/2), so each pulley signal is the sum of the chirps "
+        "of the joints inboard of its link (the cable coupling).",
+        "",
+        f"- pulley angles covered: min {np.round(d['u_min'], 2).tolist()}, max {np.round(d['u_max'], 2).tolist()} rad; "
+        f"end effector x in [{d['y_min'][0]:.2f}, {d['y_max'][0]:.2f}] m, y in [{d['y_min'][1]:.2f}, {d['y_max'][1]:.2f}] m.",
+    ]
+    for name, rep in metrics.get("replay", {}).items():
+        lines.append(
+            f"- {name}: holding pulley angles min {np.round(rep['u_range'][0], 2).tolist()}, "
+            f"max {np.round(rep['u_range'][1], 2).tolist()} rad."
+        )
+    lines += [
+        f"- samples with a slack cable (|tension| < 1e-6 N): {d['slack_fraction']:.2%}; a joint within 1 mrad of its stop: {d['stop_fraction']:.2%}.",
+        f"- static map from physics alone, y = FK(u - backlash/2): MSE {_fmt(d['physics_static_mse'])} m^2 "
+        "(what is left is the cables' dynamics: the data are in the regime where the arm's weight keeps every cable loaded).",
+        "",
+        "Why these settings (measured by the same CLI on small extra datasets, `diagnostics` in metrics.json):",
+        "",
+    ]
+    for name, diag in metrics.get("diagnostics", {}).items():
+        lines.append(
+            f"- `{name}` ({diag['what']}): slack cables {diag['slack_fraction']:.1%} of samples, joints at a stop "
+            f"{diag['stop_fraction']:.1%}, FK(u - backlash/2) MSE {_fmt(diag['physics_static_mse'])} m^2."
+        )
+    lines += [
+        "",
+        "Independent chirps on the pulleys (the paper's literal setting) drive the joints into their stops and "
+        "the stops push links across their deadband; faster bands let the pulleys outrun gravity, so the links "
+        "leave their cables and swing inside the pi/3 backlash. Either way the end effector stops being a "
+        "function of the pulley angles, and no static net can meet Table 2. The joint-space chirps keep the "
+        "arm where the tasks and the MPC use it: the rhombus and circle need pulley angles up to ~1.6 rad "
+        "(link angles up to ~1.07 rad plus the pi/6 hold offset), which the data cover; the MPC's "
+        "|u| <= pi/3 box is covered from -0.6 rad up (below that the links would hang past -1.15 rad, "
+        "far outside the tasks' workspace). Note for the MPC: the rhombus's left vertex (1.2, 0) needs "
+        "every joint at its limit and a pulley at pi/2 > pi/3, so under gravity it lies outside Table 3's "
+        "input box.",
+        "",
+        "![inputs](" + f"{fig_dir}/inputs.png) ![outputs]({fig_dir}/outputs.png)",
+        "",
+        f"![workspace]({fig_dir}/workspace.png)",
+        "",
+        "## Static surrogates (Table 2)",
+        "",
+        "3 -> H tanh -> 2 with mapminmax scaling, Levenberg-Marquardt (`torch-levenberg-marquardt`'s step with a "
+        "closed-form Jacobian, trainlm's damping schedule), random division of the samples of the identification "
+        "records, validation-based early stopping (6 fails). MSE in m^2 over samples and both coordinates, std of "
+        "the squared errors, R over both outputs flattened (as nftool), R^2 (the paper's CI_s).",
+        "",
+        "| model | part | ours: MSE +- std | R | R^2 | paper: MSE +- std | R | CI_s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in PAPER_TABLE2:
+        if name not in metrics:
+            continue
+        for part in ("train", "validation", "test"):
+            m = metrics[name][part]
+            p = PAPER_TABLE2[name][part]
+            lines.append(
+                f"| {name} | {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.6f} | {m['r2']:.6f} | "
+                f"{p[0]:.5e} +- {p[1]:.4g} | {p[2]:.6f} | {p[3]:.6f} |"
+            )
+    lines += ["", "Training (epochs, stop reason, seconds) and the held-out records (never used to fit):", ""]
+    lines += ["| model | epochs | stop | s | held-out records MSE | R |", "|---|---|---|---|---|---|"]
+    for name in PAPER_TABLE2:
+        if name in metrics:
+            tr, ho = metrics[name]["training"], metrics[name]["heldout_records"]
+            lines.append(
+                f"| {name} | {tr['epochs']} | {tr['stop_reason']} | {tr['seconds']:.1f} | {_fmt(ho['mse'])} | {ho['r']:.6f} |"
+            )
+    lab = metrics["lm_vs_adam"]
+    lines += [
+        "",
+        f"Best 20-neuron model (by validation MSE): `{metrics['best_static']}`, shipped as `agents/models/static.pt`.",
+        "",
+        f"![error histogram]({fig_dir}/error_histogram.png)",
+        "",
+        f"![regression]({fig_dir}/regression.png)",
+        "",
+        "## Levenberg-Marquardt against Adam",
+        "",
+        f"Same net (3-{lab['hidden']}-2), split {lab['split']}, initial weights and stopping rule; Adam full batch, "
+        f"learning rate {lab['adam']['lr']}, up to {lab['adam']['max_epochs']} epochs or {lab['adam']['time_limit']} s.",
+        "",
+        "| method | epochs | s | test MSE | R |",
+        "|---|---|---|---|---|",
+    ]
+    for meth in ("lm", "adam"):
+        m = lab[meth]
+        lines.append(
+            f"| {meth} | {m['epochs']} | {m['seconds']:.1f} | {_fmt(m['test']['mse'])} | {m['test']['r']:.6f} |"
+        )
+    reach = lab["adam_seconds_to_lm_val"]
+    lines += [
+        "",
+        f"{lab['verdict']} Adam reached LM's final validation MSE "
+        + (f"after {reach:.1f} s." if reach is not None else "at no point within its budget."),
+        "",
+        "## Dynamic surrogate",
+        "",
+    ]
+    dyn_name = next(k for k in metrics if k.startswith("dynamic-"))
+    dm = metrics[dyn_name]
+    arch = dm["architecture"]
+    lines += [
+        f"`{dyn_name}`: y[k+1] = s(u[k+1]) + g(r[k-{arch['na'] - 1}..k], u[k+1], du[k-{arch['nb'] - 3}..k+1]) with "
+        f"s the best static net (frozen), r = y - s(u) its residual and g a {arch['residual_n_in']}-"
+        f"{arch['residual_hidden']}-2 tanh net. Fitted one step ahead, such a NARX drifts or diverges once fed its "
+        "own outputs, so g is trained in free run (Adam through time on random windows of "
+        f"{dm['training']['window']} steps, the MPC's prediction horizon), keeping the weights with the best free-run "
+        "MSE on the validation record. The `test` figures below are free runs over whole held-out records from rest "
+        "(the model never sees a measured output after its initial history).",
+        "",
+        "| part | free-run MSE +- std | R | R^2 | one-step MSE | static on the same samples |",
+        "|---|---|---|---|---|---|",
+    ]
+    for part in ("train", "validation", "test"):
+        m = dm[part]
+        lines.append(
+            f"| {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.6f} | {m['r2']:.6f} | "
+            f"{_fmt(dm[part + '_one_step']['mse'])} | {_fmt(dm[part + '_static']['mse'])} |"
+        )
+    lines += [
+        "",
+        f"Training: {dm['training']['iterations']} iterations, best at {dm['training']['best_iteration']}, "
+        f"{dm['training']['seconds']:.1f} s.",
+        "",
+        f"![free run]({fig_dir}/free_run.png)",
+        "",
+    ]
+    if metrics.get("replay"):
+        lines += [
+            "## Open-loop replay of the paper's references",
+            "",
+            "The plant is driven with the pulley angles that hold each reference point (inverse kinematics "
+            "warm-started along the path, then `holding_pulley_angles`), which the plant rate-limits; the "
+            "applied pulley angles go through both surrogates (the dynamic one in free run from rest). "
+            "RMSE and largest gap in mm:",
+            "",
+            "| reference | plant vs reference | static vs plant | dynamic vs plant | static vs reference | dynamic vs reference | rate-limited steps |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, rep in metrics["replay"].items():
+            g = rep["gaps"]
+            cells = [
+                f"{g[k]['rmse'] * 1e3:.2f} / {g[k]['max_abs'] * 1e3:.1f}"
+                for k in (
+                    "plant_vs_reference",
+                    "static_vs_plant",
+                    "dynamic_vs_plant",
+                    "static_vs_reference",
+                    "dynamic_vs_reference",
+                )
+            ]
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | {rep['rate_limited_steps']} |")
+        lines += ["", f"![replay]({fig_dir}/replay.png)", ""]
+    lines += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
+    for t in metrics["targets"]:
+        lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
+    lines.append("")
+    return "\n".join(lines)
