@@ -28,7 +28,8 @@ def episode_figure(episode: dict[str, Any], title: str, path: Path) -> Path:
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     ax[0].plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference")
     ax[0].plot(ee[:, 0], ee[:, 1], "C0", lw=1.2, label="end effector")
-    ax[0].set(xlabel="x (m)", ylabel="y (m)", title="trajectory", aspect="equal")
+    ax[0].set(xlabel="x (m)", ylabel="y (m)", title="trajectory")
+    ax[0].set_aspect("equal", adjustable="datalim")
     ax[0].legend(loc="best", fontsize=8)
     err = (ref - ee) * 1e3
     ax[1].plot(t, err[:, 0], label="x error")
@@ -58,7 +59,8 @@ def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -
         ax.plot(ee[:, 0], ee[:, 1], color=f"C{i % 10}", lw=1, label=agent)
     if ref is not None:
         ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.5, label="reference")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{task}: every agent (seed 0)", aspect="equal")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{task}: every agent (first seed)")
+    ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

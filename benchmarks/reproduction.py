@@ -132,6 +132,7 @@ def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = No
     else:
         lines.append(f"Leaderboard: {NOT_YET}.")
     path = docs / "reproduction.md"
+    docs.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
     return path
 

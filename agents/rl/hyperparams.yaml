@@ -33,6 +33,9 @@ _sac: &sac
   train_freq: 4
   gradient_steps: 2
   ent_coef: auto
+  # SB3's default target entropy (-3, one nat per action) means a pulley noise of ~0.3 rad in
+  # position mode (~30 cm at the end effector); -12 sets it near 1 cm, the precision sought.
+  target_entropy: -12.0
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: relu
@@ -48,7 +51,7 @@ _td3: &td3
   train_freq: 4
   gradient_steps: 2
   policy_delay: 2
-  action_noise_std: 0.1
+  action_noise_std: 0.01  # x pi rad in position mode: ~3 cm at the end effector
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: relu
@@ -68,7 +71,7 @@ _ppo: &ppo
   policy_kwargs:
     net_arch: [64, 64]
     activation_fn: tanh
-    log_std_init: -2.0
+    log_std_init: -4.0  # std 0.018 x pi rad of pulley noise, ~2 cm at the end effector
 
 # The main setting: random smooth references, evaluated on the paper tasks (generalisation).
 CDRA-Track-v0:
