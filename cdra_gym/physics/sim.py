@@ -35,6 +35,12 @@ from cdra_gym.physics.params import ArmParams
 # Largest correction speed (rad/s, m/s) a constraint may add: position errors are fixed in
 # ArmSim._project instead, so that no constraint turns an error into kinetic energy.
 _MAX_BIAS = 1e-9
+# pymunk routes every attribute assignment through a Python __setattr__; the property setters
+# themselves are what it ends up calling, so the hot loop calls them directly.
+_SET_ANGLE = pymunk.Body.angle.fset
+_SET_POSITION = pymunk.Body.position.fset
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_SPIN = pymunk.Body.angular_velocity.fset
 # Depth (rad) at which a corrected contact is left inside its limit, so pymunk keeps it active.
 _CONTACT = 1e-9
 
@@ -114,16 +120,16 @@ class ArmSim:
         self._targets.append(target)
         move = np.clip(target - self._pulley, -p.pulley_rate_limit, p.pulley_rate_limit)
         vel = move / p.control_dt
-        for body, w in zip(self._pulleys, vel, strict=True):
-            body.angular_velocity = float(w)
+        for body, w in zip(self._pulleys, vel.tolist(), strict=True):
+            _SET_SPIN(body, w)
         dt = p.sim_dt
         space = self._space
         for _ in range(p.substeps):
             space.step(dt)
             self._project()
         new = self._pulley + move
-        for body, a in zip(self._pulleys, new, strict=True):
-            body.angle = float(a)  # remove float drift of the kinematic integration
+        for body, a in zip(self._pulleys, new.tolist(), strict=True):
+            _SET_ANGLE(body, a)  # remove float drift of the kinematic integration
         self._pulley = new
         self._pulley_vel = vel
         self.time += p.control_dt
@@ -252,10 +258,10 @@ class ArmSim:
             cx, cy = px + half * c, py + half * s
             old = body.position
             drift = max(drift, math.hypot(old.x - cx, old.y - cy))
-            body.angle = phi
-            body.position = (cx, cy)
-            body.velocity = (vx - w * reach * s, vy + w * reach * c)
-            body.angular_velocity = w
+            _SET_ANGLE(body, phi)
+            _SET_POSITION(body, (cx, cy))
+            _SET_VELOCITY(body, (vx - w * reach * s, vy + w * reach * c))
+            _SET_SPIN(body, w)
             px, py = px + length * c, py + length * s
             vx, vy = vx - w * length * s, vy + w * length * c
         self.last_projection = (drift, overshoot)
@@ -274,28 +280,30 @@ class ArmSim:
     def _chain_rates(self, phi: list[float]) -> list[float]:
         """Absolute link rates from the bodies' velocities: the projection onto the chain that is
         orthogonal in the mass metric, so it never adds kinetic energy (pymunk's velocities carry a
-        small pivot residual). Solves the 3x3 normal equations (J^T M J) w = J^T M v by hand."""
+        small pivot residual). Solves the 3x3 normal equations (J^T M J) w = J^T M v, written out
+        for the three links: body i's velocity is sum_{j<i} L w_j n_j + r_i w_i n_i."""
+        k = self._metric
+        a, b, c = self._links
+        p0, p1, p2 = phi
+        c01, c02, c12 = math.cos(p0 - p1), math.cos(p0 - p2), math.cos(p1 - p2)
+        n0 = (-math.sin(p0), math.cos(p0))
+        n1 = (-math.sin(p1), math.cos(p1))
+        n2 = (-math.sin(p2), math.cos(p2))
+        va, vb, vc = a.velocity, b.velocity, c.velocity
+        # J^T M v: each body's momentum projected on the directions its velocity depends on
+        ma, mb, mc = self._masses
+        la, lb, lc = ma * va.x, mb * vb.x, mc * vc.x
+        ya, yb, yc = ma * va.y, mb * vb.y, mc * vc.y
+        r0, r1, r2 = self._cog_reach
         length = self.params.link_length
-        links = self._links
-        nx = [-math.sin(a) for a in phi]
-        ny = [math.cos(a) for a in phi]
-        mat = [[0.0] * 3 for _ in range(3)]
-        rhs = [0.0, 0.0, 0.0]
-        for i, body in enumerate(links):
-            m = self._masses[i]
-            v = body.velocity
-            arms = [length] * i + [self._cog_reach[i]]
-            for j in range(i + 1):
-                aj = m * arms[j]
-                rhs[j] += aj * (nx[j] * v.x + ny[j] * v.y)
-                for k in range(j + 1):
-                    mat[j][k] += aj * arms[k] * (nx[j] * nx[k] + ny[j] * ny[k])
-            rhs[i] += self._moments[i] * body.angular_velocity
-            mat[i][i] += self._moments[i]
-        for j in range(3):
-            for k in range(j):
-                mat[k][j] = mat[j][k]
-        return _solve3(mat, rhs)
+        i0, i1, i2 = self._moments
+        rhs0 = (
+            r0 * (n0[0] * la + n0[1] * ya) + length * (n0[0] * (lb + lc) + n0[1] * (yb + yc)) + i0 * a.angular_velocity
+        )
+        rhs1 = r1 * (n1[0] * lb + n1[1] * yb) + length * (n1[0] * lc + n1[1] * yc) + i1 * b.angular_velocity
+        rhs2 = r2 * (n2[0] * lc + n2[1] * yc) + i2 * c.angular_velocity
+        m01, m02, m12 = k[3] * c01, k[4] * c02, k[5] * c12
+        return _solve3([[k[0], m01, m02], [m01, k[1], m12], [m02, m12, k[2]]], [rhs0, rhs1, rhs2])
 
     # ------------------------------------------------------------------ construction
     def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
@@ -374,6 +382,18 @@ class ArmSim:
         self._cog_reach = [half + b.center_of_gravity.x for b in links]
         self._masses = [b.mass for b in links]
         self._moments = [b.moment for b in links]
+        # the constant parts of the chain's mass matrix in absolute link rates (see _chain_rates)
+        m0, m1, m2 = self._masses
+        r0, r1, r2 = self._cog_reach
+        i0, i1, i2 = self._moments
+        self._metric = (
+            m0 * r0**2 + (m1 + m2) * length**2 + i0,
+            m1 * r1**2 + m2 * length**2 + i1,
+            m2 * r2**2 + i2,
+            (m1 * r1 + m2 * length) * length,
+            m2 * r2 * length,
+            m2 * r2 * length,
+        )
         self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
         self._links = links
         self._pulleys = pulleys
