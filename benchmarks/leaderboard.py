@@ -83,10 +83,11 @@ BUDGETS: dict[str, Budget] = {
     "quick": Budget(
         "quick",
         seeds=3,
-        train_steps={"ppo": 150_000, "sac": 100_000, "td3": 100_000},
+        train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
-        cost="about 60 min with --workers 2 on 2 otherwise idle cores (9 training runs, ~1.05M env steps)",
+        cost="estimated 50-60 min with --workers 2 (9 training runs, 540k env steps; SAC trained at ~85 "
+        "steps/s per process on the shared 2-core machine); not yet run end to end",
     ),
     "full": Budget(
         "full",
@@ -95,8 +96,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=tuple(range(1001, 1011)),
         heldout_duration=20.0,
         agents=(*DEFAULT_AGENTS, *(f"{a}:task" for a in RL_ALGOS)),
-        cost="about 40M env steps of training (~2 days on 2 cores at ~250 steps/s per SAC/TD3 process); "
-        "meant for --backend ray on a cluster",
+        cost="40M env steps of training: ~65 process-hours for SAC and TD3 alone at the ~85 steps/s "
+        "measured here; meant for --backend ray on a cluster; not yet run",
     ),
     # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
     "tiny": Budget(
@@ -377,6 +378,7 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     data = {"rows": rows, "skipped": skipped, "meta": meta}
     write_json_atomic(out / "leaderboard.json", data)
     fig_dir = figures or out / "figures"
+    shutil.rmtree(fig_dir, ignore_errors=True)  # only this run's figures
     figs = make_figures(out, rows, trains, fig_dir)
     md = render_markdown(data, figs, fig_dir.name)
     (out / "leaderboard.md").write_text(md)
@@ -516,6 +518,18 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
                 continue
             seen.add(key)
             lines.append(f"- `{s['agent']}`: {s['status']}: {key[1][:300]}")
+    lines += [
+        "",
+        "## Budgets",
+        "",
+        "| budget | RL seeds | RL training steps per run | held-out references | cost |",
+        "|---|---|---|---|---|",
+    ]
+    for b in (b for b in BUDGETS.values() if b.name != "tiny"):
+        steps = ", ".join(f"{k} {v:,}" for k, v in b.train_steps.items())
+        lines.append(
+            f"| {b.name} | {b.seeds} | {steps} | {len(b.heldout_seeds)} x {b.heldout_duration:g} s | {b.cost} |"
+        )
     lines += ["", "## Figures", ""]
     if figs.get("curves"):
         lines += [

@@ -36,7 +36,7 @@ _CKPT = re.compile(r"rl_model_(\d+)_steps\.zip$")
 
 
 def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
-    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+    from stable_baselines3.common.callbacks import BaseCallback
 
     class LearningCurve(BaseCallback):
         """Per finished training episode: mean tracking error (mm) and return, to CSV and TensorBoard."""
@@ -74,9 +74,40 @@ def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
         def _on_training_end(self) -> None:
             self._file.close()
 
-    freq = max(checkpoint_freq // n_envs, 1)
-    ckpt = CheckpointCallback(freq, str(out / "checkpoints"), save_replay_buffer=True, verbose=0)
-    return [LearningCurve(out / "learning_curve.csv", prior_wall), ckpt]
+    class Checkpoint(BaseCallback):
+        """Model (kept) and replay buffer (only the newest: ~100 MB each) every ``every`` steps."""
+
+        def __init__(self, every: int) -> None:
+            super().__init__()
+            self.every = every
+            self._next = None
+
+        def _on_step(self) -> bool:
+            if self._next is None:
+                self._next = (self.num_timesteps // self.every + 1) * self.every
+            if self.num_timesteps >= self._next:
+                self._next += self.every
+                save_checkpoint(self.model, out)
+            return True
+
+    return [LearningCurve(out / "learning_curve.csv", prior_wall), Checkpoint(max(checkpoint_freq, n_envs))]
+
+
+def save_checkpoint(model, out: Path) -> Path:
+    """Save model and replay buffer as checkpoints/rl_model_<steps>_steps.zip (+ buffer .pkl),
+    deleting older replay buffers."""
+    ckpt_dir = out / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    n = int(model.num_timesteps)
+    path = ckpt_dir / f"rl_model_{n}_steps.zip"
+    model.save(path)
+    if hasattr(model, "save_replay_buffer"):
+        buffer = ckpt_dir / f"rl_model_replay_buffer_{n}_steps.pkl"
+        model.save_replay_buffer(buffer)
+        for old in ckpt_dir.glob("rl_model_replay_buffer_*_steps.pkl"):
+            if old != buffer:
+                old.unlink()
+    return path
 
 
 def latest_checkpoint(out: Path) -> tuple[Path, int] | None:
@@ -164,6 +195,8 @@ def train(
             reset_num_timesteps=ckpt is None,
         )
     model.save(out / "model.zip")
+    if remaining > 0:
+        save_checkpoint(model, out)  # the final state, for a later --resume to more steps
     env.close()
     meta.update(
         num_timesteps=int(model.num_timesteps),
