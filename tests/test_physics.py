@@ -161,47 +161,20 @@ def test_pulleys_respect_range_and_rate_limit():
 # ---------------------------------------------------------------- energy
 
 
-def test_kinetic_energy_decays_with_pulleys_held_and_no_gravity():
-    """With the pulleys held and no gravity nothing does work on the arm.
-
-    Between contact events the kinetic energy never rises (checked step by step, to 1e-6 relative).
-    pymunk warm-starts a cable's impact impulse into the next step, and its iterative solver does
-    not always take that back in full, so right after a cable catches a link the energy can tick
-    up; it is bounded here by the energy at the start and counted (docs/physics.md).
-    """
-    rng = np.random.default_rng(3)
-    for _ in range(3):
-        p = ArmParams(gravity=0.0)
-        q0 = rng.uniform(-0.5, 0.5, 3)
-        # pulleys placed so that every link starts well inside its deadband: no contact at first
-        sim = ArmSim(p, joint_angles=q0, pulley_angles=absolute_angles(q0), joint_velocities=rng.uniform(-2, 2, 3))
-        u = sim.state().pulley_angles
-        ke0 = ke = sim.kinetic_energy()
-        for _ in range(1500):
-            s = sim.step(u)
-            new = sim.kinetic_energy()
-            engaged = np.abs(s.pulley_angles - s.link_angles) >= p.backlash / 2
-            stop = np.abs(s.joint_angles) >= p.joint_limit
-            if not (engaged.any() or stop.any()):
-                assert new <= ke * (1 + 1e-6) + 1e-12
-            assert new <= ke0 * (1 + 1e-6)
-            ke = new
-        assert ke < 0.05 * ke0
-
-
-def test_kinetic_energy_never_rises_with_a_converged_solver():
-    """With enough solver iterations the warm-start leak is gone: strictly non-increasing energy,
-    through every impact, to 1e-8 J."""
+def test_kinetic_energy_never_rises_with_pulleys_held_and_no_gravity():
+    """Nothing does work on the arm: step by step, through every cable and stop impact, the kinetic
+    energy never rises (to 1e-8 J), and it decays."""
     rng = np.random.default_rng(1)
     for _ in range(2):
-        p = ArmParams(gravity=0.0, solver_iterations=300)
+        p = ArmParams(gravity=0.0)
         q0 = rng.uniform(-0.5, 0.5, 3)
         # pulleys off-centre and fast links: the cables catch them hard
         u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
         sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
-        ke = sim.kinetic_energy()
+        ke0 = ke = sim.kinetic_energy()
         for _ in range(600):
             sim.step(u)
             new = sim.kinetic_energy()
             assert new <= ke * (1 + 1e-6) + 1e-8, f"kinetic energy rose from {ke:.3e} J to {new:.3e} J"
             ke = new
+        assert ke < 0.05 * ke0

@@ -61,8 +61,8 @@ class ArmParams:
     """Control step, in s (Table 3: sample time 0.005 s)."""
     substeps: int = 2
     """pymunk steps per control step."""
-    solver_iterations: int = 30
-    """pymunk constraint solver iterations per step."""
+    solver_iterations: int = 300
+    """pymunk constraint solver iterations per step (fewer are faster but let impacts add energy)."""
 
     def __post_init__(self) -> None:
         positive = (
