@@ -26,6 +26,7 @@ import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -107,17 +108,26 @@ class TanhNet:
     def n_out(self) -> int:
         return int(self.w2.shape[0])
 
+    @cached_property
+    def _folded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        # the scalings folded into the weights: y = W2 tanh(W1 x + c1) + c2 in physical units
+        gx, gy = self.x_scale.gain, self.y_scale.gain
+        w1 = self.w1 * gx
+        c1 = self.b1 + self.w1 @ (self.x_scale.y_min - gx * self.x_scale.x_min)
+        w2 = self.w2 / gy[:, None]
+        c2 = (self.b2 - self.y_scale.y_min) / gy + self.y_scale.x_min
+        return w1, c1, w2, c2
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Outputs (..., n_out) in physical units for inputs (..., n_in)."""
-        a = np.tanh(self.x_scale.apply(x) @ self.w1.T + self.b1)
-        return self.y_scale.reverse(a @ self.w2.T + self.b2)
+        w1, c1, w2, c2 = self._folded
+        return np.tanh(np.asarray(x, dtype=float) @ w1.T + c1) @ w2.T + c2
 
     def value_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Output (n_out,) and d output / d x (n_out, n_in) at one input x (n_in,)."""
-        a = np.tanh(self.w1 @ self.x_scale.apply(x) + self.b1)
-        out = self.y_scale.reverse(self.w2 @ a + self.b2)
-        jac = (self.w2 * (1.0 - a * a)) @ (self.w1 * self.x_scale.gain)
-        return out, jac / self.y_scale.gain[:, None]
+        w1, c1, w2, c2 = self._folded
+        a = np.tanh(w1 @ x + c1)
+        return w2 @ a + c2, (w2 * (1.0 - a * a)) @ w1
 
     def state_dict(self, prefix: str) -> dict[str, np.ndarray]:
         return {
@@ -167,13 +177,13 @@ class TanhNet:
 
 
 def _as_inputs(u: np.ndarray, width: int, name: str) -> tuple[np.ndarray, bool]:
+    """u as a float array of shape (width,) or (N, width), and whether it was a single row."""
     arr = np.asarray(u, dtype=float)
-    single = arr.ndim == 1
     if arr.shape[-1:] != (width,) or arr.ndim not in (1, 2):
         raise ValueError(f"{name} must have shape ({width},) or (N, {width}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite")
-    return np.atleast_2d(arr), single
+    return arr, arr.ndim == 1
 
 
 # ---------------------------------------------------------------------------------------- static
@@ -199,15 +209,17 @@ class StaticSurrogate:
 
     def predict(self, u: np.ndarray) -> np.ndarray:
         """End-effector position (m): u (3,) -> (2,), or (N, 3) -> (N, 2)."""
-        arr, single = _as_inputs(u, 3, "u")
-        out = self.net(arr)
-        return out[0] if single else out
+        arr, _ = _as_inputs(u, 3, "u")
+        return self.net(arr)
 
     def jacobian(self, u: np.ndarray) -> np.ndarray:
         """dy/du (m/rad) at u (3,): shape (2, 3); for u (N, 3), (N, 2, 3). Analytic."""
         arr, single = _as_inputs(u, 3, "u")
-        jacs = np.stack([self.net.value_and_jacobian(x)[1] for x in arr])
-        return jacs[0] if single else jacs
+        if single:
+            return self.net.value_and_jacobian(arr)[1]
+        w1, c1, w2, _ = self.net._folded
+        a = np.tanh(arr @ w1.T + c1)
+        return np.einsum("oh,nh,hi->noi", w2, 1.0 - a * a, w1)
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return self.net.state_dict("")
@@ -309,7 +321,7 @@ class DynamicSurrogate:
                 (the arm at rest before the sequence).
         """
         y = np.array(y0_hist, dtype=float)
-        u_seq, _ = _as_inputs(u_seq, 3, "u_seq")
+        u_seq = np.atleast_2d(_as_inputs(u_seq, 3, "u_seq")[0])
         if u0_hist is None:
             u0_hist = np.repeat(u_seq[:1], self.nb - 1, axis=0)
         u_all = np.vstack([np.asarray(u0_hist, dtype=float).reshape(self.nb - 1, 3), u_seq])

@@ -9,6 +9,7 @@ import datetime as _dt
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import asdict
@@ -22,7 +23,6 @@ from tqdm.auto import tqdm
 from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
-from agents.sysid.metrics import fit_metrics
 from agents.sysid.replay import REFERENCES, replay
 from agents.sysid.report import figures, markdown
 from agents.sysid.static import divide_random, fit_static
@@ -85,14 +85,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--params", type=str, default=None, help="ArmParams overrides as JSON, e.g. '{\"payload_mass\": 0.05}'"
     )
     g = ap.add_argument_group("static nets (Levenberg-Marquardt)")
-    g.add_argument("--max-epochs", type=int, default=1000, help="LM epoch limit (trainlm's default)")
+    g.add_argument(
+        "--max-epochs",
+        type=int,
+        default=400,
+        help="LM epoch limit (trainlm's default is 1000; validation stops most runs earlier)",
+    )
     g.add_argument("--adam-epochs", type=int, default=3000, help="Adam epoch limit in the LM-vs-Adam comparison")
-    g.add_argument("--adam-time", type=float, default=15.0, help="Adam time limit, s")
+    g.add_argument("--adam-time", type=float, default=10.0, help="Adam time limit, s")
     g = ap.add_argument_group("dynamic net")
     g.add_argument("--na", type=int, default=2, help="output (residual) history length")
     g.add_argument("--nb", type=int, default=3, help="input history length (>= na + 1)")
     g.add_argument("--dyn-hidden", type=int, default=16, help="hidden neurons of the residual net")
-    g.add_argument("--dyn-iters", type=int, default=300, help="Adam iterations of free-run training")
+    g.add_argument("--dyn-iters", type=int, default=200, help="Adam iterations of free-run training")
     g.add_argument(
         "--window", type=int, default=60, help="free-run training window, steps (Table 3's prediction horizon)"
     )
@@ -402,8 +407,12 @@ def main(argv: list[str] | None = None) -> dict:
     targets = [(out / "figures", "figures", out / "report.md")]
     if args.docs is not None:
         targets.append((args.docs / "sysid", "sysid", args.docs / "sysid.md"))
+    fig_names = figures(out / "figures", view, best, best_model, best_split, trace, replays)
     for fig_dir, rel, md_path in targets:
-        fig_names = figures(fig_dir, view, best, best_model, best_split, trace, replays)
+        if fig_dir != out / "figures":
+            fig_dir.mkdir(parents=True, exist_ok=True)
+            for name in fig_names:
+                shutil.copyfile(out / "figures" / name, fig_dir / name)
         md_path.parent.mkdir(parents=True, exist_ok=True)
         md_path.write_text(markdown(metrics, rel, fig_names, common["command"]))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")

@@ -43,7 +43,7 @@ class ChirpConfig:
     offset (each pulley's signal is the sum of the chirps of the joints inboard of its link);
     "pulley": an independent chirp per pulley, the paper's literal setting (docs/sysid.md measures
     why it is not the default: it drives the joints into their stops and slackens the cables)."""
-    n_records: int = 12
+    n_records: int = 10
     """Number of independent records, each from rest in the home pose."""
     record_duration: float = 8.0
     """Length of each record, in s."""

@@ -58,7 +58,7 @@ def nguyen_widrow_(layer: torch.nn.Linear, rng: np.random.Generator) -> None:
 def tanh_mlp_jacobian(net: TanhMLP, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Outputs (N, n_out) and d outputs / d params, (N * n_out, n_params), rows ordered sample-major
     (as ``residuals.view(-1)``), columns in ``named_parameters`` order (W1, b1, W2, b2)."""
-    w1, w2 = net.hidden_layer.weight, net.output_layer.weight
+    w2 = net.output_layer.weight
     a = torch.tanh(net.hidden_layer(x))  # (N, H)
     out = net.output_layer(a)
     n, hidden = a.shape

@@ -7,32 +7,33 @@ import numpy as np
 from agents.surrogates import DynamicSurrogate, StaticSurrogate
 from agents.sysid.metrics import fit_metrics
 from cdra_gym.envs.references import circle, rhombus
-from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
+from cdra_gym.physics import ArmParams, ArmSim, forward_kinematics, holding_pulley_angles, inverse_kinematics
 
 REFERENCES = {"rhombus": rhombus, "circle": circle}
+IK_TOLERANCE = 5e-5
+"""m: a replay point is held to within 0.05 mm, far below the gaps reported (mm); near the stretched
+pose (1.6, 0) damped least squares converges slowly, and a tighter tolerance costs seconds."""
 
 
 def reference_pulley_angles(ref: np.ndarray, params: ArmParams) -> tuple[np.ndarray, np.ndarray, int]:
     """Joint angles (N, 3) and holding pulley angles (N, 3), in rad, for each point of ``ref``.
 
-    IK is warm-started from the previous point (so the pose follows the path continuously) and
-    falls back to a start from home; points on the reach boundary where neither converges (the
-    circle touches full stretch at (1.6, 0)) are moved 0.1 mm towards the first pivot, and their
-    count is returned.
+    IK is warm-started from the previous point (so the pose follows the path continuously), then
+    started from home with more iterations; points on the reach boundary where neither converges
+    to IK_TOLERANCE are moved 0.1 mm towards the first pivot, and their count is returned.
     """
     q_prev, qs, nudged = None, [], 0
     pivot = np.array([params.link_length, 0.0])
     for xy in np.asarray(ref, dtype=float):
-        q = None
         inward = xy - 1e-4 * (xy - pivot) / np.linalg.norm(xy - pivot)
-        for kw in ({"q0": q_prev, "iterations": 200}, {"q0": None, "iterations": 3000}):
+        q = None
+        for q0, iterations in ((q_prev, 30), (None, 3000)):
             for target in (xy, inward):
-                try:
-                    q = inverse_kinematics(target, params, **kw)
-                except ValueError:
-                    continue
-                nudged += int(target is inward)
-                break
+                cand = inverse_kinematics(target, params, q0=q0, iterations=iterations, strict=False)
+                if np.linalg.norm(forward_kinematics(cand, params) - target) <= IK_TOLERANCE:
+                    q = cand
+                    nudged += int(target is inward)
+                    break
             if q is not None:
                 break
         if q is None:

@@ -67,8 +67,7 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
     bins = np.linspace(np.percentile(err, 0.5), np.percentile(err, 99.5), 41)
     for part, idx in split.parts().items():
         ax.hist(err[idx].ravel(), bins=bins, histtype="step", label=part)
-    ax.set(xlabel="target - output... error (m)", ylabel="count", title=f"Error histogram, {best}")
-    ax.set_xlabel("error = output - target (m)")
+    ax.set(xlabel="error = output - target (m)", ylabel="count", title=f"Error histogram, {best}")
     ax.legend(fontsize=8)
     names.append(_save(fig, out / "error_histogram.png"))
 
@@ -178,9 +177,13 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
         "arm where the tasks and the MPC use it: the rhombus and circle need pulley angles up to ~1.6 rad "
         "(link angles up to ~1.07 rad plus the pi/6 hold offset), which the data cover; the MPC's "
         "|u| <= pi/3 box is covered from -0.6 rad up (below that the links would hang past -1.15 rad, "
-        "far outside the tasks' workspace). Note for the MPC: the rhombus's left vertex (1.2, 0) needs "
-        "every joint at its limit and a pulley at pi/2 > pi/3, so under gravity it lies outside Table 3's "
-        "input box.",
+        "far outside the tasks' workspace)."
+        + (
+            f" Note for the MPC: holding the rhombus takes pulley angles up to {max(metrics['replay']['rhombus']['u_range'][1]):.2f} rad "
+            "(its left vertex (1.2, 0) needs every joint at its limit), more than Table 3's pi/3 = 1.05 rad."
+            if "rhombus" in metrics.get("replay", {})
+            else ""
+        ),
         "",
         "![inputs](" + f"{fig_dir}/inputs.png) ![outputs]({fig_dir}/outputs.png)",
         "",
