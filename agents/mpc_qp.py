@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cdra_gym.physics.kinematics import COUPLING
+
 # ----------------------------------------------------------------------------- problem data
 
 
@@ -64,6 +66,13 @@ class QPSettings:
     """Inputs (pulley angles)."""
     n_y: int = 2
     """Outputs (end-effector x, y)."""
+    ddu_max: float | None = None
+    """Largest change of the move between steps, |du_i - du_{i-1}| (rad per step^2, a pulley
+    acceleration bound; du_0 is the move applied last step); None: none (Table 3 has none)."""
+    joint_bound: float | None = None
+    """Hard bound on the joint angles estimated from the pulleys, |D (u - u_rest)| <= joint_bound
+    (rad), D the inverse cable coupling (joint i = pulley i - pulley i-1 when all links hang on the
+    same side of their backlash); None: no joint constraint (Table 3 has none)."""
 
     def __post_init__(self) -> None:
         for name in ("prediction_horizon", "control_horizon", "n_u", "n_y"):
@@ -85,6 +94,10 @@ class QPSettings:
                 raise ValueError(f"QPSettings.{name} must be finite and >= 0, got {v!r}")
         if not self.u_min < self.u_max:
             raise ValueError(f"QPSettings needs u_min < u_max, got {self.u_min} and {self.u_max}")
+        if self.ddu_max is not None and not (math.isfinite(self.ddu_max) and self.ddu_max > 0):
+            raise ValueError(f"QPSettings.ddu_max must be None or finite and > 0, got {self.ddu_max!r}")
+        if self.joint_bound is not None and not (math.isfinite(self.joint_bound) and self.joint_bound > 0):
+            raise ValueError(f"QPSettings.joint_bound must be None or finite and > 0, got {self.joint_bound!r}")
         if not self.y_min < self.y_max:
             raise ValueError(f"QPSettings needs y_min < y_max, got {self.y_min} and {self.y_max}")
 
@@ -105,6 +118,8 @@ class StepData:
         reference: (Np, 2) targets r_{t+1..t+Np}, m.
         u_prev: (3,) the inputs now, u_t, rad.
         u_nominal: (3,) or (Np, 3) the input target of the input weight for u_{t+1..t+Np}, rad.
+        u_rest: (3,) pulley angles of the rest pose (all joints 0), for the joint bound, rad.
+        du_prev: (3,) the move applied at the last step, for the acceleration bound, rad.
     """
 
     y_free: np.ndarray
@@ -113,6 +128,8 @@ class StepData:
     reference: np.ndarray
     u_prev: np.ndarray
     u_nominal: np.ndarray
+    u_rest: np.ndarray | None = None
+    du_prev: np.ndarray | None = None
 
     def check(self, s: QPSettings) -> None:
         """Raise ValueError naming the first field with a wrong shape or a non-finite value."""
@@ -135,6 +152,10 @@ class StepData:
             raise ValueError(f"StepData.A must have shape (na, {s.n_y}, {s.n_y}), got {a.shape}")
         if b.ndim != 3 or b.shape[0] < 1 or b.shape[1:] != (s.n_y, s.n_u):
             raise ValueError(f"StepData.B must have shape (nb >= 1, {s.n_y}, {s.n_u}), got {b.shape}")
+        if s.joint_bound is not None and (self.u_rest is None or np.asarray(self.u_rest).shape != (s.n_u,)):
+            raise ValueError(f"StepData.u_rest must have shape ({s.n_u},) when QPSettings.joint_bound is set")
+        if s.ddu_max is not None and (self.du_prev is None or np.asarray(self.du_prev).shape != (s.n_u,)):
+            raise ValueError(f"StepData.du_prev must have shape ({s.n_u},) when QPSettings.ddu_max is set")
         for name in ("y_free", "A", "B", "reference", "u_prev", "u_nominal"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise ValueError(f"StepData.{name} must be finite")
@@ -164,6 +185,9 @@ def forced_response(s: QPSettings, A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """
     npred, nc, ny, nu = s.prediction_horizon, s.control_horizon, s.n_y, s.n_u
     na, nb = len(A), len(B)
+    if na == 0 and nb == 1:  # static model: every block below the diagonal is B_0
+        mask = np.tril(np.ones((npred, nc)))
+        return (mask[:, None, :, None] * B[0][None, :, None, :]).reshape(npred * ny, nc * nu)
     # step response S_j (ny x nu) of dy to a unit step of u at j = 1: dy_j = sum A_i dy_{j-i} + sum_{i<j} B_i
     step = np.zeros((npred + 1, ny, nu))  # step[0] = 0 (before the step)
     bsum = np.cumsum(B, axis=0)  # bsum[k] = B_0 + .. + B_k
@@ -203,8 +227,32 @@ class CondensedMPC:
         self._h_const = 2.0 * (s.input_weight * self._sel.T @ self._sel + s.rate_weight * np.eye(nc * nu))
         self._f_u = 2.0 * s.input_weight * self._sel.T  # times tile(u_t - u_nom)
         self._cum = np.kron(np.tril(np.ones((nc, nc))), np.eye(nu))  # u bounds on u_{t+1..t+Nc}
-        self._n = nc * nu + 1
-        self._warm: np.ndarray | None = None
+        self._joint_cum = np.kron(np.tril(np.ones((nc, nc))), JOINT_MATRIX)  # q_{t+j} - q_t
+        self._n = n = nc * nu + 1
+        m_u, m_y = nc * nu, npred * s.n_y
+        n_q = m_u if s.joint_bound is not None else 0
+        n_a = m_u if s.ddu_max is not None else 0
+        self._rows_q = slice(m_u + 2 * m_y, m_u + 2 * m_y + n_q)
+        self._rows_a = slice(m_u + 2 * m_y + n_q, m_u + 2 * m_y + n_q + n_a)
+        # the parts of H, A and the bounds that do not change between steps
+        self._h_template = np.zeros((n, n))
+        self._h_template[:-1, :-1] = self._h_const
+        self._h_template[-1, -1] = 2.0 * s.slack_weight
+        self._a_template = np.zeros((m_u + 2 * m_y + n_q + n_a, n))
+        self._a_template[:m_u, :-1] = self._cum
+        self._a_template[m_u : m_u + m_y, -1] = 1.0
+        self._a_template[m_u + m_y : m_u + 2 * m_y, -1] = -1.0
+        if n_q:
+            self._a_template[self._rows_q, :-1] = self._joint_cum
+        if n_a:  # du_i - du_{i-1}
+            self._a_template[self._rows_a, :-1] = np.kron(np.eye(nc) - np.eye(nc, k=-1), np.eye(nu))
+        inf = 1e30
+        n_rows = n + len(self._a_template)
+        self._upper_template = np.full(n_rows, inf)
+        self._lower_template = np.full(n_rows, -inf)
+        self._upper_template[:m_u], self._lower_template[:m_u] = s.du_max, -s.du_max
+        self._lower_template[m_u] = 0.0  # eps >= 0
+        self._sense = np.zeros(n_rows, dtype=np.int32)
 
     def build(self, d: StepData) -> tuple[np.ndarray, ...]:
         """H, f, A, upper, lower, sense of DAQP's form: min 0.5 z'Hz + f'z, lower <= [z; A z] <= upper."""
@@ -212,41 +260,32 @@ class CondensedMPC:
         npred, nc, ny, nu = s.prediction_horizon, s.control_horizon, s.n_y, s.n_u
         g = forced_response(s, np.asarray(d.A, float), np.asarray(d.B, float))
         err = (np.asarray(d.y_free, float) - np.asarray(d.reference, float)).ravel()
-        n = self._n
-        h = np.zeros((n, n))
-        h[:-1, :-1] = 2.0 * s.output_weight * g.T @ g + self._h_const
-        h[-1, -1] = 2.0 * s.slack_weight
+        n, m_u, m_y = self._n, nc * nu, npred * ny
+        h = self._h_template.copy()
+        h[:-1, :-1] += (2.0 * s.output_weight) * (g.T @ g)
         f = np.zeros(n)
-        f[:-1] = 2.0 * s.output_weight * g.T @ err + self._f_u @ _u_offset(d, npred).ravel()
-        m_y = npred * ny
-        a = np.zeros((nc * nu + 2 * m_y, n))
-        a[: nc * nu, :-1] = self._cum
-        a[nc * nu : nc * nu + m_y, :-1] = g
-        a[nc * nu : nc * nu + m_y, -1] = 1.0  # y + eps >= y_min
-        a[nc * nu + m_y :, :-1] = g
-        a[nc * nu + m_y :, -1] = -1.0  # y - eps <= y_max
+        f[:-1] = (2.0 * s.output_weight) * (g.T @ err) + self._f_u @ _u_offset(d, npred).ravel()
+        a = self._a_template.copy()
+        a[m_u : m_u + m_y, :-1] = g  # y + eps >= y_min
+        a[m_u + m_y : m_u + 2 * m_y, :-1] = g  # y - eps <= y_max
         yf = np.asarray(d.y_free, float).ravel()
-        inf = 1e30
-        upper = np.concatenate(
-            [
-                np.full(nc * nu, s.du_max),
-                [inf],
-                np.tile(s.u_max - d.u_prev, nc),
-                np.full(m_y, inf),
-                s.y_max - yf,
-            ]
-        )
-        lower = np.concatenate(
-            [
-                np.full(nc * nu, -s.du_max),
-                [0.0],
-                np.tile(s.u_min - d.u_prev, nc),
-                s.y_min - yf,
-                np.full(m_y, -inf),
-            ]
-        )
-        sense = np.zeros(len(upper), dtype=np.int32)
-        return h, f, a, upper, lower, sense
+        upper, lower = self._upper_template.copy(), self._lower_template.copy()
+        k = m_u + 1  # after the simple bounds on du and eps
+        upper[k : k + m_u] = np.tile(s.u_max - d.u_prev, nc)
+        lower[k : k + m_u] = np.tile(s.u_min - d.u_prev, nc)
+        k += m_u
+        lower[k : k + m_y] = s.y_min - yf
+        upper[k + m_y : k + 2 * m_y] = s.y_max - yf
+        off = n  # constraint rows of A start after the n simple bounds
+        if s.joint_bound is not None:
+            q_lo, q_hi = joint_bounds(s, d)
+            rows = slice(off + self._rows_q.start, off + self._rows_q.stop)
+            upper[rows], lower[rows] = np.tile(q_hi, nc), np.tile(q_lo, nc)
+        if s.ddu_max is not None:
+            rows = slice(off + self._rows_a.start, off + self._rows_a.stop)
+            lo, hi = accel_bounds(s, d)
+            upper[rows], lower[rows] = hi, lo
+        return h, f, a, upper, lower, self._sense
 
     def solve(self, d: StepData) -> QPResult:
         """Solve one step; never raises on solver trouble (ok=False and the DAQP exit flag instead)."""
@@ -313,6 +352,10 @@ class CvxpyMPC:
         self.p_u_off = cp.Parameter((npred, nu), name="u_prev_minus_target")
         self.p_u_lo = cp.Parameter((1, nu), name="u_min_minus_u_prev")
         self.p_u_hi = cp.Parameter((1, nu), name="u_max_minus_u_prev")
+        self.p_q_lo = cp.Parameter((1, nu), name="joint_change_min")
+        self.p_q_hi = cp.Parameter((1, nu), name="joint_change_max")
+        self.p_a_lo = cp.Parameter((nc, nu), name="move_change_min")
+        self.p_a_hi = cp.Parameter((nc, nu), name="move_change_max")
         self.p_A = [cp.Parameter((ny, ny), name=f"A{i + 1}") for i in range(self.na)]
         self.p_B = [cp.Parameter((ny, nu), name=f"B{i}") for i in range(self.nb)]
 
@@ -353,6 +396,12 @@ class CvxpyMPC:
             y_pred <= s.y_max + self.v_eps,
             y_pred >= s.y_min - self.v_eps,
         ]
+        if s.joint_bound is not None:
+            q_cum = u_cum @ JOINT_MATRIX.T
+            constraints += [q_cum <= ones_c @ self.p_q_hi, q_cum >= ones_c @ self.p_q_lo]
+        if s.ddu_max is not None:
+            dd = (np.eye(nc) - np.eye(nc, k=-1)) @ self.v_du
+            constraints += [dd <= self.p_a_hi, dd >= self.p_a_lo]
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
         if not self.problem.is_dpp():
             raise AssertionError("the MPC problem must be DPP (parameters enter affinely)")
@@ -369,6 +418,15 @@ class CvxpyMPC:
         self.p_u_off.value = _u_offset(d, s.prediction_horizon)
         self.p_u_lo.value = (s.u_min - up)[None]
         self.p_u_hi.value = (s.u_max - up)[None]
+        if s.joint_bound is not None:
+            q_lo, q_hi = joint_bounds(s, d)
+            self.p_q_lo.value, self.p_q_hi.value = q_lo[None], q_hi[None]
+        if s.ddu_max is not None:
+            lo, hi = accel_bounds(s, d)
+            self.p_a_lo.value, self.p_a_hi.value = (
+                lo.reshape(s.control_horizon, s.n_u),
+                hi.reshape(s.control_horizon, s.n_u),
+            )
         for p, v in zip(self.p_A, d.A, strict=True):
             p.value = np.asarray(v, float)
         for p, v in zip(self.p_B, d.B, strict=True):
@@ -392,6 +450,30 @@ class CvxpyMPC:
             ok=True,
             status=str(status),
         )
+
+
+JOINT_MATRIX = np.linalg.inv(COUPLING)
+"""q = JOINT_MATRIX @ (u - u_rest): joint angles from pulley angles when the cables are loaded alike."""
+
+
+def joint_bounds(s: QPSettings, d: StepData) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on the joint change q_{t+j} - q_t, (3,) each; widened to hold the present q if it
+    is already outside (so that the QP stays feasible and may only move back)."""
+    q_now = JOINT_MATRIX @ (np.asarray(d.u_prev, float) - np.asarray(d.u_rest, float))
+    lo = np.minimum(-s.joint_bound, q_now) - q_now
+    hi = np.maximum(s.joint_bound, q_now) - q_now
+    return lo, hi
+
+
+def accel_bounds(s: QPSettings, d: StepData) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (3 Nc,) on du_i - du_{i-1}: du_0 is the last applied move, so the first row is offset
+    by it; widened so that the last move itself stays admissible under the rate bound."""
+    lo = np.full(s.n_moves, -s.ddu_max)
+    hi = np.full(s.n_moves, s.ddu_max)
+    dp = np.clip(np.asarray(d.du_prev, float), -s.du_max, s.du_max)
+    lo[: s.n_u] += dp
+    hi[: s.n_u] += dp
+    return lo, hi
 
 
 def _u_offset(d: StepData, npred: int) -> np.ndarray:

@@ -16,7 +16,7 @@ from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
-from agents.nn_mpc.predictors import DynamicPredictor, TanhMLP
+from agents.nn_mpc.predictors import DynamicPredictor
 from cdra_gym.physics import ArmParams, forward_kinematics
 from cdra_gym.physics.kinematics import COUPLING
 from cdra_gym.physics.kinematics import jacobian as kin_jacobian
@@ -100,16 +100,22 @@ def test_cvxpy_problem_is_dpp(na, nb):
     assert qp.v_du.shape == (10, 3)  # Table 3: Nc = 10 moves of 3 pulleys
 
 
-@pytest.mark.parametrize(("na", "nb"), [(0, 1), (1, 2)])
-def test_condensed_daqp_matches_cvxpy(na, nb):
-    """Same QP, two solvers: first move within 1e-5 rad, including steps where bounds are active."""
+@pytest.mark.parametrize(("na", "nb", "extra"), [(0, 1, False), (1, 2, False), (0, 1, True)])
+def test_condensed_daqp_matches_cvxpy(na, nb, extra):
+    """Same QP, two solvers: first move within 1e-5 rad, including steps where bounds are active
+    (extra: with the default preset's joint and acceleration bounds as well)."""
     s = QPSettings()  # Table 3: |u| <= pi/3, |du| <= pi/16
+    if extra:
+        s = QPSettings(u_min=-math.pi, u_max=math.pi, joint_bound=0.4, ddu_max=0.05)
     rng = np.random.default_rng(1)
     cv = CvxpyMPC(s, na=na, nb=nb, solver="OSQP", solver_options=_cvxpy_options("OSQP"))
     fast = CondensedMPC(s)
     rate_active = 0
     for _ in range(8):
         d = _random_step(rng, s, na, nb)
+        if extra:
+            d.u_rest = d.u_prev + rng.uniform(-0.3, 0.3, 3)
+            d.du_prev = rng.uniform(-0.1, 0.1, 3)
         a, b = cv.solve(d), fast.solve(d)
         assert a.ok and b.ok
         assert np.abs(a.moves[0] - b.moves[0]).max() < 1e-5
@@ -148,29 +154,36 @@ def test_step_data_is_checked():
 # ----------------------------------------------------------------------------- Jacobians
 
 
-def test_mlp_jacobian_matches_finite_differences_and_torch():
-    rng = np.random.default_rng(3)
-    net = TanhMLP(
-        rng.normal(size=(20, 3)),
-        rng.normal(size=20),
-        rng.normal(size=(2, 20)) * 0.3,
+def _random_static_surrogate(rng: np.random.Generator, hidden: int = 20):
+    from agents.surrogates import MapMinMax, StaticSurrogate, TanhNet
+
+    net = TanhNet(
+        rng.normal(size=(hidden, 3)),
+        rng.normal(size=hidden),
+        rng.normal(size=(2, hidden)) * 0.3,
         rng.normal(size=2) * 0.1,
-        x_min=[-1.0, -1.2, -0.8],
-        x_max=[2.0, 1.9, 2.2],
-        y_min=[0.5, -1.0],
-        y_max=[1.6, 1.0],
+        MapMinMax(np.array([-1.0, -1.2, -0.8]), np.array([2.0, 1.9, 2.2])),
+        MapMinMax(np.array([0.5, -1.0]), np.array([1.6, 1.0])),
     )
+    return StaticSurrogate(net)
+
+
+def test_surrogate_jacobian_matches_finite_differences_and_torch():
+    """The analytic Jacobian the MPC linearises with, against central differences and autograd."""
     import torch
 
-    f = net.torch_module()
+    from benchmarks.mpc_speed import torch_function
+
+    rng = np.random.default_rng(3)
+    s = _random_static_surrogate(rng)
+    f = torch_function(s)
     for u in rng.uniform(-1, 2, (5, 3)):
-        jac = net.jacobian(u)
+        jac = s.jacobian(u)
         h = 1e-6
-        fd = np.stack([(net.predict(u + h * e) - net.predict(u - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+        fd = np.stack([(s.predict(u + h * e) - s.predict(u - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
         np.testing.assert_allclose(jac, fd, atol=1e-7)
         jt = torch.autograd.functional.jacobian(f, torch.tensor(u)).numpy()
         np.testing.assert_allclose(jac, jt, atol=1e-12)
-        np.testing.assert_allclose(net.predict(u), f(torch.tensor(u)).numpy(), atol=1e-12)
 
 
 def test_kinematic_double_jacobian_matches_finite_differences():
@@ -223,7 +236,15 @@ def test_linear_plant_offset_free_and_bounds_exact(backend):
     model = LinearStatic(0.7 * m_true + 0.05, np.array([1.58, 0.02]), u0)  # wrong gain and offset
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.45, 0.30]), 400)
     env = SurrogatePlantEnv(plant, ref, params=p)
-    agent = NNMPCAgent(model, backend=backend, u_bound=0.9, input_target="nominal", input_weight=0.0)
+    agent = NNMPCAgent(
+        model,
+        backend=backend,
+        u_bound=0.9,
+        input_target="nominal",
+        input_weight=0.0,
+        accel_bound=None,  # Table 3's bounds only: this plant is not an arm
+        joint_constraints=False,
+    )
     ep = run_episode(env, agent, seed=0)
     err = np.abs(ep.ref_pos[-1] - ep.ee_pos[-1])
     assert err.max() < 1e-6  # offset-free despite the 30 % gain error and the bias
@@ -241,7 +262,7 @@ def test_input_bound_holds_when_the_target_is_out_of_reach():
     plant = LinearStatic(m, np.array([1.6, 0.0]), u0)
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.6, 3.0]), 200)  # needs u >> bound
     env = SurrogatePlantEnv(plant, ref, params=p)
-    ep = run_episode(env, make_paper(surrogate=plant), seed=0)
+    ep = run_episode(env, make_paper(surrogate=plant, accel_bound=None, joint_constraints=False), seed=0)
     assert np.abs(ep.pulley_angles).max() <= p.joint_limit + 1e-9  # Table 3: |u| <= pi/3
     assert np.isclose(ep.pulley_angles.max(), p.joint_limit, atol=1e-6)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
-from cdra_gym.physics import ArmParams
+from cdra_gym.physics import ArmParams, holding_pulley_angles
 
 PRESETS = ("default", "paper")
 BACKENDS = ("daqp", "cvxpy")
@@ -53,6 +53,14 @@ class MPCConfig:
     """Table 3."""
     slack_weight: float = 1e5
     """Weight of the soft output bound's slack, per m^2."""
+    accel_bound: float | None = 20.0
+    """Largest pulley acceleration, rad/s^2 (None: none; Table 3 has none). The cables only pull and
+    their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque impulse: a jump of 2.7
+    rad/s in one step was measured to throw the arm off all three cables at the rhombus' start."""
+    joint_constraints: bool = True
+    """Bound the joint angles estimated from the pulley angles by ArmParams.joint_limit (the tasks
+    need joints at their stops; without the bound the pulleys wind past a stopped link and the
+    surrogate, linearised there, leads the loop astray). Table 3 has no such constraint."""
     backend: str = "daqp"
     """"daqp" (hand-condensed QP, fast) or "cvxpy" (DPP formulation, the reference)."""
     cvxpy_solver: str = "OSQP"
@@ -63,7 +71,7 @@ class MPCConfig:
     pulley angles at reset (Table 3's "Target: nominal")."""
     target_speed: float | None = 1.0
     """Largest speed of the input target, rad/s (None: unlimited); see ReferenceInverse.max_step."""
-    centring_gain: float = 0.02
+    centring_gain: float = 0.5
     """Null-space gain that keeps the input target's joints mid-range; see ReferenceInverse.null_gain."""
     disturbance_gain: float = 0.1
     """Gain of the output-disturbance estimator d += gain (y - model - d), in (0, 1]: 1 takes the whole
@@ -109,6 +117,8 @@ class MPCConfig:
             input_weight=self.input_weight,
             rate_weight=self.rate_weight,
             slack_weight=self.slack_weight,
+            joint_bound=params.joint_limit if self.joint_constraints else None,
+            ddu_max=None if self.accel_bound is None else self.accel_bound * params.control_dt**2,
         )
 
 
@@ -168,7 +178,12 @@ class NNMPCAgent:
             static = self.surrogate if getattr(self.surrogate, "kind", None) == "static" else self._static_for_target()
             max_step = None if self.config.target_speed is None else self.config.target_speed * self.params.control_dt
             self.inverse = ReferenceInverse(
-                static, self.settings.u_min, self.settings.u_max, null_gain=self.config.centring_gain, max_step=max_step
+                static,
+                self.settings.u_min,
+                self.settings.u_max,
+                null_gain=self.config.centring_gain,
+                max_step=max_step,
+                joint_bound=self.settings.joint_bound,
             )
         key = (self.settings, self.config.backend, self.predictor.na, self.predictor.nb)
         if self._qp is None or self._qp_key != key:
@@ -185,6 +200,7 @@ class NNMPCAgent:
         self._plan = None
         self._u_nominal: np.ndarray | None = None
         self._d = np.zeros(2)
+        self._d_started = False
         self._started = False
         self._log: dict[str, list] = {"disturbance": [], "slack": [], "du": []}
 
@@ -199,11 +215,17 @@ class NNMPCAgent:
         if not self._started:
             self.predictor.reset(y, u)
             self._u_nominal = u.copy()  # Table 3: input target "nominal", the operating point at reset
+            self._u_rest = holding_pulley_angles(np.zeros(3), self.params)  # all joints 0
+            self._du_prev = np.zeros(3)  # at rest
             if self.inverse is not None:
-                self.inverse.reset(u)
+                self.inverse.reset(u, rest=self._u_rest)
             self._started = True
         y_model = self.predictor.observe(y, u)
-        self._d += self.config.disturbance_gain * (y - y_model - self._d)
+        if t == 0 or not self._d_started:
+            self._d = y - y_model  # the estimator starts at the first measurement
+            self._d_started = True
+        else:
+            self._d += self.config.disturbance_gain * (y - y_model - self._d)
         free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, u)
         ref = self.env.reference_window(s.prediction_horizon, start=t + 1)
         if self.inverse is not None:
@@ -217,7 +239,10 @@ class NNMPCAgent:
             reference=ref,
             u_prev=u,
             u_nominal=u_target,
+            u_rest=self._u_rest,
+            du_prev=self._du_prev,
         )
+        self._last_data = data
         res = self._solve(data)
         if res.ok:
             plan = res.moves
@@ -228,6 +253,7 @@ class NNMPCAgent:
         du = np.clip(plan[0], -s.du_max, s.du_max)
         du = np.clip(u + du, s.u_min, s.u_max) - u  # never leave the input bounds, even on fallback
         self._plan = plan
+        self._du_prev = du
         self._log["disturbance"].append(self._d.copy())
         self._log["slack"].append(res.slack if res.ok else np.nan)
         self._log["du"].append(du)

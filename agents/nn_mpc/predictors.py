@@ -101,22 +101,18 @@ class StaticPredictor:
         if self.online is not None:
             self.online.reset(u0)
 
-    def model_output(self, u: np.ndarray) -> np.ndarray:
-        """The (corrected) static map at inputs u, m."""
-        y = np.asarray(self.surrogate.predict(u), float)
-        if self.online is not None:
-            y = y + self.online.correction(u)
-        return y
-
     def observe(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Take in the measurement (y_t, u_t); return the model's estimate of y_t (m)."""
+        f, self._jac = value_and_jacobian(self.surrogate, u)
         if self.online is not None:
-            self.online.update(u, y - np.asarray(self.surrogate.predict(u), float))
-        return self.model_output(u)
+            self.online.update(u, y - f)
+            f = f + self.online.correction(u)
+        return f
 
     def linearise(self, horizon: int, y_model: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(free response without disturbance (horizon, 2), A (0, 2, 2), B (1, 2, 3))."""
-        jac = np.asarray(self.surrogate.jacobian(u), float)
+        """(free response without disturbance (horizon, 2), A (0, 2, 2), B (1, 2, 3)) at the u of
+        the last ``observe``."""
+        jac = self._jac
         if self.online is not None:
             jac = jac + self.online.jacobian_correction
         return np.tile(y_model, (horizon, 1)), np.zeros((0, 2, 2)), jac[None]
@@ -194,6 +190,50 @@ class DynamicPredictor:
         return ys[na:].copy(), a, b
 
 
+def _inv2(m: np.ndarray) -> np.ndarray:
+    """Inverse of a 2 x 2 matrix (closed form; numpy's general inverse costs more than the rest)."""
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    return np.array([[m[1, 1], -m[0, 1]], [-m[1, 0], m[0, 0]]]) / det
+
+
+class _NetEvaluator:
+    """f(u) and df/du of a ``TanhNet`` (``agents.surrogates``) with its scalings folded in once."""
+
+    def __init__(self, net: Any) -> None:
+        xs, ys = net.x_scale, net.y_scale
+        self.w1 = np.asarray(net.w1, float)
+        self.b1 = np.asarray(net.b1, float)
+        self.w2 = np.asarray(net.w2, float)
+        self.b2 = np.asarray(net.b2, float)
+        self.xg = np.asarray(xs.gain, float)
+        self.x0 = np.asarray(xs.x_min, float) - xs.y_min / self.xg  # scaled x = (u - x0) * xg
+        yg = np.asarray(ys.gain, float)
+        self.y0 = np.asarray(ys.x_min, float) - ys.y_min / yg  # y = z / yg + y0
+        self.w2s = self.w2 / yg[:, None]
+        self.b2s = self.b2 / yg
+        self.w1s = self.w1 * self.xg[None, :]
+
+    def __call__(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = np.tanh(self.w1s @ u - self.w1 @ (self.x0 * self.xg) + self.b1)
+        return self.w2s @ h + self.b2s + self.y0, (self.w2s * (1.0 - h * h)) @ self.w1s
+
+
+_EVALUATORS: dict[int, tuple[Any, _NetEvaluator]] = {}
+
+
+def value_and_jacobian(surrogate: Any, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """f(u) (2,) and df/du (2, 3) of a static surrogate; analytic and in one pass when the
+    surrogate is a tanh net (``surrogate.net``), else through its predict and jacobian."""
+    net = getattr(surrogate, "net", None)
+    if net is not None and hasattr(net, "w1") and hasattr(net, "x_scale"):
+        cached = _EVALUATORS.get(id(net))
+        if cached is None or cached[0] is not net:
+            cached = (net, _NetEvaluator(net))
+            _EVALUATORS[id(net)] = cached
+        return cached[1](np.asarray(u, float))
+    return np.asarray(surrogate.predict(u), float), np.asarray(surrogate.jacobian(u), float)
+
+
 def make_predictor(surrogate: Any, online: AffineRLS | None = None) -> StaticPredictor | DynamicPredictor:
     """The predictor for a surrogate's kind ("static" or "dynamic")."""
     kind = getattr(surrogate, "kind", None)
@@ -223,15 +263,17 @@ class ReferenceInverse:
         damping: LM damping towards the previous solution, rad^-2 relative to m^2.
         iterations: largest number of Gauss-Newton steps per point.
         tol: stop when the residual is below this, m.
-        null_gain: gain of a step towards the rest pose's joint angles (differences of neighbouring
-            pulley angles, by the cable coupling) taken in the null space of the Jacobian per new
-            point: it keeps the joints mid-range without moving the end effector; without it the
-            redundancy drifts, and was seen to drive a joint into its stop.
+        null_gain: gain of the pull towards the rest pose's joint angles (differences of neighbouring
+            pulley angles, by the cable coupling), taken in the null space of the Jacobian at every
+            iteration: the solution is the one with the joints nearest mid-range, and the end
+            effector does not move for it. Without it the redundancy drifts; a weak pull (0.02 per
+            point) was seen to let a joint run into its stop on the circle.
         max_step: largest change of the target between consecutive points, rad (None: no limit).
             A reference that leaves the stretched home pose at an angle asks for joint speeds that
             grow without bound at the start (the bend goes as the square root of the distance from
             the boundary); the cables only pull one way, so a link thrown upwards coasts inside its
             backlash until gravity stops it. Limiting the target's speed keeps the arm on its cables.
+        joint_bound: keep the joint angles estimated from the pulleys within this, rad (None: no bound).
     """
 
     def __init__(
@@ -242,8 +284,9 @@ class ReferenceInverse:
         damping: float = 1e-4,
         iterations: int = 30,
         tol: float = 1e-7,
-        null_gain: float = 0.02,
+        null_gain: float = 0.5,
         max_step: float | None = None,
+        joint_bound: float | None = None,
     ) -> None:
         if getattr(surrogate, "kind", None) != "static":
             raise ValueError("ReferenceInverse needs a static surrogate")
@@ -254,38 +297,44 @@ class ReferenceInverse:
         self.tol = float(tol)
         self.null_gain = float(null_gain)
         self.max_step = None if max_step is None else float(max_step)
+        self.joint_bound = None if joint_bound is None else float(joint_bound)
         # joint angles are differences of neighbouring pulley angles (the cable coupling): pulling
         # them towards the rest pose's centres the joints, rather than turning the arm back home
         diff = np.linalg.inv(COUPLING)
-        self._centring = diff.T @ diff
+        self._diff = diff
+        self._centring = diff.T @ diff / np.linalg.eigvalsh(diff.T @ diff).max()  # unit largest gain
         self._rest = np.zeros(3)
         self._cache: dict[int, np.ndarray] = {}
         self.worst_residual = 0.0
 
-    def reset(self, u0: np.ndarray) -> None:
-        self._rest = np.asarray(u0, float).copy()
-        self._cache = {-1: self._rest.copy()}
+    def reset(self, u0: np.ndarray, rest: np.ndarray | None = None) -> None:
+        """Start a new window at the inputs u0 (rad); ``rest``: the pulley angles with all joints 0."""
+        self._rest = np.asarray(u0 if rest is None else rest, float).copy()
+        self._cache = {-1: np.asarray(u0, float).copy()}
         self._last = -1
         self.worst_residual = 0.0
 
     def invert(self, r: np.ndarray, u_start: np.ndarray) -> np.ndarray:
-        """Inputs u (rad) with f(u) ~ r (m), from u_start, within the bounds."""
-        f = self.surrogate
+        """Inputs u (rad) with f(u) ~ r (m), from u_start, within the bounds: Gauss-Newton on the
+        residual plus, in the Jacobian's null space, a pull towards the rest pose's joint angles."""
         u = np.asarray(u_start, float).copy()
-        mu = self.damping
-        if self.null_gain > 0:
-            jac = np.asarray(f.jacobian(u), float)
-            null = np.eye(3) - jac.T @ np.linalg.solve(jac @ jac.T + mu * np.eye(2), jac)
-            u = np.clip(u + self.null_gain * null @ self._centring @ (self._rest - u), self.u_min, self.u_max)
+        mu_eye = self.damping * np.eye(2)
         res = 0.0
         for _ in range(self.iterations):
-            e = r - np.asarray(f.predict(u), float)
+            y, jac = value_and_jacobian(self.surrogate, u)
+            e = r - y
             res = float(np.hypot(e[0], e[1]))
-            if res < self.tol:
+            jjt = jac @ jac.T
+            pinv = jac.T @ _inv2(jjt + mu_eye)
+            # the pull uses the exact null space (undamped), so that it does not move the output
+            null = np.eye(3) - jac.T @ _inv2(jjt + 1e-12 * np.eye(2)) @ jac
+            pull = self.null_gain * null @ self._centring @ (self._rest - u)
+            if res < self.tol and float(np.abs(pull).max()) < 1e-5:
                 break
-            jac = np.asarray(f.jacobian(u), float)
-            step = jac.T @ np.linalg.solve(jac @ jac.T + mu * np.eye(2), e)
-            u = np.clip(u + step, self.u_min, self.u_max)
+            u = np.clip(u + pinv @ e + pull, self.u_min, self.u_max)
+            if self.joint_bound is not None:
+                q = np.clip(self._diff @ (u - self._rest), -self.joint_bound, self.joint_bound)
+                u = np.clip(self._rest + COUPLING @ q, self.u_min, self.u_max)
         self.worst_residual = max(self.worst_residual, res)
         return u
 
@@ -305,65 +354,3 @@ class ReferenceInverse:
         for old in [i for i in self._cache if i < first - 1]:
             del self._cache[old]
         return out
-
-
-# ----------------------------------------------------------------------------- analytic Jacobian
-
-
-class TanhMLP:
-    """A one-hidden-layer tanh net with MATLAB ``mapminmax`` scaling, evaluated in numpy.
-
-    y = unscale(W2 tanh(W1 scale(u) + b1) + b2), where scale maps [x_min, x_max] to [-1, 1] per input
-    and unscale maps [-1, 1] back to [y_min, y_max] per output. ``jacobian`` is analytic:
-    dy/du = diag(y_gain^-1) W2 diag(1 - h^2) W1 diag(x_gain); measured faster than torch autograd for
-    a net this small (``python -m benchmarks.mpc_speed``), and checked against finite differences.
-
-    Args:
-        w1: (H, n_in), b1: (H,), w2: (n_out, H), b2: (n_out,): the layers.
-        x_min, x_max: (n_in,) input ranges; y_min, y_max: (n_out,) output ranges of the scaling.
-    """
-
-    kind = "static"
-
-    def __init__(self, w1, b1, w2, b2, x_min, x_max, y_min, y_max) -> None:
-        self.w1, self.b1 = np.asarray(w1, float), np.asarray(b1, float)
-        self.w2, self.b2 = np.asarray(w2, float), np.asarray(b2, float)
-        x_min, x_max = np.asarray(x_min, float), np.asarray(x_max, float)
-        y_min, y_max = np.asarray(y_min, float), np.asarray(y_max, float)
-        if self.w1.ndim != 2 or self.w2.ndim != 2 or self.w2.shape[1] != self.w1.shape[0]:
-            raise ValueError(f"layer shapes do not chain: w1 {self.w1.shape}, w2 {self.w2.shape}")
-        if np.any(x_max <= x_min) or np.any(y_max <= y_min):
-            raise ValueError("mapminmax ranges must have max > min for every entry")
-        self.x_gain = 2.0 / (x_max - x_min)
-        self.x_min = x_min
-        self.y_gain = 2.0 / (y_max - y_min)
-        self.y_min = y_min
-        self._jscale = (self.w2 / self.y_gain[:, None], self.w1 * self.x_gain[None, :])
-
-    def predict(self, u: np.ndarray) -> np.ndarray:
-        """End effector (m) for pulley angles u (rad); (3,) or (N, 3)."""
-        xs = (np.asarray(u, float) - self.x_min) * self.x_gain - 1.0
-        h = np.tanh(xs @ self.w1.T + self.b1)
-        return (h @ self.w2.T + self.b2 + 1.0) / self.y_gain + self.y_min
-
-    def jacobian(self, u: np.ndarray) -> np.ndarray:
-        """dy/du at u (3,), (2, 3), analytic."""
-        xs = (np.asarray(u, float) - self.x_min) * self.x_gain - 1.0
-        h = np.tanh(self.w1 @ xs + self.b1)
-        w2s, w1s = self._jscale
-        return (w2s * (1.0 - h * h)) @ w1s
-
-    def torch_module(self):
-        """The same net as a torch function of u (for the autograd comparison)."""
-        import torch
-
-        w1, b1 = torch.tensor(self.w1), torch.tensor(self.b1)
-        w2, b2 = torch.tensor(self.w2), torch.tensor(self.b2)
-        xg, xm = torch.tensor(self.x_gain), torch.tensor(self.x_min)
-        yg, ym = torch.tensor(self.y_gain), torch.tensor(self.y_min)
-
-        def f(u):
-            h = torch.tanh(w1 @ ((u - xm) * xg - 1.0) + b1)
-            return (w2 @ h + b2 + 1.0) / yg + ym
-
-        return f

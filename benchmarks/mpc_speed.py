@@ -1,0 +1,194 @@
+"""NN-MPC controller time per step: the hand-condensed DAQP path against the cvxpy DPP path, side by side.
+
+``python -m benchmarks.mpc_speed`` runs both agents in lockstep on two copies of the same task (each
+step, first the fast agent acts on its env, then the cvxpy agent on its own), so both see the same
+machine load; it also times the surrogate's Jacobian analytically and with torch autograd, and
+solves the same recorded QPs with both paths to check the first move. It writes its table into
+docs/mpc.md between the ``mpc_speed`` markers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
+START, END = "<!-- mpc_speed:start -->", "<!-- mpc_speed:end -->"
+
+
+def torch_function(surrogate: Any):
+    """The static surrogate's net as a torch function of u (3,), for the autograd comparison."""
+    import torch
+
+    net = surrogate.net
+    w1, b1, w2, b2 = (torch.tensor(np.asarray(a, float)) for a in (net.w1, net.b1, net.w2, net.b2))
+    xs, ys = net.x_scale, net.y_scale
+    xg, xm = torch.tensor(xs.gain), torch.tensor(np.asarray(xs.x_min, float))
+    yg, ym = torch.tensor(ys.gain), torch.tensor(np.asarray(ys.x_min, float))
+
+    def f(u):
+        h = torch.tanh(w1 @ ((u - xm) * xg + xs.y_min) + b1)
+        return (w2 @ h + b2 - ys.y_min) / yg + ym
+
+    return f
+
+
+def _timeit(fn, n: int) -> np.ndarray:
+    out = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = (time.perf_counter() - t0) * 1e3
+    return out
+
+
+def jacobian_timings(surrogate: Any, n: int = 2000) -> dict[str, float]:
+    """Median ms of one Jacobian: analytic numpy, torch.autograd.functional.jacobian, torch.func.jacrev."""
+    import torch
+
+    torch.set_num_threads(1)
+    u = np.array([0.6, 0.5, 0.7])
+    f = torch_function(surrogate)
+    ut = torch.tensor(u)
+    jr = torch.func.jacrev(f)
+    res = {
+        "analytic (numpy)": float(np.median(_timeit(lambda: surrogate.jacobian(u), n))),
+        "torch.autograd.functional.jacobian": float(
+            np.median(_timeit(lambda: torch.autograd.functional.jacobian(f, torch.tensor(u)).numpy(), n))
+        ),
+        "torch.func.jacrev": float(np.median(_timeit(lambda: jr(ut).numpy(), n))),
+    }
+    diff = np.abs(surrogate.jacobian(u) - torch.autograd.functional.jacobian(f, ut).numpy()).max()
+    res["max |analytic - torch|"] = float(diff)
+    return res
+
+
+def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
+    """Both agents on two copies of the task, alternating step by step; per-step ms and QP checks."""
+    import gymnasium as gym
+
+    import cdra_gym  # noqa: F401
+    from agents.nn_mpc import make_default
+
+    env_id = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}[task]
+    agents = {"daqp": make_default(surrogate=surrogate), "cvxpy": make_default(surrogate=surrogate, backend="cvxpy")}
+    envs = {k: gym.make(env_id) for k in agents}
+    state = {}
+    for k, env in envs.items():
+        obs, info = env.reset(seed=0)
+        agents[k].reset(env)
+        state[k] = (obs, info)
+    ms = {k: [] for k in agents}
+    recorded = []
+    for t in range(steps):
+        for k, agent in agents.items():
+            obs, info = state[k]
+            t0 = time.perf_counter()
+            a = agent.act(obs, info)
+            ms[k].append((time.perf_counter() - t0) * 1e3)
+            obs, _, _, trunc, info = envs[k].step(a)
+            state[k] = (obs, info)
+        if t % 25 == 0:
+            recorded.append(agents["daqp"]._last_data)
+    # the same QPs through both paths
+    fast, ref = agents["daqp"]._qp, agents["cvxpy"]._qp
+    first_move = [float(np.abs(fast.solve(d).moves[0] - ref.solve(d).moves[0]).max()) for d in recorded]
+    qp_fast = np.concatenate([_timeit(lambda d=d: fast.solve(d), 5) for d in recorded])
+    qp_ref = np.concatenate([_timeit(lambda d=d: ref.solve(d), 5) for d in recorded])
+    out = {
+        k: {
+            "median": float(np.median(v)),
+            "p99": float(np.percentile(v, 99)),
+            "max": float(np.max(v)),
+            "failures": agents[k].stats()["solver_failures"],
+        }
+        for k, v in ms.items()
+    }
+    out["qp_only"] = {"daqp": float(np.median(qp_fast)), "cvxpy": float(np.median(qp_ref))}
+    out["first_move_max_diff"] = float(max(first_move))
+    out["n_checked"] = len(recorded)
+    return out
+
+
+def render(results: dict[str, Any], jac: dict[str, float], steps: int) -> str:
+    lines = [
+        START,
+        "## Controller time per step (`python -m benchmarks.mpc_speed`)",
+        "",
+        f"Both agents (static shipped surrogate, default preset) run in lockstep on two copies of each task "
+        f"for {steps} steps, alternating step by step, so both see the same load. Controller time = "
+        "linearisation + input target + QP + bookkeeping (the `act` call). This machine has 2 cores shared "
+        f"with other jobs, so the figures are noisy: medians are the figures to compare. Python "
+        f"{platform.python_version()}.",
+        "",
+        "| task | path | median ms | p99 ms | max ms | solver failures | QP only, median ms |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, r in results.items():
+        for k, label in (("daqp", "hand-condensed + DAQP (default)"), ("cvxpy", "cvxpy DPP + OSQP (polished)")):
+            lines.append(
+                f"| {task} | {label} | {r[k]['median']:.3f} | {r[k]['p99']:.3f} | {r[k]['max']:.2f} | "
+                f"{r[k]['failures']} | {r['qp_only'][k]:.3f} |"
+            )
+    lines += [
+        "",
+        "Targets: default agent median <= 1 ms and p99 <= 5 ms; cvxpy path median <= 5 ms.",
+        "",
+        "Same QP through both paths (recorded every 25th step of the fast agent's run): largest first-move "
+        "difference "
+        + ", ".join(f"{t}: {r['first_move_max_diff']:.1e} rad over {r['n_checked']} QPs" for t, r in results.items())
+        + " (the test asks for 1e-5).",
+        "",
+        "Jacobian of the 3-20-2 static surrogate at one point (median of 2000 calls):",
+        "",
+        "| method | median ms |",
+        "|---|---|",
+    ]
+    for k, v in jac.items():
+        if k.startswith("max"):
+            continue
+        lines.append(f"| {k} | {v:.4f} |")
+    lines += ["", f"The analytic Jacobian is used (agreement with torch: {jac['max |analytic - torch|']:.1e}).", END]
+    return "\n".join(lines) + "\n"
+
+
+def write_section(text: str, doc: Path = DOC, start: str = START, end: str = END) -> None:
+    """Replace the block between the markers ``start`` and ``end`` in docs/mpc.md (appended if absent)."""
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    old = doc.read_text() if doc.exists() else ""
+    if start in old and end in old:
+        head, rest = old.split(start, 1)
+        _, tail = rest.split(end, 1)
+        new = head + text.rstrip("\n") + tail
+    else:
+        new = (old.rstrip("\n") + "\n\n" if old else "") + text
+    doc.write_text(new)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent)")
+    ap.add_argument("--tasks", nargs="+", default=["rhombus", "circle"], choices=["rhombus", "circle"])
+    ap.add_argument("--doc", type=Path, default=DOC, help="Markdown file to write the section into")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from agents.surrogates import load_surrogate
+
+    surrogate = load_surrogate(None, kind="static")
+    jac = jacobian_timings(surrogate)
+    results = {t: lockstep(t, args.steps, surrogate) for t in args.tasks}
+    text = render(results, jac, args.steps)
+    write_section(text, args.doc)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
