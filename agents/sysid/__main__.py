@@ -12,6 +12,7 @@ import shlex
 import shutil
 import sys
 import time
+import timeit
 from dataclasses import asdict
 from pathlib import Path
 from types import SimpleNamespace
@@ -135,6 +136,7 @@ def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
     """Coverage and how static the data are (cables loaded, stops, the physics-only static map)."""
     phi = ds.u - params.backlash / 2
     q = np.diff(np.concatenate([np.zeros((len(phi), 1)), phi], axis=1), axis=1)
+    err = (forward_kinematics(q, params) - ds.y) ** 2
     return {
         "n_samples": int(len(ds.u)),
         "u_min": ds.u.min(axis=0).tolist(),
@@ -143,8 +145,26 @@ def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
         "y_max": ds.y.max(axis=0).tolist(),
         "slack_fraction": float(np.mean(np.any(np.abs(ds.extra["cable_tension"]) < 1e-6, axis=1))),
         "stop_fraction": float(np.mean(np.any(np.abs(ds.extra["joint_angles"]) > params.joint_limit - 1e-3, axis=1))),
-        "physics_static_mse": float(np.mean((forward_kinematics(q, params) - ds.y) ** 2)),
+        "physics_static_mse": float(np.mean(err)),
+        "physics_static_mse_per_record": [float(np.mean(err[ds.record == r])) for r in range(ds.n_records)],
     }
+
+
+def surrogate_timing(static, dynamic, calls: int = 1000) -> dict:
+    """Microseconds per call of the surrogates' evaluation and Jacobians (best of 5 repeats)."""
+    u = np.array([0.6, 0.5, 0.4])
+    y_hist = np.tile([1.5, 0.1], (dynamic.na, 1))
+    u_hist = np.tile(u, (dynamic.nb, 1))
+    cases = {
+        "static_predict_us": lambda: static.predict(u),
+        "static_jacobian_us": lambda: static.jacobian(u),
+        "dynamic_step_us": lambda: dynamic.step(y_hist, u_hist),
+        "dynamic_jacobians_us": lambda: dynamic.jacobians(y_hist, u_hist),
+    }
+    out: dict = {"calls": calls}
+    for name, fn in cases.items():
+        out[name] = min(timeit.repeat(fn, number=calls, repeat=5)) / calls * 1e6
+    return out
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -367,6 +387,7 @@ def main(argv: list[str] | None = None) -> dict:
             "metrics": {k: dm[k] for k in ("train", "validation", "test", "test_one_step")},
         },
     )
+    metrics["timing"] = surrogate_timing(best_model, dyn)
     best_test = metrics[best]["test"]
     dyn_test = dm["test"]["mse"]
     dyn_static_same = dm["test_static"]["mse"]
@@ -379,7 +400,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
         {
             "target": "best static 20-neuron test R >= 0.9998",
-            "measured": f"{best_test['r']:.6f}",
+            "measured": f"{best_test['r']:.8f}",
             "met": best_test["r"] >= 0.9998,
         },
         {

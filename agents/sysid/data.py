@@ -34,7 +34,7 @@ class ChirpConfig:
     hold that pose with the backlash taken up against gravity (link angle + pi/6). The pulleys then
     span about [-0.6, 1.7] rad: the angles that hold the rhombus and the circle ([-0.55, 1.6]) and
     the part of the MPC's range |u| <= pi/3 that holds the arm in the tasks' workspace. The band
-    (0.02-0.1 Hz rising or falling to 0.2-0.5 Hz) keeps the cables loaded; docs/sysid.md gives the
+    (0.02-0.1 Hz rising or falling to 0.2-0.4 Hz) keeps the cables loaded; docs/sysid.md gives the
     measurements behind these choices.
     """
 
@@ -67,9 +67,9 @@ class ChirpConfig:
     """High end of the band's slow edge, in Hz."""
     f_end_min: float = 0.2
     """Low end of the band's fast edge, in Hz."""
-    f_end_max: float = 0.5
-    """High end of the band's fast edge, in Hz (from ~0.7 Hz the links leave their cables, see
-    docs/sysid.md)."""
+    f_end_max: float = 0.4
+    """High end of the band's fast edge, in Hz (at 0.5 Hz a few records already see a link leave its
+    cable for a moment; at 0.6-0.8 Hz many do, see docs/sysid.md)."""
     ramp: float = 1.5
     """Half-cosine fade-in from rest at the start of each record, in s."""
 

@@ -79,7 +79,7 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
         ax.plot(tt, oo, ".", ms=1, alpha=0.4)
         lim = [min(tt.min(), oo.min()), max(tt.max(), oo.max())]
         ax.plot(lim, lim, "k--", lw=0.8)
-        ax.set(title=f"{part}: R = {r:.6f}", xlabel="target (m)", ylabel="output (m)")
+        ax.set(title=f"{part}: R = {r:.8f}", xlabel="target (m)", ylabel="output (m)")
     fig.suptitle(f"Regression, {best}")
     names.append(_save(fig, out / "regression.png"))
 
@@ -113,6 +113,10 @@ def _save(fig: plt.Figure, path: Path) -> str:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path.name
+
+
+def _idx(offset: int) -> str:
+    return "k" if offset == 0 else f"k{offset:+d}"
 
 
 def _fmt(x: float) -> str:
@@ -157,8 +161,12 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
         )
     lines += [
         f"- samples with a slack cable (|tension| < 1e-6 N): {d['slack_fraction']:.2%}; a joint within 1 mrad of its stop: {d['stop_fraction']:.2%}.",
-        f"- static map from physics alone, y = FK(u - backlash/2): MSE {_fmt(d['physics_static_mse'])} m^2 "
-        "(what is left is the cables' dynamics: the data are in the regime where the arm's weight keeps every cable loaded).",
+        f"- static map from physics alone, y = FK(u - backlash/2): MSE {_fmt(d['physics_static_mse'])} m^2 over all records, "
+        "per record "
+        + ", ".join(_fmt(x) for x in d["physics_static_mse_per_record"])
+        + " m^2: where the arm's weight keeps every "
+        "cable loaded the end effector is a static function of the pulley angles to ~1e-9 m^2; what is left comes from the "
+        "moments when a link leaves its cable.",
         "",
         "Why these settings (measured by the same CLI on small extra datasets, `diagnostics` in metrics.json):",
         "",
@@ -206,7 +214,7 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
             m = metrics[name][part]
             p = PAPER_TABLE2[name][part]
             lines.append(
-                f"| {name} | {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.6f} | {m['r2']:.6f} | "
+                f"| {name} | {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.8f} | {m['r2']:.8f} | "
                 f"{p[0]:.5e} +- {p[1]:.4g} | {p[2]:.6f} | {p[3]:.6f} |"
             )
     lines += ["", "Training (epochs, stop reason, seconds) and the held-out records (never used to fit):", ""]
@@ -215,7 +223,7 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
         if name in metrics:
             tr, ho = metrics[name]["training"], metrics[name]["heldout_records"]
             lines.append(
-                f"| {name} | {tr['epochs']} | {tr['stop_reason']} | {tr['seconds']:.1f} | {_fmt(ho['mse'])} | {ho['r']:.6f} |"
+                f"| {name} | {tr['epochs']} | {tr['stop_reason']} | {tr['seconds']:.1f} | {_fmt(ho['mse'])} | {ho['r']:.8f} |"
             )
     lab = metrics["lm_vs_adam"]
     lines += [
@@ -237,7 +245,7 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
     for meth in ("lm", "adam"):
         m = lab[meth]
         lines.append(
-            f"| {meth} | {m['epochs']} | {m['seconds']:.1f} | {_fmt(m['test']['mse'])} | {m['test']['r']:.6f} |"
+            f"| {meth} | {m['epochs']} | {m['seconds']:.1f} | {_fmt(m['test']['mse'])} | {m['test']['r']:.8f} |"
         )
     reach = lab["adam_seconds_to_lm_val"]
     lines += [
@@ -252,7 +260,7 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
     dm = metrics[dyn_name]
     arch = dm["architecture"]
     lines += [
-        f"`{dyn_name}`: y[k+1] = s(u[k+1]) + g(r[k-{arch['na'] - 1}..k], u[k+1], du[k-{arch['nb'] - 3}..k+1]) with "
+        f"`{dyn_name}`: y[k+1] = s(u[k+1]) + g(r[{_idx(1 - arch['na'])}..k], u[k+1], du[{_idx(3 - arch['nb'])}..k+1]) with "
         f"s the best static net (frozen), r = y - s(u) its residual and g a {arch['residual_n_in']}-"
         f"{arch['residual_hidden']}-2 tanh net. Fitted one step ahead, such a NARX drifts or diverges once fed its "
         "own outputs, so g is trained in free run (Adam through time on random windows of "
@@ -266,13 +274,18 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
     for part in ("train", "validation", "test"):
         m = dm[part]
         lines.append(
-            f"| {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.6f} | {m['r2']:.6f} | "
+            f"| {part} | {_fmt(m['mse'])} +- {_fmt(m['mse_std'])} | {m['r']:.8f} | {m['r2']:.8f} | "
             f"{_fmt(dm[part + '_one_step']['mse'])} | {_fmt(dm[part + '_static']['mse'])} |"
         )
+    gain = dm["test_static"]["mse"] / max(dm["test"]["mse"], 1e-300)
     lines += [
         "",
-        f"Training: {dm['training']['iterations']} iterations, best at {dm['training']['best_iteration']}, "
-        f"{dm['training']['seconds']:.1f} s.",
+        f"Training: {dm['training']['iterations']} iterations, best validation free run at iteration "
+        f"{dm['training']['best_iteration']} (0 = the initial weights, g = the mean residual, i.e. the static model), "
+        f"{dm['training']['seconds']:.1f} s. On the held-out records the static model's MSE is {gain:.2f}x the dynamic "
+        "model's. The static net's random-split test MSE is its approximation error on the data where the cables stay "
+        "loaded; the held-out records' larger error comes from the moments when a link leaves its cable (see the "
+        "per-record physics-only errors above), which neither the static map nor this NARX predicts when run free.",
         "",
         f"![free run]({fig_dir}/free_run.png)",
         "",
@@ -302,7 +315,27 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
                 )
             ]
             lines.append(f"| {name} | " + " | ".join(cells) + f" | {rep['rate_limited_steps']} |")
-        lines += ["", f"![replay]({fig_dir}/replay.png)", ""]
+        lines += [
+            "",
+            "Rate-limited steps counts the commanded steps larger than pi/16. Along the rhombus the IK has to switch "
+            "between the two mirror-image folded poses at the left vertex (1.2, 0), where every joint is at its "
+            "limit: the pulleys jump there at the rate limit, the links leave their cables, and the plant's own path "
+            "departs from the reference, which is what its large gap shows; the surrogates, fed the same pulley "
+            "angles, stay close to the reference instead.",
+            "",
+            f"![replay]({fig_dir}/replay.png)",
+            "",
+        ]
+    tm = metrics.get("timing")
+    if tm:
+        lines += [
+            "## Evaluation cost",
+            "",
+            f"Measured in this run (shared machine, best of 5 x {tm['calls']} calls): static `predict` {tm['static_predict_us']:.0f} us, "
+            f"`jacobian` {tm['static_jacobian_us']:.0f} us; dynamic `step` {tm['dynamic_step_us']:.0f} us, "
+            f"`jacobians` {tm['dynamic_jacobians_us']:.0f} us.",
+            "",
+        ]
     lines += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
     for t in metrics["targets"]:
         lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
