@@ -90,7 +90,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--max-epochs",
         type=int,
         default=400,
-        help="LM epoch limit (trainlm's default is 1000; validation stops most runs earlier)",
+        help="LM epoch limit (trainlm's default is 1000; lowered to keep the whole run near 2 minutes)",
     )
     g.add_argument("--adam-epochs", type=int, default=3000, help="Adam epoch limit in the LM-vs-Adam comparison")
     g.add_argument("--adam-time", type=float, default=10.0, help="Adam time limit, s")
