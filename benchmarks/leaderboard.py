@@ -606,7 +606,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--tasks", nargs="+", choices=TASKS, help=f"tasks to run (default: all of {', '.join(TASKS)})")
     ap.add_argument("--seeds", type=int, help="training seeds per RL agent (default: the budget's)")
-    ap.add_argument("--workers", type=int, default=1, help="parallel jobs: local processes, or Ray CPUs (default 1)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs))",
+    )
     ap.add_argument("--resume", action="store_true", help="keep finished jobs in --out and run only the rest")
     ap.add_argument(
         "--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks (default local)"
