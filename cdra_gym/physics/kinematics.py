@@ -74,8 +74,9 @@ def inverse_kinematics(
         raise ValueError(f"IK target must be a finite (2,) array, got {target!r}")
     lim = p.joint_limit
     first = np.zeros(3) if q0 is None else np.clip(np.asarray(q0, dtype=float), -lim, lim)
-    # the stretched arm is singular along itself: fall back to bent starts
-    starts = [first, np.array([0.4, -0.4, 0.4]), np.array([-0.4, 0.4, -0.4]), np.array([0.3, 0.3, 0.3])]
+    # the stretched arm is singular along itself, and the mirror image of a pose reaches the mirror
+    # image of its point: fall back to those starts
+    starts = [first, -first, np.array([0.4, -0.4, 0.4]), np.array([-0.4, 0.4, -0.4]), np.array([0.3, 0.3, 0.3])]
     best, best_err = first, np.inf
     for q in starts:
         q = _solve_ik(target, p, q.copy(), iterations, tol)
@@ -94,11 +95,14 @@ def inverse_kinematics(
 
 def _solve_ik(target: np.ndarray, p: ArmParams, q: np.ndarray, iterations: int, tol: float) -> np.ndarray:
     lim = p.joint_limit
-    lam = 1e-3
+    lam = 1e-5
+    last = np.inf
     for _ in range(iterations):
         err = target - forward_kinematics(q, p)
-        if float(err @ err) < tol**2:
+        size = float(err @ err)
+        if size < tol**2 or size > 0.999 * last:  # converged, or stalled against the limits
             break
+        last = size
         jac = jacobian(q, p)
         dq = jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(2), err)
         q = np.clip(q + dq, -lim, lim)
