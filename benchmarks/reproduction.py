@@ -2,11 +2,13 @@
 
 Reads what the other benchmarks wrote, if present:
 
-* system identification (the paper's Table 2): ``docs/sysid/**/*.json`` holding a split
-  (``train``/``training``, ``validation``, ``test``/``testing``) with ``mse`` and ``r`` entries,
-  at the top level or under ``table2`` or ``splits``;
-* the NN-MPC closed loops: ``docs/mpc/**/metrics.json`` (``mse`` in m^2), the task and the plant
-  (``surrogate``/``physics``) read from the file's path or its ``task``/``plant`` fields;
+* system identification (the paper's Table 2): ``docs/sysid/**/*.json``, then the shipped
+  surrogate's metadata ``agents/models/static.json``, holding a split (``train``/``training``,
+  ``validation``, ``test``/``testing``) with ``mse`` and ``r`` entries, at the top level or under
+  ``table2``, ``splits`` or ``metrics``;
+* the NN-MPC closed loops: ``docs/mpc/**/metrics.json`` (``mse`` in m^2), the task, the plant
+  (``surrogate``/``physics``) and the preset (``default``/``paper``) read from its ``task``,
+  ``plant`` and ``config.preset`` fields or else from the file's path;
 * the leaderboard: ``docs/leaderboard/leaderboard.json``.
 
 What is absent is written "not yet measured".
@@ -44,11 +46,12 @@ def _read_json(path: Path) -> Any:
 
 def sysid_table(docs: Path) -> tuple[dict[str, tuple[float, float]], Path | None]:
     """Our Table 2 (split -> (mse, r)) from the first sysid JSON that has it, and its path."""
-    for path in sorted((docs / "sysid").glob("**/*.json")):
+    candidates = [*sorted((docs / "sysid").glob("**/*.json")), docs.parent / "agents" / "models" / "static.json"]
+    for path in candidates:
         data = _read_json(path)
         if not isinstance(data, dict):
             continue
-        for root in (data.get("table2"), data.get("splits"), data):
+        for root in (data.get("table2"), data.get("splits"), data.get("metrics"), data):
             if not isinstance(root, dict):
                 continue
             found = {}
@@ -61,8 +64,8 @@ def sysid_table(docs: Path) -> tuple[dict[str, tuple[float, float]], Path | None
     return {}, None
 
 
-def mpc_results(docs: Path) -> dict[tuple[str, str], tuple[float, Path]]:
-    """(task, plant) -> (MSE, path) from docs/mpc/**/metrics.json."""
+def mpc_results(docs: Path) -> dict[tuple[str, str, str], tuple[float, Path]]:
+    """(task, plant, preset) -> (MSE, path) from docs/mpc/**/metrics.json."""
     out = {}
     for path in sorted((docs / "mpc").glob("**/metrics.json")):
         data = _read_json(path)
@@ -71,8 +74,10 @@ def mpc_results(docs: Path) -> dict[tuple[str, str], tuple[float, Path]]:
         text = "/".join(path.relative_to(docs).parts).lower()
         task = data.get("task") or next((t for t in PAPER_TRACKING if t in text), None)
         plant = data.get("plant") or ("surrogate" if "surrogate" in text else "physics")
+        config = data.get("config") if isinstance(data.get("config"), dict) else {}
+        preset = config.get("preset") or ("paper" if "paper" in text else "default")
         if task in PAPER_TRACKING:
-            out.setdefault((task, plant), (float(data["mse"]), path))
+            out.setdefault((task, plant, preset), (float(data["mse"]), path))
     return out
 
 
@@ -92,12 +97,14 @@ def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = No
         "",
         "## Table 2: the neural surrogate fit",
         "",
+        "The paper's experiment 3 (20 neurons, 70/15/15 division), the network its MPC used.",
+        "",
         "| split | paper MSE | paper R | ours MSE | ours R |",
         "|---|---|---|---|---|",
     ]
     for split, (mse, r) in PAPER_TABLE2.items():
         ours = table2.get(split)
-        o = f"{ours[0]:.4g} | {ours[1]:.6f}" if ours else f"{NOT_YET} | {NOT_YET}"
+        o = f"{ours[0]:.4g} | {ours[1]:.8f}" if ours else f"{NOT_YET} | {NOT_YET}"
         lines.append(f"| {split} | {mse:.6g} | {r:.6f} | {o} |")
     lines += [
         "",
@@ -109,15 +116,18 @@ def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = No
     lines += [
         "## Tracking MSE (m^2, the paper's Eq. 3)",
         "",
-        "| task | paper (MPC on its surrogate) | NN-MPC on the surrogate | NN-MPC on the physics plant | best leaderboard agent (physics plant) |",
-        "|---|---|---|---|---|",
+        "| task | paper (MPC on its surrogate) | NN-MPC on its surrogate | NN-MPC on the physics plant "
+        "| NN-MPC, paper preset (Table 3), physics plant | best leaderboard agent (physics plant) |",
+        "|---|---|---|---|---|---|",
     ]
+
+    def cell(key: tuple[str, str, str]) -> str:
+        return f"{mpc[key][0]:.3g}" if key in mpc else NOT_YET
+
     for task, paper in PAPER_TRACKING.items():
-        sur = mpc.get((task, "surrogate"))
-        phy = mpc.get((task, "physics"))
-        best = _best(leaderboard, task)
         lines.append(
-            f"| {task} | {paper:g} | {f'{sur[0]:.3g}' if sur else NOT_YET} | {f'{phy[0]:.3g}' if phy else NOT_YET} | {best} |"
+            f"| {task} | {paper:g} | {cell((task, 'surrogate', 'default'))} | {cell((task, 'physics', 'default'))} "
+            f"| {cell((task, 'physics', 'paper'))} | {_best(leaderboard, task)} |"
         )
     lines.append("")
     srcs = sorted({str(p.relative_to(docs.parent)) for _, p in mpc.values()})

@@ -165,5 +165,5 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
     board = {"rows": [{"agent": "ik-pi", "task": "circle", "mse": 4e-7}], "meta": {"budget": "smoke", "command": "x"}}
     text = write_reproduction(docs, leaderboard=board).read_text()
     assert "1.5e-06" in text and "0.999990" in text
-    assert "| rhombus | 0.0001 | 2.5e-07 | not yet measured |" in text
-    assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | 4e-07 (`ik-pi`, n=1) |" in text
+    assert "| rhombus | 0.0001 | 2.5e-07 | not yet measured | not yet measured |" in text
+    assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | not yet measured | 4e-07 (`ik-pi`, n=1) |" in text
