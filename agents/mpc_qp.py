@@ -67,8 +67,10 @@ class QPSettings:
     n_y: int = 2
     """Outputs (end-effector x, y)."""
     ddu_max: float | None = None
-    """Largest change of the move between steps, |du_i - du_{i-1}| (rad per step^2, a pulley
-    acceleration bound; du_0 is the move applied last step); None: none (Table 3 has none)."""
+    """Largest change of the applied move from the last step's, |du_1 - du_0| (rad per step^2, a
+    pulley acceleration bound on the move that is applied; the later planned moves are left free,
+    since bounding the whole plan was measured to distort the first move); None: none (Table 3
+    has none)."""
     joint_bound: float | None = None
     """Hard bound on the joint angles estimated from the pulleys, |D (u - u_rest)| <= joint_bound
     (rad), D the inverse cable coupling (joint i = pulley i - pulley i-1 when all links hang on the
@@ -231,7 +233,7 @@ class CondensedMPC:
         self._n = n = nc * nu + 1
         m_u, m_y = nc * nu, npred * s.n_y
         n_q = m_u if s.joint_bound is not None else 0
-        n_a = m_u if s.ddu_max is not None else 0
+        n_a = nu if s.ddu_max is not None else 0
         self._rows_q = slice(m_u + 2 * m_y, m_u + 2 * m_y + n_q)
         self._rows_a = slice(m_u + 2 * m_y + n_q, m_u + 2 * m_y + n_q + n_a)
         # the parts of H, A and the bounds that do not change between steps
@@ -244,8 +246,8 @@ class CondensedMPC:
         self._a_template[m_u + m_y : m_u + 2 * m_y, -1] = -1.0
         if n_q:
             self._a_template[self._rows_q, :-1] = self._joint_cum
-        if n_a:  # du_i - du_{i-1}
-            self._a_template[self._rows_a, :-1] = np.kron(np.eye(nc) - np.eye(nc, k=-1), np.eye(nu))
+        if n_a:  # du_1 (its bounds hold du_0)
+            self._a_template[self._rows_a, :nu] = np.eye(nu)
         inf = 1e30
         n_rows = n + len(self._a_template)
         self._upper_template = np.full(n_rows, inf)
@@ -354,8 +356,8 @@ class CvxpyMPC:
         self.p_u_hi = cp.Parameter((1, nu), name="u_max_minus_u_prev")
         self.p_q_lo = cp.Parameter((1, nu), name="joint_change_min")
         self.p_q_hi = cp.Parameter((1, nu), name="joint_change_max")
-        self.p_a_lo = cp.Parameter((nc, nu), name="move_change_min")
-        self.p_a_hi = cp.Parameter((nc, nu), name="move_change_max")
+        self.p_a_lo = cp.Parameter(nu, name="first_move_min")
+        self.p_a_hi = cp.Parameter(nu, name="first_move_max")
         self.p_A = [cp.Parameter((ny, ny), name=f"A{i + 1}") for i in range(self.na)]
         self.p_B = [cp.Parameter((ny, nu), name=f"B{i}") for i in range(self.nb)]
 
@@ -400,8 +402,7 @@ class CvxpyMPC:
             q_cum = u_cum @ JOINT_MATRIX.T
             constraints += [q_cum <= ones_c @ self.p_q_hi, q_cum >= ones_c @ self.p_q_lo]
         if s.ddu_max is not None:
-            dd = (np.eye(nc) - np.eye(nc, k=-1)) @ self.v_du
-            constraints += [dd <= self.p_a_hi, dd >= self.p_a_lo]
+            constraints += [self.v_du[0] <= self.p_a_hi, self.v_du[0] >= self.p_a_lo]
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
         if not self.problem.is_dpp():
             raise AssertionError("the MPC problem must be DPP (parameters enter affinely)")
@@ -423,10 +424,7 @@ class CvxpyMPC:
             self.p_q_lo.value, self.p_q_hi.value = q_lo[None], q_hi[None]
         if s.ddu_max is not None:
             lo, hi = accel_bounds(s, d)
-            self.p_a_lo.value, self.p_a_hi.value = (
-                lo.reshape(s.control_horizon, s.n_u),
-                hi.reshape(s.control_horizon, s.n_u),
-            )
+            self.p_a_lo.value, self.p_a_hi.value = lo, hi
         for p, v in zip(self.p_A, d.A, strict=True):
             p.value = np.asarray(v, float)
         for p, v in zip(self.p_B, d.B, strict=True):
@@ -466,14 +464,9 @@ def joint_bounds(s: QPSettings, d: StepData) -> tuple[np.ndarray, np.ndarray]:
 
 
 def accel_bounds(s: QPSettings, d: StepData) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds (3 Nc,) on du_i - du_{i-1}: du_0 is the last applied move, so the first row is offset
-    by it; widened so that the last move itself stays admissible under the rate bound."""
-    lo = np.full(s.n_moves, -s.ddu_max)
-    hi = np.full(s.n_moves, s.ddu_max)
+    """Bounds (3,) on the first move du_1: within ddu_max of the last applied move du_0."""
     dp = np.clip(np.asarray(d.du_prev, float), -s.du_max, s.du_max)
-    lo[: s.n_u] += dp
-    hi[: s.n_u] += dp
-    return lo, hi
+    return dp - s.ddu_max, dp + s.ddu_max
 
 
 def _u_offset(d: StepData, npred: int) -> np.ndarray:

@@ -54,9 +54,10 @@ class MPCConfig:
     slack_weight: float = 1e5
     """Weight of the soft output bound's slack, per m^2."""
     accel_bound: float | None = 20.0
-    """Largest pulley acceleration, rad/s^2 (None: none; Table 3 has none). The cables only pull and
-    their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque impulse: a jump of 2.7
-    rad/s in one step was measured to throw the arm off all three cables at the rhombus' start."""
+    """Largest pulley acceleration of the applied move, rad/s^2 (None: none; Table 3 has none). The
+    cables only pull and their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque
+    impulse: a jump of 2.7 rad/s in one step was measured to throw the arm off all three cables at
+    the rhombus' start."""
     joint_constraints: bool = True
     """Bound the joint angles estimated from the pulley angles by ArmParams.joint_limit (the tasks
     need joints at their stops; without the bound the pulleys wind past a stopped link and the
