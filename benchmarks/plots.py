@@ -95,7 +95,16 @@ def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: in
                 continue
             w = max(1, min(window, steps.size))
             smooth = np.convolve(err, np.ones(w) / w, mode="valid")
-            ax.plot(steps[w - 1 :], smooth, color=f"C{i % 10}", lw=1, alpha=0.9, label=agent if j == 0 else None)
+            marker = "o" if smooth.size < 20 else None  # a few episodes only (small budgets): show the points
+            ax.plot(
+                steps[w - 1 :],
+                smooth,
+                color=f"C{i % 10}",
+                lw=1,
+                marker=marker,
+                alpha=0.9,
+                label=agent if j == 0 else None,
+            )
             drawn += 1
     if not drawn:
         plt.close(fig)
