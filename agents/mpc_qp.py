@@ -298,6 +298,17 @@ class CondensedMPC:
         )
         ok = exitflag == 1 and x is not None and np.all(np.isfinite(x))
         s = self.settings
+        relaxed = False
+        if not ok and s.ddu_max is not None:
+            # the acceleration bound can contradict the input or joint bounds (a pulley arriving at
+            # its bound at speed): drop it for this step rather than fail
+            rows = slice(self._n + self._rows_a.start, self._n + self._rows_a.stop)
+            upper[rows], lower[rows] = s.du_max, -s.du_max
+            x, _, exitflag, info = self._daqp.solve(
+                h, f, a, upper, lower, sense, primal_tol=self.primal_tol, iter_limit=self.iter_limit
+            )
+            ok = exitflag == 1 and x is not None and np.all(np.isfinite(x))
+            relaxed = ok
         if not ok:
             return QPResult(np.zeros((s.control_horizon, s.n_u)), 0.0, False, f"daqp exitflag {exitflag}")
         x = np.asarray(x)
@@ -305,7 +316,7 @@ class CondensedMPC:
             moves=x[:-1].reshape(s.control_horizon, s.n_u).copy(),
             slack=float(x[-1]),
             ok=True,
-            status="optimal",
+            status="optimal, acceleration bound relaxed" if relaxed else "optimal",
             iterations=int(info.get("iterations", 0)) if isinstance(info, dict) else 0,
         )
 
@@ -435,19 +446,31 @@ class CvxpyMPC:
         cp = self._cp
         self.set_parameters(d)
         s = self.settings
-        try:
-            self.problem.solve(solver=self.solver, warm_start=True, **self.solver_options)
-        except cp.error.SolverError as exc:
-            return QPResult(np.zeros((s.control_horizon, s.n_u)), 0.0, False, f"solver error: {exc}")
-        status = self.problem.status
+        status = self._solve_once()
+        relaxed = False
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and s.ddu_max is not None:
+            # as CondensedMPC: drop the acceleration bound for this step rather than fail
+            self.p_a_lo.value, self.p_a_hi.value = np.full(s.n_u, -s.du_max), np.full(s.n_u, s.du_max)
+            status = self._solve_once()
+            relaxed = True
+        if status.startswith("solver error"):
+            return QPResult(np.zeros((s.control_horizon, s.n_u)), 0.0, False, status)
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.v_du.value is None:
             return QPResult(np.zeros((s.control_horizon, s.n_u)), 0.0, False, str(status))
         return QPResult(
             moves=np.array(self.v_du.value),
             slack=float(self.v_eps.value),
             ok=True,
-            status=str(status),
+            status=str(status) + (", acceleration bound relaxed" if relaxed else ""),
         )
+
+    def _solve_once(self) -> str:
+        cp = self._cp
+        try:
+            self.problem.solve(solver=self.solver, warm_start=True, **self.solver_options)
+        except cp.error.SolverError as exc:
+            return f"solver error: {exc}"
+        return str(self.problem.status)
 
 
 JOINT_MATRIX = np.linalg.inv(COUPLING)

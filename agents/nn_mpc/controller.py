@@ -65,7 +65,9 @@ class MPCConfig:
     backend: str = "daqp"
     """"daqp" (hand-condensed QP, fast) or "cvxpy" (DPP formulation, the reference)."""
     cvxpy_solver: str = "OSQP"
-    """Solver behind the cvxpy backend (OSQP with tight tolerances and polishing matched DAQP)."""
+    """Solver behind the cvxpy backend: OSQP with tight tolerances and polishing (measured here on
+    recorded circle QPs: 7.7 ms and a first move within 3e-13 rad of DAQP's, against CLARABEL 32 ms
+    and cvxpy's own DAQP interface 76 ms)."""
     input_target: str = "reference"
     """Target of the input weight: "reference", the surrogate inverted along the previewed reference
     (feed-forward; it also moves the arm off the stretched, singular home pose), or "nominal", the

@@ -12,6 +12,7 @@ history is u_{k+1}, the one applied during the step that produces y_{k+1} (direc
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
 
 import numpy as np
@@ -282,7 +283,7 @@ class ReferenceInverse:
         u_min: float,
         u_max: float,
         damping: float = 1e-4,
-        iterations: int = 30,
+        iterations: int = 12,
         tol: float = 1e-7,
         null_gain: float = 0.5,
         max_step: float | None = None,
@@ -319,22 +320,26 @@ class ReferenceInverse:
         residual plus, in the Jacobian's null space, a pull towards the rest pose's joint angles."""
         u = np.asarray(u_start, float).copy()
         mu_eye = self.damping * np.eye(2)
+        tiny = 1e-12 * np.eye(2)
+        eye3 = np.eye(3)
+        pull_gain = self.null_gain * self._centring
+        lo, hi = self.u_min, self.u_max
         res = 0.0
         for _ in range(self.iterations):
             y, jac = value_and_jacobian(self.surrogate, u)
             e = r - y
-            res = float(np.hypot(e[0], e[1]))
+            res = math.hypot(e[0], e[1])
             jjt = jac @ jac.T
-            pinv = jac.T @ _inv2(jjt + mu_eye)
             # the pull uses the exact null space (undamped), so that it does not move the output
-            null = np.eye(3) - jac.T @ _inv2(jjt + 1e-12 * np.eye(2)) @ jac
-            pull = self.null_gain * null @ self._centring @ (self._rest - u)
-            if res < self.tol and float(np.abs(pull).max()) < 1e-5:
+            pull = (eye3 - jac.T @ _inv2(jjt + tiny) @ jac) @ (pull_gain @ (self._rest - u))
+            if res < self.tol and abs(pull).max() < 1e-4:  # 0.1 mrad: the target is a soft preference
                 break
-            u = np.clip(u + pinv @ e + pull, self.u_min, self.u_max)
+            u = np.minimum(np.maximum(u + jac.T @ (_inv2(jjt + mu_eye) @ e) + pull, lo), hi)
             if self.joint_bound is not None:
-                q = np.clip(self._diff @ (u - self._rest), -self.joint_bound, self.joint_bound)
-                u = np.clip(self._rest + COUPLING @ q, self.u_min, self.u_max)
+                q = self._diff @ (u - self._rest)
+                if abs(q).max() > self.joint_bound:
+                    q = np.minimum(np.maximum(q, -self.joint_bound), self.joint_bound)
+                    u = np.minimum(np.maximum(self._rest + COUPLING @ q, lo), hi)
         self.worst_residual = max(self.worst_residual, res)
         return u
 
