@@ -174,6 +174,28 @@ def render(res: dict[str, Any]) -> str:
             f"{m['max_error_mm']:.1f} | {m['max_abs_pulley_rad']:.3f} | {100 * m['share_at_u_bound']:.1f} % | "
             f"{m['solver_failures']} | {m['step_ms_median']:.2f} |"
         )
+    L += [
+        "",
+        "The paper's column is its section 3, obtained with the network as the plant (its rhombus figure, printed "
+        "'10e-5', is read as 1e-4); the surrogate-plant rows are the like-for-like comparison.",
+    ]
+    cmp = []
+    for task in ("rhombus", "circle"):
+        st, dy = (
+            res["paper"].get((task, "physics", "default", "static")),
+            res["paper"].get((task, "physics", "default", "dynamic")),
+        )
+        if st and dy:
+            cmp.append(
+                f"{task}: static {_fmt(st['mse'])} at {st['step_ms_median']:.2f} ms/step, dynamic {_fmt(dy['mse'])} "
+                f"at {dy['step_ms_median']:.2f} ms/step"
+            )
+    L += [
+        "",
+        "Static against dynamic surrogate on the physics plant (default preset): " + "; ".join(cmp) + ". The "
+        "default agent uses the static one: both meet the tracking targets and the dynamic model's linearisation "
+        "(NARX Jacobians and its free response over 60 steps) costs more than the 1 ms budget.",
+    ]
     L += ["", "Figures (trajectory as the paper's Figs. 9/12, x/y error as Figs. 10/13, pulleys as Figs. 11/14):", ""]
     for key, m in res["paper"].items():
         if "figures" in m:
@@ -206,10 +228,16 @@ def render(res: dict[str, Any]) -> str:
     ]
     for (name, upd), m in res["robust"].items():
         L.append(f"| {name} | {upd} | {_fmt(m['mse'])} | {m['max_error_mm']:.1f} | {m['solver_failures']} |")
+    better = [n for (n, u), m in res["robust"].items() if u == "rls" and m["mse"] < res["robust"][(n, "none")]["mse"]]
+    worse = [n for (n, u), m in res["robust"].items() if u == "rls" and m["mse"] >= res["robust"][(n, "none")]["mse"]]
     L += [
         "",
         "`none` is the output-disturbance feedback alone; `rls` adds recursive least squares on an affine "
-        "correction beside the surrogate (bias and Jacobian, forgetting 0.998).",
+        "correction beside the surrogate (bias and Jacobian, forgetting 0.998). "
+        f"The update lowered the MSE for: {', '.join(better) or 'none'}; it raised it for: {', '.join(worse) or 'none'}. "
+        "The disturbance feedback alone already absorbs these changes (its largest estimate in these runs was "
+        f"{max(m['max_disturbance_m'] for (n, u), m in res['robust'].items() if u == 'none') * 1e3:.0f} mm: "
+        "a changed backlash moves every link against its pulley), so the default keeps the online update off.",
         "",
         "### Random references (CDRA-Track-v0, 10 s each, default preset, static surrogate)",
         "",
