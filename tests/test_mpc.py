@@ -16,7 +16,7 @@ from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
-from agents.nn_mpc.predictors import DynamicPredictor
+from agents.nn_mpc.predictors import DynamicPredictor, torch_function
 from cdra_gym.physics import ArmParams, forward_kinematics
 from cdra_gym.physics.kinematics import COUPLING
 from cdra_gym.physics.kinematics import jacobian as kin_jacobian
@@ -171,8 +171,6 @@ def _random_static_surrogate(rng: np.random.Generator, hidden: int = 20):
 def test_surrogate_jacobian_matches_finite_differences_and_torch():
     """The analytic Jacobian the MPC linearises with, against central differences and autograd."""
     import torch
-
-    from benchmarks.mpc_speed import torch_function
 
     rng = np.random.default_rng(3)
     s = _random_static_surrogate(rng)

@@ -359,3 +359,20 @@ class ReferenceInverse:
         for old in [i for i in self._cache if i < first - 1]:
             del self._cache[old]
         return out
+
+
+def torch_function(surrogate: Any):
+    """The static surrogate's net as a torch function of u (3,), for the autograd comparison."""
+    import torch
+
+    net = surrogate.net
+    w1, b1, w2, b2 = (torch.tensor(np.asarray(a, float)) for a in (net.w1, net.b1, net.w2, net.b2))
+    xs, ys = net.x_scale, net.y_scale
+    xg, xm = torch.tensor(xs.gain), torch.tensor(np.asarray(xs.x_min, float))
+    yg, ym = torch.tensor(ys.gain), torch.tensor(np.asarray(ys.x_min, float))
+
+    def f(u):
+        h = torch.tanh(w1 @ ((u - xm) * xg + xs.y_min) + b1)
+        return (w2 @ h + b2 - ys.y_min) / yg + ym
+
+    return f
