@@ -121,8 +121,8 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
 
 ## What the physics plant asked for beyond Table 3 (default preset, all measured here)
 
-Table 3 was tuned on the network as the plant. On the physics plant the cables only pull, with pi/3
-of backlash and stiff dampers, and the tasks touch the joint stops; the default preset therefore adds:
+Table 3 was tuned on the network as the plant. On the physics plant a cable acts only at the edges of its pi/3
+deadband, with stiff dampers, and the tasks touch the joint stops; the default preset therefore adds:
 
 - **Input target from the inverted reference** (`input_target="reference"`): the input weight pulls
   towards the surrogate inverted along the previewed reference (Gauss-Newton, warm-started, with the

@@ -55,7 +55,7 @@ class MPCConfig:
     """Weight of the soft output bound's slack, per m^2."""
     accel_bound: float | None = 20.0
     """Largest pulley acceleration of the applied move, rad/s^2 (None: none; Table 3 has none). The
-    cables only pull and their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque
+    cables act only at the edges of their deadband, and their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque
     impulse: a jump of 2.7 rad/s in one step was measured to throw the arm off all three cables at
     the rhombus' start."""
     joint_constraints: bool = True

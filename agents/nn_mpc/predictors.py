@@ -272,7 +272,7 @@ class ReferenceInverse:
         max_step: largest change of the target between consecutive points, rad (None: no limit).
             A reference that leaves the stretched home pose at an angle asks for joint speeds that
             grow without bound at the start (the bend goes as the square root of the distance from
-            the boundary); the cables only pull one way, so a link thrown upwards coasts inside its
+            the boundary); a cable acts only at the edges of its deadband, so a link thrown upwards coasts inside its
             backlash until gravity stops it. Limiting the target's speed keeps the arm on its cables.
         joint_bound: keep the joint angles estimated from the pulleys within this, rad (None: no bound).
     """
