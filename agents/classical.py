@@ -30,7 +30,7 @@ class IKPIAgent:
 
     Every step t, with e_t = r_t - ee_t the measured error (m) and E_t its integral (m s):
 
-        q_ff = IK(r_{t+1}), warm-started at the last solution            (rad)
+        q_ff = IK(r_{t+1}), damped least squares from the last solution  (rad)
         c    = kp * e_t + ki * E_t                                        (m)
         q    = q_ff + J^T (J J^T + damping^2 I)^-1 c,  J = d ee/dq at q_ff (rad, within the limits)
         u    = holding_pulley_angles(q)            (rad: backlash taken up against gravity)
@@ -122,19 +122,19 @@ class IKPIAgent:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def _solve_ik(self, target: np.ndarray) -> np.ndarray:
-        """IK warm-started at the last solution; outside the workspace, the closest reach from it
-        (damped least squares within the joint limits) instead of an error."""
+        """Damped least squares warm-started at the last solution, within the joint limits; outside
+        the workspace, the closest reach from there. Unlike ``inverse_kinematics`` (used at reset),
+        it never restarts from another pose, so the arm cannot jump to a mirror-image branch."""
         p = self.params
-        try:
-            return inverse_kinematics(target, p, q0=self._q, iterations=50)
-        except ValueError:
-            q = self._q.copy()
-            lim = p.joint_limit
-            for _ in range(20):
-                e = target - forward_kinematics(q, p)
-                jac = jacobian(q, p)
-                q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-2 * np.eye(2), e), -lim, lim)
-            return q
+        q = self._q.copy()
+        lim = p.joint_limit
+        for _ in range(50):
+            e = target - forward_kinematics(q, p)
+            if float(e @ e) < 1e-20:
+                break
+            jac = jacobian(q, p)
+            q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
+        return q
 
 
 class HoldAgent:
