@@ -18,6 +18,12 @@
 # pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
 # 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
 
+# Where this stands (docs/leaderboard.md): SAC trained 300k steps on CDRA-Track-v0 reaches MSE
+# ~8e-3 m^2 on the paper tasks, short of the 1e-3 target; its pulley commands chatter (bang-bang
+# from step to step, docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their
+# cables. Not tried yet: a larger smooth_weight in env_kwargs (0.01 is tiny beside the tracking
+# term), longer training, larger nets.
+
 _transform: &transform
   error_gain: 20.0
   action_scale: 1.0
