@@ -1,7 +1,8 @@
 """Classical baselines that need no learning: inverse kinematics with a PI loop, and a floor.
 
-``IKPIAgent`` inverts the nominal geometry (``cdra_gym.physics.inverse_kinematics``) at a target
-corrected by a PI loop on the measured end-effector error, turns the joint angles into pulley angles
+``IKPIAgent`` inverts the nominal geometry (``cdra_gym.physics.inverse_kinematics`` at the start,
+then damped least squares warm-started along the path), corrects it by a PI loop on the measured
+end-effector error, turns the joint angles into pulley angles
 with the backlash taken up against gravity (``holding_pulley_angles``) and moves the pulleys there
 within the rate limit. ``HoldAgent`` keeps the pulleys where they start: the score of doing nothing.
 """
@@ -43,8 +44,10 @@ class IKPIAgent:
     The gains are small on purpose: with gravity keeping the cables loaded the feedforward
     (IK + holding angles) already tracks to a fraction of a mm away from the start, and the
     transient error at the start of the paper tasks comes from links swinging inside the
-    backlash deadband, which a larger loop gain chases and amplifies. The loop removes steady
-    offsets under model mismatch (a payload, changed cables).
+    backlash deadband, which a larger loop gain chases and amplifies. When the gains were chosen
+    (paper tasks, nominal and with a 50 g payload) these made the MSE 5-15% worse than the
+    feedforward alone, and larger ones worse still; the loop is kept, small, for offsets the
+    nominal model does not predict.
 
     Args:
         kp: proportional gain on the end-effector error (dimensionless, m of target per m of error).
