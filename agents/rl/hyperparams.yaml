@@ -21,8 +21,11 @@
 # Where this stands (docs/leaderboard.md): SAC trained 300k steps on CDRA-Track-v0 reaches MSE
 # ~8e-3 m^2 on the paper tasks, short of the 1e-3 target; its pulley commands chatter (bang-bang
 # from step to step, docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their
-# cables. Not tried yet: a larger smooth_weight in env_kwargs (0.01 is tiny beside the tracking
-# term), longer training, larger nets.
+# cables. A larger smooth_weight in env_kwargs did not help: TD3, 150k steps, seed 0, evaluated
+# on the paper tasks in position mode, smooth_weight 0.3 gave MSE 1.5e-2 (rhombus) and 1.2e-2
+# (circle), 2.0 gave 1.6e-2 and 2.5e-2, against 7.7e-3 and 6.2e-3 for the shipped 200k-step TD3 at
+# 0.01 (single runs). Not tried yet: longer training, larger nets, a smoothness term on the pulley
+# angles themselves rather than on the action.
 
 _transform: &transform
   error_gain: 20.0
