@@ -178,11 +178,6 @@ class ArmSim:
             total += 0.5 * b.mass * b.velocity.length_squared + 0.5 * b.moment * b.angular_velocity**2
         return total
 
-    def potential_energy(self) -> float:
-        """Gravitational potential energy of the moving links (zero at y = 0), in J."""
-        g = self.params.gravity
-        return sum(b.mass * g * b.local_to_world(b.center_of_gravity).y for b in self._links)
-
     def pivot_positions(self) -> np.ndarray:
         """World positions (m) of the pivots and the tip as carried by each body: shape (3, 2, 2),
         [link, (near end, far end), xy]. Used by tests of chain integrity and by the renderer."""
@@ -395,6 +390,7 @@ class ArmSim:
             m2 * r2 * length,
         )
         self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
+        self.last_projection = (0.0, 0.0)
         self._links = links
         self._pulleys = pulleys
         self._cables = cables
