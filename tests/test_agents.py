@@ -13,7 +13,7 @@ import agents
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import HoldAgent, IKPIAgent
 from agents.evaluate import run_episode
-from agents.rl.common import HYPERPARAMS, PolicyTransform, load_config
+from agents.rl.common import HYPERPARAMS, PolicyTransform, TransformWrapper, load_config, obs_layout
 from agents.rl.policy import make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
@@ -105,7 +105,7 @@ def test_yaml_errors_name_the_problem(tmp_path):
 
 def test_policy_transform_round_trip():
     t = PolicyTransform(error_gain=10.0, action_scale=0.5, preview_length=2)
-    obs = np.arange(20, dtype=np.float32)
+    obs = np.arange(25, dtype=np.float32)
     out = t.obs(obs)
     np.testing.assert_array_equal(out[:4], obs[:4])
     np.testing.assert_allclose(out[4:10], obs[4:10] * 10)
@@ -113,6 +113,30 @@ def test_policy_transform_round_trip():
     np.testing.assert_allclose(t.action(np.array([2.0, -0.5, 0.2])), [0.5, -0.25, 0.1])
     with pytest.raises(ValueError):
         PolicyTransform(action_scale=0)
+    with pytest.raises(ValueError, match="length 25"):
+        t.obs(np.zeros(24))
+
+
+def test_policy_transform_drops_groups_scales_speeds_and_appends_the_previous_action():
+    t = PolicyTransform(
+        preview_length=2, drop=("ee", "deflection"), velocity_gain=0.5, prev_action=True
+    )  # fmt: skip
+    layout = obs_layout(2)
+    obs = np.arange(25, dtype=np.float32)
+    out = t.obs(obs, np.array([0.1, 2.0, -0.3]))
+    assert out.shape == (25 - 2 - 3 + 3,)
+    np.testing.assert_array_equal(out[:2], obs[layout["ref"]])
+    speeds = obs[layout["pulley_speeds"]] * 0.5
+    np.testing.assert_allclose(out[2 + 6 + 3 : 2 + 6 + 6], speeds)
+    np.testing.assert_allclose(out[-3:], [0.1, 1.0, -0.3])  # clipped to the action box
+    np.testing.assert_array_equal(t.obs(obs)[-3:], 0.0)
+    with pytest.raises(ValueError, match="unknown observation groups"):
+        PolicyTransform(drop=("velocity",))
+    env = TransformWrapper(gym.make("CDRA-Track-v0", action_mode="position", preview_length=2), t)
+    first, _ = env.reset(seed=0)
+    assert env.observation_space.shape == first.shape and env.observation_space.contains(first)
+    nxt, *_ = env.step(np.array([0.5, -0.5, 0.0], np.float32))
+    np.testing.assert_allclose(nxt[-3:], [0.5, -0.5, 0.0])
 
 
 # ---------------------------------------------------------------------------- training

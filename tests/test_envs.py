@@ -63,6 +63,18 @@ def test_track_seeds_draw_different_references():
     assert not np.allclose(r1, env.unwrapped.reference)
 
 
+def test_full_amplitude_references_start_on_their_first_point():
+    # amplitude 1 reaches the joint limits, where the inverse kinematics may not find the pose:
+    # the episode starts from the joint angles the reference was drawn from.
+    env = gym.make("CDRA-Track-v0", amplitude=1.0)
+    spans = []
+    for seed in range(30):
+        _, info = env.reset(seed=seed)
+        assert info["tracking_error"] < 1e-9
+        spans.append(np.abs(info["joint_angles"]).max())
+    assert max(spans) > 0.6 * cdra_gym.ArmParams().joint_limit
+
+
 def test_pickled_env_steps_like_the_original():
     env = gym.make("CDRA-Circle-v0")
     env.reset(seed=0)
@@ -156,6 +168,7 @@ def test_out_of_range_actions_are_clipped():
         ({"params": {"no_such_field": 1}}, "no_such_field"),
         ({"randomize": {"payload_mass": (0.2, 0.1)}}, "payload_mass"),
         ({"duration": -1.0}, "duration"),
+        ({"amplitude": 1.5}, "amplitude"),
     ],
 )
 def test_bad_kwargs_raise(kwargs, match):
@@ -212,7 +225,11 @@ def test_docstring_arguments_match_the_signature(cls):
     params.pop("reference")
     if cls is TrackEnv:
         params.update(
-            {k: v for k, v in inspect.signature(TrackEnv.__init__).parameters.items() if k in ("reference", "duration")}
+            {
+                k: v
+                for k, v in inspect.signature(TrackEnv.__init__).parameters.items()
+                if k in ("reference", "duration", "amplitude")
+            }
         )
     assert set(documented) == set(params), f"documented {sorted(documented)} vs signature {sorted(params)}"
     for name, param in params.items():

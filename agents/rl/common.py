@@ -21,9 +21,37 @@ ERROR_SLICE_START = 4
 _ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
 
 
+OBS_GROUPS = (
+    "ee",
+    "ref",
+    "error",
+    "preview",
+    "pulley_angles",
+    "pulley_speeds",
+    "joint_angles",
+    "joint_speeds",
+    "deflection",
+)
+"""The CDRAEnv observation's entries in order (see its Observation Space table)."""
+
+_VELOCITY_GROUPS = ("pulley_speeds", "joint_speeds")
+
+
+def obs_layout(preview_length: int) -> dict[str, slice]:
+    """Where each of OBS_GROUPS sits in a CDRAEnv observation with this preview length."""
+    sizes = (2, 2, 2, 2 * preview_length, 3, 3, 3, 3, 3)
+    out, start = {}, 0
+    for name, size in zip(OBS_GROUPS, sizes, strict=True):
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
 @dataclass(frozen=True)
 class PolicyTransform:
-    """Fixed scaling between the env and the policy network (no running statistics to save)."""
+    """Fixed scaling and selection between the env and the policy network (no running statistics
+    to save): the policy input is the env observation with the ``drop`` groups left out, the error
+    and preview entries times ``error_gain`` and the speeds times ``velocity_gain``."""
 
     error_gain: float = 1.0
     """Multiplies the tracking error and preview entries of the observation (1/m)."""
@@ -31,22 +59,64 @@ class PolicyTransform:
     """Multiplies the network's action in [-1, 1] before it reaches the env (dimensionless)."""
     preview_length: int = 10
     """The env's preview_length the policy was trained with (sets the observation layout)."""
+    drop: tuple[str, ...] = ()
+    """Observation groups (names from OBS_GROUPS) the policy does not see."""
+    velocity_gain: float = 1.0
+    """Multiplies the pulley and joint speeds (s/rad)."""
+    prev_action: bool = False
+    """Append the policy's previous action (network units, zeros after a reset) to its input, so
+    that the reward's action-change term depends only on what the policy sees."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.error_gain) and self.error_gain > 0):
             raise ValueError(f"error_gain must be finite and > 0, got {self.error_gain!r}")
         if not (0 < self.action_scale <= 1):
             raise ValueError(f"action_scale must be in (0, 1], got {self.action_scale!r}")
+        if not (np.isfinite(self.velocity_gain) and self.velocity_gain > 0):
+            raise ValueError(f"velocity_gain must be finite and > 0, got {self.velocity_gain!r}")
+        object.__setattr__(self, "drop", tuple(self.drop))
+        unknown = [g for g in self.drop if g not in OBS_GROUPS]
+        if unknown:
+            raise ValueError(f"unknown observation groups in drop: {unknown}; valid: {', '.join(OBS_GROUPS)}")
+        if len(set(self.drop)) == len(OBS_GROUPS):
+            raise ValueError("drop leaves the policy no observation")
 
     @property
     def error_slice(self) -> slice:
         """Observation entries holding the error and the preview (both in m relative to the ee)."""
         return slice(ERROR_SLICE_START, ERROR_SLICE_START + 2 + 2 * self.preview_length)
 
-    def obs(self, obs: np.ndarray) -> np.ndarray:
-        """The env observation as the network sees it (float32)."""
+    @property
+    def env_obs_dim(self) -> int:
+        """Length of the env observation this transform takes."""
+        return 21 + 2 * self.preview_length
+
+    def _keep(self) -> np.ndarray:
+        layout = obs_layout(self.preview_length)
+        keep = np.ones(self.env_obs_dim, dtype=bool)
+        for g in self.drop:
+            keep[layout[g]] = False
+        return keep
+
+    def obs(self, obs: np.ndarray, prev_action: np.ndarray | None = None) -> np.ndarray:
+        """The env observation as the network sees it (float32); ``prev_action`` is the network's
+        previous action, used when the transform has ``prev_action`` (None: zeros)."""
         out = np.array(obs, dtype=np.float32, copy=True)
+        if out.shape[-1] != self.env_obs_dim:
+            raise ValueError(
+                f"expected observations of length {self.env_obs_dim} (preview_length {self.preview_length}), "
+                f"got shape {out.shape}"
+            )
         out[..., self.error_slice] *= self.error_gain
+        if self.velocity_gain != 1.0:
+            layout = obs_layout(self.preview_length)
+            for g in _VELOCITY_GROUPS:
+                out[..., layout[g]] *= self.velocity_gain
+        if self.drop:
+            out = out[..., self._keep()]
+        if self.prev_action:
+            prev = np.zeros(out.shape[:-1] + (3,), np.float32) if prev_action is None else prev_action
+            out = np.concatenate([out, np.clip(np.asarray(prev, np.float32), -1.0, 1.0)], axis=-1)
         return out
 
     def action(self, action: np.ndarray) -> np.ndarray:
@@ -60,18 +130,21 @@ class TransformWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, transform: PolicyTransform) -> None:
         super().__init__(env)
         self.transform = transform
-        low = transform.obs(env.observation_space.low)
-        high = transform.obs(env.observation_space.high)
+        low = transform.obs(env.observation_space.low, -np.ones(3))
+        high = transform.obs(env.observation_space.high, np.ones(3))
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.action_space = env.action_space
+        self._prev = np.zeros(3, np.float32)
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
-        return self.transform.obs(obs), info
+        self._prev = np.zeros(3, np.float32)
+        return self.transform.obs(obs, self._prev), info
 
     def step(self, action: np.ndarray):
+        self._prev = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         obs, reward, terminated, truncated, info = self.env.step(self.transform.action(action))
-        return self.transform.obs(obs), reward, terminated, truncated, info
+        return self.transform.obs(obs, self._prev), reward, terminated, truncated, info
 
 
 @dataclass(frozen=True)
@@ -97,7 +170,7 @@ class TrainConfig:
             algo=d["algo"],
             env_id=d["env_id"],
             env_kwargs=dict(d["env_kwargs"]),
-            transform=PolicyTransform(**d["transform"]),
+            transform=PolicyTransform(**{**d["transform"], "drop": tuple(d["transform"].get("drop", ()))}),
             n_envs=int(d["n_envs"]),
             hyperparams=dict(d["hyperparams"]),
         )
@@ -150,9 +223,9 @@ def load_config(
     if act is not None and act not in _ACTIVATIONS:
         raise ValueError(f"{path}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
     env_kwargs = dict(section.get("env_kwargs") or {})
-    transform = PolicyTransform(
-        **(section.get("transform") or {}), preview_length=int(env_kwargs.get("preview_length", 10))
-    )
+    tf = dict(section.get("transform") or {})
+    tf["drop"] = tuple(tf.get("drop") or ())
+    transform = PolicyTransform(**tf, preview_length=int(env_kwargs.get("preview_length", 10)))
     return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp)
 
 

@@ -68,6 +68,7 @@ class SB3Agent:
         self.model = algo_class(algo).load(model_path, device="cpu")
         self.training_steps = int(meta.get("num_timesteps", 0))
         self.training_wall_time_s = float(meta.get("wall_time_s", 0.0))
+        self._prev = np.zeros(3, np.float32)
         self.action_mode: str = self.cfg.env_kwargs.get("action_mode", "rate")
         """The env action mode the policy was trained in (and must be evaluated in)."""
 
@@ -77,15 +78,17 @@ class SB3Agent:
         want_mode = self.action_mode
         if getattr(base, "action_mode", want_mode) != want_mode:
             raise ValueError(f"{self.name} was trained with action_mode={want_mode!r}, env has {base.action_mode!r}")
-        expected = self.model.observation_space.shape
+        expected = (self.transform.env_obs_dim,)
         if env.observation_space.shape != expected:
             raise ValueError(
                 f"{self.name} expects observations of shape {expected} (preview_length "
                 f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
             )
+        self._prev = np.zeros(3, np.float32)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        action, _ = self.model.predict(self.transform.obs(obs), deterministic=True)
+        action, _ = self.model.predict(self.transform.obs(obs, self._prev), deterministic=True)
+        self._prev = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         return self.transform.action(action)
 
 

@@ -225,7 +225,7 @@ class CDRAEnv(gym.Env):
             draws = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in self.randomize.items()}
             self.params = self.base_params.replace(**draws)
         self.reference = self._make_reference(rng)
-        q = inverse_kinematics(self.reference[0], self.params)
+        q = self._start_joint_angles()
         if self.init_noise > 0:
             lim = self.params.joint_limit
             q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
@@ -272,6 +272,10 @@ class CDRAEnv(gym.Env):
         if self._fixed_reference is None:
             raise ValueError("CDRAEnv needs a reference; use CDRA-Track-v0 for random references")
         return self._fixed_reference
+
+    def _start_joint_angles(self) -> np.ndarray:
+        """The joint angles that put the end effector on the reference's first point."""
+        return inverse_kinematics(self.reference[0], self.params)
 
     def _get_rew(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
         err = self.reference[self.t] - self._state.ee_pos
@@ -379,7 +383,9 @@ class TrackEnv(CDRAEnv):
     shape or non-finite values raise ``ValueError``; a point outside the workspace raises it at
     reset). Without it, every reset draws a smooth random reference of ``duration`` seconds from
     ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
-    generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None) and ``duration`` (10.0 s).
+    generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None), ``duration`` (10.0 s) and
+    ``amplitude`` (0.6: the random joint angles stay within amplitude * joint_limit; 1.0 covers
+    the whole workspace, the paper tasks' corners included).
 
     >>> import gymnasium as gym, cdra_gym
     >>> env = gym.make("CDRA-Track-v0")
@@ -391,21 +397,42 @@ class TrackEnv(CDRAEnv):
             "    | params | None |",
             "    | reference | None | (N, 2) targets in m; None draws a random one on each reset |\n"
             "    | duration | 10.0 | length of a random reference, in s |\n"
+            "    | amplitude | 0.6 | bound of a random reference's joint angles, as a fraction of joint_limit |\n"
             "    | params | None |",
         )
         + _DOC_HISTORY
     )
 
-    def __init__(self, reference: np.ndarray | None = None, duration: float = 10.0, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        reference: np.ndarray | None = None,
+        duration: float = 10.0,
+        amplitude: float = 0.6,
+        **kwargs: Any,
+    ) -> None:
         if not math.isfinite(duration) or duration <= 0:
             raise ValueError(f"duration must be > 0 s, got {duration!r}")
+        if not math.isfinite(amplitude) or not 0 < amplitude <= 1:
+            raise ValueError(f"amplitude must be in (0, 1], got {amplitude!r}")
         self.duration = float(duration)
+        self.amplitude = float(amplitude)
         super().__init__(reference=reference, **kwargs)
 
     def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
         if self._fixed_reference is not None:
             return self._fixed_reference
-        return refs.random_reference(rng, self.params, duration=self.duration)
+        ref, q = refs.random_reference(
+            rng, self.params, duration=self.duration, amplitude=self.amplitude, return_joint_angles=True
+        )
+        self._random_q0 = q[0]
+        return ref
+
+    def _start_joint_angles(self) -> np.ndarray:
+        # A random reference starts from the pose it was drawn from (near the joint limits the
+        # inverse kinematics may not find that pose, and the pose sets the starting branch).
+        if self._fixed_reference is None:
+            return self._random_q0.copy()
+        return super()._start_joint_angles()
 
 
 def _check_randomize(

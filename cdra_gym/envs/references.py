@@ -50,12 +50,14 @@ def random_reference(
     harmonics: int = 3,
     max_frequency: float = 0.15,
     amplitude: float = 0.6,
-) -> np.ndarray:
+    return_joint_angles: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """A smooth random end-effector curve that the arm can follow.
 
     Drawn in joint space (so every point is reachable within the joint limits): each joint is an
     offset plus a few sinusoids of random frequency up to max_frequency (Hz) and random phase,
-    with |q| <= amplitude * joint_limit, then mapped through the forward kinematics.
+    with |q| <= amplitude * joint_limit, then mapped through the forward kinematics. With
+    ``return_joint_angles``, returns (curve, joint angles), the joint angles of shape (N, 3).
     """
     p = params or ArmParams()
     t = np.arange(n_points(duration, p.control_dt)) * p.control_dt
@@ -67,7 +69,9 @@ def random_reference(
         freq = rng.uniform(0.2, 1.0, harmonics) * max_frequency
         phase = rng.uniform(0, 2 * np.pi, harmonics)
         q[:, j] = centre + (weights * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(axis=1)
-    return forward_kinematics(q, p)
+    q = np.clip(q, -p.joint_limit, p.joint_limit)  # rounding only: the bound above holds exactly
+    curve = forward_kinematics(q, p)
+    return (curve, q) if return_joint_angles else curve
 
 
 def validate_reference(reference: np.ndarray) -> np.ndarray:
