@@ -202,3 +202,33 @@ def test_train_cli_ppo(tmp_path, capsys):
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="agents.rl.train"):
         make_sac(path=tmp_path / "nothing-here")
+
+
+def test_unreached_weight_penalises_commands_beyond_the_pulleys_reach():
+    plain = TransformWrapper(gym.make("CDRA-Circle-v0", action_mode="position"), PolicyTransform())
+    shaped = TransformWrapper(
+        gym.make("CDRA-Circle-v0", action_mode="position"), PolicyTransform(unreached_weight=2.0)
+    )  # fmt: skip
+    plain.reset(seed=0)
+    shaped.reset(seed=0)
+    far = np.array([1.0, -1.0, 0.0], np.float32)  # pi rad away: beyond one step's reach
+    _, r0, *_, info0 = plain.step(far)
+    _, r1, *_, info1 = shaped.step(far)
+    unreached = np.abs(far * np.pi - info1["pulley_angles"]).sum()
+    assert unreached > 1.0
+    np.testing.assert_allclose(r1, r0 - 2.0 * unreached)
+    assert info1["reward_unreached"] == pytest.approx(-2.0 * unreached)
+
+
+def test_action_repeat_holds_each_action_for_that_many_env_steps():
+    env = TransformWrapper(gym.make("CDRA-Circle-v0", action_mode="position"), PolicyTransform(action_repeat=3))
+    ref = gym.make("CDRA-Circle-v0", action_mode="position")
+    env.reset(seed=0)
+    ref.reset(seed=0)
+    a = np.array([0.2, -0.1, 0.05], np.float32)
+    _, reward, *_, info = env.step(a)
+    total = sum(ref.step(a)[1] for _ in range(3))
+    assert info["step"] == 3
+    assert reward == pytest.approx(total)
+    with pytest.raises(ValueError, match="action_repeat"):
+        PolicyTransform(action_repeat=0)

@@ -63,6 +63,13 @@ class PolicyTransform:
     """Observation groups (names from OBS_GROUPS) the policy does not see."""
     velocity_gain: float = 1.0
     """Multiplies the pulley and joint speeds (s/rad)."""
+    unreached_weight: float = 0.0
+    """Training only: a reward penalty per rad of commanded pulley angle that the pulley did not
+    reach within the step (position mode; the pulleys move at most pulley_rate_limit per step, so
+    without it every command beyond reach has the same effect and the critic sees no gradient)."""
+    action_repeat: int = 1
+    """Env steps (5 ms each) that each policy action is held for: the policy decides every
+    action_repeat steps."""
     prev_action: bool = False
     """Append the policy's previous action (network units, zeros after a reset) to its input, so
     that the reward's action-change term depends only on what the policy sees."""
@@ -72,6 +79,10 @@ class PolicyTransform:
             raise ValueError(f"error_gain must be finite and > 0, got {self.error_gain!r}")
         if not (0 < self.action_scale <= 1):
             raise ValueError(f"action_scale must be in (0, 1], got {self.action_scale!r}")
+        if int(self.action_repeat) != self.action_repeat or self.action_repeat < 1:
+            raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat!r}")
+        if not (np.isfinite(self.unreached_weight) and self.unreached_weight >= 0):
+            raise ValueError(f"unreached_weight must be finite and >= 0, got {self.unreached_weight!r}")
         if not (np.isfinite(self.velocity_gain) and self.velocity_gain > 0):
             raise ValueError(f"velocity_gain must be finite and > 0, got {self.velocity_gain!r}")
         object.__setattr__(self, "drop", tuple(self.drop))
@@ -143,7 +154,20 @@ class TransformWrapper(gym.Wrapper):
 
     def step(self, action: np.ndarray):
         self._prev = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
-        obs, reward, terminated, truncated, info = self.env.step(self.transform.action(action))
+        env_action = self.transform.action(action)
+        reward = 0.0
+        for _ in range(self.transform.action_repeat):
+            obs, r, terminated, truncated, info = self.env.step(env_action)
+            reward += float(r)
+            if terminated or truncated:
+                break
+        w = self.transform.unreached_weight
+        base = self.env.unwrapped
+        if w > 0 and getattr(base, "action_mode", None) == "position":
+            command = env_action * base.params.pulley_range
+            unreached = float(np.abs(command - info["pulley_angles"]).sum())
+            info = {**info, "reward_unreached": -w * unreached}
+            reward = float(reward) - w * unreached
         return self.transform.obs(obs, self._prev), reward, terminated, truncated, info
 
 

@@ -69,6 +69,8 @@ class SB3Agent:
         self.training_steps = int(meta.get("num_timesteps", 0))
         self.training_wall_time_s = float(meta.get("wall_time_s", 0.0))
         self._prev = np.zeros(3, np.float32)
+        self._held: np.ndarray | None = None
+        self._held_for = 0
         self.action_mode: str = self.cfg.env_kwargs.get("action_mode", "rate")
         """The env action mode the policy was trained in (and must be evaluated in)."""
 
@@ -85,11 +87,18 @@ class SB3Agent:
                 f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
             )
         self._prev = np.zeros(3, np.float32)
+        self._held, self._held_for = None, 0
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The policy's action; with an action_repeat > 1 a new one every action_repeat calls, as in
+        training, and the held one in between."""
+        if self._held is not None and self._held_for < self.transform.action_repeat:
+            self._held_for += 1
+            return self._held.copy()
         action, _ = self.model.predict(self.transform.obs(obs, self._prev), deterministic=True)
         self._prev = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
-        return self.transform.action(action)
+        self._held, self._held_for = self.transform.action(action), 1
+        return self._held.copy()
 
 
 def _make(algo: str, path: Path | str | None, label: str | None) -> SB3Agent:
