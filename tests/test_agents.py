@@ -232,3 +232,19 @@ def test_action_repeat_holds_each_action_for_that_many_env_steps():
     assert reward == pytest.approx(total)
     with pytest.raises(ValueError, match="action_repeat"):
         PolicyTransform(action_repeat=0)
+
+
+def test_an_algorithm_section_may_override_env_kwargs_and_transform(tmp_path):
+    data = yaml.safe_load(HYPERPARAMS.read_text())
+    data["CDRA-Track-v0"]["ppo"] = {
+        **data["CDRA-Track-v0"]["ppo"],
+        "env_kwargs": {"action_mode": "rate"},
+        "transform": {"prev_action": True},
+    }
+    path = tmp_path / "hp.yaml"
+    path.write_text(yaml.safe_dump(data))
+    ppo, sac = load_config("ppo", "CDRA-Track-v0", path), load_config("sac", "CDRA-Track-v0", path)
+    assert ppo.env_kwargs["action_mode"] == "rate" and ppo.env_kwargs["duration"] == sac.env_kwargs["duration"]
+    assert ppo.transform.prev_action and not sac.transform.prev_action
+    assert ppo.transform.error_gain == sac.transform.error_gain
+    assert "env_kwargs" not in ppo.hyperparams

@@ -234,6 +234,9 @@ def load_config(
         )
     hp = dict(section[algo])
     hp.update(overrides or {})
+    # An algorithm's own env_kwargs / transform entries override the env section's, key by key.
+    algo_env_kwargs = hp.pop("env_kwargs", None) or {}
+    algo_transform = hp.pop("transform", None) or {}
     n_envs = int(hp.pop("n_envs", 1))
     if n_envs < 1:
         raise ValueError(f"{path}: {env_id}.{algo}.n_envs must be >= 1, got {n_envs}")
@@ -246,8 +249,8 @@ def load_config(
     act = pk.get("activation_fn")
     if act is not None and act not in _ACTIVATIONS:
         raise ValueError(f"{path}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
-    env_kwargs = dict(section.get("env_kwargs") or {})
-    tf = dict(section.get("transform") or {})
+    env_kwargs = {**(section.get("env_kwargs") or {}), **algo_env_kwargs}
+    tf = {**(section.get("transform") or {}), **algo_transform}
     tf["drop"] = tuple(tf.get("drop") or ())
     transform = PolicyTransform(**tf, preview_length=int(env_kwargs.get("preview_length", 10)))
     return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp)
