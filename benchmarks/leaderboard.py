@@ -582,6 +582,10 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
         out.append(f"- reference `{a}`: worst paper-task MSE {worst:.3g} m^2.")
     if best is not None:
         out.append(f"- Best RL baseline: `{best[0]}` ({'met' if best[1] <= MSE_TARGET else 'not met'}).")
+    out.append(
+        "- How the RL setup was tuned, variant by variant (observation, action mode, reward, networks): "
+        "[rl_tuning.md](rl_tuning.md), from `python -m agents.rl.sweep`."
+    )
     return out
 
 

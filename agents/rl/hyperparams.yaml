@@ -4,10 +4,14 @@
 #   transform:  the fixed observation/action scaling between the env and the policy network
 #               (agents.rl.common.PolicyTransform): error_gain multiplies the tracking error and the
 #               reference preview (m -> policy units), action_scale multiplies the policy's output
-#               before it reaches the env (rate mode: 1.0 is the full pi/16 rad per step).
+#               before it reaches the env (rate mode: 1.0 is the full pi/16 rad per step); also
+#               drop (observation groups the policy does not see), velocity_gain, prev_action
+#               (the previous action appended to the input), action_repeat and unreached_weight,
+#               all off by default (see PolicyTransform)
 #   ppo / sac / td3: n_envs, policy_kwargs (net_arch, activation_fn by name) and any other
 #               keyword of the stable-baselines3 class; "action_noise_std" (TD3) becomes Gaussian
-#               exploration noise of that standard deviation.
+#               exploration noise of that standard deviation. An algorithm's own "env_kwargs" or
+#               "transform" mapping overrides the env section's, key by key.
 #
 # Why these choices (measured here): in action_mode "rate" the policy must integrate pulley
 # increments and learn a feedback law on millimetre errors; SAC trained so for 60k steps tracked the
@@ -88,7 +92,17 @@ CDRA-Track-v0:
     duration: 5.0
     action_mode: position
   transform: *transform
-  ppo: *ppo
+  # PPO in rate mode over the whole joint range (sweep variant ppo-rate, the shipped PPO
+  # checkpoint: 1.5M steps, rhombus 8.7e-3, circle 5.6e-3); in position mode PPO's mean drifts
+  # beyond the pulleys' reach, where every command has the same effect.
+  ppo:
+    <<: *ppo
+    env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
+    transform: {prev_action: true}
+    policy_kwargs:
+      net_arch: [64, 64]
+      activation_fn: tanh
+      log_std_init: -2.0  # std 0.14 of the rate limit
   sac: *sac
   td3: *td3
 

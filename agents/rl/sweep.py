@@ -135,8 +135,14 @@ def run_variant(name: str, variant: dict[str, Any], out: Path, progress_bar: boo
     return result
 
 
-def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: str) -> None:
-    """The markdown table of the finished variants and a figure of their learning curves."""
+def load_notes(path: Path | str = SWEEP) -> str:
+    """The sweep file's ``notes`` (markdown: what the table shows), or ""."""
+    with open(path) as f:
+        return str((yaml.safe_load(f) or {}).get("notes") or "").strip()
+
+
+def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: str, notes: str = "") -> None:
+    """The markdown table of the finished variants, the notes and a figure of their learning curves."""
     docs.parent.mkdir(parents=True, exist_ok=True)
     fig_dir = docs.with_suffix("")
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -159,6 +165,8 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
             f"| {r['name']} | {r['algo']} | {r['timesteps']:,} | {r['description']} | {t['rhombus']['mse']:.2e} | "
             f"{t['circle']['mse']:.2e} | {t['rhombus']['action_change']:.3f} | {r['train_wall_time_s'] / 60:.1f} min |"
         )
+    if notes:
+        lines += ["", "## What the table shows", "", notes]
     lines += ["", "![learning curves](" + fig_dir.name + "/learning_curves.png)", ""]
     _plot_curves(results, out, fig_dir / "learning_curves.png")
     docs.write_text("\n".join(lines))

@@ -79,3 +79,14 @@ variants:
     <<: *rate
     transform: {prev_action: true, action_scale: 0.1}
     hyperparams: {action_noise_std: 0.05}
+  rate-256:
+    description: "rate with 256x256 networks, 200k steps"
+    <<: *rate
+    timesteps: 200000
+    hyperparams: {policy_kwargs: {net_arch: [256, 256], activation_fn: relu}}
+  ppo-rate:
+    description: "PPO, rate settings, initial log std -2 (exploration ~0.14 of the rate limit), 1.5M steps"
+    <<: *rate
+    algo: ppo
+    timesteps: 1500000
+    hyperparams: {policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -2.0}}
