@@ -154,6 +154,7 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
         "the paper's Eq. 3 (both coordinates); 'chatter' is the mean absolute change of the action from",
         "one 5 ms step to the next (action units: 1 is pi rad of pulley command in position mode, the",
         f"full rate limit in rate mode). Target for the best RL baseline: MSE <= {TARGET_MSE:g} on both tasks.",
+        "Train times are wall times on the shared 2-core machine, with up to four runs at once.",
         "",
         "| variant | algo | steps | what changes from hyperparams.yaml | rhombus MSE | circle MSE | "
         "rhombus chatter | train time |",
@@ -179,7 +180,8 @@ def _plot_curves(results: list[dict[str, Any]], out: Path, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 5))
-    for r in results:
+    colours = plt.get_cmap("tab20").colors
+    for i, r in enumerate(results):
         curve = out / r["name"] / "learning_curve.csv"
         if not curve.exists():
             continue
@@ -191,8 +193,13 @@ def _plot_curves(results: list[dict[str, Any]], out: Path, path: Path) -> None:
         err = np.array([float(row["mean_error_mm"]) for row in rows])
         k = min(10, len(err))
         smooth = np.convolve(err, np.ones(k) / k, mode="valid")
-        ax.plot(steps[k - 1 :], smooth, label=r["name"], lw=1.2)
-    ax.set(xlabel="training env steps", ylabel="mean tracking error per episode (mm, 10-episode mean)", yscale="log")
+        ax.plot(steps[k - 1 :], smooth, label=r["name"], lw=1.2, color=colours[i % len(colours)])
+    ax.set(
+        xlabel="training env steps",
+        ylabel="mean tracking error per episode (mm, 10-episode mean)",
+        xscale="log",
+        yscale="log",
+    )
     ax.set_title("Learning curves of the sweep variants (training references, with exploration)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3, which="both")
@@ -243,9 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.docs:
         done = [json.loads(p.read_text()) for p in sorted(args.out.glob("*/result.json"))]
         done = [r for r in done if r["name"] in variants]
-        write_docs(
-            done, args.out, args.docs, "python -m agents.rl.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
-        )
+        command = "python -m agents.rl.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
+        write_docs(done, args.out, args.docs, command, load_notes(args.variants))
         print(f"wrote {args.docs}")
     return 0
 

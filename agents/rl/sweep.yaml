@@ -11,6 +11,36 @@ defaults:
 # The settings most variants build on: references over the whole joint range, the previous action
 # in the policy input (the action-change reward term depends on it) and a 10x larger action-change
 # weight.
+notes: |
+  - Each row is one training seed, and one seed says little: the unchanged setting, `base`, is
+    among the best rows, while the shipped TD3 checkpoint, trained in the same setting for twice
+    as long, reaches 7.7e-3 and 6.2e-3 (docs/leaderboard.md, which also shows the spread over
+    three seeds at the quick budget). No variant comes near the 1e-3 target: all of them land
+    between about 5e-3 and 4e-2 m^2 on the paper tasks, so the differences between the better
+    rows are not resolved.
+  - The commands chatter. In position mode an action sets the pulley target, but a pulley moves
+    at most pi/16 rad in a step, so every command farther away than that has the same effect;
+    the critic is flat there, and the deterministic actors' commands do sit far outside one
+    step's reach and flip from side to side like a relay (chatter 0.8 for `base`: the command
+    moves by 0.8 pi rad per step on average). A larger
+    action-change weight with the previous action in the input cuts the chatter to 0.2
+    (`d-smooth1`) without lowering the error.
+  - Rate mode (`rate`: the action is the pulley speed) has no flat region and gives similar
+    errors. Scaling the rate down bounds the relay's amplitude; at a quarter of the rate limit
+    (`rate-scale025`) the chatter falls to 0.15 at a similar error, at a tenth (`rate-scale01`)
+    the policy learned far less in the same number of steps.
+  - A feedforward policy that sees only the reference point (`ff`) learned a constant action;
+    the arm is redundant (three joints for a point in the plane) and the effect of an action
+    depends on where the pulleys are, which it does not see. Adding the pulley angles
+    (`ff-pulleys`) helps, but it stays among the worst rows.
+  - What the paper tasks add: both start at the stretched home pose (all joints 0, the end of
+    the reach, a singular pose), and the rhombus's left vertex needs every joint at its stop.
+    On the leaderboard's held-out random references, which stay within 0.6 of the joint range,
+    the same policies do several times better (docs/leaderboard.md).
+  - Not tried here: several seeds per variant, runs of 1M steps or more for TD3 and SAC (the
+    full budget), and residual policies on top of a model-based controller, which would make
+    a different kind of baseline.
+
 _d: &d
   env_kwargs: &d_env {amplitude: 1.0, smooth_weight: 0.1}
   transform: &d_tf {prev_action: true}
