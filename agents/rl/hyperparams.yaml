@@ -22,14 +22,16 @@
 # pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
 # 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
 
-# Where this stands (docs/leaderboard.md): SAC trained 300k steps on CDRA-Track-v0 reaches MSE
-# ~8e-3 m^2 on the paper tasks, short of the 1e-3 target; its pulley commands chatter (bang-bang
-# from step to step, docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their
-# cables. A larger smooth_weight in env_kwargs did not help: TD3, 150k steps, seed 0, evaluated
-# on the paper tasks in position mode, smooth_weight 0.3 gave MSE 1.5e-2 (rhombus) and 1.2e-2
-# (circle), 2.0 gave 1.6e-2 and 2.5e-2, against 7.7e-3 and 6.2e-3 for the shipped 200k-step TD3 at
-# 0.01 (single runs). Not tried yet: longer training, larger nets, a smoothness term on the pulley
-# angles themselves rather than on the action.
+# Where this stands (docs/leaderboard.md, docs/rl_tuning.md): the shipped checkpoints (SAC 300k,
+# TD3 200k, PPO 1.5M steps on CDRA-Track-v0) reach MSE ~5e-3 to 9e-3 m^2 on the paper tasks, short
+# of the 1e-3 target; their pulley commands chatter (bang-bang from step to step,
+# docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their cables. 18
+# variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, one seed each)
+# all landed between ~5e-3 and ~4e-2, none clearly better than the settings here, which is why
+# they stay; the exception is PPO, which runs in rate mode (below), the setting it was trained long
+# in (position-mode PPO was only ever run at the quick budget: 2.5e-2 after 100k steps). Earlier, single TD3 runs of 150k steps with
+# smooth_weight 0.3 and 2.0 (without the previous action in the input) gave 1.5e-2 / 1.2e-2 and
+# 1.6e-2 / 2.5e-2.
 
 _transform: &transform
   error_gain: 20.0
@@ -93,8 +95,7 @@ CDRA-Track-v0:
     action_mode: position
   transform: *transform
   # PPO in rate mode over the whole joint range (sweep variant ppo-rate, the shipped PPO
-  # checkpoint: 1.5M steps, rhombus 8.7e-3, circle 5.6e-3); in position mode PPO's mean drifts
-  # beyond the pulleys' reach, where every command has the same effect.
+  # checkpoint: 1.5M steps, rhombus 8.7e-3, circle 5.6e-3).
   ppo:
     <<: *ppo
     env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
