@@ -29,9 +29,9 @@
 # variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, one seed each)
 # all landed between ~5e-3 and ~4e-2, none clearly better than the settings here, which is why
 # they stay; the exception is PPO, which runs in rate mode (below), the setting it was trained long
-# in (position-mode PPO was only ever run at the quick budget: 2.5e-2 after 100k steps). Earlier, single TD3 runs of 150k steps with
-# smooth_weight 0.3 and 2.0 (without the previous action in the input) gave 1.5e-2 / 1.2e-2 and
-# 1.6e-2 / 2.5e-2.
+# in (position-mode PPO was only ever run at the quick budget: 2.5e-2 after 100k steps).
+# Earlier, single TD3 runs of 150k steps with smooth_weight 0.3 and 2.0 (without the previous
+# action in the input) gave 1.5e-2 / 1.2e-2 and 1.6e-2 / 2.5e-2.
 
 _transform: &transform
   error_gain: 20.0
