@@ -69,6 +69,14 @@ def test_inverse_kinematics_round_trip_and_refuses_unreachable():
         inverse_kinematics(np.array([3.0, 0.0]))
 
 
+def test_inverse_kinematics_reaches_every_reachable_point():
+    # points drawn as the forward kinematics of joint angles within the limits, up to the limits
+    lim = ArmParams().joint_limit
+    for q in np.random.default_rng(7).uniform(-lim, lim, (400, 3)):
+        target = forward_kinematics(q)
+        np.testing.assert_allclose(forward_kinematics(inverse_kinematics(target)), target, atol=1e-6)
+
+
 # ---------------------------------------------------------------- chain integrity and limits
 
 

@@ -8,6 +8,8 @@ r * phi_i when the arm moves, so pulley i acts on phi_i through the elasto-backl
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from cdra_gym.physics.params import ArmParams
@@ -77,8 +79,14 @@ def inverse_kinematics(
     # the stretched arm is singular along itself, and the mirror image of a pose reaches the mirror
     # image of its point: fall back to those starts
     starts = [first, -first, np.array([0.4, -0.4, 0.4]), np.array([-0.4, 0.4, -0.4]), np.array([0.3, 0.3, 0.3])]
+    # Near the joint limits the clipped iteration can stall far from a reachable target; only then
+    # (no start above within 1e-6 m) do the corners, edges and faces of the joint box, shrunk a
+    # little, start it elsewhere.
+    extra = [0.95 * lim * np.array(g) for g in itertools.product((1.0, 0.0, -1.0), repeat=3) if any(g)]
     best, best_err = first, np.inf
-    for q in starts:
+    for i, q in enumerate(starts + extra):
+        if i == len(starts) and best_err <= 1e-6:
+            break
         q = _solve_ik(target, p, q.copy(), iterations, tol)
         err = float(np.linalg.norm(target - forward_kinematics(q, p)))
         if err < best_err:
