@@ -56,3 +56,13 @@ def test_a_variant_trains_evaluates_resumes_and_refuses_another_config(tmp_path)
     write_docs([result], out, docs, "python -m agents.rl.sweep")
     assert "| tiny | td3 | 300 |" in docs.read_text()
     assert (tmp_path / "docs" / "rl_tuning" / "learning_curves.png").exists()
+
+
+def test_cli_lists_variants_and_names_unknown_ones(capsys):
+    from agents.rl.sweep import main
+
+    assert main(["--list"]) == 0
+    assert "base: td3 100,000 steps" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--only", "no-such-variant"])
+    assert "no-such-variant" in capsys.readouterr().err
