@@ -63,7 +63,8 @@ _DOC_COMMON = """
     ## Starting State
 
     At rest with the end effector on the reference's first point: the joint angles come from the
-    inverse kinematics (the home pose, all joints 0, for the paper tasks) and the pulleys sit at
+    inverse kinematics (the home pose, all joints 0, for the paper tasks; the pose a random
+    CDRA-Track-v0 reference was drawn from) and the pulleys sit at
     the angles that hold that pose with the backlash taken up against gravity. Opt-in and seeded
     from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
     ``randomize`` draws ArmParams fields from uniform ranges on every reset.
