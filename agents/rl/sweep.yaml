@@ -8,15 +8,12 @@ defaults:
   timesteps: 100000
   seed: 0
 
-# The settings most variants build on: references over the whole joint range, the previous action
-# in the policy input (the action-change reward term depends on it) and a 10x larger action-change
-# weight.
 notes: |
   - Each row is one training seed, and one seed says little: the unchanged setting, `base`, is
     among the best rows, while the shipped TD3 checkpoint, trained in the same setting for twice
     as long, reaches 7.7e-3 and 6.2e-3 (docs/leaderboard.md, which also shows the spread over
-    three seeds at the quick budget). No variant comes near the 1e-3 target: all of them land
-    between about 5e-3 and 4e-2 m^2 on the paper tasks, so the differences between the better
+    three seeds at the quick budget). No variant comes near the 1e-3 target: on its worse task
+    each lands between 5.6e-3 (`base`) and 4.4e-2 m^2, and the differences between the better
     rows are not resolved.
   - The commands chatter. In position mode an action sets the pulley target, but a pulley moves
     at most pi/16 rad in a step, so every command farther away than that has the same effect;
@@ -41,6 +38,9 @@ notes: |
     full budget), and residual policies on top of a model-based controller, which would make
     a different kind of baseline.
 
+# The settings most variants build on: references over the whole joint range, the previous action
+# in the policy input (the action-change reward term depends on it) and a 10x larger action-change
+# weight.
 _d: &d
   env_kwargs: &d_env {amplitude: 1.0, smooth_weight: 0.1}
   transform: &d_tf {prev_action: true}
