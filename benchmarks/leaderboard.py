@@ -87,7 +87,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
-        cost="11.9 min measured with --workers 2 (one training run: SAC ~195 s, TD3 ~135 s, PPO ~80 s)",
+        cost="17.4 min measured with --workers 2 while another training ran (one training run: SAC ~290-340 s, "
+        "TD3 ~200 s, PPO ~90-150 s)",
     ),
     "full": Budget(
         "full",
