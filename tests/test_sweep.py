@@ -54,7 +54,7 @@ def test_a_variant_trains_evaluates_resumes_and_refuses_another_config(tmp_path)
         run_variant("tiny", changed, out)
     docs = tmp_path / "docs" / "rl_tuning.md"
     write_docs([result], out, docs, "python -m agents.rl.sweep")
-    assert "| tiny | td3 | 300 |" in docs.read_text()
+    assert "| tiny | td3 | 300 | 0 |" in docs.read_text()
     assert (tmp_path / "docs" / "rl_tuning" / "learning_curves.png").exists()
 
 

@@ -156,14 +156,15 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
         f"full rate limit in rate mode). Target for the best RL baseline: MSE <= {TARGET_MSE:g} on both tasks.",
         "Train times are wall times on the shared 2-core machine, with up to four runs at once.",
         "",
-        "| variant | algo | steps | what changes from hyperparams.yaml | rhombus MSE | circle MSE | "
+        "| variant | algo | steps | seed | what changes from hyperparams.yaml | rhombus MSE | circle MSE | "
         "rhombus chatter | train time |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(results, key=lambda r: max(t["mse"] for t in r["tasks"].values())):
         t = r["tasks"]
         lines.append(
-            f"| {r['name']} | {r['algo']} | {r['timesteps']:,} | {r['description']} | {t['rhombus']['mse']:.2e} | "
+            f"| {r['name']} | {r['algo']} | {r['timesteps']:,} | {r['seed']} | {r['description']} | "
+            f"{t['rhombus']['mse']:.2e} | "
             f"{t['circle']['mse']:.2e} | {t['rhombus']['action_change']:.3f} | {r['train_wall_time_s'] / 60:.1f} min |"
         )
     if notes:

@@ -52,6 +52,12 @@ _rate: &rate
 variants:
   base:
     description: "none: hyperparams.yaml as it is (position mode, references within 0.6 of the joint range)"
+  base-s1:
+    description: "base, training seed 1 (the seed-to-seed spread)"
+    seed: 1
+  base-s2:
+    description: "base, training seed 2"
+    seed: 2
   no-speeds:
     description: "policy input without ee position, speeds and cable deflection"
     transform: {drop: [ee, pulley_speeds, joint_speeds, deflection]}
@@ -95,6 +101,14 @@ variants:
   rate:
     description: "rate mode (action = pulley speed), amp1, previous action in the input"
     <<: *rate
+  rate-s1:
+    description: "rate, training seed 1"
+    <<: *rate
+    seed: 1
+  rate-s2:
+    description: "rate, training seed 2"
+    <<: *rate
+    seed: 2
   rate-smooth03:
     description: "rate with smooth_weight 0.3"
     env_kwargs: {<<: *rate_env, smooth_weight: 0.3}
