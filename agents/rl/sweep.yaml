@@ -9,12 +9,11 @@ defaults:
   seed: 0
 
 notes: |
-  - Each row is one training seed, and one seed says little: the unchanged setting, `base`, is
-    among the best rows, while the shipped TD3 checkpoint, trained in the same setting for twice
-    as long, reaches 7.7e-3 and 6.2e-3 (docs/leaderboard.md, which also shows the spread over
-    three seeds at the quick budget). No variant comes near the 1e-3 target: on its worse task
-    each lands between 5.6e-3 (`base`) and 4.4e-2 m^2, and the differences between the better
-    rows are not resolved.
+  - Most rows are one training seed, and one seed says little. Three seeds of `base` (TD3 in
+    position mode, seeds 0-2) give 5.6e-3 to 1.1e-2 on the rhombus; three of `rate` give 3.7e-3
+    to 6.8e-3 (means: base 8.7e-3 rhombus, 6.3e-3 circle; rate 5.3e-3 and 5.4e-3). Rate mode
+    is the one change measured better over several seeds. No variant comes near the 1e-3
+    target: on its worse task each single run lands between 5.1e-3 and 4.4e-2 m^2.
   - The commands chatter. In position mode an action sets the pulley target, but a pulley moves
     at most pi/16 rad in a step, so every command farther away than that has the same effect;
     the critic is flat there, and the deterministic actors' commands do sit far outside one
