@@ -26,12 +26,12 @@
 # TD3 200k, PPO 1.5M steps on CDRA-Track-v0) reach MSE ~5e-3 to 9e-3 m^2 on the paper tasks, short
 # of the 1e-3 target; their pulley commands chatter (bang-bang from step to step,
 # docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their cables. 18
-# variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, one seed each)
-# all landed between ~5e-3 and ~4e-2, none clearly better than the settings here, which is why
-# they stay; the exception is PPO, which runs in rate mode (below), the setting it was trained long
-# in (position-mode PPO was only ever run at the quick budget: 2.5e-2 after 100k steps).
-# Earlier, single TD3 runs of 150k steps with smooth_weight 0.3 and 2.0 (without the previous
-# action in the input) gave 1.5e-2 / 1.2e-2 and 1.6e-2 / 2.5e-2.
+# variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, mostly one
+# seed each) all landed between ~4e-3 and ~4e-2. The one change measured better over three seeds
+# is rate mode over the whole joint range, which TD3 and PPO now use (their sections below); SAC
+# keeps the position-mode setting it was measured in. Earlier, single TD3 runs of 150k steps with
+# smooth_weight 0.3 and 2.0 (without the previous action in the input) gave 1.5e-2 / 1.2e-2 and
+# 1.6e-2 / 2.5e-2.
 
 _transform: &transform
   error_gain: 20.0
@@ -105,7 +105,14 @@ CDRA-Track-v0:
       activation_fn: tanh
       log_std_init: -2.0  # std 0.14 of the rate limit
   sac: *sac
-  td3: *td3
+  # TD3 in rate mode over the whole joint range: over three seeds of 100k steps (sweep variants
+  # rate, rate-s1, rate-s2 against base, base-s1, base-s2) rhombus 5.3e-3 and circle 5.4e-3 on
+  # average, against 8.7e-3 and 6.3e-3 in position mode. The shipped TD3 checkpoint predates this
+  # (position mode, 200k steps).
+  td3:
+    <<: *td3
+    env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
+    transform: {prev_action: true}
 
 # The second, labelled setting: training on the paper task itself.
 CDRA-Rhombus-v0:

@@ -1,8 +1,10 @@
-# Variants of the RL setup, each a set of overrides of one env section of hyperparams.yaml
+# Variants of the RL setup, each a set of overrides of one env section of sweep_base.yaml (the
+# hyperparams.yaml of the time the sweep was run; "base" in defaults names that file)
 # (env_kwargs, transform, and "hyperparams" for the algorithm's keywords; each section merged key by
 # key, a key's value replaced whole). Read with yaml.safe_load by agents.rl.sweep; nothing here is
 # executed. Run: python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md
 defaults:
+  base: sweep_base.yaml
   algo: td3
   env_id: CDRA-Track-v0
   timesteps: 100000
@@ -50,7 +52,7 @@ _rate: &rate
 
 variants:
   base:
-    description: "none: hyperparams.yaml as it is (position mode, references within 0.6 of the joint range)"
+    description: "none: sweep_base.yaml as it is (position mode, references within 0.6 of the joint range)"
   base-s1:
     description: "base, training seed 1 (the seed-to-seed spread)"
     seed: 1

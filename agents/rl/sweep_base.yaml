@@ -1,0 +1,128 @@
+# The hyperparameter file as it was when the sweep (sweep.yaml) was run: the sweep's variants
+# are overrides of this file, so its results stay what they were when hyperparams.yaml changes.
+# Do not edit; a new sweep gets a new base.
+# RL hyperparameters keyed by env id, then by algorithm (read with yaml.safe_load; nothing here is
+# executed). Each env section holds:
+#   env_kwargs: keyword arguments for gym.make(env_id, ...) during training
+#   transform:  the fixed observation/action scaling between the env and the policy network
+#               (agents.rl.common.PolicyTransform): error_gain multiplies the tracking error and the
+#               reference preview (m -> policy units), action_scale multiplies the policy's output
+#               before it reaches the env (rate mode: 1.0 is the full pi/16 rad per step); also
+#               drop (observation groups the policy does not see), velocity_gain, prev_action
+#               (the previous action appended to the input), action_repeat and unreached_weight,
+#               all off by default (see PolicyTransform)
+#   ppo / sac / td3: n_envs, policy_kwargs (net_arch, activation_fn by name) and any other
+#               keyword of the stable-baselines3 class; "action_noise_std" (TD3) becomes Gaussian
+#               exploration noise of that standard deviation. An algorithm's own "env_kwargs" or
+#               "transform" mapping overrides the env section's, key by key.
+#
+# Why these choices (measured here): in action_mode "rate" the policy must integrate pulley
+# increments and learn a feedback law on millimetre errors; SAC trained so for 60k steps tracked the
+# paper tasks no better than holding still (RMSE ~200-260 mm). In action_mode "position" the action
+# at step t sets the pulley angles, and so almost directly the end effector at t + 1 (stiff cables,
+# the backlash held by gravity): the policy learns a smooth static map from the reference (in the
+# observation, metres) to pulley angles, with a nearly immediate reward, hence gamma 0.9. The full
+# pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
+# 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
+
+# Where this stands (docs/leaderboard.md, docs/rl_tuning.md): the shipped checkpoints (SAC 300k,
+# TD3 200k, PPO 1.5M steps on CDRA-Track-v0) reach MSE ~5e-3 to 9e-3 m^2 on the paper tasks, short
+# of the 1e-3 target; their pulley commands chatter (bang-bang from step to step,
+# docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their cables. 18
+# variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, one seed each)
+# all landed between ~5e-3 and ~4e-2, none clearly better than the settings here, which is why
+# they stay; the exception is PPO, which runs in rate mode (below), the setting it was trained long
+# in (position-mode PPO was only ever run at the quick budget: 2.5e-2 after 100k steps).
+# Earlier, single TD3 runs of 150k steps with smooth_weight 0.3 and 2.0 (without the previous
+# action in the input) gave 1.5e-2 / 1.2e-2 and 1.6e-2 / 2.5e-2.
+
+_transform: &transform
+  error_gain: 20.0
+  action_scale: 1.0
+
+_sac: &sac
+  n_envs: 1
+  learning_rate: 0.0007
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.9
+  tau: 0.02
+  train_freq: 4
+  gradient_steps: 2
+  ent_coef: auto
+  # SB3's default target entropy (-3, one nat per action) means a pulley noise of ~0.3 rad in
+  # position mode (~30 cm at the end effector); -12 sets it near 1 cm, the precision sought.
+  target_entropy: -12.0
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
+
+_td3: &td3
+  n_envs: 1
+  learning_rate: 0.001
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.9
+  tau: 0.005
+  train_freq: 4
+  gradient_steps: 2
+  policy_delay: 2
+  action_noise_std: 0.01  # x pi rad in position mode: ~3 cm at the end effector
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu
+
+_ppo: &ppo
+  n_envs: 4
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.9
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  use_sde: true
+  sde_sample_freq: 4
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -4.0  # std 0.018 x pi rad of pulley noise, ~2 cm at the end effector
+
+# The main setting: random smooth references, evaluated on the paper tasks (generalisation).
+CDRA-Track-v0:
+  env_kwargs:
+    duration: 5.0
+    action_mode: position
+  transform: *transform
+  # PPO in rate mode over the whole joint range (sweep variant ppo-rate, the shipped PPO
+  # checkpoint: 1.5M steps, rhombus 8.7e-3, circle 5.6e-3).
+  ppo:
+    <<: *ppo
+    env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
+    transform: {prev_action: true}
+    policy_kwargs:
+      net_arch: [64, 64]
+      activation_fn: tanh
+      log_std_init: -2.0  # std 0.14 of the rate limit
+  sac: *sac
+  td3: *td3
+
+# The second, labelled setting: training on the paper task itself.
+CDRA-Rhombus-v0:
+  env_kwargs:
+    action_mode: position
+  transform: *transform
+  ppo: *ppo
+  sac: *sac
+  td3: *td3
+
+CDRA-Circle-v0:
+  env_kwargs:
+    action_mode: position
+  transform: *transform
+  ppo: *ppo
+  sac: *sac
+  td3: *td3
