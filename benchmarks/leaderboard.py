@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.rl.common import RL_MSE_TARGET
 from benchmarks.aggregate import summarize
 from benchmarks.jobs import (
     EVAL_SEED,
@@ -43,8 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 TASKS = (*PAPER_TASKS, HELDOUT)
 CLASSICAL = ("hold", "ik-pi", "nn-mpc", "nn-mpc-paper")
 DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
-MSE_TARGET = 1e-3
-"""Issue target: the best RL baseline reaches MSE <= 1e-3 m^2 on both paper tasks at the quick budget."""
+MSE_TARGET = RL_MSE_TARGET
 PAPER_MSE = {"rhombus": 1e-4, "circle": 4.99e-5}
 """The paper's tracking MSEs (its MPC on its own surrogate), m^2."""
 

@@ -13,10 +13,11 @@ import agents
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import HoldAgent, IKPIAgent
 from agents.evaluate import run_episode
-from agents.rl.common import HYPERPARAMS, PolicyTransform, TransformWrapper, load_config, obs_layout
+from agents.rl.common import HYPERPARAMS, PolicyTransform, TransformWrapper, load_config
 from agents.rl.policy import make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
+from cdra_gym.envs.cdra_env import observation_layout
 
 
 def slow_circle(steps: int = 600, radius: float = 0.04) -> np.ndarray:
@@ -121,7 +122,7 @@ def test_policy_transform_drops_groups_scales_speeds_and_appends_the_previous_ac
     t = PolicyTransform(
         preview_length=2, drop=("ee", "deflection"), velocity_gain=0.5, prev_action=True
     )  # fmt: skip
-    layout = obs_layout(2)
+    layout = observation_layout(2)
     obs = np.arange(25, dtype=np.float32)
     out = t.obs(obs, np.array([0.1, 2.0, -0.3]))
     assert out.shape == (25 - 2 - 3 + 3,)

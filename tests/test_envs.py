@@ -243,3 +243,18 @@ def test_human_render_opens_a_window(monkeypatch):
     env.step(np.zeros(3))
     assert env.render() is None
     env.close()
+
+
+def test_observation_layout_matches_the_observation():
+    from cdra_gym.envs.cdra_env import observation_layout
+
+    env = gym.make("CDRA-Track-v0", preview_length=3)
+    obs, info = env.reset(seed=4)
+    obs, *_, info = env.step(np.array([0.3, -0.2, 0.1]))
+    layout = observation_layout(3)
+    assert max(s.stop for s in layout.values()) == obs.shape[0]
+    np.testing.assert_allclose(obs[layout["ee"]], info["ee_pos"], atol=1e-6)
+    np.testing.assert_allclose(obs[layout["ref"]], info["ref_pos"], atol=1e-6)
+    np.testing.assert_allclose(obs[layout["pulley_angles"]], info["pulley_angles"], atol=1e-6)
+    np.testing.assert_allclose(obs[layout["joint_angles"]], info["joint_angles"], atol=1e-6)
+    np.testing.assert_allclose(obs[layout["joint_speeds"]], info["joint_velocities"], atol=1e-5)

@@ -13,38 +13,17 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from cdra_gym.envs.cdra_env import OBS_GROUPS, observation_layout
+
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yaml")
 ALGOS = ("ppo", "sac", "td3")
-ERROR_SLICE_START = 4
-"""Observation index where the tracking error (then the reference preview) starts (CDRAEnv)."""
+RL_MSE_TARGET = 1e-3
+"""Issue target: the best RL baseline reaches MSE <= 1e-3 m^2 on both paper tasks at the quick budget."""
 
 _ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
 
 
-OBS_GROUPS = (
-    "ee",
-    "ref",
-    "error",
-    "preview",
-    "pulley_angles",
-    "pulley_speeds",
-    "joint_angles",
-    "joint_speeds",
-    "deflection",
-)
-"""The CDRAEnv observation's entries in order (see its Observation Space table)."""
-
 _VELOCITY_GROUPS = ("pulley_speeds", "joint_speeds")
-
-
-def obs_layout(preview_length: int) -> dict[str, slice]:
-    """Where each of OBS_GROUPS sits in a CDRAEnv observation with this preview length."""
-    sizes = (2, 2, 2, 2 * preview_length, 3, 3, 3, 3, 3)
-    out, start = {}, 0
-    for name, size in zip(OBS_GROUPS, sizes, strict=True):
-        out[name] = slice(start, start + size)
-        start += size
-    return out
 
 
 @dataclass(frozen=True)
@@ -85,7 +64,7 @@ class PolicyTransform:
             raise ValueError(f"unreached_weight must be finite and >= 0, got {self.unreached_weight!r}")
         if not (np.isfinite(self.velocity_gain) and self.velocity_gain > 0):
             raise ValueError(f"velocity_gain must be finite and > 0, got {self.velocity_gain!r}")
-        object.__setattr__(self, "drop", tuple(self.drop))
+        object.__setattr__(self, "drop", tuple(self.drop))  # a YAML or JSON list becomes a tuple
         unknown = [g for g in self.drop if g not in OBS_GROUPS]
         if unknown:
             raise ValueError(f"unknown observation groups in drop: {unknown}; valid: {', '.join(OBS_GROUPS)}")
@@ -95,15 +74,16 @@ class PolicyTransform:
     @property
     def error_slice(self) -> slice:
         """Observation entries holding the error and the preview (both in m relative to the ee)."""
-        return slice(ERROR_SLICE_START, ERROR_SLICE_START + 2 + 2 * self.preview_length)
+        layout = observation_layout(self.preview_length)
+        return slice(layout["error"].start, layout["preview"].stop)
 
     @property
     def env_obs_dim(self) -> int:
         """Length of the env observation this transform takes."""
-        return 21 + 2 * self.preview_length
+        return observation_layout(self.preview_length)[OBS_GROUPS[-1]].stop
 
     def _keep(self) -> np.ndarray:
-        layout = obs_layout(self.preview_length)
+        layout = observation_layout(self.preview_length)
         keep = np.ones(self.env_obs_dim, dtype=bool)
         for g in self.drop:
             keep[layout[g]] = False
@@ -120,7 +100,7 @@ class PolicyTransform:
             )
         out[..., self.error_slice] *= self.error_gain
         if self.velocity_gain != 1.0:
-            layout = obs_layout(self.preview_length)
+            layout = observation_layout(self.preview_length)
             for g in _VELOCITY_GROUPS:
                 out[..., layout[g]] *= self.velocity_gain
         if self.drop:
@@ -167,7 +147,7 @@ class TransformWrapper(gym.Wrapper):
             command = env_action * base.params.pulley_range
             unreached = float(np.abs(command - info["pulley_angles"]).sum())
             info = {**info, "reward_unreached": -w * unreached}
-            reward = float(reward) - w * unreached
+            reward -= w * unreached
         return self.transform.obs(obs, self._prev), reward, terminated, truncated, info
 
 
@@ -194,7 +174,7 @@ class TrainConfig:
             algo=d["algo"],
             env_id=d["env_id"],
             env_kwargs=dict(d["env_kwargs"]),
-            transform=PolicyTransform(**{**d["transform"], "drop": tuple(d["transform"].get("drop", ()))}),
+            transform=PolicyTransform(**d["transform"]),
             n_envs=int(d["n_envs"]),
             hyperparams=dict(d["hyperparams"]),
         )
@@ -251,7 +231,6 @@ def load_config(
         raise ValueError(f"{path}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
     env_kwargs = {**(section.get("env_kwargs") or {}), **algo_env_kwargs}
     tf = {**(section.get("transform") or {}), **algo_transform}
-    tf["drop"] = tuple(tf.get("drop") or ())
     transform = PolicyTransform(**tf, preview_length=int(env_kwargs.get("preview_length", 10)))
     return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp)
 

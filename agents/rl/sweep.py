@@ -26,11 +26,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.rl.common import ALGOS, HYPERPARAMS, TrainConfig, load_config
+from agents.rl.common import ALGOS, HYPERPARAMS, RL_MSE_TARGET, TrainConfig, load_config
 
 SWEEP = Path(__file__).with_name("sweep.yaml")
 TASKS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}
-TARGET_MSE = 1e-3
 _SECTIONS = ("env_kwargs", "transform")
 
 
@@ -159,7 +158,7 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
         "deterministically on the two paper tasks (env seed 0), on the physics plant. MSE in m^2 as in",
         "the paper's Eq. 3 (both coordinates); 'chatter' is the mean absolute change of the action from",
         "one 5 ms step to the next (action units: 1 is pi rad of pulley command in position mode, the",
-        f"full rate limit in rate mode). Target for the best RL baseline: MSE <= {TARGET_MSE:g} on both tasks.",
+        f"full rate limit in rate mode). Target for the best RL baseline: MSE <= {RL_MSE_TARGET:g} on both tasks.",
         "Train times are wall times on the shared 2-core machine, with up to four runs at once.",
         "",
         "| variant | algo | steps | seed | what changes from the base file | rhombus MSE | circle MSE | "
@@ -174,7 +173,14 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
             f"{t['circle']['mse']:.2e} | {t['rhombus']['action_change']:.3f} | {r['train_wall_time_s'] / 60:.1f} min |"
         )
     if notes:
-        lines += ["", "## What the table shows", "", notes]
+        lines += [
+            "",
+            "## What the table shows",
+            "",
+            "(The `notes` of the sweep file, written from these runs when they were measured.)",
+            "",
+            notes,
+        ]
     lines += ["", "![learning curves](" + fig_dir.name + "/learning_curves.png)", ""]
     _plot_curves(results, out, fig_dir / "learning_curves.png")
     docs.write_text("\n".join(lines))

@@ -19,6 +19,30 @@ from cdra_gym.physics import ArmParams, ArmSim, ArmState, holding_pulley_angles,
 
 ACTION_MODES = ("rate", "position")
 
+OBS_GROUPS = (
+    "ee",
+    "ref",
+    "error",
+    "preview",
+    "pulley_angles",
+    "pulley_speeds",
+    "joint_angles",
+    "joint_speeds",
+    "deflection",
+)
+"""The observation's entries in order (see the Observation Space table)."""
+
+
+def observation_layout(preview_length: int) -> dict[str, slice]:
+    """Where each of OBS_GROUPS sits in the observation of an env with this preview length."""
+    sizes = (2, 2, 2, 2 * preview_length, 3, 3, 3, 3, 3)
+    out, start = {}, 0
+    for name, size in zip(OBS_GROUPS, sizes, strict=True):
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
 _DOC_COMMON = """
     ## Action Space
 
