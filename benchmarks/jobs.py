@@ -140,11 +140,12 @@ def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
     task, max_steps = job["task"], job.get("max_steps")
     progress = Path(job["progress"]) if job.get("progress") else None
     mode = getattr(agent, "action_mode", "rate")  # RL policies act in the mode they were trained in
+    kwargs = getattr(agent, "action_kwargs", {"action_mode": mode})
     if task in PAPER_TASKS:
-        envs = [gym.make(PAPER_TASKS[task], action_mode=mode)]
+        envs = [gym.make(PAPER_TASKS[task], **kwargs)]
     elif task == HELDOUT:
         refs = heldout_references(job["heldout_seeds"], job["heldout_duration"])
-        envs = [gym.make(TRAIN_ENV, reference=r, action_mode=mode) for r in refs]
+        envs = [gym.make(TRAIN_ENV, reference=r, **kwargs) for r in refs]
     else:
         raise ValueError(f"unknown task {task!r}; valid: {', '.join([*PAPER_TASKS, HELDOUT])}")
     lengths = [min(e.unwrapped.reference.shape[0] - 1, max_steps or 10**9) for e in envs]

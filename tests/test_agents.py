@@ -76,6 +76,14 @@ def test_hold_keeps_pulleys(mode):
     assert np.linalg.norm(ep.ref_pos[-1] - ep.ee_pos[-1]) > 1e-3
 
 
+@pytest.mark.parametrize("name", ["hold", "ik-pi", "nn-mpc"])
+def test_model_based_agents_refuse_acceleration_mode(name):
+    env = gym.make("CDRA-Circle-v0", action_mode="acceleration")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="acceleration"):
+        agents.make(name).reset(env)
+
+
 # ---------------------------------------------------------------------------- RL config
 def _tiny_yaml(tmp_path, duration=0.25):
     data = yaml.safe_load(HYPERPARAMS.read_text())

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import cdra_gym
 from cdra_gym.envs import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
+from cdra_gym.envs.cdra_env import observation_layout
 
 INFO_KEYS = (
     "ee_pos",
@@ -159,12 +160,34 @@ def test_out_of_range_actions_are_clipped():
     np.testing.assert_array_equal(oa, ob)
 
 
+def test_acceleration_mode_bounds_the_pulley_acceleration():
+    env = gym.make("CDRA-Rhombus-v0", action_mode="acceleration").unwrapped
+    obs, info = env.reset(seed=0)
+    speeds = observation_layout(env.preview_length)["pulley_speeds"]
+    assert np.all(obs[speeds] == 0)
+    dt, limit = env.params.control_dt, env.accel_limit
+    rng = np.random.default_rng(0)
+    prev_angles, prev_speed, fastest = info["pulley_angles"], np.zeros(3), 0.0
+    for k in range(400):
+        # bang-bang for a while (the speed builds up), then random
+        a = np.full(3, 1.0 if (k // 50) % 2 == 0 else -1.0) if k < 200 else rng.uniform(-1, 1, 3)
+        obs, _, _, _, info = env.step(a)
+        speed = (info["pulley_angles"] - prev_angles) / dt
+        np.testing.assert_allclose(obs[speeds], speed, atol=1e-4)
+        free = np.abs(info["pulley_angles"]) < env.params.pulley_range - 1e-9  # a pulley at its range stops
+        assert np.all(np.abs(speed - prev_speed)[free] <= limit * dt * (1 + 1e-9) + 1e-12)
+        prev_angles, prev_speed, fastest = info["pulley_angles"], speed, max(fastest, np.abs(speed).max())
+    assert fastest > 10 * limit * dt  # the speed did build up over the steps
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
         ({"reference": np.zeros((10, 3))}, "shape"),
         ({"reference": np.array([[1.6, 0.0], [np.nan, 0.0]])}, "finite"),
         ({"action_mode": "torque"}, "action_mode"),
+        ({"accel_limit": 0.0}, "accel_limit"),
+        ({"accel_limit": float("nan")}, "accel_limit"),
         ({"params": {"no_such_field": 1}}, "no_such_field"),
         ({"randomize": {"payload_mass": (0.2, 0.1)}}, "payload_mass"),
         ({"duration": -1.0}, "duration"),

@@ -170,6 +170,8 @@ class NNMPCAgent:
                 raise ValueError(f"NNMPCAgent needs an env with .{attr} (a CDRA env), got {type(base).__name__}")
         self.env = base
         self.params: ArmParams = base.params
+        if base.action_mode not in ("rate", "position"):
+            raise ValueError(f"NNMPCAgent acts in action_mode 'rate' or 'position', the env has {base.action_mode!r}")
         self.action_mode = base.action_mode
         if self.surrogate is None:
             self.surrogate = _load(self._surrogate_spec, base.params)

@@ -73,6 +73,10 @@ class SB3Agent:
         self._held_for = 0
         self.action_mode: str = self.cfg.env_kwargs.get("action_mode", "rate")
         """The env action mode the policy was trained in (and must be evaluated in)."""
+        self.action_kwargs: dict[str, Any] = {"action_mode": self.action_mode}
+        """The env arguments that define the action as in training: pass them to gym.make."""
+        if self.action_mode == "acceleration":
+            self.action_kwargs["accel_limit"] = float(self.cfg.env_kwargs.get("accel_limit", 20.0))
 
     def reset(self, env: gym.Env) -> None:
         """Check that the env matches the training setting (observation layout, action mode)."""
@@ -80,6 +84,9 @@ class SB3Agent:
         want_mode = self.action_mode
         if getattr(base, "action_mode", want_mode) != want_mode:
             raise ValueError(f"{self.name} was trained with action_mode={want_mode!r}, env has {base.action_mode!r}")
+        limit = self.action_kwargs.get("accel_limit")
+        if limit is not None and getattr(base, "accel_limit", limit) != limit:
+            raise ValueError(f"{self.name} was trained with accel_limit={limit!r}, env has {base.accel_limit!r}")
         expected = (self.transform.env_obs_dim,)
         if env.observation_space.shape != expected:
             raise ValueError(

@@ -83,7 +83,7 @@ def evaluate(run_dir: Path, algo: str) -> dict[str, Any]:
     agent = agents.make(algo, path=run_dir)
     out = {}
     for task, env_id in TASKS.items():
-        env = gym.make(env_id, action_mode=agent.action_mode)
+        env = gym.make(env_id, **agent.action_kwargs)
         ep = run_episode(env, agent, seed=0)
         env.close()
         m = ep.metrics()

@@ -17,7 +17,7 @@ from gymnasium import spaces
 from cdra_gym.envs import references as refs
 from cdra_gym.physics import ArmParams, ArmSim, ArmState, holding_pulley_angles, inverse_kinematics
 
-ACTION_MODES = ("rate", "position")
+ACTION_MODES = ("rate", "position", "acceleration")
 
 OBS_GROUPS = (
     "ee",
@@ -53,6 +53,12 @@ _DOC_COMMON = """
     |---|---|
     | ``"rate"`` (default) | move pulley i by a_i * pulley_rate_limit (pi/16 rad per 5 ms step, Table 3) |
     | ``"position"`` | command pulley i to a_i * pulley_range (rad), reached at the rate limit |
+    | ``"acceleration"`` | change pulley i's speed by a_i * accel_limit * dt (rad/s), the speed staying within the rate limit |
+
+    In ``"acceleration"`` mode the pulleys start at rest and their commanded speed is their speed
+    over the last step (in the observation): it stops at the pulley range. A bounded pulley
+    acceleration keeps the links on their cables (a pulley that jumps in speed throws its link
+    into the backlash), whatever the policy does.
 
     The pulley angle always stays within +-pulley_range (pi, Table 1).
 
@@ -111,7 +117,8 @@ _DOC_COMMON = """
     | argument | default | meaning |
     |---|---|---|
     | params | None | an ArmParams, or a dict of field overrides (None: Table 1 defaults) |
-    | action_mode | "rate" | "rate" or "position" (see Action Space) |
+    | action_mode | "rate" | "rate", "position" or "acceleration" (see Action Space) |
+    | accel_limit | 20.0 | pulley acceleration (rad/s^2) at a_i = 1 in "acceleration" mode |
     | render_mode | None | None, "human" or "rgb_array" |
     | preview_length | 10 | K, number of future reference points in the observation |
     | preview_stride | 10 | s, steps between preview points (10 steps = 50 ms) |
@@ -151,6 +158,7 @@ class CDRAEnv(gym.Env):
         reference: np.ndarray | None = None,
         params: ArmParams | Mapping[str, Any] | None = None,
         action_mode: str = "rate",
+        accel_limit: float = 20.0,
         render_mode: str | None = None,
         preview_length: int = 10,
         preview_stride: int = 10,
@@ -176,6 +184,9 @@ class CDRAEnv(gym.Env):
         ):
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not math.isfinite(accel_limit) or accel_limit <= 0:
+            raise ValueError(f"accel_limit must be finite and > 0 rad/s^2, got {accel_limit!r}")
+        self.accel_limit = float(accel_limit)
         self.randomize = _check_randomize(randomize, self.base_params)
         self.action_mode = action_mode
         self.render_mode = render_mode
@@ -211,6 +222,7 @@ class CDRAEnv(gym.Env):
         self.t = 0
         self._state: ArmState | None = None
         self._prev_action = np.zeros(3)
+        self._pulley_speed = np.zeros(3)
         self._renderer = None
         self._trace: list[np.ndarray] = []
 
@@ -227,9 +239,15 @@ class CDRAEnv(gym.Env):
         p = self.params
         if self.action_mode == "rate":
             target = self._state.pulley_angles + a * p.pulley_rate_limit
+        elif self.action_mode == "acceleration":
+            vmax = p.pulley_max_speed
+            speed = np.clip(self._pulley_speed + a * self.accel_limit * p.control_dt, -vmax, vmax)
+            target = self._state.pulley_angles + speed * p.control_dt
         else:
             target = a * p.pulley_range
+        before = self._state.pulley_angles
         self._state = self.sim.step(target)
+        self._pulley_speed = (self._state.pulley_angles - before) / p.control_dt
         self.t += 1
         reward, terms = self._get_rew(a)
         self._prev_action = a
@@ -258,6 +276,7 @@ class CDRAEnv(gym.Env):
         self._state = self.sim.state()
         self.t = 0
         self._prev_action = np.zeros(3)
+        self._pulley_speed = np.zeros(3)
         self._trace = [self._state.ee_pos]
         if self.render_mode == "human":
             self.render()
