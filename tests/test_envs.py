@@ -76,6 +76,21 @@ def test_full_amplitude_references_start_on_their_first_point():
     assert max(spans) > 0.6 * cdra_gym.ArmParams().joint_limit
 
 
+def test_amplitude_above_one_dwells_on_the_joint_stops():
+    from cdra_gym.envs.references import random_reference
+
+    p = cdra_gym.ArmParams()
+    at_stop = {}
+    for amp in (1.0, 1.2):
+        rng = np.random.default_rng(0)
+        q = np.concatenate(
+            [random_reference(rng, p, 5.0, amplitude=amp, return_joint_angles=True)[1] for _ in range(40)]
+        )
+        assert np.abs(q).max() <= p.joint_limit
+        at_stop[amp] = float((np.abs(q) >= p.joint_limit - 1e-9).any(axis=1).mean())
+    assert at_stop[1.0] < 0.01 and 0.1 < at_stop[1.2] < 0.4
+
+
 def test_pickled_env_steps_like_the_original():
     env = gym.make("CDRA-Circle-v0")
     env.reset(seed=0)
@@ -191,7 +206,8 @@ def test_acceleration_mode_bounds_the_pulley_acceleration():
         ({"params": {"no_such_field": 1}}, "no_such_field"),
         ({"randomize": {"payload_mass": (0.2, 0.1)}}, "payload_mass"),
         ({"duration": -1.0}, "duration"),
-        ({"amplitude": 1.5}, "amplitude"),
+        ({"amplitude": 2.5}, "amplitude"),
+        ({"amplitude": 0.0}, "amplitude"),
     ],
 )
 def test_bad_kwargs_raise(kwargs, match):

@@ -158,7 +158,7 @@ def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: st
         "deterministically on the two paper tasks (env seed 0), on the physics plant. MSE in m^2 as in",
         "the paper's Eq. 3 (both coordinates); 'chatter' is the mean absolute change of the action from",
         "one 5 ms step to the next (action units: 1 is pi rad of pulley command in position mode, the",
-        f"full rate limit in rate mode). Target for the best RL baseline: MSE <= {RL_MSE_TARGET:g} on both tasks.",
+        f"full rate limit in rate mode, the acceleration limit in acceleration mode). Target for the best RL baseline: MSE <= {RL_MSE_TARGET:g} on both tasks.",
         "Train times are wall times on the shared 2-core machine, with up to four runs at once.",
         "",
         "| variant | algo | steps | seed | what changes from the base file | rhombus MSE | circle MSE | "

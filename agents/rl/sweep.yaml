@@ -135,18 +135,3 @@ variants:
     algo: ppo
     timesteps: 1500000
     hyperparams: {policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -2.0}}
-  accel:
-    description: "acceleration mode (action = change of pulley speed, at most 20 rad/s^2), no action-change term, gamma 0.95, exploration noise 0.1"
-    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
-    hyperparams: {gamma: 0.95, action_noise_std: 0.1}
-  accel-sac:
-    description: "accel with SAC (SB3's default target entropy, -3)"
-    algo: sac
-    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
-    hyperparams: {gamma: 0.95, target_entropy: auto}
-  accel-sac-s1:
-    description: "accel-sac, training seed 1"
-    algo: sac
-    seed: 1
-    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
-    hyperparams: {gamma: 0.95, target_entropy: auto}

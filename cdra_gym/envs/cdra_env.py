@@ -429,7 +429,8 @@ class TrackEnv(CDRAEnv):
     ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
     generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None), ``duration`` (10.0 s) and
     ``amplitude`` (0.6: the random joint angles stay within amplitude * joint_limit; 1.0 covers
-    the whole workspace, the paper tasks' corners included).
+    the whole workspace, the paper tasks' corners included; up to 2.0, clipped at the joint
+    limits, so that the reference dwells on the workspace boundary).
 
     >>> import gymnasium as gym, cdra_gym
     >>> env = gym.make("CDRA-Track-v0")
@@ -441,7 +442,8 @@ class TrackEnv(CDRAEnv):
             "    | params | None |",
             "    | reference | None | (N, 2) targets in m; None draws a random one on each reset |\n"
             "    | duration | 10.0 | length of a random reference, in s |\n"
-            "    | amplitude | 0.6 | bound of a random reference's joint angles, as a fraction of joint_limit |\n"
+            "    | amplitude | 0.6 | bound of a random reference's joint angles, as a fraction of joint_limit (at most 2; "
+            "above 1 clipped at the limits) |\n"
             "    | params | None |",
         )
         + _DOC_HISTORY
@@ -456,8 +458,8 @@ class TrackEnv(CDRAEnv):
     ) -> None:
         if not math.isfinite(duration) or duration <= 0:
             raise ValueError(f"duration must be > 0 s, got {duration!r}")
-        if not math.isfinite(amplitude) or not 0 < amplitude <= 1:
-            raise ValueError(f"amplitude must be in (0, 1], got {amplitude!r}")
+        if not math.isfinite(amplitude) or not 0 < amplitude <= 2:
+            raise ValueError(f"amplitude must be in (0, 2], got {amplitude!r}")
         self.duration = float(duration)
         self.amplitude = float(amplitude)
         super().__init__(reference=reference, **kwargs)

@@ -56,9 +56,14 @@ def random_reference(
 
     Drawn in joint space (so every point is reachable within the joint limits): each joint is an
     offset plus a few sinusoids of random frequency up to max_frequency (Hz) and random phase,
-    with |q| <= amplitude * joint_limit, then mapped through the forward kinematics. With
-    ``return_joint_angles``, returns (curve, joint angles), the joint angles of shape (N, 3).
+    with |q| <= amplitude * joint_limit, then mapped through the forward kinematics. An amplitude
+    above 1 is clipped at the joint limits: the joints dwell on their stops (amplitude 1.2: about a
+    fifth of the time with some joint at its stop), so the curve follows the workspace boundary
+    for a while, as the paper's tasks do. With ``return_joint_angles``, returns (curve, joint
+    angles), the joint angles of shape (N, 3).
     """
+    if not np.isfinite(amplitude) or not 0 < amplitude <= 2:
+        raise ValueError(f"amplitude must be in (0, 2], got {amplitude!r}")
     p = params or ArmParams()
     t = np.arange(n_points(duration, p.control_dt)) * p.control_dt
     bound = amplitude * p.joint_limit
@@ -69,7 +74,7 @@ def random_reference(
         freq = rng.uniform(0.2, 1.0, harmonics) * max_frequency
         phase = rng.uniform(0, 2 * np.pi, harmonics)
         q[:, j] = centre + (weights * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(axis=1)
-    q = np.clip(q, -p.joint_limit, p.joint_limit)  # rounding only: the bound above holds exactly
+    q = np.clip(q, -p.joint_limit, p.joint_limit)  # amplitude <= 1: rounding only
     curve = forward_kinematics(q, p)
     return (curve, q) if return_joint_angles else curve
 
