@@ -180,6 +180,26 @@ def test_train_sac_smoke_writes_model_config_and_curve(tmp_path):
         agent.reset(gym.make("CDRA-Circle-v0", action_mode=other))
 
 
+def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path):
+    data = yaml.safe_load(_tiny_yaml(tmp_path).read_text())
+    data["CDRA-Track-v0"]["td3"] = {
+        **data["CDRA-Track-v0"]["td3"],
+        "env_kwargs": {"action_mode": "acceleration", "accel_limit": 10.0},
+    }
+    hp = tmp_path / "accel.yaml"
+    hp.write_text(yaml.safe_dump(data))
+    out = tmp_path / "td3-accel"
+    train("td3", "CDRA-Track-v0", 200, seed=0, out=out, progress_bar=False, hyperparams=hp,
+          overrides={"learning_starts": 100, "batch_size": 16})  # fmt: skip
+    agent = agents.make("td3", path=out)
+    assert agent.action_kwargs == {"action_mode": "acceleration", "accel_limit": 10.0}
+    env = gym.make("CDRA-Circle-v0", **agent.action_kwargs)
+    ep = run_episode(env, agent, seed=0, max_steps=20)
+    assert np.isfinite(ep.ee_pos).all()
+    with pytest.raises(ValueError, match="accel_limit"):
+        agent.reset(gym.make("CDRA-Circle-v0", action_mode="acceleration"))
+
+
 def test_train_resume_continues_from_checkpoint(tmp_path):
     hp = _tiny_yaml(tmp_path)
     kw = dict(

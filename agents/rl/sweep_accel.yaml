@@ -67,3 +67,26 @@ variants:
     seed: 1
     env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, amplitude: 1.2}
     hyperparams: {gamma: 0.95, target_entropy: auto}
+  task-rhombus-accel:
+    description: "the second setting: SAC trained on CDRA-Rhombus-v0 itself, acceleration mode, gamma 0.95"
+    algo: sac
+    env_id: CDRA-Rhombus-v0
+    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+    hyperparams: {gamma: 0.95, target_entropy: auto}
+  task-circle-accel:
+    description: "the second setting: SAC trained on CDRA-Circle-v0 itself, acceleration mode, gamma 0.95"
+    algo: sac
+    env_id: CDRA-Circle-v0
+    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+    hyperparams: {gamma: 0.95, target_entropy: auto}
+  accel-sac-amp1-d20:
+    description: "accel-sac-amp1 with 20 s training episodes (as long as the paper tasks) instead of 5 s"
+    algo: sac
+    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, amplitude: 1.0, duration: 20.0}
+    hyperparams: {gamma: 0.95, target_entropy: auto}
+  accel-sac-amp1-d20-s1:
+    description: "accel-sac-amp1-d20, training seed 1"
+    algo: sac
+    seed: 1
+    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, amplitude: 1.0, duration: 20.0}
+    hyperparams: {gamma: 0.95, target_entropy: auto}
