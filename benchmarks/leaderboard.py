@@ -87,6 +87,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
+        agents=(*DEFAULT_AGENTS, "sac:task"),
         cost="17.4 min measured with --workers 2 while another training ran (one training run: SAC ~290-340 s, "
         "TD3 ~200 s, PPO ~90-150 s)",
     ),

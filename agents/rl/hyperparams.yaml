@@ -104,7 +104,15 @@ CDRA-Track-v0:
       net_arch: [64, 64]
       activation_fn: tanh
       log_std_init: -2.0  # std 0.14 of the rate limit
-  sac: *sac
+  # SAC in acceleration mode over the whole joint range (sweep variants accel-sac-amp1 and -s1 in
+  # agents/rl/sweep_accel.yaml, docs/rl_tuning_accel.md): a bounded pulley acceleration keeps the
+  # links on their cables whatever the policy or its exploration does, so the commands no longer
+  # chatter; SB3's default target entropy, as exploration noise is harmless there.
+  sac:
+    <<: *sac
+    env_kwargs: {action_mode: acceleration, amplitude: 1.0, smooth_weight: 0.0}
+    gamma: 0.95
+    target_entropy: auto
   # TD3 in rate mode over the whole joint range: over three seeds of 100k steps (sweep variants
   # rate, rate-s1, rate-s2 against base, base-s1, base-s2) rhombus 5.3e-3 and circle 5.4e-3 on
   # average, against 8.7e-3 and 6.3e-3 in position mode. The shipped TD3 checkpoint predates this
@@ -114,13 +122,21 @@ CDRA-Track-v0:
     env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
     transform: {prev_action: true}
 
-# The second, labelled setting: training on the paper task itself.
+# The second, labelled setting: training on the paper task itself. SAC as on CDRA-Track-v0, in
+# acceleration mode (sweep variants task-rhombus-accel and task-circle-accel); PPO and TD3 in
+# position mode, never tuned in this setting.
+_sac_task: &sac_task
+  <<: *sac
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+  gamma: 0.95
+  target_entropy: auto
+
 CDRA-Rhombus-v0:
   env_kwargs:
     action_mode: position
   transform: *transform
   ppo: *ppo
-  sac: *sac
+  sac: *sac_task
   td3: *td3
 
 CDRA-Circle-v0:
@@ -128,5 +144,5 @@ CDRA-Circle-v0:
     action_mode: position
   transform: *transform
   ppo: *ppo
-  sac: *sac
+  sac: *sac_task
   td3: *td3

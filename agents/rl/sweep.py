@@ -263,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.docs:
         done = [json.loads(p.read_text()) for p in sorted(args.out.glob("*/result.json"))]
         done = [r for r in done if r["name"] in variants]
+        for r in done:  # the sweep file's description, which may have been made clearer since the run
+            r["description"] = variants[r["name"]].get("description", r["description"])
         command = "python -m agents.rl.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
         write_docs(done, args.out, args.docs, command, load_notes(args.variants))
         print(f"wrote {args.docs}")
