@@ -586,7 +586,8 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
         out.append(f"- Best RL baseline: `{best[0]}` ({'met' if best[1] <= MSE_TARGET else 'not met'}).")
     out.append(
         "- How the RL setup was tuned, variant by variant (observation, action mode, reward, networks): "
-        "[rl_tuning.md](rl_tuning.md), from `python -m agents.rl.sweep`."
+        "[rl_tuning.md](rl_tuning.md) and, in the acceleration action mode, "
+        "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`."
     )
     return out
 
