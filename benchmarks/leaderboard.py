@@ -88,8 +88,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
         agents=(*DEFAULT_AGENTS, "sac:task"),
-        cost="17.4 min measured with --workers 2 while another training ran (one training run: SAC ~290-340 s, "
-        "TD3 ~200 s, PPO ~90-150 s)",
+        cost="30.9 min measured with --workers 2 while another training ran (15 training runs: SAC ~200-330 s "
+        "each, 9 of them with sac:task; TD3 ~170 s; PPO ~95-130 s)",
     ),
     "full": Budget(
         "full",

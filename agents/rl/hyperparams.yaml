@@ -22,16 +22,15 @@
 # pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
 # 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
 
-# Where this stands (docs/leaderboard.md, docs/rl_tuning.md): the shipped checkpoints (SAC 300k,
-# TD3 200k, PPO 1.5M steps on CDRA-Track-v0) reach MSE ~5e-3 to 9e-3 m^2 on the paper tasks, short
-# of the 1e-3 target; their pulley commands chatter (bang-bang from step to step,
-# docs/leaderboard/sac-shipped_circle.png), which shakes the links out of their cables. 18
-# variants of observation, action mode, reward and networks (agents/rl/sweep.yaml, mostly one
-# seed each) all landed between ~4e-3 and ~4e-2. The one change measured better over three seeds
-# is rate mode over the whole joint range, which TD3 and PPO now use (their sections below); SAC
-# keeps the position-mode setting it was measured in. Earlier, single TD3 runs of 150k steps with
-# smooth_weight 0.3 and 2.0 (without the previous action in the input) gave 1.5e-2 / 1.2e-2 and
-# 1.6e-2 / 2.5e-2.
+# Where this stands (docs/leaderboard.md, docs/rl_tuning.md, docs/rl_tuning_accel.md): in position
+# and rate mode the policies' pulley commands chatter (bang-bang from step to step), which shakes
+# the links out of their cables; 18 variants of observation, action mode, reward and networks
+# (agents/rl/sweep.yaml) all landed between ~4e-3 and ~4e-2 m^2 on the paper tasks. TD3 and PPO
+# keep the best of those, rate mode over the whole joint range (their sections below). SAC moved
+# to the acceleration action mode (agents/rl/sweep_accel.yaml), where no action can jerk a pulley:
+# the shipped SAC (600k steps) tracks most of both paper tasks within 5-20 mm and the held-out
+# references to ~1e-4 m^2, but still loses the arm in places (a pulley wound to its range with
+# its joint on the stop), short of the 1e-3 target. TD3 and PPO did worse in acceleration mode.
 
 _transform: &transform
   error_gain: 20.0
