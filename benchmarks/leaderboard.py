@@ -88,8 +88,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
         agents=(*DEFAULT_AGENTS, "sac:task"),
-        cost="30.9 min measured with --workers 2 while another training ran (15 training runs: SAC ~200-330 s "
-        "each, 9 of them with sac:task; TD3 ~170 s; PPO ~95-130 s)",
+        cost="30.9 min measured with --workers 2 while another training ran (15 training runs: 9 of SAC, 6 of them for sac:task, ~200-330 s "
+        "each; TD3 ~170 s; PPO ~95-130 s)",
     ),
     "full": Budget(
         "full",
