@@ -28,9 +28,10 @@
 # (agents/rl/sweep.yaml) all landed between ~4e-3 and ~4e-2 m^2 on the paper tasks. TD3 and PPO
 # keep the best of those, rate mode over the whole joint range (their sections below). SAC moved
 # to the acceleration action mode (agents/rl/sweep_accel.yaml), where no action can jerk a pulley:
-# the shipped SAC (600k steps) tracks most of both paper tasks within 5-20 mm and the held-out
-# references to ~1e-4 m^2, but still loses the arm in places (a pulley wound to its range with
-# its joint on the stop), short of the 1e-3 target. TD3 and PPO did worse in acceleration mode.
+# the shipped SAC (seed 1, 300k steps) reaches 1.5e-4 on the rhombus, 1.1e-4 on the circle and
+# 1.2e-4 on the held-out references, under the 1e-3 target. Runs differ widely: of four
+# checkpoints in this setting two meet the target and two do not (docs/rl_tuning_accel.md), and
+# SAC trained for the quick budget's 40k steps does not. TD3 and PPO did worse in acceleration mode.
 
 _transform: &transform
   error_gain: 20.0

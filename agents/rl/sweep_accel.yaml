@@ -30,6 +30,15 @@ notes: |
     for seconds (worst task 8.5e-3 and 6.2e-2). References over the whole joint range
     (accel-sac-amp1, -s1): rhombus 1.28e-3 and 6.67e-3, circle 1.93e-3 and 4.46e-3, the best
     RL rows measured here with 100k steps, and the setting hyperparams.yaml now uses.
+  - Longer training in the accel-sac-amp1 setting (hyperparams.yaml's SAC) is what reached the
+    target. Four checkpoints were measured: seed 0 at 300k, 600k and 1M steps (one run, resumed)
+    and seed 1 at 300k (accel-sac-amp1-300k-s1). Rhombus / circle MSE: seed 0 1.52e-3 / 1.42e-3,
+    1.12e-3 / 1.50e-2 and 9.6e-5 / 8.0e-5; seed 1 1.4e-4 / 1.1e-4. So two of the four meet the
+    1e-3 target on both tasks, two do not: the spread between runs stays large.
+  - The shipped SAC checkpoint is seed 1 at 300k, chosen among the four by the lowest mean MSE
+    on 20 fresh CDRA-Track-v0 references of the training distribution (amplitude 1.0, 5 s, seeds
+    9000-9019): 2.74e-3, 2.56e-3, 3.63e-3 and 1.56e-3 in the order above (medians 1.6e-3, 2.7e-4,
+    1.5e-4, 2.2e-4). It was not chosen by the paper tasks or the held-out references.
   - What did not help: gamma 0.98 instead of 0.95 and 20 s training episodes instead of 5 s (one
     seed each, so weak evidence), and amplitude 1.2 (references clipped at the joint limits, a
     joint on its stop ~20% of the time; two seeds, worst task 3.7e-3 and 9.5e-3: it kept seed 0's
@@ -98,4 +107,10 @@ variants:
   accel-sac-amp1-d20:
     description: "accel-sac-amp1 with 20 s training episodes (as long as the paper tasks) instead of 5 s"
     env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, amplitude: 1.0, duration: 20.0}
+    hyperparams: {gamma: 0.95, target_entropy: auto}
+  accel-sac-amp1-300k-s1:
+    description: "accel-sac-amp1 (the shipped SAC's setting), 300k steps, training seed 1"
+    seed: 1
+    timesteps: 300000
+    env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, amplitude: 1.0}
     hyperparams: {gamma: 0.95, target_entropy: auto}
