@@ -78,7 +78,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=(1001,),
         heldout_duration=5.0,
-        cost="1.7 min (88 s of jobs) measured with the default 2 workers on a fresh clone after .ci/run "
+        cost="33 s (27 s of jobs) measured with the default 2 workers on a fresh clone after .ci/run "
         "(tiny training: it proves the pipeline, not the policies)",
     ),
     "quick": Budget(
