@@ -13,7 +13,8 @@
 #               exploration noise of that standard deviation. An algorithm's own "env_kwargs" or
 #               "transform" mapping overrides the env section's, key by key.
 #
-# Why these choices (measured here): in action_mode "rate" the policy must integrate pulley
+# Why the shared settings below (the first ones measured; each algorithm's own section then
+# overrides them, see "Where this stands"): in action_mode "rate" the policy must integrate pulley
 # increments and learn a feedback law on millimetre errors; SAC trained so for 60k steps tracked the
 # paper tasks no better than holding still (RMSE ~200-260 mm). In action_mode "position" the action
 # at step t sets the pulley angles, and so almost directly the end effector at t + 1 (stiff cables,
