@@ -8,6 +8,13 @@ import gymnasium as gym
 import numpy as np
 
 
+def require_action_mode(mode: str, agent: str, supported: tuple[str, ...] = ("rate", "position")) -> str:
+    """``mode`` if ``agent`` can act in it, else ValueError naming the modes it supports."""
+    if mode not in supported:
+        raise ValueError(f"{agent} acts in action_mode {' or '.join(map(repr, supported))}, the env has {mode!r}")
+    return mode
+
+
 @runtime_checkable
 class Agent(Protocol):
     """A controller: ``reset(env)`` at the start of an episode (after ``env.reset``), then

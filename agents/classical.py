@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.base import require_action_mode
 from cdra_gym.physics import ArmParams, forward_kinematics, holding_pulley_angles, inverse_kinematics, jacobian
 
 
@@ -89,7 +90,7 @@ class IKPIAgent:
         base = _unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
-        self.mode = _check_mode(base.action_mode, self)
+        self.mode = require_action_mode(base.action_mode, type(self).__name__)
         self._integral = np.zeros(2)
         self._saturated = False
         self._q = inverse_kinematics(base.reference[0], self.params)
@@ -140,12 +141,6 @@ class IKPIAgent:
         return q
 
 
-def _check_mode(mode: str, agent: object) -> str:
-    if mode not in ("rate", "position"):
-        raise ValueError(f"{type(agent).__name__} acts in action_mode 'rate' or 'position', the env has {mode!r}")
-    return mode
-
-
 class HoldAgent:
     """Holds every pulley where it is (rate mode: a = 0; position mode: a = pulley / range).
 
@@ -159,7 +154,7 @@ class HoldAgent:
 
     def reset(self, env: gym.Env) -> None:
         base = _unwrapped_cdra(env)
-        self._mode = _check_mode(base.action_mode, self)
+        self._mode = require_action_mode(base.action_mode, type(self).__name__)
         self._range = base.base_params.pulley_range
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:

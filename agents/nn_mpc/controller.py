@@ -17,6 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.base import require_action_mode
 from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
 from cdra_gym.physics import ArmParams, holding_pulley_angles
@@ -170,9 +171,7 @@ class NNMPCAgent:
                 raise ValueError(f"NNMPCAgent needs an env with .{attr} (a CDRA env), got {type(base).__name__}")
         self.env = base
         self.params: ArmParams = base.params
-        if base.action_mode not in ("rate", "position"):
-            raise ValueError(f"NNMPCAgent acts in action_mode 'rate' or 'position', the env has {base.action_mode!r}")
-        self.action_mode = base.action_mode
+        self.action_mode = require_action_mode(base.action_mode, "NNMPCAgent")
         if self.surrogate is None:
             self.surrogate = _load(self._surrogate_spec, base.params)
         self.settings = self.config.qp_settings(self.params)

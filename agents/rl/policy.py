@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class
+from cdra_gym.envs.cdra_env import DEFAULT_ACCEL_LIMIT
 
 CHECKPOINTS = Path(__file__).with_name("checkpoints")
 
@@ -76,7 +77,7 @@ class SB3Agent:
         self.action_kwargs: dict[str, Any] = {"action_mode": self.action_mode}
         """The env arguments that define the action as in training: pass them to gym.make."""
         if self.action_mode == "acceleration":
-            self.action_kwargs["accel_limit"] = float(self.cfg.env_kwargs.get("accel_limit", 20.0))
+            self.action_kwargs["accel_limit"] = float(self.cfg.env_kwargs.get("accel_limit", DEFAULT_ACCEL_LIMIT))
 
     def reset(self, env: gym.Env) -> None:
         """Check that the env matches the training setting (observation layout, action mode)."""

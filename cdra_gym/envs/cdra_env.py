@@ -18,6 +18,8 @@ from cdra_gym.envs import references as refs
 from cdra_gym.physics import ArmParams, ArmSim, ArmState, holding_pulley_angles, inverse_kinematics
 
 ACTION_MODES = ("rate", "position", "acceleration")
+DEFAULT_ACCEL_LIMIT = 20.0
+"""Pulley acceleration (rad/s^2) at a_i = 1 in "acceleration" mode: the NN-MPC's bound (docs/mpc.md)."""
 
 OBS_GROUPS = (
     "ee",
@@ -158,7 +160,7 @@ class CDRAEnv(gym.Env):
         reference: np.ndarray | None = None,
         params: ArmParams | Mapping[str, Any] | None = None,
         action_mode: str = "rate",
-        accel_limit: float = 20.0,
+        accel_limit: float = DEFAULT_ACCEL_LIMIT,
         render_mode: str | None = None,
         preview_length: int = 10,
         preview_stride: int = 10,
@@ -458,8 +460,8 @@ class TrackEnv(CDRAEnv):
     ) -> None:
         if not math.isfinite(duration) or duration <= 0:
             raise ValueError(f"duration must be > 0 s, got {duration!r}")
-        if not math.isfinite(amplitude) or not 0 < amplitude <= 2:
-            raise ValueError(f"amplitude must be in (0, 2], got {amplitude!r}")
+        if not math.isfinite(amplitude) or not 0 < amplitude <= refs.MAX_AMPLITUDE:
+            raise ValueError(f"amplitude must be in (0, {refs.MAX_AMPLITUDE:g}], got {amplitude!r}")
         self.duration = float(duration)
         self.amplitude = float(amplitude)
         super().__init__(reference=reference, **kwargs)

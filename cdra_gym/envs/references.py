@@ -15,6 +15,8 @@ RHOMBUS_VERTICES = np.array([[1.6, 0.0], [1.4, 0.4], [1.2, 0.0], [1.4, -0.4], [1
 CIRCLE_CENTRE = np.array([1.45, 0.0])
 CIRCLE_RADIUS = 0.15
 """Paper section 3.2: radius 0.15 about (1.45, 0), counter-clockwise from (1.6, 0)."""
+MAX_AMPLITUDE = 2.0
+"""Largest amplitude of a random reference (as a fraction of joint_limit; above 1 clipped)."""
 PAPER_DURATION = 20.0
 """Both paper trajectories take 20 s (Figs. 10 and 13)."""
 
@@ -62,8 +64,8 @@ def random_reference(
     for a while, as the paper's tasks do. With ``return_joint_angles``, returns (curve, joint
     angles), the joint angles of shape (N, 3).
     """
-    if not np.isfinite(amplitude) or not 0 < amplitude <= 2:
-        raise ValueError(f"amplitude must be in (0, 2], got {amplitude!r}")
+    if not np.isfinite(amplitude) or not 0 < amplitude <= MAX_AMPLITUDE:
+        raise ValueError(f"amplitude must be in (0, {MAX_AMPLITUDE:g}], got {amplitude!r}")
     p = params or ArmParams()
     t = np.arange(n_points(duration, p.control_dt)) * p.control_dt
     bound = amplitude * p.joint_limit
