@@ -169,20 +169,24 @@ def test_pulleys_respect_range_and_rate_limit():
 # ---------------------------------------------------------------- energy
 
 
-def test_kinetic_energy_never_rises_with_pulleys_held_and_no_gravity():
-    """Nothing does work on the arm: step by step, through every cable and stop impact, the kinetic
-    energy never rises (to 1e-8 J), and it decays."""
+def test_energy_never_rises_with_pulleys_held():
+    """Nothing does work on the arm: step by step, through every cable and stop impact, the
+    mechanical energy (kinetic, gravitational, the cables' elastic energy) never rises (to 1e-9 J),
+    and it decays."""
     rng = np.random.default_rng(1)
-    for _ in range(2):
-        p = ArmParams(gravity=0.0)
-        q0 = rng.uniform(-0.5, 0.5, 3)
-        # pulleys off-centre and fast links: the cables catch them hard
-        u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
-        sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
-        ke0 = ke = sim.kinetic_energy()
-        for _ in range(600):
-            sim.step(u)
-            new = sim.kinetic_energy()
-            assert new <= ke * (1 + 1e-6) + 1e-8, f"kinetic energy rose from {ke:.3e} J to {new:.3e} J"
-            ke = new
-        assert ke < 0.05 * ke0
+    for gravity in (0.0, 9.81):
+        for _ in range(2):
+            p = ArmParams(gravity=gravity)
+            q0 = rng.uniform(-0.5, 0.5, 3)
+            # pulleys off-centre and fast links: the cables catch them hard
+            u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
+            sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
+            e0 = e = sim.mechanical_energy()
+            ke0 = sim.kinetic_energy()
+            for _ in range(600):
+                sim.step(u)
+                new = sim.mechanical_energy()
+                assert new <= e + 1e-9, f"energy rose from {e:.6e} J to {new:.6e} J"
+                e = new
+            assert sim.pulley_work == 0.0
+            assert e0 - e > 0.95 * ke0 or sim.kinetic_energy() < 0.05 * ke0

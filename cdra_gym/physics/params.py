@@ -7,13 +7,20 @@ quantities are properties, never defaults computed from other defaults.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+
 N_LINKS_MOVING = 3  # links C, B, A; link D is the fixed base
 N_PULLEYS = 3
+MAX_PYMUNK_STEPS = 1000
+"""Most pymunk steps per control step that ``ArmParams.pymunk_steps`` allows before it refuses the
+parameters (a cable so stiff and so lightly damped would take minutes per simulated second)."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +67,8 @@ class ArmParams:
     control_dt: float = 0.005
     """Control step, in s (Table 3: sample time 0.005 s)."""
     substeps: int = 2
-    """pymunk steps per control step."""
+    """Least number of pymunk steps per control step; a stiffer or less damped cable gets more,
+    chosen by ``pymunk_steps`` (the number actually taken)."""
     solver_iterations: int = 300
     """pymunk constraint solver iterations per step (fewer are faster but let impacts add energy)."""
 
@@ -97,6 +105,11 @@ class ArmParams:
                 raise ValueError(f"ArmParams.{f.name} must be >= 0, got {value!r}")
         if self.joint_limit >= math.pi:
             raise ValueError(f"ArmParams.joint_limit must be < pi, got {self.joint_limit!r}")
+        if self.backlash >= 2 * self.pulley_range:
+            raise ValueError(
+                f"ArmParams.backlash ({self.backlash!r} rad) must be below 2 * pulley_range "
+                f"({2 * self.pulley_range!r} rad): the pulleys could not take up the slack"
+            )
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
@@ -145,8 +158,77 @@ class ArmParams:
 
     @property
     def cable_time_constant(self) -> float:
-        """Relaxation time of an engaged cable, cable_damping / cable_stiffness, in s."""
+        """Relaxation time of an engaged, overdamped cable, cable_damping / cable_stiffness, in s."""
         return self.cable_damping / self.cable_stiffness
+
+    @property
+    def payload_link_moment(self) -> float:
+        """Moment of inertia of link A with the payload about link A's pivot, in kg m^2."""
+        half = self.link_length / 2
+        return self.link_moment + self.link_mass * half**2 + self.payload_mass * self.link_length**2
+
+    @property
+    def cable_damping_ratio(self) -> float:
+        """Damping ratio of link A swinging on its cable with the rest of the arm held:
+        c / (2 sqrt(k I)), I = payload_link_moment (the paper's cable: about 22, heavily overdamped)."""
+        return self.cable_damping / (2 * math.sqrt(self.cable_stiffness * self.payload_link_moment))
+
+    @functools.cached_property
+    def pymunk_steps(self) -> int:
+        """pymunk steps per control step: ``substeps`` or more, as the cables need.
+
+        Engaged cables (stiffness k, damping c) make the chain a spring-mass system whose modes have
+        s^2 + c mu s + k mu = 0, mu an eigenvalue of the inverse mass matrix in absolute link
+        angles (largest over the joint range). The step h is the longest with
+
+        * h |s_slow| <= 1, s_slow the slower root of the stiffest mode (sqrt(k mu) where it rings,
+          about k / c where it is overdamped): the integrator resolves the motion (the damper is
+          implicit, so the fast overdamped root needs no resolving);
+        * h <= 2 c / k: then the explicit spring never gains the energy the implicit damper takes
+          out, step by step (docs/physics.md, "Energy").
+
+        Raises ValueError past ``MAX_PYMUNK_STEPS``.
+        """
+        mu = 1.0 / self._least_mass_eigenvalue()
+        k, c = self.cable_stiffness, self.cable_damping
+        disc = 1.0 - 4.0 * k / (c * c * mu)
+        slow = math.sqrt(k * mu) if disc <= 0 else 2.0 * k / (c * (1.0 + math.sqrt(disc)))
+        rate = max(slow, k / (2.0 * c))
+        n = max(self.substeps, math.ceil(self.control_dt * rate - 1e-9))
+        if n > MAX_PYMUNK_STEPS:
+            raise ValueError(
+                f"ArmParams: cable_stiffness={self.cable_stiffness!r} N m/rad with cable_damping="
+                f"{self.cable_damping!r} N m s/rad needs {n} pymunk steps per control step (at most "
+                f"{MAX_PYMUNK_STEPS}): lower the stiffness, raise the damping or shorten control_dt"
+            )
+        return n
+
+    def _least_mass_eigenvalue(self) -> float:
+        """Least eigenvalue of the chain's mass matrix in absolute link angles over a grid of the
+        joint range (it depends on the joint angles of B and A only)."""
+        m, half, length = self.link_mass, self.link_length / 2, self.link_length
+        mp = self.payload_mass
+        m2 = m + mp
+        xc = mp * half / m2
+        reach = (half, half, half + xc)
+        moments = (self.link_moment, self.link_moment, self.link_moment + m * xc**2 + mp * (half - xc) ** 2)
+        masses = (m, m, m2)
+        d0 = masses[0] * reach[0] ** 2 + (masses[1] + m2) * length**2 + moments[0]
+        d1 = masses[1] * reach[1] ** 2 + m2 * length**2 + moments[1]
+        d2 = m2 * reach[2] ** 2 + moments[2]
+        k01, k02 = (masses[1] * reach[1] + m2 * length) * length, m2 * reach[2] * length
+        least = math.inf
+        grid = np.linspace(-self.joint_limit, self.joint_limit, 9)
+        for qb, qa in itertools.product(grid, grid):
+            mm = np.array(
+                [
+                    [d0, k01 * math.cos(qb), k02 * math.cos(qb + qa)],
+                    [k01 * math.cos(qb), d1, k02 * math.cos(qa)],
+                    [k02 * math.cos(qb + qa), k02 * math.cos(qa), d2],
+                ]
+            )
+            least = min(least, float(np.linalg.eigvalsh(mm)[0]))
+        return least
 
     @property
     def cable_max_torque(self) -> float:
@@ -160,5 +242,5 @@ class ArmParams:
 
     @property
     def sim_dt(self) -> float:
-        """pymunk step, control_dt / substeps, in s."""
-        return self.control_dt / self.substeps
+        """pymunk step, control_dt / pymunk_steps, in s."""
+        return self.control_dt / self.pymunk_steps

@@ -2,18 +2,19 @@
 
 Design (explained at length in docs/physics.md):
 
-* Links C, B, A are dynamic pymunk bodies hinged by ``PivotJoint``s whose error is corrected in a
-  single step, with ``RotaryLimitJoint`` stops at +-joint_limit and a ``DampedRotarySpring`` of zero
-  stiffness for the joint friction.
-* Each pulley is a kinematic body (a position servo that moves at most pulley_rate_limit per
-  control step). Cable i is a ``RotaryLimitJoint`` between pulley i and link i: no torque while the
-  link's absolute angle is within backlash/2 of the pulley angle, and beyond it a constraint whose
-  error relaxes with the time constant cable_damping / cable_stiffness. That is the elasto-backlash
-  law in its overdamped limit (the paper's cable has a damping ratio of about 20, so its inertial mode
-  lasts microseconds), solved implicitly, which keeps the chain whole where an explicit 1e5 N m/rad
-  spring tears pymunk's pivots apart.
-* A cable transmits at most cable_max_tension; beyond it the cable slips, so a pulley pulling a
-  link into its joint stop can never overpower the stop.
+* Links C, B, A are dynamic pymunk bodies hinged by ``PivotJoint``s, with ``RotaryLimitJoint``
+  stops at +-joint_limit and a ``DampedRotarySpring`` of zero stiffness for the joint friction.
+  Position errors of the pivots and stops are removed after each pymunk step (post-stabilisation,
+  ``ArmSim._project``), never turned into velocity.
+* Each pulley is a position servo: it moves at most pulley_rate_limit per control step, at a
+  constant speed within the step.
+* Cable i is a spring-damper with a deadband (the elasto-backlash law of docs/physics.md) between
+  pulley i and the absolute angle of link i, applied to link i as a torque. The torque of each
+  pymunk step is solved for implicitly in the damper (``ArmSim._cable_torques``: the damper acts on
+  the link speed at the end of the step, through the chain's mass matrix), and the spring acts on
+  the positions pymunk integrates to, so stiff, heavily damped cables (the paper's) are stable at
+  the 2.5 ms default step while soft ones ring. ``ArmParams.pymunk_steps`` picks the number of
+  pymunk steps per control step from the stiffness, damping and the chain's inertia.
 """
 
 from __future__ import annotations
@@ -24,12 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from cdra_gym.physics.kinematics import (
-    absolute_angles,
-    forward_kinematics,
-    holding_pulley_angles,
-    pulley_positions,
-)
+from cdra_gym.physics.kinematics import absolute_angles, forward_kinematics, holding_pulley_angles
 from cdra_gym.physics.params import ArmParams
 
 # Largest correction speed (rad/s, m/s) a constraint may add: position errors are fixed in
@@ -41,8 +37,18 @@ _SET_ANGLE = pymunk.Body.angle.fset
 _SET_POSITION = pymunk.Body.position.fset
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_SPIN = pymunk.Body.angular_velocity.fset
-# Depth (rad) at which a corrected contact is left inside its limit, so pymunk keeps it active.
+_SET_TORQUE = pymunk.Body.torque.fset
+# Depth (rad) at which a corrected joint stop is left inside its limit, so pymunk keeps it active.
 _CONTACT = 1e-9
+# Newton iterations of the implicit cable solve; the law is piecewise linear, so the iteration is
+# exact once the cables' regions (slack, elastic, slipping) stop changing, usually after 1 or 2.
+_NEWTON_ITERATIONS = 12
+# A deadband edge or stop farther away than the link could travel in a step at its speed plus this
+# (rad/s) cannot engage within the step and is left out of the solve.
+_REACH_SPEED = 200.0
+# Speeds an element acts on: a cable on its link's absolute angle, a joint stop on the relative one.
+_UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+_JOINT = ((1.0, 0.0, 0.0), (-1.0, 1.0, 0.0), (0.0, -1.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,7 @@ class ArmState:
     """Pulley speeds over the last control step, in rad/s, shape (3,)."""
     cable_tension: np.ndarray
     """Signed cable tension, in N: the torque the cable puts on its link divided by pulley_radius
-    (positive turns the link counter-clockwise). 0 inside the deadband."""
+    (positive turns the link counter-clockwise), over the last pymunk step. 0 inside the deadband."""
 
 
 class ArmSim:
@@ -77,6 +83,12 @@ class ArmSim:
         pulley_angles: initial pulley angles in rad (default: those that hold the pose with the
             backlash taken up against gravity).
         joint_velocities: initial joint velocities in rad/s (default: rest).
+
+    Besides the state, an ``ArmSim`` keeps the energy books: ``mechanical_energy()`` (kinetic,
+    gravitational and the cables' elastic energy) and ``pulley_work``, the work the pulleys have
+    done on the arm through the cables since reset. Every other element (the cable dampers, the
+    joint friction, the hard stops) only takes energy out, so ``mechanical_energy()`` never exceeds
+    its value at reset plus ``pulley_work`` (up to the integrator's error; tests/test_energy.py).
     """
 
     def __init__(
@@ -104,12 +116,14 @@ class ArmSim:
         qd = np.zeros(3) if joint_velocities is None else _vec3(joint_velocities, "joint_velocities")
         u = holding_pulley_angles(q, p) if pulley_angles is None else _vec3(pulley_angles, "pulley_angles")
         u = np.clip(u, -p.pulley_range, p.pulley_range)
-        self._build(q, qd, u)
+        self._build(q, qd)
         self._initial = {"joint_angles": q.copy(), "pulley_angles": u.copy(), "joint_velocities": qd.copy()}
         self._targets: list[np.ndarray] = []
         self.time = 0.0
         self._pulley = u.copy()
         self._pulley_vel = np.zeros(3)
+        self._torque = [0.0, 0.0, 0.0]
+        self.pulley_work = 0.0
         return self.state()
 
     def step(self, pulley_targets: np.ndarray) -> ArmState:
@@ -120,17 +134,25 @@ class ArmSim:
         self._targets.append(target)
         move = np.clip(target - self._pulley, -p.pulley_rate_limit, p.pulley_rate_limit)
         vel = move / p.control_dt
-        for body, w in zip(self._pulleys, vel.tolist(), strict=True):
-            _SET_SPIN(body, w)
-        dt = p.sim_dt
+        rates = vel.tolist()
+        start = self._pulley.tolist()
+        n = self._steps
+        h = p.control_dt / n
         space = self._space
-        for _ in range(p.substeps):
-            space.step(dt)
-            self._project()
-        new = self._pulley + move
-        for body, a in zip(self._pulleys, new.tolist(), strict=True):
-            _SET_ANGLE(body, a)  # remove float drift of the kinematic integration
-        self._pulley = new
+        links = self._links
+        work = 0.0
+        for j in range(n):
+            phi = [links[0].angle, links[1].angle, links[2].angle]
+            u = [a + j * h * w for a, w in zip(start, rates, strict=True)]  # constant pulley speed
+            tau, cable = self._cable_torques(phi, u, rates, h)
+            for body, t in zip(links, tau, strict=True):
+                _SET_TORQUE(body, t)
+            work += h * (cable[0] * rates[0] + cable[1] * rates[1] + cable[2] * rates[2])
+            space.step(h)
+            self._project(phi, h)
+        self._torque = cable
+        self.pulley_work += work
+        self._pulley = self._pulley + move
         self._pulley_vel = vel
         self.time += p.control_dt
         state = self.state()
@@ -155,28 +177,41 @@ class ArmSim:
             link_angles=np.array([pa, pb, pc]),
             pulley_angles=self._pulley.copy(),
             pulley_velocities=self._pulley_vel.copy(),
-            cable_tension=self._tension((pa, pb, pc)),
+            cable_tension=self.cable_tension(),
         )
 
     def cable_tension(self) -> np.ndarray:
-        """Signed cable tensions, in N, over the last pymunk step."""
-        return self._tension(tuple(b.angle for b in self._links))
-
-    def _tension(self, phi: tuple[float, float, float]) -> np.ndarray:
-        scale = 1.0 / (self.params.sim_dt * self.params.pulley_radius)
-        out = []
-        for cable, angle, pulley in zip(self._cables, phi, self._pulley.tolist(), strict=True):
-            # pymunk reports the magnitude; the cable pushes its link back towards the pulley
-            j = cable.impulse * scale
-            out.append(-j if angle > pulley else j)
-        return np.array(out)
+        """Signed cable tensions, in N, over the last pymunk step (torque on the link / pulley_radius)."""
+        return np.array(self._torque) / self.params.pulley_radius
 
     def kinetic_energy(self) -> float:
-        """Kinetic energy of the moving links, in J."""
+        """Kinetic energy of the moving links and the payload, in J."""
         total = 0.0
         for b in self._links:
             total += 0.5 * b.mass * b.velocity.length_squared + 0.5 * b.moment * b.angular_velocity**2
         return total
+
+    def potential_energy(self) -> float:
+        """Gravitational energy of the links and the payload (zero at y = 0), in J."""
+        g = self.params.gravity
+        return sum(b.mass * g * b.local_to_world(b.center_of_gravity).y for b in self._links)
+
+    def cable_energy(self) -> float:
+        """Elastic energy stored in the three cables, in J (the integral of the spring force
+        min(k e, F) over the penetration e)."""
+        p = self.params
+        k, cap, edge = p.cable_stiffness, p.cable_max_torque, p.backlash / 2
+        total = 0.0
+        for body, u in zip(self._links, self._pulley.tolist(), strict=True):
+            e = abs(body.angle - u) - edge
+            if e > 0:
+                knee = cap / k
+                total += 0.5 * k * e * e if e <= knee else cap * (e - knee) + 0.5 * cap * knee
+        return total
+
+    def mechanical_energy(self) -> float:
+        """Kinetic + gravitational + cable elastic energy, in J."""
+        return self.kinetic_energy() + self.potential_energy() + self.cable_energy()
 
     def pivot_positions(self) -> np.ndarray:
         """World positions (m) of the pivots and the tip as carried by each body: shape (3, 2, 2),
@@ -195,35 +230,122 @@ class ArmSim:
         s = self.state()
         return float(np.linalg.norm(s.ee_pos - forward_kinematics(s.joint_angles, self.params)))
 
+    # ------------------------------------------------------------------ cables
+    def _cable_torques(
+        self, phi: list[float], u: list[float], udot: list[float], h: float
+    ) -> tuple[list[float], list[float]]:
+        """The cable torques of the next pymunk step of length h, solved implicitly.
+
+        pymunk first moves the bodies with their present speeds (phi1 = phi + h omega), then
+        updates the speeds with the forces at phi1. So the spring acts on the penetration at phi1
+        and the damper on the change of the penetration over the next step, which depends on the
+        new link speeds omega': the momentum balance of the chain in its absolute link angles,
+
+            M(phi1) (omega' - omega) = h (Q(phi1, omega) + tau(omega')),
+
+        with Q gravity, the centripetal terms and the joint friction, is solved for omega' by
+        Newton's method (tau_i depends on omega'_i alone, piecewise linearly and monotonically, so
+        the solution is unique). The damper's implicit treatment is what keeps a stiff, heavily
+        damped cable stable at a step far longer than its microsecond inertial mode: the link then
+        moves with its pulley, as the damper makes it.
+        """
+        p = self.params
+        links = self._links
+        w = [links[0].angular_velocity, links[1].angular_velocity, links[2].angular_velocity]
+        k0, k1, k2, k01, k02, k12 = self._metric
+        c01, c02, c12 = math.cos(phi[0] - phi[1]), math.cos(phi[0] - phi[2]), math.cos(phi[1] - phi[2])
+        s01, s02, s12 = math.sin(phi[0] - phi[1]), math.sin(phi[0] - phi[2]), math.sin(phi[1] - phi[2])
+        m01, m02, m12 = k01 * c01, k02 * c02, k12 * c12
+        w0, w1, w2 = w
+        g = self._gravity_lever
+        beta = p.joint_damping
+        q0, q1, q2 = w0, w1 - w0, w2 - w1
+        # generalised forces on the absolute angles: gravity, centripetal, joint friction
+        f0 = -g[0] * math.cos(phi[0]) - k01 * s01 * w1 * w1 - k02 * s02 * w2 * w2 - beta * (q0 - q1)
+        f1 = -g[1] * math.cos(phi[1]) + k01 * s01 * w0 * w0 - k12 * s12 * w2 * w2 - beta * (q1 - q2)
+        f2 = -g[2] * math.cos(phi[2]) + k02 * s02 * w0 * w0 + k12 * s12 * w1 * w1 - beta * q2
+        b0 = k0 * w0 + m01 * w1 + m02 * w2 + h * f0
+        b1 = m01 * w0 + k1 * w1 + m12 * w2 + h * f1
+        b2 = m02 * w0 + m12 * w1 + k2 * w2 + h * f2
+
+        k, c, cap, edge = p.cable_stiffness, p.cable_damping, p.cable_max_torque, p.backlash / 2
+        # The elements, each a unilateral law on a speed g . omega': both sides of each cable's
+        # deadband and of each joint's stops. A side that cannot engage within the step (its
+        # edge farther than the link could travel) is left out.
+        elements = []
+        reach = h * (abs(w0) + abs(w1) + abs(w2) + _REACH_SPEED)
+        for i in range(3):
+            d = phi[i] - u[i]
+            for s in (1.0, -1.0):
+                e1 = s * d - edge
+                if e1 < -reach - h * abs(udot[i]):
+                    continue
+                e1p = e1 if e1 > 0.0 else 0.0
+                spring = k * e1p if k * e1p < cap else cap
+                g = _UNIT[i]
+                elements.append((g, s, s * udot[i], e1, spring - c * e1p / h, c, cap))
+        n_cable = len(elements)
+        lim = p.joint_limit
+        for j in range(3):
+            q = phi[j] - (phi[j - 1] if j else 0.0)
+            for s in (1.0, -1.0):
+                e1 = s * q - lim
+                if e1 < -reach:
+                    continue
+                # a hard stop: no further penetration, none undone (the projection does that)
+                elements.append(
+                    (
+                        _JOINT[j],
+                        s,
+                        0.0,
+                        e1,
+                        -self._stop_damping * (e1 if e1 > 0.0 else 0.0) / h,
+                        self._stop_damping,
+                        math.inf,
+                    )
+                )
+        mass = (k0, m01, m02, m01, k1, m12, m02, m12, k2)
+        rhs = (b0, b1, b2)
+        x = list(w)
+        tau, jac = _element_forces(x, elements, h)
+        scale = 1e-12 * (abs(b0) + abs(b1) + abs(b2) + h * (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) + 1e-300)
+        for _ in range(_NEWTON_ITERATIONS):
+            r = [
+                mass[3 * i] * x[0] + mass[3 * i + 1] * x[1] + mass[3 * i + 2] * x[2] - rhs[i] - h * tau[i]
+                for i in range(3)
+            ]
+            if abs(r[0]) + abs(r[1]) + abs(r[2]) <= scale:
+                break
+            # Newton direction, exact within the present regions of the piecewise-linear laws
+            a = [mass[n] + h * jac[n] for n in range(9)]
+            d = _solve3([a[0:3], a[3:6], a[6:9]], [-r[0], -r[1], -r[2]])
+            x = _line_search(x, d, r, mass, tau, elements, h)
+            tau, jac = _element_forces(x, elements, h)
+        cable, _ = _element_forces(x, elements[:n_cable], h)
+        return tau, cable
+
     # ------------------------------------------------------------------ post-stabilisation
-    def _project(self) -> None:
+    def _project(self, start: list[float], h: float) -> None:
         """Position-level correction after each pymunk step (post-stabilisation).
 
         The constraints in the pymunk space act on velocities only (their bias, which would turn a
         position error into a velocity and so into kinetic energy, is capped at ``_MAX_BIAS``). Their
-        position errors are removed here instead, without touching velocities:
+        position errors are removed here instead, without adding energy:
 
-        * cable i: a link past the edge of its deadband by e relaxes towards the static deflection
-          tau / cable_stiffness (tau the cable torque) with the cable's time constant
-          cable_damping / cable_stiffness: e <- e_s + (e - e_s) exp(-dt / time constant);
         * joint stops are hard: a relative angle past +-joint_limit is put back on the limit;
         * every body is put where its angle says along the chain (the pivots coincide) and given the
           velocity its joint rates imply.
 
-        Each corrected contact is left ``_CONTACT`` rad inside its constraint, so that pymunk keeps
-        it active next step and resting contacts carry their load. ``last_projection`` keeps the
+        Each corrected stop is left ``_CONTACT`` rad inside its limit, so that pymunk keeps it
+        active next step and a resting contact carries its load. ``last_projection`` keeps the
         largest pivot residual (m) and stop overshoot (rad) it removed, for diagnostics.
         """
         p = self.params
         lim = p.joint_limit
-        edge = p.backlash / 2
         half = p.link_length / 2
         length = p.link_length
-        decay = self._cable_decay
-        inv_k_dt = 1.0 / (p.cable_stiffness * p.sim_dt)
         links = self._links
-        phis = [b.angle for b in links]
-        omega = self._chain_rates(phis)
+        omega = self._chain_rates([b.angle for b in links])
         prev_phi = 0.0
         overshoot = 0.0
         px, py = length, 0.0
@@ -231,20 +353,12 @@ class ArmSim:
         drift = 0.0
         for i in range(3):
             body = links[i]
-            phi = phis[i]
-            # cable: elastic relaxation of the deflection beyond the deadband edge
-            u = self._pulleys[i].angle
-            d = phi - u
-            if d > edge or d < -edge:
-                sign = 1.0 if d > 0 else -1.0
-                static = self._cables[i].impulse * inv_k_dt
-                e = static + (sign * d - edge - static) * decay
-                phi = u + sign * (edge + (e if e > _CONTACT else _CONTACT))
+            phi = start[i] + h * omega[i]  # the position update with the new speeds
             # joint stop: hard (pymunk makes the contact inelastic)
             q = phi - prev_phi
             if q > lim or q < -lim:
                 overshoot = max(overshoot, abs(q) - lim)
-                phi = prev_phi + (lim + _CONTACT if q > 0 else -lim - _CONTACT)
+                phi = prev_phi + (lim if q > 0 else -lim)
             prev_phi = phi
             # put the body where its angle says along the chain, with the velocity the rates imply
             w = omega[i]
@@ -301,8 +415,9 @@ class ArmSim:
         return _solve3([[k[0], m01, m02], [m01, k[1], m12], [m02, m12, k[2]]], [rhs0, rhs1, rhs2])
 
     # ------------------------------------------------------------------ construction
-    def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
+    def _build(self, q: np.ndarray, qd: np.ndarray) -> None:
         p = self.params
+        self._steps = p.pymunk_steps  # raises ValueError for a cable the numerics cannot hold
         space = pymunk.Space()
         space.gravity = (0.0, -p.gravity)
         space.iterations = p.solver_iterations
@@ -320,7 +435,8 @@ class ArmSim:
         for i in range(3):
             mass, moment, cog = p.link_mass, p.link_moment, (0.0, 0.0)
             if i == 2 and p.payload_mass > 0:
-                # point payload at the tip of link A: shift the centre of gravity towards it
+                # point payload at the tip of link A: one rigid body with the link, its centre of
+                # gravity shifted towards the tip and its moment about that centre
                 mass = p.link_mass + p.payload_mass
                 xc = p.payload_mass * half / mass
                 moment = p.link_moment + p.link_mass * xc**2 + p.payload_mass * (half - xc) ** 2
@@ -343,9 +459,7 @@ class ArmSim:
             joint = pymunk.PivotJoint(prev, body, prev_anchor, (-half, 0.0))
             joint.max_bias = _MAX_BIAS
             joint.collide_bodies = False
-            stop = pymunk.RotaryLimitJoint(prev, body, -p.joint_limit, p.joint_limit)
-            stop.max_bias = _MAX_BIAS
-            hard.extend([stop, joint])
+            hard.append(joint)
             if p.joint_damping > 0:
                 soft.append(pymunk.DampedRotarySpring(prev, body, 0.0, 0.0, p.joint_damping))
 
@@ -354,46 +468,128 @@ class ArmSim:
             pivot = pivot + length * direction
             pivot_vel = pivot_vel + omega[i] * length * normal
 
-        pulleys: list[pymunk.Body] = []
-        cables: list[pymunk.Constraint] = []
-        for i, where in enumerate(pulley_positions(p)):
-            pulley = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            pulley.position = (float(where[0]), float(where[1]))
-            pulley.angle = float(u[i])
-            space.add(pulley)
-            if p.backlash > 0:
-                cable: pymunk.Constraint = pymunk.RotaryLimitJoint(pulley, links[i], -p.backlash / 2, p.backlash / 2)
-            else:
-                cable = pymunk.GearJoint(pulley, links[i], 0.0, 1.0)
-            cable.max_bias = _MAX_BIAS
-            cable.max_force = p.cable_max_torque
-            soft.append(cable)
-            pulleys.append(pulley)
-            cables.append(cable)
-
         # pymunk solves constraints in the order added: the stops and pivots get the last word
         space.add(*soft, *hard)
         self._space = space
         self._cog_reach = [half + b.center_of_gravity.x for b in links]
         self._masses = [b.mass for b in links]
         self._moments = [b.moment for b in links]
-        # the constant parts of the chain's mass matrix in absolute link rates (see _chain_rates)
+        self._metric = _chain_metric(self._masses, self._cog_reach, self._moments, length)
+        # a stop's damper, so large against the chain's inertia that the stop is rigid
+        self._stop_damping = 1e6 * self._metric[0] / p.sim_dt
         m0, m1, m2 = self._masses
         r0, r1, r2 = self._cog_reach
-        i0, i1, i2 = self._moments
-        self._metric = (
-            m0 * r0**2 + (m1 + m2) * length**2 + i0,
-            m1 * r1**2 + m2 * length**2 + i1,
-            m2 * r2**2 + i2,
-            (m1 * r1 + m2 * length) * length,
-            m2 * r2 * length,
-            m2 * r2 * length,
-        )
-        self._cable_decay = math.exp(-p.sim_dt / p.cable_time_constant)
+        # gravity torque on phi_i is -g * lever_i * cos(phi_i): the mass it carries times its reach
+        self._gravity_lever = [
+            p.gravity * (m0 * r0 + (m1 + m2) * length),
+            p.gravity * (m1 * r1 + m2 * length),
+            p.gravity * m2 * r2,
+        ]
         self.last_projection = (0.0, 0.0)
         self._links = links
-        self._pulleys = pulleys
-        self._cables = cables
+
+
+def _element_force(v: float, element: tuple, h: float) -> tuple[float, bool]:
+    """The force f of one element (a deadband side of a cable, or a joint stop) at the end of a
+    pymunk step, for the speed v = g . omega' it acts on.
+
+    The penetration beyond the edge goes from e1 to e2 = e1 + h s (v - v_edge) over the step; the
+    spring acts on e1, the damper on the change of the positive part of the penetration:
+    f = clip(min(k e1+, F) + c (e2+ - e1+) / h, 0, F) = clip(alpha + c e2+ / h, 0, F). This is
+    continuous in every parameter and in v, and it stops a link that reaches the edge within a step
+    right there (the inelastic limit) when c h dwarfs its inertia; a joint stop is the same law
+    with no spring, no cap and a damper that makes it rigid. Returns f and whether f rises with v."""
+    _, s, v_edge, e1, alpha, c, cap = element
+    e2 = e1 + h * (s * v - v_edge)
+    f = alpha + c * e2 / h if e2 > 0.0 else alpha
+    if f <= 0.0:
+        return 0.0, False
+    if f >= cap:
+        return cap, False
+    return f, e2 > 0.0
+
+
+def _element_forces(x: list[float], elements: list, h: float) -> tuple[list[float], list[float]]:
+    """Generalised torques of the elements on the absolute angles for link speeds x, and the
+    derivative of minus those torques with respect to x (3x3, row-major, symmetric)."""
+    tau = [0.0, 0.0, 0.0]
+    jac = [0.0] * 9
+    for element in elements:
+        g, s = element[0], element[1]
+        f, rising = _element_force(g[0] * x[0] + g[1] * x[1] + g[2] * x[2], element, h)
+        if f:
+            tau[0] -= s * f * g[0]
+            tau[1] -= s * f * g[1]
+            tau[2] -= s * f * g[2]
+        if rising:
+            c = element[5]
+            for n in range(9):
+                jac[n] += c * g[n // 3] * g[n % 3]
+    return tau, jac
+
+
+def _line_search(
+    x: list[float], d: list[float], r: list[float], mass: tuple, tau: list[float], elements: list, h: float
+) -> list[float]:
+    """x + t d with t minimising, along d, the convex function whose gradient is the residual
+    M x - b - h tau(x) (each element's force rises with the speed it acts on, so the residual is
+    monotone): its derivative along d is piecewise linear in t, with kinks where an element
+    changes region, so the minimum is found exactly by walking the kinks. A full Newton step
+    (t = 1) when no region changes on the way."""
+    md = [mass[3 * i] * d[0] + mass[3 * i + 1] * d[1] + mass[3 * i + 2] * d[2] for i in range(3)]
+    curvature = d[0] * md[0] + d[1] * md[1] + d[2] * md[2]
+    g0 = d[0] * r[0] + d[1] * r[1] + d[2] * r[2]
+    kinks = []
+    for g, s, v_edge, e1, alpha, c, cap in elements:
+        gd = g[0] * d[0] + g[1] * d[1] + g[2] * d[2]
+        if gd == 0.0:
+            continue
+        gx = g[0] * x[0] + g[1] * x[1] + g[2] * x[2]
+        # speeds where e2 = 0, where the force leaves 0 and where it reaches the cap
+        for e2 in (0.0, -alpha * h / c, (cap - alpha) * h / c):
+            if 0.0 <= e2 < math.inf:
+                t = ((e2 - e1) / h + v_edge) * s
+                t = (t - gx) / gd
+                if t > 0.0:
+                    kinks.append(t)
+    kinks.sort()
+    t_prev, g_prev = 0.0, g0
+    for t in kinks:
+        y = [x[0] + t * d[0], x[1] + t * d[1], x[2] + t * d[2]]
+        tau_t, _ = _element_forces(y, elements, h)
+        g = (
+            g0
+            + t * curvature
+            - h * (d[0] * (tau_t[0] - tau[0]) + d[1] * (tau_t[1] - tau[1]) + d[2] * (tau_t[2] - tau[2]))
+        )
+        if g >= 0.0:
+            t_star = t_prev + (t - t_prev) * (-g_prev) / (g - g_prev) if g > g_prev else t
+            return [x[0] + t_star * d[0], x[1] + t_star * d[1], x[2] + t_star * d[2]]
+        t_prev, g_prev = t, g
+    # past the last kink the derivative is linear in t: its slope from the regions there
+    y = [x[0] + (t_prev + 1.0) * d[0], x[1] + (t_prev + 1.0) * d[1], x[2] + (t_prev + 1.0) * d[2]]
+    _, jac = _element_forces(y, elements, h)
+    extra = sum(d[n // 3] * jac[n] * d[n % 3] for n in range(9))
+    t_star = t_prev - g_prev / (curvature + h * extra)
+    return [x[0] + t_star * d[0], x[1] + t_star * d[1], x[2] + t_star * d[2]]
+
+
+def _chain_metric(
+    masses: list[float], reach: list[float], moments: list[float], length: float
+) -> tuple[float, float, float, float, float, float]:
+    """The constant parts of the chain's mass matrix in absolute link angles: M_ii and the
+    coefficients K_ij of M_ij = K_ij cos(phi_i - phi_j), as (M_00, M_11, M_22, K_01, K_02, K_12)."""
+    m0, m1, m2 = masses
+    r0, r1, r2 = reach
+    i0, i1, i2 = moments
+    return (
+        m0 * r0**2 + (m1 + m2) * length**2 + i0,
+        m1 * r1**2 + m2 * length**2 + i1,
+        m2 * r2**2 + i2,
+        (m1 * r1 + m2 * length) * length,
+        m2 * r2 * length,
+        m2 * r2 * length,
+    )
 
 
 def _solve3(a: list[list[float]], b: list[float]) -> list[float]:
