@@ -1,5 +1,14 @@
 """The CDRA plant: parameters, kinematics and the pymunk simulation. No gymnasium import."""
 
+from cdra_gym.physics.actuation import (
+    ACTION_MODES,
+    DEFAULT_ACCEL_LIMIT,
+    action_for,
+    check_action_mode,
+    pulley_move,
+    pulley_targets,
+    realised_pulley_angles,
+)
 from cdra_gym.physics.kinematics import (
     COUPLING,
     absolute_angles,
@@ -12,19 +21,28 @@ from cdra_gym.physics.kinematics import (
     pulley_positions,
 )
 from cdra_gym.physics.params import ArmParams
+from cdra_gym.physics.plant import Plant
 from cdra_gym.physics.sim import ArmSim, ArmState
 
 __all__ = [
+    "ACTION_MODES",
     "COUPLING",
+    "DEFAULT_ACCEL_LIMIT",
     "ArmParams",
     "ArmSim",
     "ArmState",
+    "Plant",
     "absolute_angles",
+    "action_for",
+    "check_action_mode",
     "forward_kinematics",
     "gravity_torques",
     "holding_pulley_angles",
     "inverse_kinematics",
     "jacobian",
     "joint_positions",
+    "pulley_move",
     "pulley_positions",
+    "pulley_targets",
+    "realised_pulley_angles",
 ]
