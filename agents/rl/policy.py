@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class
-from cdra_gym.envs.cdra_env import DEFAULT_ACCEL_LIMIT
+from cdra_gym.physics import DEFAULT_ACCEL_LIMIT
 
 CHECKPOINTS = Path(__file__).with_name("checkpoints")
 

@@ -15,11 +15,30 @@ import numpy as np
 from gymnasium import spaces
 
 from cdra_gym.envs import references as refs
-from cdra_gym.physics import ArmParams, ArmSim, ArmState, holding_pulley_angles, inverse_kinematics
+from cdra_gym.physics import (
+    ACTION_MODES,
+    DEFAULT_ACCEL_LIMIT,
+    ArmParams,
+    ArmSim,
+    ArmState,
+    Plant,
+    action_for,
+    check_action_mode,
+    holding_pulley_angles,
+    inverse_kinematics,
+    pulley_targets,
+)
 
-ACTION_MODES = ("rate", "position", "acceleration")
-DEFAULT_ACCEL_LIMIT = 20.0
-"""Pulley acceleration (rad/s^2) at a_i = 1 in "acceleration" mode: the NN-MPC's bound (docs/mpc.md)."""
+__all__ = [
+    "ACTION_MODES",
+    "DEFAULT_ACCEL_LIMIT",
+    "OBS_GROUPS",
+    "CDRAEnv",
+    "CircleEnv",
+    "RhombusEnv",
+    "TrackEnv",
+    "observation_layout",
+]
 
 OBS_GROUPS = (
     "ee",
@@ -57,6 +76,11 @@ _DOC_COMMON = """
     | ``"position"`` | command pulley i to a_i * pulley_range (rad), reached at the rate limit |
     | ``"acceleration"`` | change pulley i's speed by a_i * accel_limit * dt (rad/s), the speed staying within the rate limit |
 
+    That map is ``cdra_gym.physics.pulley_targets``, and the plant moves each pulley towards its
+    target as ``cdra_gym.physics.realised_pulley_angles`` says. Its inverse is
+    ``env.unwrapped.action_for(pulley_angles)``: the action that brings the pulleys closest to the
+    given angles on this step, in the env's mode (``cdra_gym.physics.action_for``).
+
     In ``"acceleration"`` mode the pulleys start at rest and their commanded speed is their speed
     over the last step (in the observation): it stops at the pulley range. A bounded pulley
     acceleration keeps the links on their cables (a pulley that jumps in speed throws its link
@@ -67,7 +91,9 @@ _DOC_COMMON = """
     ## Observation Space
 
     ``Box(float32)`` with finite bounds; values are clipped to them (only joint speeds during hard
-    impacts can reach the bound). K = ``preview_length``, s = ``preview_stride``.
+    impacts can reach the bound). K = ``preview_length``, s = ``preview_stride``. Entries the
+    plant does not model (NaN in its state and in ``info``: the joint angles, joint speeds and
+    deflection of a surrogate plant) are 0 in the observation, so that it stays in the space.
 
     | index | entry | unit | bound |
     |---|---|---|---|
@@ -171,8 +197,7 @@ class CDRAEnv(gym.Env):
     ) -> None:
         self.base_params = ArmParams.from_any(params)
         self.params = self.base_params
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        check_action_mode(action_mode)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if int(preview_length) != preview_length or preview_length < 0:
@@ -219,7 +244,7 @@ class CDRAEnv(gym.Env):
         self._obs_high = high
         self._preview_offsets = np.arange(1, k + 1) * self.preview_stride
 
-        self.sim: ArmSim | None = None
+        self.sim: Plant | None = None
         self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
         self.t = 0
         self._state: ArmState | None = None
@@ -239,15 +264,8 @@ class CDRAEnv(gym.Env):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
         p = self.params
-        if self.action_mode == "rate":
-            target = self._state.pulley_angles + a * p.pulley_rate_limit
-        elif self.action_mode == "acceleration":
-            vmax = p.pulley_max_speed
-            speed = np.clip(self._pulley_speed + a * self.accel_limit * p.control_dt, -vmax, vmax)
-            target = self._state.pulley_angles + speed * p.control_dt
-        else:
-            target = a * p.pulley_range
         before = self._state.pulley_angles
+        target = pulley_targets(a, self.action_mode, before, self._pulley_speed, p, self.accel_limit)
         self._state = self.sim.step(target)
         self._pulley_speed = (self._state.pulley_angles - before) / p.control_dt
         self.t += 1
@@ -274,7 +292,7 @@ class CDRAEnv(gym.Env):
         if self.init_noise > 0:
             lim = self.params.joint_limit
             q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
-        self.sim = ArmSim(self.params, joint_angles=q, pulley_angles=holding_pulley_angles(q, self.params))
+        self.sim = self._make_plant(q, holding_pulley_angles(q, self.params))
         self._state = self.sim.state()
         self.t = 0
         self._prev_action = np.zeros(3)
@@ -301,6 +319,23 @@ class CDRAEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    # ------------------------------------------------------------------ actions
+    def action_for(self, pulley_angles: np.ndarray) -> np.ndarray:
+        """The action (float32, in the action space) that brings the pulleys closest to
+        ``pulley_angles`` (rad) on the next step, in this env's action mode, from the current
+        pulley angles and speed: the inverse of the Action Space table. Call after reset()."""
+        if self._state is None:
+            raise RuntimeError("call reset() before action_for()")
+        a = action_for(
+            pulley_angles,
+            self.action_mode,
+            self._state.pulley_angles,
+            self._pulley_speed,
+            self.params,
+            self.accel_limit,
+        )
+        return a.astype(np.float32)
+
     # ------------------------------------------------------------------ task helpers
     @property
     def ref_pos(self) -> np.ndarray:
@@ -322,6 +357,11 @@ class CDRAEnv(gym.Env):
     def _start_joint_angles(self) -> np.ndarray:
         """The joint angles that put the end effector on the reference's first point."""
         return inverse_kinematics(self.reference[0], self.params)
+
+    def _make_plant(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> Plant:
+        """The plant of an episode, built on every reset with ``self.params`` at rest at these
+        angles (rad): the pymunk ArmSim. Override it to drive another Plant (a surrogate)."""
+        return ArmSim(self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)
 
     def _get_rew(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
         err = self.reference[self.t] - self._state.ee_pos
@@ -350,6 +390,7 @@ class CDRAEnv(gym.Env):
                 s.pulley_angles - s.link_angles,
             ]
         )
+        obs = np.where(np.isnan(obs), 0.0, obs)  # unmodelled by the plant (see Observation Space)
         return np.clip(obs, -self._obs_high, self._obs_high).astype(np.float32)
 
     def _get_info(self, terms: dict[str, float]) -> dict[str, Any]:
