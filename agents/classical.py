@@ -15,13 +15,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import require_action_mode
 from cdra_gym.physics import ArmParams, forward_kinematics, holding_pulley_angles, inverse_kinematics, jacobian
 
 
 def _unwrapped_cdra(env: gym.Env):
     base = env.unwrapped
-    for attr in ("reference", "action_mode", "base_params"):
+    for attr in ("reference", "action_mode", "base_params", "action_for"):
         if not hasattr(base, attr):
             raise TypeError(f"{type(base).__name__} is not a CDRA env (no {attr!r}); these agents need CDRAEnv")
     return base
@@ -37,9 +36,10 @@ class IKPIAgent:
         q    = q_ff + J^T (J J^T + damping^2 I)^-1 c,  J = d ee/dq at q_ff (rad, within the limits)
         u    = holding_pulley_angles(q)            (rad: backlash taken up against gravity)
 
-    and the pulleys move towards u by at most ``max_rate`` times the env's rate limit per step
-    (rate mode: a = clip((u - pulley) / rate_limit); position mode: a = (pulley + that move) /
-    pulley_range). The integral is clamped to ``integral_limit`` and frozen while a pulley is at
+    and the pulleys move towards u by at most ``max_rate`` times the env's rate limit per step:
+    the action is ``env.action_for(pulley + that move)``, the env's inverse of its action map, so
+    the agent acts in every action mode (in "acceleration" mode the one-step inverse is exact while
+    the pulleys' acceleration stays within accel_limit, as it does along a smooth reference). The integral is clamped to ``integral_limit`` and frozen while a pulley is at
     its rate limit (anti-windup).
 
     The gains are small on purpose: with gravity keeping the cables loaded the feedforward
@@ -90,7 +90,6 @@ class IKPIAgent:
         base = _unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
-        self.mode = require_action_mode(base.action_mode, type(self).__name__)
         self._integral = np.zeros(2)
         self._saturated = False
         self._q = inverse_kinematics(base.reference[0], self.params)
@@ -119,11 +118,7 @@ class IKPIAgent:
         step = self.max_rate * p.pulley_rate_limit
         move = np.clip(u - pulley, -step, step)
         self._saturated = bool(np.any(np.abs(u - pulley) > step))
-        if self.mode == "rate":
-            action = move / p.pulley_rate_limit
-        else:
-            action = (pulley + move) / p.pulley_range
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        return self._env.action_for(pulley + move)
 
     def _solve_ik(self, target: np.ndarray) -> np.ndarray:
         """Damped least squares warm-started at the last solution, within the joint limits; outside
@@ -142,7 +137,8 @@ class IKPIAgent:
 
 
 class HoldAgent:
-    """Holds every pulley where it is (rate mode: a = 0; position mode: a = pulley / range).
+    """Holds every pulley where it is: ``env.action_for(pulley_angles)`` (rate mode: a = 0;
+    position mode: a = pulley / range; acceleration mode: the speed brought to 0).
 
     The floor of the leaderboard: the arm stays at its start while the reference moves away.
     """
@@ -150,16 +146,12 @@ class HoldAgent:
     name = "hold"
 
     def __init__(self) -> None:
-        self._mode: str | None = None
+        self._env = None
 
     def reset(self, env: gym.Env) -> None:
-        base = _unwrapped_cdra(env)
-        self._mode = require_action_mode(base.action_mode, type(self).__name__)
-        self._range = base.base_params.pulley_range
+        self._env = _unwrapped_cdra(env)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        if self._mode is None:
+        if self._env is None:
             raise RuntimeError("call reset(env) before act()")
-        if self._mode == "rate":
-            return np.zeros(3, dtype=np.float32)
-        return np.clip(np.asarray(info["pulley_angles"], dtype=float) / self._range, -1, 1).astype(np.float32)
+        return self._env.action_for(np.asarray(info["pulley_angles"], dtype=float))

@@ -40,7 +40,7 @@ def test_make_returns_classical_agents():
 
 
 # ---------------------------------------------------------------------------- classical
-@pytest.mark.parametrize("mode", ["rate", "position"])
+@pytest.mark.parametrize("mode", ["rate", "position", "acceleration"])
 def test_ikpi_tracks_slow_reference_on_physics_plant(mode):
     env = gym.make("CDRA-Track-v0", reference=slow_circle(), action_mode=mode)
     ep = run_episode(env, IKPIAgent(), seed=0)
@@ -65,7 +65,7 @@ def test_ikpi_rejects_bad_gains():
         IKPIAgent().act(np.zeros(41), {})
 
 
-@pytest.mark.parametrize("mode", ["rate", "position"])
+@pytest.mark.parametrize("mode", ["rate", "position", "acceleration"])
 def test_hold_keeps_pulleys(mode):
     env = gym.make("CDRA-Circle-v0", action_mode=mode)
     ep = run_episode(env, HoldAgent(), seed=0, max_steps=50)
@@ -76,12 +76,14 @@ def test_hold_keeps_pulleys(mode):
     assert np.linalg.norm(ep.ref_pos[-1] - ep.ee_pos[-1]) > 1e-3
 
 
-@pytest.mark.parametrize("name", ["hold", "ik-pi", "nn-mpc"])
-def test_model_based_agents_refuse_acceleration_mode(name):
-    env = gym.make("CDRA-Circle-v0", action_mode="acceleration")
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match="acceleration"):
-        agents.make(name).reset(env)
+def test_ikpi_moves_the_pulleys_as_in_rate_mode():
+    """The agent asks the env for the inverse map, so position mode realises rate mode's pulley
+    moves (acceleration mode cannot: it starts the pulleys at 20 rad/s^2, rate mode at once)."""
+    eps = {}
+    for mode in ("rate", "position"):
+        env = gym.make("CDRA-Track-v0", reference=slow_circle(100), action_mode=mode)
+        eps[mode] = run_episode(env, IKPIAgent(), seed=0)
+    np.testing.assert_allclose(eps["position"].pulley_angles, eps["rate"].pulley_angles, atol=1e-5)
 
 
 # ---------------------------------------------------------------------------- RL config

@@ -17,6 +17,7 @@ from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.predictors import DynamicPredictor, torch_function
+from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.physics import ArmParams, forward_kinematics
 from cdra_gym.physics.kinematics import COUPLING
 from cdra_gym.physics.kinematics import jacobian as kin_jacobian
@@ -292,16 +293,79 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
     assert max(errors) < 5e-3  # the shifted previous plan carried the loop through
 
 
-def test_physics_plant_short_circle_and_position_mode():
+def test_physics_plant_short_circle_in_every_action_mode():
     """On the physics plant, a kinematic model tracks the first second of the circle within a few mm,
-    in both action modes, with the same pulley moves."""
+    in every action mode, with the same pulley moves (the QP's 20 rad/s^2 bound is the env's
+    accel_limit, so acceleration mode realises the same moves)."""
     out = {}
-    for mode in ("rate", "position"):
+    for mode in ("rate", "position", "acceleration"):
         env = gym.make("CDRA-Circle-v0", action_mode=mode)
         ep = run_episode(env, make_default(surrogate=KinematicStatic()), seed=0, max_steps=200)
         out[mode] = ep
         assert ep.metrics()["max_error_mm"] < 3.0
-    np.testing.assert_allclose(out["rate"].pulley_angles, out["position"].pulley_angles, atol=1e-5)
+    for mode in ("position", "acceleration"):
+        np.testing.assert_allclose(out["rate"].pulley_angles, out[mode].pulley_angles, atol=1e-5)
+
+
+@pytest.mark.parametrize("overrides", [{"accel_bound": None}, {"accel_bound": 30.0}])
+def test_acceleration_mode_needs_the_accel_bound_within_the_envs_limit(overrides):
+    env = gym.make("CDRA-Circle-v0", action_mode="acceleration")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="accel_bound"):
+        make_default(surrogate=KinematicStatic(), **overrides).reset(env)
+
+
+# ----------------------------------------------------------------------------- the surrogate plant
+
+
+def _action_sequence(rng: np.random.Generator, n: int = 120) -> np.ndarray:
+    """Full actions long enough to reach the rate limit and the pulley range, then random ones."""
+    first = np.tile([1.0, -1.0, 0.5], (n // 3, 1))
+    return np.vstack([first, rng.uniform(-1.2, 1.2, (n - len(first), 3))])
+
+
+@pytest.mark.parametrize("mode", ["rate", "position", "acceleration"])
+def test_surrogate_plant_moves_the_pulleys_as_the_physics_env(mode):
+    """The same actions give the same pulley angles on both plants, in every mode (acceleration mode
+    used to run as position mode on the surrogate plant), and the observation stays in its space."""
+    p = ArmParams()
+    # an acceleration limit high enough that the pulleys reach their rate limit and range
+    physics = gym.make("CDRA-Circle-v0", action_mode=mode, accel_limit=1000.0).unwrapped
+    surrogate = SurrogatePlantEnv(KinematicStatic(p), physics.reference, params=p, action_mode=mode, accel_limit=1000.0)
+    _, info_p = physics.reset(seed=0)
+    obs, info_s = surrogate.reset(seed=0)
+    np.testing.assert_array_equal(info_s["pulley_angles"], info_p["pulley_angles"])
+    joints = slice(*observation_layout(surrogate.preview_length)["joint_angles"].indices(obs.size)[:2])
+    largest, fastest = 0.0, 0.0
+    for a in _action_sequence(np.random.default_rng(0)):
+        before = info_p["pulley_angles"]
+        _, _, _, _, info_p = physics.step(a)
+        largest = max(largest, np.abs(info_p["pulley_angles"]).max())
+        fastest = max(fastest, np.abs(info_p["pulley_angles"] - before).max())
+        obs, reward, _, _, info_s = surrogate.step(a)
+        np.testing.assert_allclose(info_s["pulley_angles"], info_p["pulley_angles"], rtol=0, atol=1e-12)
+        assert surrogate.observation_space.contains(obs)
+        assert np.all(obs[joints] == 0) and np.all(np.isnan(info_s["joint_angles"]))
+        assert reward == info_s["reward_track"] + info_s["reward_smooth"]
+    np.testing.assert_allclose(info_s["ee_pos"], KinematicStatic(p).predict(info_s["pulley_angles"]))
+    assert largest == pytest.approx(p.pulley_range) and fastest == pytest.approx(p.pulley_rate_limit)
+
+
+def test_dynamic_surrogate_plant_starts_at_rest():
+    m = np.array([[0.2, -0.4, 0.1], [0.9, 0.5, 0.3]])
+    model = LinearNARX(0.6, m, np.array([0.5, 0.0]))
+    ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.5, 0.1]), 50)
+    env = SurrogatePlantEnv(model, ref, action_mode="acceleration")
+    _, info = env.reset(seed=0)
+    y0 = info["ee_pos"]
+    np.testing.assert_allclose(model.step(y0[None], np.tile(info["pulley_angles"], (2, 1))), y0, atol=1e-12)
+    _, _, _, _, info = env.step(np.zeros(3))
+    np.testing.assert_allclose(info["ee_pos"], y0, atol=1e-12)  # held inputs: it stays at rest
+
+
+def test_surrogate_plant_env_checks_its_surrogate():
+    with pytest.raises(ValueError, match="kind"):
+        SurrogatePlantEnv(object(), np.zeros((3, 2)) + [1.5, 0.0])
 
 
 def test_agent_rejects_a_non_cdra_env():

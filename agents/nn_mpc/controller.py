@@ -17,7 +17,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import require_action_mode
 from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
 from cdra_gym.physics import ArmParams, holding_pulley_angles
@@ -166,12 +165,20 @@ class NNMPCAgent:
     def reset(self, env: gym.Env) -> None:
         """Read the env's params, action mode and reference; build the QP (once per settings)."""
         base = env.unwrapped
-        for attr in ("params", "action_mode", "reference", "reference_window"):
+        for attr in ("params", "action_mode", "reference", "reference_window", "action_for", "pulley_targets_for"):
             if not hasattr(base, attr):
                 raise ValueError(f"NNMPCAgent needs an env with .{attr} (a CDRA env), got {type(base).__name__}")
         self.env = base
         self.params: ArmParams = base.params
-        self.action_mode = require_action_mode(base.action_mode, "NNMPCAgent")
+        self.action_mode = base.action_mode
+        if self.action_mode == "acceleration":
+            limit = getattr(base, "accel_limit", None)
+            bound = self.config.accel_bound
+            if limit is None or bound is None or bound > limit:
+                raise ValueError(
+                    f"NNMPCAgent in action_mode 'acceleration' needs accel_bound <= the env's accel_limit "
+                    f"({limit!r} rad/s^2) so that its moves are realised, got accel_bound={bound!r}"
+                )
         if self.surrogate is None:
             self.surrogate = _load(self._surrogate_spec, base.params)
         self.settings = self.config.qp_settings(self.params)
@@ -294,21 +301,18 @@ class NNMPCAgent:
         return np.vstack([self._plan[1:], np.zeros((1, s.n_u))])
 
     def _to_action(self, u: np.ndarray, du: np.ndarray) -> np.ndarray:
-        """du (rad) as an action; float32 rounding is pushed towards 0 where it would cross a bound."""
-        p, s = self.params, self.settings
-        if self.action_mode == "rate":
-            scale, a = p.pulley_rate_limit, du / p.pulley_rate_limit
-        elif self.action_mode == "position":
-            scale, a = p.pulley_range, (u + du) / p.pulley_range
-        else:
-            raise ValueError(f"unsupported action_mode {self.action_mode!r}; expected 'rate' or 'position'")
-        a32 = np.clip(a, -1.0, 1.0).astype(np.float32)
+        """The env's action for the move du (rad); where float32 rounding would put the commanded
+        target across an input bound, the action is moved back by one float32 step (the target
+        rises with the action in every mode)."""
+        s = self.settings
+        a32 = self.env.action_for(u + du)
         for _ in range(4):
-            realised = a32.astype(float) * scale + (u if self.action_mode == "rate" else 0.0)
-            over = (realised > s.u_max) | (realised < s.u_min)
-            if not over.any():
+            commanded = self.env.pulley_targets_for(a32)
+            high, low = commanded > s.u_max, commanded < s.u_min
+            if not (high.any() or low.any()):
                 break
-            a32[over] = np.nextafter(a32[over], np.float32(0.0))
+            a32[high] = np.nextafter(a32[high], np.float32(-1.0))
+            a32[low] = np.nextafter(a32[low], np.float32(1.0))
         return a32
 
 

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from cdra_gym.envs.cdra_env import OBS_GROUPS, observation_layout
+from cdra_gym.physics import pulley_targets
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yaml")
 ALGOS = ("ppo", "sac", "td3")
@@ -144,7 +145,7 @@ class TransformWrapper(gym.Wrapper):
         w = self.transform.unreached_weight
         base = self.env.unwrapped
         if w > 0 and getattr(base, "action_mode", None) == "position":
-            command = env_action * base.params.pulley_range
+            command = pulley_targets(env_action, "position", info["pulley_angles"], np.zeros(3), base.params)
             unreached = float(np.abs(command - info["pulley_angles"]).sum())
             info = {**info, "reward_unreached": -w * unreached}
             reward -= w * unreached

@@ -79,7 +79,8 @@ _DOC_COMMON = """
     That map is ``cdra_gym.physics.pulley_targets``, and the plant moves each pulley towards its
     target as ``cdra_gym.physics.realised_pulley_angles`` says. Its inverse is
     ``env.unwrapped.action_for(pulley_angles)``: the action that brings the pulleys closest to the
-    given angles on this step, in the env's mode (``cdra_gym.physics.action_for``).
+    given angles on this step, in the env's mode (``cdra_gym.physics.action_for``);
+    ``env.unwrapped.pulley_targets_for(action)`` gives the targets an action commands.
 
     In ``"acceleration"`` mode the pulleys start at rest and their commanded speed is their speed
     over the last step (in the observation): it stops at the pulley range. A bounded pulley
@@ -335,6 +336,15 @@ class CDRAEnv(gym.Env):
             self.accel_limit,
         )
         return a.astype(np.float32)
+
+    def pulley_targets_for(self, action: np.ndarray) -> np.ndarray:
+        """The pulley targets (rad) ``action`` commands on the next step, before the plant's range
+        and rate clipping: the Action Space table (``cdra_gym.physics.pulley_targets``)."""
+        if self._state is None:
+            raise RuntimeError("call reset() before pulley_targets_for()")
+        return pulley_targets(
+            action, self.action_mode, self._state.pulley_angles, self._pulley_speed, self.params, self.accel_limit
+        )
 
     # ------------------------------------------------------------------ task helpers
     @property
