@@ -116,7 +116,9 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
    or |u| <= pi (default preset). `agents/mpc_qp.py` holds it twice: in cvxpy, built once with
    Parameters (DPP, asserted), and condensed by hand (30 moves + 1 slack) for DAQP, the default; a test
    checks that both give the same first move within 1e-5 rad.
-4. Applies the first move as the action (rate mode: du / (pi/16); position mode: u / pi). A failed
+4. Applies the first move as the action the env's inverse map gives (`env.unwrapped.action_for(u_t + du)`;
+   rate mode: du / (pi/16); position mode: (u_t + du) / pi; acceleration mode, which needs the env's
+   `accel_limit` at least the QP's 20 rad/s^2 bound: the change of pulley speed). A failed
    solve applies the shifted previous plan instead and is counted (`solver_failures`).
 
 ## What the physics plant asked for beyond Table 3 (default preset, all measured here)

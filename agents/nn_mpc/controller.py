@@ -135,6 +135,10 @@ class NNMPCAgent:
         name: the agent's name in results.
         **overrides: MPCConfig fields, e.g. ``preset="paper"``, ``backend="cvxpy"``.
 
+    It acts in every action mode: the planned move becomes an action through the env's inverse map
+    (``env.unwrapped.action_for``). In "acceleration" mode ``accel_bound`` must not exceed the env's
+    ``accel_limit`` (both 20 rad/s^2 by default), so that the applied move is realised.
+
     After an episode, ``stats()`` reports solver failures, slack use and the disturbance estimate.
     """
 
