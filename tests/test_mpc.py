@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -361,6 +362,20 @@ def test_dynamic_surrogate_plant_starts_at_rest():
     np.testing.assert_allclose(model.step(y0[None], np.tile(info["pulley_angles"], (2, 1))), y0, atol=1e-12)
     _, _, _, _, info = env.step(np.zeros(3))
     np.testing.assert_allclose(info["ee_pos"], y0, atol=1e-12)  # held inputs: it stays at rest
+
+
+def test_surrogate_plant_env_passes_gymnasiums_passive_checks():
+    """Spaces, reset and step outputs as Gymnasium checks them (check_env itself compares infos with
+    ==, which the NaN of unmodelled states never passes)."""
+    from gymnasium.utils import passive_env_checker as checker
+
+    ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.5, 0.1]), 50)
+    env = SurrogatePlantEnv(KinematicStatic(), ref, action_mode="acceleration")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checkers warn, about an observation out of its space say
+        checker.env_reset_passive_checker(env, seed=0)
+        for _ in range(5):
+            checker.env_step_passive_checker(env, env.action_space.sample())
 
 
 def test_surrogate_plant_env_checks_its_surrogate():

@@ -19,7 +19,7 @@ import numpy as np
 
 from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
-from cdra_gym.physics import ArmParams, holding_pulley_angles
+from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, holding_pulley_angles
 
 PRESETS = ("default", "paper")
 BACKENDS = ("daqp", "cvxpy")
@@ -53,7 +53,7 @@ class MPCConfig:
     """Table 3."""
     slack_weight: float = 1e5
     """Weight of the soft output bound's slack, per m^2."""
-    accel_bound: float | None = 20.0
+    accel_bound: float | None = DEFAULT_ACCEL_LIMIT
     """Largest pulley acceleration of the applied move, rad/s^2 (None: none; Table 3 has none). The
     cables act only at the edges of their deadband, and their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque
     impulse: a jump of 2.7 rad/s in one step was measured to throw the arm off all three cables at
