@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+from cdra_gym.physics.actuation import pulley_move
 from cdra_gym.physics.kinematics import absolute_angles, forward_kinematics, holding_pulley_angles
 from cdra_gym.physics.params import ArmParams
 
@@ -130,9 +131,9 @@ class ArmSim:
         """Move each pulley towards its target (clipped to the range, at most the rate limit) over
         one control step and integrate the arm. Returns the new state."""
         p = self.params
-        target = np.clip(_vec3(pulley_targets, "pulley_targets"), -p.pulley_range, p.pulley_range)
+        target = _vec3(pulley_targets, "pulley_targets")
         self._targets.append(target)
-        move = np.clip(target - self._pulley, -p.pulley_rate_limit, p.pulley_rate_limit)
+        move = pulley_move(target, self._pulley, p)
         vel = move / p.control_dt
         rates = vel.tolist()
         start = self._pulley.tolist()
