@@ -35,8 +35,9 @@ from cdra_gym.physics.params import ArmParams
 DIFF = np.array([[1.0, 0.0, 0.0], [-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
 """Difference matrix: relative joint angles q = DIFF @ phi."""
 
+EXPLICIT = ("RK23", "RK45", "DOP853")
 STIFF_RATE = 1000.0
-"""Fastest cable rate (1/s) above which simulate() uses the implicit Radau method instead of DOP853."""
+"""Fastest cable rate (1/s) above which simulate() uses LSODA (stiff, analytic Jacobian) instead of DOP853."""
 
 
 class Pulleys(Protocol):
@@ -188,6 +189,56 @@ class ReferenceArm:
         x0 = (y0 - l10 * x1 - l20 * x2) / l00
         return [x0, x1, x2], tau
 
+    def segment_rhs(self, t0: float, u0: list[float], r: list[float]) -> Callable:
+        """Fast f(t, z) for z = (phi, phidot, work) with u = u0 + r (t - t0): the hot loop of simulate().
+
+        The same equations as _accel() (test_reference_model checks they agree), unrolled in plain floats.
+        """
+        (m00, m01, m02), (_, m11, m12), (_, _, m22) = self.mu_list
+        i00, i11, i22 = m00 + self.inertia, m11 + self.inertia, m22 + self.inertia
+        gw0, gw1, gw2 = (self.g * x for x in self.w_list)
+        jd, hb, k, c, fmax = self.jd, 0.5 * self.b, self.k, self.c, self.fmax
+        u00, u01, u02 = u0
+        r0, r1, r2 = r
+        cos, sin, sqrt, array = math.cos, math.sin, math.sqrt, np.array
+
+        def cab(d: float, x: float) -> float:
+            if d > hb:
+                f = k * (d - hb)
+                f = (f if f < fmax else fmax) + c * x
+                return -(0.0 if f < 0.0 else (f if f < fmax else fmax))
+            if d < -hb:
+                f = k * (-d - hb)
+                f = (f if f < fmax else fmax) - c * x
+                return 0.0 if f < 0.0 else (f if f < fmax else fmax)
+            return 0.0
+
+        def f(t: float, z: np.ndarray) -> np.ndarray:
+            p0, p1, p2, v0, v1, v2 = z.tolist()[:6]
+            dt = t - t0
+            t0_ = cab(p0 - u00 - r0 * dt, v0 - r0)
+            t1_ = cab(p1 - u01 - r1 * dt, v1 - r1)
+            t2_ = cab(p2 - u02 - r2 * dt, v2 - r2)
+            c01, c02, c12 = cos(p0 - p1), cos(p0 - p2), cos(p1 - p2)
+            s01, s02, s12 = sin(p0 - p1), sin(p0 - p2), sin(p1 - p2)
+            q0 = -gw0 * cos(p0) - jd * (2 * v0 - v1) + t0_ - m01 * s01 * v1 * v1 - m02 * s02 * v2 * v2
+            q1 = -gw1 * cos(p1) - jd * (2 * v1 - v0 - v2) + t1_ + m01 * s01 * v0 * v0 - m12 * s12 * v2 * v2
+            q2 = -gw2 * cos(p2) - jd * (v2 - v1) + t2_ + m02 * s02 * v0 * v0 + m12 * s12 * v1 * v1
+            a01, a02, a12 = m01 * c01, m02 * c02, m12 * c12
+            l00 = sqrt(i00)
+            l10, l20 = a01 / l00, a02 / l00
+            l11 = sqrt(i11 - l10 * l10)
+            l21 = (a12 - l20 * l10) / l11
+            l22 = sqrt(i22 - l20 * l20 - l21 * l21)
+            y0 = q0 / l00
+            y1 = (q1 - l10 * y0) / l11
+            x2 = (q2 - l20 * y0 - l21 * y1) / (l22 * l22)
+            x1 = (y1 - l21 * x2) / l11
+            x0 = (y0 - l10 * x1 - l20 * x2) / l00
+            return array([v0, v1, v2, x0, x1, x2, t0_ * r0 + t1_ * r1 + t2_ * r2])
+
+        return f
+
     def rhs(self, t: float, z: np.ndarray, pulley: Pulleys) -> np.ndarray:
         """d/dt of z = (phi, phidot) (6,); a 7th entry (pulley work) is carried if present."""
         u, udot = pulley.angles(t), pulley.rates(t)
@@ -199,6 +250,44 @@ class ReferenceArm:
         if len(z) > 6:
             out.append(tau[0] * udot[0] + tau[1] * udot[1] + tau[2] * udot[2])
         return np.array(out)
+
+    def cable_slopes(self, phi, phidot, u, udot) -> tuple[np.ndarray, np.ndarray]:
+        """d tau_i / d phi_i and d tau_i / d phidot_i of the cable torques (0 where clipped or slack)."""
+        dphi, dv = np.zeros(3), np.zeros(3)
+        for i in range(3):
+            d, x = phi[i] - u[i], phidot[i] - udot[i]
+            for s in (1.0, -1.0):
+                e = s * d - 0.5 * self.b
+                if e > 0.0 and 0.0 < min(self.k * e, self.fmax) + self.c * s * x < self.fmax:
+                    dphi[i] -= self.k if self.k * e < self.fmax else 0.0
+                    dv[i] -= self.c
+        return dphi, dv
+
+    def _jac_u(self, z, u, udot) -> np.ndarray:
+        """Jacobian of _rhs_u with respect to z (7 x 7, the work state included)."""
+        phi, v = np.asarray(z[0:3]), np.asarray(z[3:6])
+        acc, _ = self._accel(phi, v, u, udot)
+        acc = np.asarray(acc)
+        dphi_ = phi[:, None] - phi[None, :]
+        S, C = self.mu * np.sin(dphi_), self.mu * np.cos(dphi_)
+        np.fill_diagonal(S, 0.0)
+        np.fill_diagonal(C, 0.0)
+        # T_j = sum_k M_jk acc_k + S_jk v_k^2; dT/dphi (acc held) and dT/dv
+        dT_dphi = S * acc[None, :] - C * (v**2)[None, :]
+        dT_dphi[np.diag_indices(3)] = -S @ acc + C @ v**2
+        dT_dv = 2.0 * S * v[None, :]
+        ct_phi, ct_v = self.cable_slopes(phi, v, u, udot)
+        dQ_dphi = np.diag(self.g * self.w * np.sin(phi) + ct_phi)
+        dQ_dv = -self.jd * DIFF.T @ DIFF + np.diag(ct_v)
+        minv = np.linalg.inv(self.mass_matrix(phi))
+        J = np.zeros((len(z), len(z)))
+        J[0:3, 3:6] = np.eye(3)
+        J[3:6, 0:3] = minv @ (dQ_dphi - dT_dphi)
+        J[3:6, 3:6] = minv @ (dQ_dv - dT_dv)
+        if len(z) > 6:
+            J[6, 0:3] = ct_phi * np.asarray(udot)
+            J[6, 3:6] = ct_v * np.asarray(udot)
+        return J
 
     def energy(self, phi: np.ndarray, phidot: np.ndarray, u: np.ndarray) -> float | np.ndarray:
         """Kinetic + gravitational + cable potential energy; phi, phidot, u of shape (3,) or (N, 3)."""
@@ -224,8 +313,8 @@ class ReferenceArm:
         return math.sqrt(self.k * lmax), self.c * lmax
 
     def choose_method(self, phi: np.ndarray | None = None) -> str:
-        """Radau if the fastest cable rate max(sqrt(k lmax), c lmax) exceeds STIFF_RATE (1/s), else DOP853."""
-        return "Radau" if max(self.cable_rates(phi)) > STIFF_RATE else "DOP853"
+        """LSODA if the fastest cable rate max(sqrt(k lmax), c lmax) exceeds STIFF_RATE (1/s), else DOP853."""
+        return "LSODA" if max(self.cable_rates(phi)) > STIFF_RATE else "DOP853"
 
     def auto_max_step(self, phi: np.ndarray | None = None) -> float:
         """A tenth of the half period of an engaged cable (underdamped); unbounded when the contact is overdamped.
@@ -271,19 +360,32 @@ class ReferenceArm:
         atol_vec[6] = atol * 10
         n_rhs = 0
         start = time.perf_counter()
+        extra = {} if method in EXPLICIT else {"jac": None}
         for n, (ta, tb) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
             last = n == len(edges) - 2
             mask = (t_eval >= ta) & ((t_eval <= tb) if last else (t_eval < tb))
             if bps is None:
                 fun: Callable = lambda t, y: self.rhs(t, y, pulley)  # noqa: E731
+                jac: Callable = lambda t, y: self._jac_u(y, pulley.angles(t), pulley.rates(t))  # noqa: E731
             else:
                 ua, ra = pulley.angles(ta).tolist(), pulley.rates(ta).tolist()
-                fun = lambda t, y, ua=ua, ra=ra, ta=ta: self._rhs_u(  # noqa: E731
+                fun = self.segment_rhs(ta, ua, ra)
+                jac = lambda t, y, ua=ua, ra=ra, ta=ta: self._jac_u(  # noqa: E731
                     y, [ua[i] + ra[i] * (t - ta) for i in range(3)], ra
                 )
+            if "jac" in extra:
+                extra["jac"] = jac
             te = np.append(t_eval[mask], tb) if not (last and mask.any() and t_eval[-1] == tb) else t_eval[mask]
             sol = solve_ivp(
-                fun, (ta, tb), z, method=method, t_eval=te, rtol=rtol, atol=atol_vec, max_step=min(max_step, tb - ta)
+                fun,
+                (ta, tb),
+                z,
+                method=method,
+                t_eval=te,
+                rtol=rtol,
+                atol=atol_vec,
+                max_step=min(max_step, tb - ta),
+                **extra,
             )
             if sol.status != 0:
                 raise RuntimeError(f"integration failed at t={ta}: {sol.message}")
