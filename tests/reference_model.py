@@ -114,7 +114,8 @@ def cable_potential(e: np.ndarray, k: float, fmax: float) -> np.ndarray:
 class ReferenceArm:
     """The three moving links C, B, A as a Lagrangian chain in absolute angles, driven through the cables."""
 
-    def __init__(self, params: ArmParams | None = None) -> None:
+    def __init__(self, params: ArmParams | None = None, cable_damping: float | None = None) -> None:
+        """cable_damping overrides params.cable_damping (ArmParams requires > 0; 0 gives a conservative cable)."""
         p = ArmParams() if params is None else params
         self.params = p
         L, m, mp = p.link_length, p.link_mass, p.payload_mass
@@ -126,7 +127,8 @@ class ReferenceArm:
         self.w = m * a.sum(axis=0) + mp * L
         self.g = p.gravity
         self.jd = p.joint_damping
-        self.k, self.c, self.b = p.cable_stiffness, p.cable_damping, p.backlash
+        self.k, self.b = p.cable_stiffness, p.backlash
+        self.c = p.cable_damping if cable_damping is None else float(cable_damping)
         self.fmax = p.cable_max_tension * p.pulley_radius
         self.mu_list = self.mu.tolist()
         self.w_list = self.w.tolist()
