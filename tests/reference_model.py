@@ -315,20 +315,28 @@ class ReferenceArm:
         return math.sqrt(self.k * lmax), self.c * lmax
 
     def choose_method(self, phi: np.ndarray | None = None) -> str:
-        """LSODA if the fastest cable rate max(sqrt(k lmax), c lmax) exceeds STIFF_RATE (1/s), else DOP853."""
+        """LSODA if the fastest cable rate r = max(sqrt(k lmax), c lmax) exceeds STIFF_RATE (1/s), else DOP853.
+
+        An explicit Runge-Kutta step is stable for h < ~3 / r; above r = 1000/s that is below ~3 ms, i.e. below
+        the 5 ms control interval and the accuracy-limited step at rtol 1e-9, so the step would be set by stability.
+        Measured on a 4 s run: k=50, c=1 (r ~ 600/s) DOP853 0.6 s, LSODA 0.5 s; k=1e5, c=1e3 (r ~ 6e5/s) DOP853
+        42 s, LSODA 9 s, Radau and BDF slower still (Python Newton loops).
+        """
         return "LSODA" if max(self.cable_rates(phi)) > STIFF_RATE else "DOP853"
 
     def auto_max_step(self, phi: np.ndarray | None = None) -> float:
-        """A tenth of the half period of an engaged cable (underdamped); unbounded when the contact is overdamped.
+        """min(control_dt, a tenth of the half period of an engaged, underdamped cable).
 
-        An engaged cable stays engaged for about half a damped period at least, so the step cannot jump over a
-        contact; an overdamped contact holds the link until the pulley moves away, and the error control suffices.
+        An underdamped contact lasts about half a damped period, so the step cannot jump over one; an overdamped
+        contact holds the link until the pulley moves away and cannot be missed. Entering a cable is a jump of the
+        force (the damper), which the error control localises (a crossing costs a few rejected steps).
         """
         omega, rate = self.cable_rates(phi)
         zeta = rate / (2.0 * omega)
-        if zeta >= 1.0:
-            return np.inf
-        return 0.1 * math.pi / (omega * math.sqrt(1.0 - zeta**2))
+        step = self.params.control_dt
+        if zeta < 1.0:
+            step = min(step, 0.1 * math.pi / (omega * math.sqrt(1.0 - zeta**2)))
+        return step
 
     def simulate(
         self,
@@ -349,6 +357,8 @@ class ReferenceArm:
         see auto_max_step(). check_limits: raise ValueError if a joint leaves +-joint_limit.
         """
         t_eval = np.asarray(t_eval, dtype=float)
+        if len(t_eval) < 2 or np.any(np.diff(t_eval) <= 0):
+            raise ValueError("t_eval must be strictly increasing with at least two times")
         t0, tf = float(t_eval[0]), float(t_eval[-1])
         phi0 = np.asarray(phi0, dtype=float)
         method = method or self.choose_method(phi0)
@@ -362,7 +372,6 @@ class ReferenceArm:
         atol_vec[6] = atol * 10
         n_rhs = 0
         start = time.perf_counter()
-        extra = {} if method in EXPLICIT else {"jac": None}
         for n, (ta, tb) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
             last = n == len(edges) - 2
             mask = (t_eval >= ta) & ((t_eval <= tb) if last else (t_eval < tb))
@@ -375,9 +384,8 @@ class ReferenceArm:
                 jac = lambda t, y, ua=ua, ra=ra, ta=ta: self._jac_u(  # noqa: E731
                     y, [ua[i] + ra[i] * (t - ta) for i in range(3)], ra
                 )
-            if "jac" in extra:
-                extra["jac"] = jac
-            te = np.append(t_eval[mask], tb) if not (last and mask.any() and t_eval[-1] == tb) else t_eval[mask]
+            extra = {} if method in EXPLICIT else {"jac": jac}
+            te = t_eval[mask] if last else np.append(t_eval[mask], tb)  # the last t_eval is tf
             sol = solve_ivp(
                 fun,
                 (ta, tb),

@@ -151,6 +151,22 @@ def test_energy_bounded_by_pulley_work(params: ArmParams) -> None:
     assert np.all(run["energy"] <= run["energy"][0] + run["work"] + 1e-9)
 
 
+def test_interval_scheme_matches_plain_integration() -> None:
+    """Interval-by-interval integration (breakpoints known) equals one solve_ivp over the plain pulley functions."""
+
+    class Plain:
+        def __init__(self, pul: PiecewiseLinearPulleys) -> None:
+            self.angles, self.rates = pul.angles, pul.rates
+
+    arm = ReferenceArm(ArmParams(**SOFT))
+    pul = _moving_pulleys(0.5)
+    t = np.linspace(0.0, 0.5, 37)  # off the breakpoints
+    a = arm.simulate(t, pul, np.array([-0.4, -0.5, -0.5]), np.zeros(3))
+    b = arm.simulate(t, Plain(pul), np.array([-0.4, -0.5, -0.5]), np.zeros(3), max_step=1e-3)
+    assert np.abs(a["phi"] - b["phi"]).max() < 1e-6
+    assert np.abs(a["work"] - b["work"]).max() < 1e-7
+
+
 def test_small_oscillation_matches_linearisation() -> None:
     p = ArmParams(cable_stiffness=5.0, cable_damping=0.05)
     arm = ReferenceArm(p)
