@@ -4,11 +4,11 @@ An independent model written from the physics only (ArmParams is the one import 
 used to test the simulator. Coordinates: the absolute link angles phi = (phi_C, phi_B, phi_A) against +x.
 
 Kinematics. Link D is fixed along +x from the origin, link C pivots at (L, 0), B at the far end of C, A at the
-far end of B; the end effector is the far tip of A. A point at distance a_ii along link i has the velocity
-sum_j a_ij phidot_j e_j^perp, with a_ij = L (j < i), a_ii, 0 (j > i) and e_j^perp = (-sin phi_j, cos phi_j).
-Hence, with I = m (L^2 + w^2) / 12 and a point payload mp at the tip,
+far end of B; the end effector is the far tip of A. The centre of link i has the velocity
+sum_j a_ij phidot_j e_j^perp, with a_ij = L (j < i), L/2 (j = i), 0 (j > i) and e_j^perp = (-sin phi_j, cos phi_j);
+the tip has a_j = L for all j. Hence, with I = m (L^2 + w^2) / 12 and a point payload mp at the tip,
 
-    M_jk(phi) = mu_jk cos(phi_j - phi_k) + I delta_jk,   mu_jk = m sum_i a_ij a_ik + mp L^2   (a_ii = L/2),
+    M_jk(phi) = mu_jk cos(phi_j - phi_k) + I delta_jk,   mu_jk = m sum_i a_ij a_ik + mp L^2,
     M phiddot + h = Q,   h_j = sum_k mu_jk sin(phi_j - phi_k) phidot_k^2,
     Q = -g w cos(phi) - joint_damping D^T D phidot + tau_cable,   w_j = m sum_i a_ij + mp L,
 
@@ -16,6 +16,11 @@ where D is the difference matrix (q = D phi). Cable i (elasto-backlash, total ba
 c, cap F = cable_max_tension * pulley_radius) acts on phi_i with the base pulley angle u_i: d = phi_i - u_i, for
 each side s = +-1 with penetration e = s d - b/2 > 0 the cable pulls with f = clip(min(k e, F) + c s ddot, 0, F)
 and the torque on phi_i is -s f.
+
+Integration (simulate): solve_ivp on z = (phi, phidot, pulley work). DOP853 when the fastest engaged-cable rate
+max(sqrt(k lmax(M^-1)), c lmax(M^-1)) is below STIFF_RATE = 1000/s, else LSODA with the analytic Jacobian;
+piecewise-linear pulleys are integrated interval by interval (constant pulley speed in each solve_ivp call);
+max_step = min(control_dt, a tenth of the half period of an underdamped engaged cable).
 """
 
 from __future__ import annotations
