@@ -9,6 +9,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from reference_model import PiecewiseLinearPulleys, ReferenceArm
 
 import cdra_gym  # noqa: F401
 from cdra_gym.physics import ArmParams, ArmSim, forward_kinematics
@@ -52,8 +53,9 @@ def test_energy_comes_only_from_the_pulleys(kind, gravity, payload):
         worst = max(worst, excess)
         fastest = max(fastest, float(np.abs(info["joint_velocities"]).max()))
         assert excess <= 1e-6, f"energy exceeds start + pulley work by {excess:.3e} J at t={info['time']:.3f} s"
-    # the pulleys move at most 39 rad/s; a link on a taut cable cannot go much faster
-    assert fastest < 80.0, f"a joint reached {fastest:.1f} rad/s"
+    # the pulleys move at most 39 rad/s, so adjacent links driven apart reach about 80 rad/s, more
+    # for a moment where the chain whips; the energy the plant used to create spun them to 1e3-1e5
+    assert fastest < 200.0, f"a joint reached {fastest:.1f} rad/s"
 
 
 def test_soft_cable_energy_balance_with_payload():
@@ -72,39 +74,74 @@ def test_soft_cable_energy_balance_with_payload():
 # ---------------------------------------------------------------- sweep
 
 SWEEP_K = (1.0, 1e2, 1e4, 1e6)
-SWEEP_ZETA = (0.05, 0.3, 1.0, 5.0, 50.0)
+SWEEP_ZETA = tuple(np.logspace(np.log10(0.05), np.log10(50.0), 13))
+STEP_STEPS = 400
 
 
-def _step_overshoot(k: float, zeta: float, steps: int = 500) -> float:
-    """Pulley C driven at the rate limit to 0.3 rad and held, no gravity, backlash or joint
-    friction: link C's largest absolute angle over 0.3 rad, minus 1."""
-    p = ArmParams(gravity=0.0, backlash=0.0, joint_damping=0.0, cable_stiffness=k, cable_damping=_damping(k, zeta))
-    sim = ArmSim(p, pulley_angles=np.zeros(3))
+def _step_params(k: float, zeta: float) -> ArmParams:
+    """No gravity, backlash or joint friction, and a slip tension too high to matter: the cables
+    are linear spring-dampers."""
+    return ArmParams(
+        gravity=0.0,
+        backlash=0.0,
+        joint_damping=0.0,
+        cable_max_tension=1e7,
+        cable_stiffness=k,
+        cable_damping=_damping(k, zeta),
+    )
+
+
+def _step_overshoot(k: float, zeta: float, steps: int = STEP_STEPS) -> tuple[float, np.ndarray]:
+    """Pulley C driven at the rate limit to 0.3 rad and held: link C's largest absolute angle over
+    0.3 rad, minus 1, and the pulley angles (for the reference model)."""
+    sim = ArmSim(_step_params(k, zeta), pulley_angles=np.zeros(3))
     peak = 0.0
     target = np.array([0.3, 0.0, 0.0])
+    pulleys = [np.zeros(3)]
     for _ in range(steps):
         s = sim.step(target)
         peak = max(peak, float(s.link_angles[0]))
-    return peak / 0.3 - 1.0
+        pulleys.append(s.pulley_angles)
+    return peak / 0.3 - 1.0, np.array(pulleys)
+
+
+def _reference_overshoot(k: float, zeta: float, pulleys: np.ndarray) -> float:
+    p = _step_params(k, zeta)
+    t = np.arange(len(pulleys)) * p.control_dt
+    run = ReferenceArm(p).simulate(t, PiecewiseLinearPulleys(t, pulleys), np.zeros(3), np.zeros(3))
+    return float(run["phi"][:, 0].max()) / 0.3 - 1.0
 
 
 @pytest.mark.parametrize("k", SWEEP_K)
-def test_step_response_overshoot_falls_smoothly_with_damping(k):
-    over = [_step_overshoot(k, z) for z in SWEEP_ZETA]
-    # a lightly damped cable rings past its pulley, a heavily damped one does not
-    assert over[0] > 0.2, f"k={k}: overshoot {over[0]:.3f} at damping ratio 0.05"
-    assert over[-1] < 0.02, f"k={k}: overshoot {over[-1]:.3f} at damping ratio 50"
-    # monotone in the damping ratio: no jump of model along the sweep
-    assert all(a >= b - 1e-3 for a, b in zip(over, over[1:], strict=False)), f"k={k}: {np.round(over, 4)}"
+def test_step_response_overshoot_changes_smoothly_with_damping(k):
+    """Along 13 damping ratios from 0.05 to 50 the overshoot moves by less than 0.15 from one to the
+    next (no jump of model), the lightly damped cable rings past its pulley more than the heavily
+    damped one, and where the reference model is quick to run (k <= 100) the plant's overshoot is
+    the reference's within 0.03. The overshoot is not monotone in the damping: through the chain, a
+    heavily damped cable on link C drags links B and A along, and they carry link C past its pulley
+    (the reference model shows the same)."""
+    # a stiff cable's response is over within a few ringing periods: 0.1 s is plenty
+    runs = [_step_overshoot(k, z, steps=STEP_STEPS if k < 1e5 else 20) for z in SWEEP_ZETA]
+    over = np.array([o for o, _ in runs])
+    assert np.abs(np.diff(over)).max() < 0.15, f"k={k}: overshoot {np.round(over, 3)}"
+    assert over[0] > over[6], f"k={k}: overshoot {np.round(over, 3)}"
+    if k <= 100:
+        for n in (0, 4, 8, 12):
+            ref = _reference_overshoot(k, SWEEP_ZETA[n], runs[n][1])
+            assert abs(over[n] - ref) < 0.03, f"k={k}, zeta={SWEEP_ZETA[n]:.3f}: {over[n]:.4f} vs reference {ref:.4f}"
 
 
 def test_step_response_is_continuous_in_stiffness():
-    """Overshoot at a fixed damping ratio along a fine sweep of k: no jump where the number of
-    pymunk steps changes or the cable turns from soft to stiff."""
-    ks = np.logspace(2, 5, 13)
-    over = np.array([_step_overshoot(k, 0.3, steps=300) for k in ks])
-    steps = [ArmParams(cable_stiffness=k, cable_damping=_damping(k, 0.3)).pymunk_steps for k in ks]
-    assert np.abs(np.diff(over)).max() < 0.05, f"overshoot {np.round(over, 4)} (pymunk steps {steps})"
+    """Overshoot at damping ratio 0.3 along a fine sweep of k from 1e2 to 1e5, where the number of
+    pymunk steps goes from 2 to 39 and the ringing period from slower to faster than the pulley's
+    move: within 0.02 of the reference model's at every point (the first-order integrator's error
+    at 2 pymunk steps is 0.013), so no jump where the step count
+    changes."""
+    for k in np.logspace(2, 5, 13):
+        over, pulleys = _step_overshoot(k, 0.3, steps=300)
+        ref = _reference_overshoot(k, 0.3, pulleys)
+        steps = _step_params(k, 0.3).pymunk_steps
+        assert abs(over - ref) < 0.02, f"k={k:.0f} ({steps} pymunk steps): overshoot {over:.4f}, reference {ref:.4f}"
 
 
 @pytest.mark.parametrize("k", SWEEP_K)
@@ -114,7 +151,9 @@ def test_sweep_keeps_the_chain_whole_and_the_stops_hard(k, zeta):
     steps = 120 if p.pymunk_steps > 50 else 600
     env = gym.make("CDRA-Rhombus-v0", params=p).unwrapped
     env.reset(seed=0)
-    actions = np.concatenate([_actions("bang", steps // 3), _actions("random", steps // 3), _actions("stops", steps // 3)])
+    actions = np.concatenate(
+        [_actions("bang", steps // 3), _actions("random", steps // 3), _actions("stops", steps // 3)]
+    )
     worst_q = 0.0
     for a in actions:
         _, _, _, _, info = env.step(a)

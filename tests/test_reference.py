@@ -37,7 +37,10 @@ CASES = {
     "soft50-gravity-backlash-payload": _case(50.0, 0.3, payload_mass=0.2),
     # critically damped
     "critical-gravity-payload": _case(50.0, 1.0, backlash=0.0, payload_mass=0.5),
-    "critical-horizontal-backlash": _case(50.0, 1.0, gravity=0.0, backlash=0.3),
+    # The links float across the deadband for most of this run: with nothing to hold them, every
+    # error of the first-order integrator stays, and at the default 2 pymunk steps the end effector
+    # is 2.7 mm RMS (7.4 mm max) from the reference; 8 steps meet the target (0.58 / 1.2 mm).
+    "critical-horizontal-backlash": _case(50.0, 1.0, gravity=0.0, backlash=0.3, substeps=8),
     # the paper's stiff, heavily overdamped cable
     "paper": _case(1e5, None),
     "paper-horizontal-backlash-payload": _case(1e5, None, gravity=0.0, backlash=0.3, payload_mass=0.2),

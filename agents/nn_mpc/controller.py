@@ -298,11 +298,16 @@ class NNMPCAgent:
         return self.static_surrogate
 
     def _fallback_plan(self, u: np.ndarray) -> np.ndarray:
-        """The previous plan shifted by one step (its last move repeated as zero), or hold."""
+        """The previous plan shifted by one step (its last move repeated as zero), or hold; its
+        first move is the move last applied, so the pulley speeds do not jump: the previous plan's
+        next move may differ from its first by several rad/s, which throws the links off their
+        cables."""
         s = self.settings
         if self._plan is None:
             return np.zeros((s.control_horizon, s.n_u))
-        return np.vstack([self._plan[1:], np.zeros((1, s.n_u))])
+        plan = np.vstack([self._plan[1:], np.zeros((1, s.n_u))])
+        plan[0] = self._du_prev
+        return plan
 
     def _to_action(self, u: np.ndarray, du: np.ndarray) -> np.ndarray:
         """The env's action for the move du (rad); where float32 rounding would put the commanded

@@ -6,6 +6,7 @@ observation, the reward and rendering.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -215,6 +216,7 @@ class CDRAEnv(gym.Env):
         if not math.isfinite(accel_limit) or accel_limit <= 0:
             raise ValueError(f"accel_limit must be finite and > 0 rad/s^2, got {accel_limit!r}")
         self.accel_limit = float(accel_limit)
+        self.base_params.pymunk_steps  # noqa: B018 -- a cable the numerics cannot hold raises here
         self.randomize = _check_randomize(randomize, self.base_params)
         self.action_mode = action_mode
         self.render_mode = render_mode
@@ -550,4 +552,9 @@ def _check_randomize(
         params.replace(**{name: lo})  # unknown field or invalid value -> ValueError naming it
         params.replace(**{name: hi})
         out[name] = (lo, hi)
+    # every corner of the box must be a plant the numerics can hold (the pymunk steps a cable needs
+    # rise with stiffness and payload and fall with damping, so the corners bound the box)
+    for corner in itertools.product(*out.values()):
+        draw = params.replace(**dict(zip(out, corner, strict=True)))
+        draw.pymunk_steps  # noqa: B018 -- raises ValueError for a cable the numerics cannot hold
     return out

@@ -69,8 +69,10 @@ class ArmParams:
     substeps: int = 2
     """Least number of pymunk steps per control step; a stiffer or less damped cable gets more,
     chosen by ``pymunk_steps`` (the number actually taken)."""
-    solver_iterations: int = 300
-    """pymunk constraint solver iterations per step (fewer are faster but let impacts add energy)."""
+    solver_iterations: int = 10
+    """pymunk constraint solver iterations per step. The pivots are its only constraints, and the
+    post-stabilisation projects its velocities onto the chain, which completes their solve, so
+    the motion does not depend on this (measured: the same to 1e-7 m from 10 to 300)."""
 
     def __post_init__(self) -> None:
         positive = (

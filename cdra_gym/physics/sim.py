@@ -39,17 +39,21 @@ _SET_POSITION = pymunk.Body.position.fset
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_SPIN = pymunk.Body.angular_velocity.fset
 _SET_TORQUE = pymunk.Body.torque.fset
-# Depth (rad) at which a corrected joint stop is left inside its limit, so pymunk keeps it active.
-_CONTACT = 1e-9
 # Newton iterations of the implicit cable solve; the law is piecewise linear, so the iteration is
 # exact once the cables' regions (slack, elastic, slipping) stop changing, usually after 1 or 2.
 _NEWTON_ITERATIONS = 12
+# Full Newton steps tried before the line search takes over (a stiff damper's force is linear only
+# in a narrow band of speeds, which full steps can jump across back and forth).
+_FULL_STEPS = 4
 # A deadband edge or stop farther away than the link could travel in a step at its speed plus this
 # (rad/s) cannot engage within the step and is left out of the solve.
 _REACH_SPEED = 200.0
 # Speeds an element acts on: a cable on its link's absolute angle, a joint stop on the relative one.
 _UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 _JOINT = ((1.0, 0.0, 0.0), (-1.0, 1.0, 0.0), (0.0, -1.0, 1.0))
+# their (index, weight) entries in the 3x3 Jacobian g g^T, row-major
+_UNIT_JAC = tuple(((4 * i, 1.0),) for i in range(3))
+_JOINT_JAC = tuple(tuple((3 * a + b, g[a] * g[b]) for a in range(3) for b in range(3) if g[a] * g[b]) for g in _JOINT)
 
 
 @dataclass(frozen=True)
@@ -136,40 +140,39 @@ class ArmSim:
         move = pulley_move(target, self._pulley, p)
         vel = move / p.control_dt
         rates = vel.tolist()
-        start = self._pulley.tolist()
+        r0, r1, r2 = rates
+        a0, a1, a2 = self._pulley.tolist()
         n = self._steps
         h = p.control_dt / n
         space = self._space
-        links = self._links
+        l0, l1, l2 = self._links
         work = 0.0
         for j in range(n):
-            phi = [links[0].angle, links[1].angle, links[2].angle]
-            u = [a + j * h * w for a, w in zip(start, rates, strict=True)]  # constant pulley speed
-            tau, cable = self._cable_torques(phi, u, rates, h)
-            for body, t in zip(links, tau, strict=True):
-                _SET_TORQUE(body, t)
-            work += h * (cable[0] * rates[0] + cable[1] * rates[1] + cable[2] * rates[2])
+            t = j * h  # the pulleys turn at a constant speed over the control step
+            tau, cable = self._cable_torques([a0 + t * r0, a1 + t * r1, a2 + t * r2], rates, h)
+            _SET_TORQUE(l0, tau[0])
+            _SET_TORQUE(l1, tau[1])
+            _SET_TORQUE(l2, tau[2])
+            work += h * (cable[0] * r0 + cable[1] * r1 + cable[2] * r2)
             space.step(h)
-            self._project(phi, h)
+            self._project(h)
         self._torque = cable
         self.pulley_work += work
         self._pulley = self._pulley + move
         self._pulley_vel = vel
         self.time += p.control_dt
         state = self.state()
-        if not (np.all(np.isfinite(state.ee_pos)) and np.all(np.isfinite(state.joint_velocities))):
+        if not all(map(math.isfinite, self._phi + self._omega)):
             raise FloatingPointError(f"the simulation diverged at t={self.time:.3f} s (state {state})")
         return state
 
     def state(self) -> ArmState:
         """The current state, as fresh arrays."""
-        p = self.params
-        a, b, c = self._links
-        pa, pb, pc = a.angle, b.angle, c.angle
-        wa, wb, wc = a.angular_velocity, b.angular_velocity, c.angular_velocity
+        pa, pb, pc = self._phi
+        wa, wb, wc = self._omega
         # tip of link A from its body (the body origin is the link centre)
-        pos = c.position
-        half = p.link_length / 2
+        pos = self._links[2].position
+        half = self.params.link_length / 2
         return ArmState(
             time=self.time,
             ee_pos=np.array([pos.x + half * math.cos(pc), pos.y + half * math.sin(pc)]),
@@ -232,9 +235,7 @@ class ArmSim:
         return float(np.linalg.norm(s.ee_pos - forward_kinematics(s.joint_angles, self.params)))
 
     # ------------------------------------------------------------------ cables
-    def _cable_torques(
-        self, phi: list[float], u: list[float], udot: list[float], h: float
-    ) -> tuple[list[float], list[float]]:
+    def _cable_torques(self, u: list[float], udot: list[float], h: float) -> tuple[list[float], list[float]]:
         """The cable torques of the next pymunk step of length h, solved implicitly.
 
         pymunk first moves the bodies with their present speeds (phi1 = phi + h omega), then
@@ -250,16 +251,14 @@ class ArmSim:
         damped cable stable at a step far longer than its microsecond inertial mode: the link then
         moves with its pulley, as the damper makes it.
         """
-        p = self.params
-        links = self._links
-        w = [links[0].angular_velocity, links[1].angular_velocity, links[2].angular_velocity]
+        phi, w = self._phi, self._omega
         k0, k1, k2, k01, k02, k12 = self._metric
         c01, c02, c12 = math.cos(phi[0] - phi[1]), math.cos(phi[0] - phi[2]), math.cos(phi[1] - phi[2])
         s01, s02, s12 = math.sin(phi[0] - phi[1]), math.sin(phi[0] - phi[2]), math.sin(phi[1] - phi[2])
         m01, m02, m12 = k01 * c01, k02 * c02, k12 * c12
         w0, w1, w2 = w
         g = self._gravity_lever
-        beta = p.joint_damping
+        beta, k, c, cap, edge, lim, stop = self._law
         q0, q1, q2 = w0, w1 - w0, w2 - w1
         # generalised forces on the absolute angles: gravity, centripetal, joint friction
         f0 = -g[0] * math.cos(phi[0]) - k01 * s01 * w1 * w1 - k02 * s02 * w2 * w2 - beta * (q0 - q1)
@@ -269,12 +268,12 @@ class ArmSim:
         b1 = m01 * w0 + k1 * w1 + m12 * w2 + h * f1
         b2 = m02 * w0 + m12 * w1 + k2 * w2 + h * f2
 
-        k, c, cap, edge = p.cable_stiffness, p.cable_damping, p.cable_max_torque, p.backlash / 2
         # The elements, each a unilateral law on a speed g . omega': both sides of each cable's
         # deadband and of each joint's stops. A side that cannot engage within the step (its
         # edge farther than the link could travel) is left out.
         elements = []
         reach = h * (abs(w0) + abs(w1) + abs(w2) + _REACH_SPEED)
+        x = list(w)  # Newton starts from the present speeds, the solution of the last step
         for i in range(3):
             d = phi[i] - u[i]
             for s in (1.0, -1.0):
@@ -284,9 +283,8 @@ class ArmSim:
                 e1p = e1 if e1 > 0.0 else 0.0
                 spring = k * e1p if k * e1p < cap else cap
                 g = _UNIT[i]
-                elements.append((g, s, s * udot[i], e1, spring - c * e1p / h, c, cap))
+                elements.append((g, s, s * udot[i], e1, spring - c * e1p / h, c, cap, _UNIT_JAC[i]))
         n_cable = len(elements)
-        lim = p.joint_limit
         for j in range(3):
             q = phi[j] - (phi[j - 1] if j else 0.0)
             for s in (1.0, -1.0):
@@ -300,81 +298,97 @@ class ArmSim:
                         s,
                         0.0,
                         e1,
-                        -self._stop_damping * (e1 if e1 > 0.0 else 0.0) / h,
-                        self._stop_damping,
+                        -stop * (e1 if e1 > 0.0 else 0.0) / h,
+                        stop,
                         math.inf,
+                        _JOINT_JAC[j],
                     )
                 )
         mass = (k0, m01, m02, m01, k1, m12, m02, m12, k2)
-        rhs = (b0, b1, b2)
-        x = list(w)
-        tau, jac = _element_forces(x, elements, h)
+        tau, jac, regions, cable = _element_forces(x, elements, h, n_cable)
         scale = 1e-12 * (abs(b0) + abs(b1) + abs(b2) + h * (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) + 1e-300)
-        for _ in range(_NEWTON_ITERATIONS):
-            r = [
-                mass[3 * i] * x[0] + mass[3 * i + 1] * x[1] + mass[3 * i + 2] * x[2] - rhs[i] - h * tau[i]
-                for i in range(3)
-            ]
-            if abs(r[0]) + abs(r[1]) + abs(r[2]) <= scale:
+        for n in range(_NEWTON_ITERATIONS):
+            x0, x1, x2 = x
+            r0 = k0 * x0 + m01 * x1 + m02 * x2 - b0 - h * tau[0]
+            r1 = m01 * x0 + k1 * x1 + m12 * x2 - b1 - h * tau[1]
+            r2 = m02 * x0 + m12 * x1 + k2 * x2 - b2 - h * tau[2]
+            if abs(r0) + abs(r1) + abs(r2) <= scale:
                 break
             # Newton direction, exact within the present regions of the piecewise-linear laws
-            a = [mass[n] + h * jac[n] for n in range(9)]
-            d = _solve3([a[0:3], a[3:6], a[6:9]], [-r[0], -r[1], -r[2]])
-            x = _line_search(x, d, r, mass, tau, elements, h)
-            tau, jac = _element_forces(x, elements, h)
-        cable, _ = _element_forces(x, elements[:n_cable], h)
+            j = jac
+            d = _solve3(
+                [
+                    [k0 + h * j[0], m01 + h * j[1], m02 + h * j[2]],
+                    [m01 + h * j[3], k1 + h * j[4], m12 + h * j[5]],
+                    [m02 + h * j[6], m12 + h * j[7], k2 + h * j[8]],
+                ],
+                [-r0, -r1, -r2],
+            )
+            if n < _FULL_STEPS:
+                # a full step first: where it lands in the regions it was computed in, it is exact
+                x = [x0 + d[0], x1 + d[1], x2 + d[2]]
+                tau, jac, landed, cable = _element_forces(x, elements, h, n_cable)
+                if landed == regions:
+                    break
+                regions = landed
+            else:  # regions keep changing: the exact line search cannot cycle
+                x = _line_search(x, d, [r0, r1, r2], mass, tau, elements, h)
+                tau, jac, regions, cable = _element_forces(x, elements, h, n_cable)
         return tau, cable
 
     # ------------------------------------------------------------------ post-stabilisation
-    def _project(self, start: list[float], h: float) -> None:
-        """Position-level correction after each pymunk step (post-stabilisation).
+    def _project(self, h: float) -> None:
+        """Position-level correction after each pymunk step of length h (post-stabilisation).
 
         The constraints in the pymunk space act on velocities only (their bias, which would turn a
-        position error into a velocity and so into kinetic energy, is capped at ``_MAX_BIAS``). Their
-        position errors are removed here instead, without adding energy:
+        position error into a velocity and so into kinetic energy, is capped at ``_MAX_BIAS``). The
+        positions follow here instead, without adding energy:
 
-        * joint stops are hard: a relative angle past +-joint_limit is put back on the limit;
+        * the link rates are the projection of pymunk's body velocities onto the chain that is
+          orthogonal in the mass metric (``_chain_rates``), which completes pymunk's pivot solve;
+        * the link angles advance with those new rates (phi' = phi + h omega'): the position update
+          that makes the cable law's energy books close (docs/physics.md);
+        * a relative angle past +-joint_limit is put back on the limit (the stops in the cable solve
+          keep it there; this only removes rounding);
         * every body is put where its angle says along the chain (the pivots coincide) and given the
-          velocity its joint rates imply.
+          velocity its link rates imply.
 
-        Each corrected stop is left ``_CONTACT`` rad inside its limit, so that pymunk keeps it
-        active next step and a resting contact carries its load. ``last_projection`` keeps the
-        largest pivot residual (m) and stop overshoot (rad) it removed, for diagnostics.
+        ``last_projection`` keeps the largest stop overshoot (rad) it removed, for diagnostics.
         """
         p = self.params
         lim = p.joint_limit
         half = p.link_length / 2
         length = p.link_length
         links = self._links
-        omega = self._chain_rates([b.angle for b in links])
+        omega = self._chain_rates([links[0].angle, links[1].angle, links[2].angle])
+        start = self._phi
         prev_phi = 0.0
         overshoot = 0.0
         px, py = length, 0.0
         vx, vy = 0.0, 0.0
-        drift = 0.0
+        phis = []
+        reach = self._cog_reach
         for i in range(3):
             body = links[i]
-            phi = start[i] + h * omega[i]  # the position update with the new speeds
-            # joint stop: hard (pymunk makes the contact inelastic)
+            phi = start[i] + h * omega[i]
             q = phi - prev_phi
             if q > lim or q < -lim:
                 overshoot = max(overshoot, abs(q) - lim)
                 phi = prev_phi + (lim if q > 0 else -lim)
             prev_phi = phi
-            # put the body where its angle says along the chain, with the velocity the rates imply
+            phis.append(phi)
             w = omega[i]
-            reach = self._cog_reach[i]
+            r = reach[i]
             c, s = math.cos(phi), math.sin(phi)
-            cx, cy = px + half * c, py + half * s
-            old = body.position
-            drift = max(drift, math.hypot(old.x - cx, old.y - cy))
             _SET_ANGLE(body, phi)
-            _SET_POSITION(body, (cx, cy))
-            _SET_VELOCITY(body, (vx - w * reach * s, vy + w * reach * c))
+            _SET_POSITION(body, (px + half * c, py + half * s))
+            _SET_VELOCITY(body, (vx - w * r * s, vy + w * r * c))
             _SET_SPIN(body, w)
             px, py = px + length * c, py + length * s
             vx, vy = vx - w * length * s, vy + w * length * c
-        self.last_projection = (drift, overshoot)
+        self._phi = phis
+        self._omega = omega
+        self.last_projection = overshoot
 
     # pymunk does not pickle its solver's warm-start impulses, so a pickled space would not step
     # like the original; a pickle holds the episode's start and pulley targets and replays them.
@@ -477,7 +491,18 @@ class ArmSim:
         self._moments = [b.moment for b in links]
         self._metric = _chain_metric(self._masses, self._cog_reach, self._moments, length)
         # a stop's damper, so large against the chain's inertia that the stop is rigid
-        self._stop_damping = 1e6 * self._metric[0] / p.sim_dt
+        stop = 1e6 * self._metric[0] / p.sim_dt
+        self._law = (
+            p.joint_damping,
+            p.cable_stiffness,
+            p.cable_damping,
+            p.cable_max_torque,
+            p.backlash / 2,
+            p.joint_limit,
+            stop,
+        )
+        self._phi = [float(a) for a in phi]
+        self._omega = [float(w) for w in omega]
         m0, m1, m2 = self._masses
         r0, r1, r2 = self._cog_reach
         # gravity torque on phi_i is -g * lever_i * cos(phi_i): the mass it carries times its reach
@@ -486,47 +511,58 @@ class ArmSim:
             p.gravity * (m1 * r1 + m2 * length),
             p.gravity * m2 * r2,
         ]
-        self.last_projection = (0.0, 0.0)
+        self.last_projection = 0.0
         self._links = links
 
 
-def _element_force(v: float, element: tuple, h: float) -> tuple[float, bool]:
-    """The force f of one element (a deadband side of a cable, or a joint stop) at the end of a
-    pymunk step, for the speed v = g . omega' it acts on.
+def _element_forces(
+    x: list[float], elements: list, h: float, n_cable: int = 0
+) -> tuple[list[float], list[float], int, list[float]]:
+    """Generalised torques of the elements on the absolute angles for link speeds x, the
+    derivative of minus those torques with respect to x (3x3, row-major, symmetric), and the
+    regions the elements are in (an int, two bits each), which tell whether a Newton step stayed
+    in the piecewise-linear pieces it was computed in.
 
-    The penetration beyond the edge goes from e1 to e2 = e1 + h s (v - v_edge) over the step; the
+    Each element is a deadband side of a cable or a joint stop, acting on the speed v = g . x. Its
+    penetration beyond the edge goes from e1 to e2 = e1 + h s (v - v_edge) over the step; the
     spring acts on e1, the damper on the change of the positive part of the penetration:
     f = clip(min(k e1+, F) + c (e2+ - e1+) / h, 0, F) = clip(alpha + c e2+ / h, 0, F). This is
     continuous in every parameter and in v, and it stops a link that reaches the edge within a step
     right there (the inelastic limit) when c h dwarfs its inertia; a joint stop is the same law
-    with no spring, no cap and a damper that makes it rigid. Returns f and whether f rises with v."""
-    _, s, v_edge, e1, alpha, c, cap = element
-    e2 = e1 + h * (s * v - v_edge)
-    f = alpha + c * e2 / h if e2 > 0.0 else alpha
-    if f <= 0.0:
-        return 0.0, False
-    if f >= cap:
-        return cap, False
-    return f, e2 > 0.0
-
-
-def _element_forces(x: list[float], elements: list, h: float) -> tuple[list[float], list[float]]:
-    """Generalised torques of the elements on the absolute angles for link speeds x, and the
-    derivative of minus those torques with respect to x (3x3, row-major, symmetric)."""
-    tau = [0.0, 0.0, 0.0]
+    with no spring, no cap and a damper that makes it rigid. The last value returned is the
+    torques of the first ``n_cable`` elements alone (the cables)."""
+    x0, x1, x2 = x
+    t0 = t1 = t2 = 0.0
     jac = [0.0] * 9
-    for element in elements:
-        g, s = element[0], element[1]
-        f, rising = _element_force(g[0] * x[0] + g[1] * x[1] + g[2] * x[2], element, h)
-        if f:
-            tau[0] -= s * f * g[0]
-            tau[1] -= s * f * g[1]
-            tau[2] -= s * f * g[2]
-        if rising:
-            c = element[5]
-            for n in range(9):
-                jac[n] += c * g[n // 3] * g[n % 3]
-    return tau, jac
+    regions = 0
+    cable = None
+    for n, ((g0, g1, g2), s, v_edge, e1, alpha, c, cap, pattern) in enumerate(elements):
+        if n == n_cable:
+            cable = [t0, t1, t2]
+        regions <<= 2
+        e2 = e1 + h * (s * (g0 * x0 + g1 * x1 + g2 * x2) - v_edge)
+        if e2 > 0.0:
+            f = alpha + c * e2 / h
+            if f <= 0.0:
+                continue
+            if f >= cap:
+                f = cap
+                regions |= 3
+            else:
+                regions |= 1
+                for m, w in pattern:
+                    jac[m] += c * w
+        else:
+            if alpha <= 0.0:
+                continue
+            f = alpha if alpha < cap else cap
+            regions |= 2
+        sf = s * f
+        t0 -= sf * g0
+        t1 -= sf * g1
+        t2 -= sf * g2
+    tau = [t0, t1, t2]
+    return tau, jac, regions, tau if cable is None else cable
 
 
 def _line_search(
@@ -541,7 +577,7 @@ def _line_search(
     curvature = d[0] * md[0] + d[1] * md[1] + d[2] * md[2]
     g0 = d[0] * r[0] + d[1] * r[1] + d[2] * r[2]
     kinks = []
-    for g, s, v_edge, e1, alpha, c, cap in elements:
+    for g, s, v_edge, e1, alpha, c, cap, _ in elements:
         gd = g[0] * d[0] + g[1] * d[1] + g[2] * d[2]
         if gd == 0.0:
             continue
@@ -557,7 +593,7 @@ def _line_search(
     t_prev, g_prev = 0.0, g0
     for t in kinks:
         y = [x[0] + t * d[0], x[1] + t * d[1], x[2] + t * d[2]]
-        tau_t, _ = _element_forces(y, elements, h)
+        tau_t, _, _, _ = _element_forces(y, elements, h)
         g = (
             g0
             + t * curvature
@@ -569,7 +605,7 @@ def _line_search(
         t_prev, g_prev = t, g
     # past the last kink the derivative is linear in t: its slope from the regions there
     y = [x[0] + (t_prev + 1.0) * d[0], x[1] + (t_prev + 1.0) * d[1], x[2] + (t_prev + 1.0) * d[2]]
-    _, jac = _element_forces(y, elements, h)
+    _, jac, _, _ = _element_forces(y, elements, h)
     extra = sum(d[n // 3] * jac[n] * d[n % 3] for n in range(9))
     t_star = t_prev - g_prev / (curvature + h * extra)
     return [x[0] + t_star * d[0], x[1] + t_star * d[1], x[2] + t_star * d[2]]
