@@ -1,14 +1,18 @@
-"""Single-env stepping speed of every CDRA id beside Reacher-v5 (MuJoCo), CartPole-v1 and the bare
-pymunk world the CDRA envs wrap, measured side by side in one run; writes docs/benchmarks.md.
+"""Single-env stepping speed of every CDRA id beside Reacher-v5 (MuJoCo), CartPole-v1, the bare
+pymunk world the CDRA envs wrap and the previous plant (ArmSim before the elastic cables, read from
+git), measured side by side in one run; writes docs/benchmarks.md.
 
-    python -m benchmarks.env_speed [--steps 4000] [--repeats 5] [--out docs/benchmarks.md]
+    python -m benchmarks.env_speed [--steps 4000] [--repeats 5] [--baseline REV] [--out docs/benchmarks.md]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import platform
 import statistics
+import subprocess
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import cdra_gym
-from cdra_gym.physics import ArmSim
+from cdra_gym.physics import ArmParams, ArmSim
 
 
 def _time_env(env_id: str, steps: int) -> float:
@@ -45,7 +49,7 @@ def _time_loop(step: Callable[[int], None], steps: int) -> float:
 def _bare_pymunk(steps: int) -> float:
     """The same pymunk space stepped as ArmSim does (substeps per control step), nothing else."""
     sim = ArmSim()
-    space, dt, n = sim._space, sim.params.sim_dt, sim.params.substeps
+    space, dt, n = sim._space, sim.params.sim_dt, sim.params.pymunk_steps
 
     def step(_: int) -> None:
         for _ in range(n):
@@ -54,9 +58,32 @@ def _bare_pymunk(steps: int) -> float:
     return _time_loop(step, steps)
 
 
-def _arm_sim(steps: int) -> float:
-    """ArmSim.step: pymunk plus the post-stabilisation and the state read-out."""
-    sim = ArmSim()
+PREVIOUS_PLANT = "e6ca74b"
+"""The last revision whose ArmSim treated an engaged cable as a rigid contact (before the
+spring-damper cables); its own default was 300 solver iterations."""
+
+
+def _previous_plant(rev: str) -> type | None:
+    """ArmSim as it was at ``rev`` (its sim.py from git, run against today's kinematics and
+    parameters), or None where git or the revision is not there."""
+    try:
+        source = subprocess.run(
+            ["git", "show", f"{rev}:cdra_gym/physics/sim.py"], capture_output=True, text=True, check=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"skipping the previous plant ({rev}): {exc}")
+        return None
+    path = Path(tempfile.mkdtemp()) / "previous_sim.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location("previous_sim", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.ArmSim
+
+
+def _arm_sim(steps: int, make: Callable[[], object] = ArmSim) -> float:
+    """ArmSim.step: the cable solve, pymunk, the post-stabilisation and the state read-out."""
+    sim = make()
     rng = np.random.default_rng(0)
     moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
 
@@ -70,6 +97,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=4000, help="steps per timing (default 4000)")
     parser.add_argument("--repeats", type=int, default=5, help="timings per entry; the median is reported (default 5)")
+    parser.add_argument(
+        "--baseline",
+        default=PREVIOUS_PLANT,
+        help=f"git revision of the previous plant timed beside today's (default {PREVIOUS_PLANT}; '' skips it)",
+    )
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks.md"), help="Markdown file to write")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
@@ -79,6 +111,12 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         f"{i} (gym.make)": (lambda i=i: _time_env(i, args.steps)) for i in cdra_gym.ENV_IDS
     }
     entries["ArmSim.step (physics, no env)"] = lambda: _arm_sim(args.steps)
+    previous = _previous_plant(args.baseline) if args.baseline else None
+    if previous is not None:
+        old = ArmParams(solver_iterations=300)
+        entries[f"previous ArmSim.step ({args.baseline}, rigid cable contacts)"] = lambda: _arm_sim(
+            args.steps, lambda: previous(old)
+        )
     entries["bare pymunk space.step x substeps"] = lambda: _bare_pymunk(args.steps)
     for other in ("Reacher-v5", "CartPole-v1"):
         try:
@@ -127,10 +165,18 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     lines.append(
         f"- The env against the physics step it wraps (ArmSim.step, pymunk plus the post-stabilisation): {sim_ratio:.2f}x."
     )
+    arm = med["ArmSim.step (physics, no env)"]
+    old_name = f"previous ArmSim.step ({args.baseline}, rigid cable contacts)"
+    if old_name in med:
+        floor = "met" if arm >= med[old_name] else "missed"
+        lines.append(
+            f"- Floor: the plant is not slower than the previous one at the default parameters: ArmSim.step "
+            f"{arm:,.0f} vs {med[old_name]:,.0f} steps/s, ratio {arm / med[old_name]:.2f} ({floor})."
+        )
     lines.append(
-        f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's post-stabilisation and read-out "
-        f"{1e6 / med['ArmSim.step (physics, no env)'] - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
-        f"{1e6 / rhombus - 1e6 / med['ArmSim.step (physics, no env)']:.0f} us."
+        f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's cable solve, post-stabilisation and "
+        f"read-out {1e6 / arm - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
+        f"{1e6 / rhombus - 1e6 / arm:.0f} us."
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")

@@ -1,5 +1,6 @@
-"""Measurements behind docs/physics.md: gravity against a horizontal arm, time-step convergence and
-the solver's energy leak against its iteration count. Writes docs/physics_measurements.md.
+"""Measurements behind docs/physics.md: gravity against a horizontal arm, the step response of soft
+and stiff cables, the pymunk steps the cables need, the energy balance under bang-bang actions with
+a payload, and time-step convergence. Writes docs/physics_measurements.md.
 
     python -m benchmarks.physics_checks [--out docs/physics_measurements.md]
 """
@@ -14,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cdra_gym.envs import references
-from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles, inverse_kinematics
+from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
 
 
 def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float]:
@@ -51,38 +52,46 @@ def feedforward_run(reference: np.ndarray, params: ArmParams) -> np.ndarray:
     return np.array(out)
 
 
-def energy_leak(iterations: int, trials: int = 5, steps: int = 600) -> tuple[float, float]:
-    """Largest single-step rise of kinetic energy (J) with the pulleys held and no gravity, over
-    random fast starts that make the cables catch the links hard; and the mean time per step (s)."""
-    rng = np.random.default_rng(1)
-    worst, elapsed, n = 0.0, 0.0, 0
-    for _ in range(trials):
-        p = ArmParams(gravity=0.0, solver_iterations=iterations)
-        q0 = rng.uniform(-0.5, 0.5, 3)
-        u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
-        sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
-        ke = sim.kinetic_energy()
-        for _ in range(steps):
-            t0 = time.perf_counter()
-            sim.step(u)
-            elapsed += time.perf_counter() - t0
-            n += 1
-            new = sim.kinetic_energy()
-            worst = max(worst, new - ke)
-            ke = new
-    return worst, elapsed / n
+def step_response(stiffness: float, damping: float, steps: int = 400) -> tuple[float, float, int]:
+    """Pulley C driven at the rate limit to 0.3 rad and held (position mode), no backlash, gravity or
+    joint friction: link C's largest absolute angle (rad), its angle at the end, and how often its
+    speed changed sign (the rings)."""
+    p = ArmParams(backlash=0.0, gravity=0.0, joint_damping=0.0, cable_stiffness=stiffness, cable_damping=damping)
+    sim = ArmSim(p, pulley_angles=np.zeros(3))
+    target = np.array([0.3, 0.0, 0.0])
+    angles, speeds = [], []
+    for _ in range(steps):
+        s = sim.step(target)
+        angles.append(s.link_angles[0])
+        speeds.append(s.joint_velocities[0])
+    signs = np.sign(np.array(speeds)[np.abs(speeds) > 1e-6])
+    return float(max(angles)), float(angles[-1]), int(np.count_nonzero(np.diff(signs)))
+
+
+def bang_bang_energy(payload: float, steps: int = 4000) -> tuple[float, float]:
+    """The issue's bang-bang actions in rate mode on CDRA-Rhombus-v0 (sign(sin(k / (7 + 13 i))) for
+    joint i at step k): the largest joint speed (rad/s) and the largest excess of the mechanical
+    energy over its start value plus the pulleys' work (J; <= 0 is the balance holding)."""
+    import gymnasium as gym
+
+    import cdra_gym  # noqa: F401
+
+    env = gym.make("CDRA-Rhombus-v0", params={"payload_mass": payload}).unwrapped
+    env.reset(seed=0)
+    sim = env.sim
+    e0 = sim.mechanical_energy()
+    fastest, excess = 0.0, -np.inf
+    for k in range(steps):
+        a = np.sign(np.sin(k / (7 + 13 * np.arange(3))))
+        _, _, _, _, info = env.step(a)
+        fastest = max(fastest, float(np.abs(info["joint_velocities"]).max()))
+        excess = max(excess, sim.mechanical_energy() - e0 - sim.pulley_work)
+    return fastest, excess
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("docs/physics_measurements.md"), help="Markdown file to write")
-    parser.add_argument(
-        "--iterations",
-        type=int,
-        nargs="+",
-        default=[30, 100, 300, 2000],
-        help="solver iteration counts for the energy check",
-    )
     parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4], help="substep counts compared against 8")
     args = parser.parse_args(argv)
 
@@ -108,7 +117,8 @@ def main(argv: list[str] | None = None) -> None:
         "## Time-step convergence",
         "",
         "The pulleys follow the holding angles of the reference's inverse kinematics (an ideal feedforward);",
-        "the end-effector path is compared with the same run at 8 pymunk substeps per 5 ms control step.",
+        "the end-effector path is compared with the same run at 8 pymunk steps per 5 ms control step",
+        "(`substeps`, the least number; the paper's cable needs no more than 2).",
         "",
         "| task | substeps | RMS difference (mm) | 99th percentile (mm) | max (mm) |",
         "|---|---:|---:|---:|---:|",
@@ -123,18 +133,63 @@ def main(argv: list[str] | None = None) -> None:
             )
     lines += [
         "",
-        "## Energy with the pulleys held",
+        "## The cables are springs",
         "",
-        "No gravity, five random starts with joint speeds up to 5 rad/s and the pulleys up to 0.5 rad off",
-        "centre, 600 steps each: the largest single-step rise of the kinetic energy (the initial energy is",
-        "of the order of 0.5 J). Time per step is measured on this shared machine: compare within the column.",
+        "Pulley C driven at the rate limit to 0.3 rad and held (position mode, 400 steps of 5 ms), no",
+        "backlash, gravity or joint friction: link C's absolute angle. Before the elastic cables the plant",
+        "gave 0.300 rad and no overshoot for every k; the reference Lagrangian model of the issue gave",
+        "0.491 rad (k = 5, c = 0.05) and 0.514 rad (k = 50, c = 0.1). `tests/test_reference.py` and",
+        "`tests/test_cables.py` compare the plant with an independent model across the parameters.",
         "",
-        "| solver_iterations | largest rise (J) | time per step (us) |",
+        "| k (N m/rad) | c (N m s/rad) | damping ratio (link A) | pymunk steps | peak (rad) | at 2 s (rad) | speed reversals |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for k, c in ((5.0, 0.05), (50.0, 0.1), (50.0, 1.0), (1e5, 1e3)):
+        p = ArmParams(cable_stiffness=k, cable_damping=c)
+        peak, end, rings = step_response(k, c)
+        lines.append(
+            f"| {k:g} | {c:g} | {p.cable_damping_ratio:.3g} | {p.pymunk_steps} | {peak:.3f} | {end:.3f} | {rings} |"
+        )
+    lines += [
+        "",
+        "## pymunk steps per control step",
+        "",
+        "`ArmParams.pymunk_steps` across the stiffness and the damping ratio of link A on its cable (the",
+        "default arm, no payload); time per control step of `ArmSim.step` under random actions on this",
+        "shared machine.",
+        "",
+        "| k (N m/rad) | damping ratio 0.05 | 0.3 | 1 | 5 | 50 |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    moment = ArmParams().payload_link_moment
+    for k in (1.0, 1e2, 1e4, 1e5, 1e6):
+        cells = []
+        for zeta in (0.05, 0.3, 1.0, 5.0, 50.0):
+            p = ArmParams(cable_stiffness=k, cable_damping=2 * zeta * np.sqrt(k * moment))
+            sim = ArmSim(p)
+            rng = np.random.default_rng(0)
+            t0 = time.perf_counter()
+            for _ in range(50):
+                sim.step(sim.state().pulley_angles + rng.uniform(-1, 1, 3) * p.pulley_rate_limit)
+            per_step = (time.perf_counter() - t0) / 50
+            cells.append(f"{p.pymunk_steps} ({per_step * 1e3:.2f} ms)")
+        lines.append(f"| {k:g} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "## Energy comes only from the pulleys",
+        "",
+        "Bang-bang actions in rate mode on CDRA-Rhombus-v0, sign(sin(k / (7 + 13 i))) for joint i at step k,",
+        "4000 steps. Before the elastic cables the largest joint speed was 134 rad/s without a payload,",
+        "1,092 rad/s with 0.2 kg and 366,407 rad/s with 1 kg. The excess is the largest value over the run",
+        "of the mechanical energy (kinetic, gravitational, the cables' elastic energy) minus its start",
+        "value and the work the pulleys did through the cables: the balance holds where it is <= 0.",
+        "",
+        "| payload (kg) | largest joint speed (rad/s) | largest excess (J) |",
         "|---:|---:|---:|",
     ]
-    for it in tqdm(args.iterations, desc="energy"):
-        worst, per_step = energy_leak(it)
-        lines.append(f"| {it} | {worst:.2e} | {per_step * 1e6:.0f} |")
+    for payload in tqdm((0.0, 0.2, 1.0), desc="bang-bang"):
+        fastest, excess = bang_bang_energy(payload)
+        lines.append(f"| {payload:g} | {fastest:.1f} | {excess:.2e} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

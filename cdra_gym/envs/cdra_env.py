@@ -162,6 +162,12 @@ _DOC_HISTORY = """
     ## Version History
 
     * v0: initial release.
+    * v0, plant revision (cdra-gym 0.2.0): the cables are spring-dampers with the elasto-backlash
+      law for any stiffness and damping (a soft cable rings; before, every cable was the paper's
+      stiff overdamped limit); the mechanical energy never exceeds its start plus the pulleys' work,
+      with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
+      raise ValueError. At the paper's parameters the motion changes by well under a millimetre.
+      The ids keep their names.
 """
 
 
