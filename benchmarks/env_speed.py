@@ -8,10 +8,13 @@ git), measured side by side in one run; writes docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import importlib.util
 import platform
+import pstats
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -77,6 +80,7 @@ def _previous_plant(rev: str) -> type | None:
     path.write_text(source)
     spec = importlib.util.spec_from_file_location("previous_sim", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
     spec.loader.exec_module(module)
     return module.ArmSim
 
@@ -91,6 +95,34 @@ def _arm_sim(steps: int, make: Callable[[], object] = ArmSim) -> float:
         sim.step(sim._pulley + moves[k])
 
     return _time_loop(step, steps)
+
+
+def _profile(steps: int) -> list[str]:
+    """Where ArmSim.step's time goes: cProfile's own time per function over random actions (the
+    profiler slows Python calls, so read the shares, not the totals)."""
+    sim = ArmSim()
+    rng = np.random.default_rng(0)
+    moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for m in moves:
+        sim.step(sim._pulley + m)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats
+    total = sum(v[2] for v in stats.values())
+    rows = sorted(stats.items(), key=lambda kv: kv[1][2], reverse=True)[:8]
+    out = [
+        "## Where ArmSim.step's time goes",
+        "",
+        f"cProfile over {steps} steps of random actions: each function's own time, as a share of the step.",
+        "",
+        "| function | calls per step | share of the time |",
+        "|---|---:|---:|",
+    ]
+    for (path, _, name), (_, ncalls, tottime, *_rest) in rows:
+        where = Path(path).name if path != "~" else "built-in"
+        out.append(f"| `{where}:{name}` | {ncalls / steps:.1f} | {100 * tottime / total:.0f}% |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
@@ -163,7 +195,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     lines.append(f"- The env costs at most 2x the bare pymunk stepping it wraps: {ratio:.2f}x ({verdict}).")
     sim_ratio = med["ArmSim.step (physics, no env)"] / rhombus
     lines.append(
-        f"- The env against the physics step it wraps (ArmSim.step, pymunk plus the post-stabilisation): {sim_ratio:.2f}x."
+        f"- The env against the physics step it wraps (ArmSim.step: the cable solve, pymunk, the post-stabilisation): {sim_ratio:.2f}x."
     )
     arm = med["ArmSim.step (physics, no env)"]
     old_name = f"previous ArmSim.step ({args.baseline}, rigid cable contacts)"
@@ -178,6 +210,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         f"read-out {1e6 / arm - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
         f"{1e6 / rhombus - 1e6 / arm:.0f} us."
     )
+    lines += ["", *_profile(args.steps)]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

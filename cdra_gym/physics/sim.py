@@ -307,6 +307,7 @@ class ArmSim:
         mass = (k0, m01, m02, m01, k1, m12, m02, m12, k2)
         tau, jac, regions, cable = _element_forces(x, elements, h, n_cable)
         scale = 1e-12 * (abs(b0) + abs(b1) + abs(b2) + h * (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) + 1e-300)
+        full, seen = True, [regions]
         for n in range(_NEWTON_ITERATIONS):
             x0, x1, x2 = x
             r0 = k0 * x0 + m01 * x1 + m02 * x2 - b0 - h * tau[0]
@@ -324,12 +325,15 @@ class ArmSim:
                 ],
                 [-r0, -r1, -r2],
             )
-            if n < _FULL_STEPS:
+            if full:
                 # a full step first: where it lands in the regions it was computed in, it is exact
                 x = [x0 + d[0], x1 + d[1], x2 + d[2]]
                 tau, jac, landed, cable = _element_forces(x, elements, h, n_cable)
                 if landed == regions:
                     break
+                # back in regions already seen: the steps would cycle, the line search cannot
+                full = landed not in seen and n + 1 < _FULL_STEPS
+                seen.append(landed)
                 regions = landed
             else:  # regions keep changing: the exact line search cannot cycle
                 x = _line_search(x, d, [r0, r1, r2], mass, tau, elements, h)
@@ -575,39 +579,53 @@ def _line_search(
     (t = 1) when no region changes on the way."""
     md = [mass[3 * i] * d[0] + mass[3 * i + 1] * d[1] + mass[3 * i + 2] * d[2] for i in range(3)]
     curvature = d[0] * md[0] + d[1] * md[1] + d[2] * md[2]
-    g0 = d[0] * r[0] + d[1] * r[1] + d[2] * r[2]
-    kinks = []
+    g0 = d[0] * r[0] + d[1] * r[1] + d[2] * r[2] + h * (d[0] * tau[0] + d[1] * tau[1] + d[2] * tau[2])
+    # along the line each element sees the speed gx + t gd; its pull projected on d is -s f gd
+    lines, kinks = [], []
     for g, s, v_edge, e1, alpha, c, cap, _ in elements:
         gd = g[0] * d[0] + g[1] * d[1] + g[2] * d[2]
         if gd == 0.0:
             continue
         gx = g[0] * x[0] + g[1] * x[1] + g[2] * x[2]
+        lines.append((gx, gd, s, v_edge, e1, alpha, c, cap))
         # speeds where e2 = 0, where the force leaves 0 and where it reaches the cap
         for e2 in (0.0, -alpha * h / c, (cap - alpha) * h / c):
             if 0.0 <= e2 < math.inf:
-                t = ((e2 - e1) / h + v_edge) * s
-                t = (t - gx) / gd
+                t = (((e2 - e1) / h + v_edge) * s - gx) / gd
                 if t > 0.0:
                     kinks.append(t)
     kinks.sort()
-    t_prev, g_prev = 0.0, g0
+
+    def slope_along(t: float) -> tuple[float, float]:
+        """The derivative along d at t, and its rate of change past t."""
+        pull, rate = 0.0, 0.0
+        for gx, gd, s, v_edge, e1, alpha, c, cap in lines:
+            e2 = e1 + h * (s * (gx + t * gd) - v_edge)
+            if e2 > 0.0:
+                f = alpha + c * e2 / h
+                if f <= 0.0:
+                    continue
+                if f >= cap:
+                    f = cap
+                else:
+                    rate += c * gd * gd
+            elif alpha <= 0.0:
+                continue
+            else:
+                f = alpha if alpha < cap else cap
+            pull += s * f * gd
+        return g0 + t * curvature + h * pull, curvature + h * rate
+
+    t_prev, g_prev = 0.0, slope_along(0.0)[0]
     for t in kinks:
-        y = [x[0] + t * d[0], x[1] + t * d[1], x[2] + t * d[2]]
-        tau_t, _, _, _ = _element_forces(y, elements, h)
-        g = (
-            g0
-            + t * curvature
-            - h * (d[0] * (tau_t[0] - tau[0]) + d[1] * (tau_t[1] - tau[1]) + d[2] * (tau_t[2] - tau[2]))
-        )
+        g, _ = slope_along(t)
         if g >= 0.0:
             t_star = t_prev + (t - t_prev) * (-g_prev) / (g - g_prev) if g > g_prev else t
             return [x[0] + t_star * d[0], x[1] + t_star * d[1], x[2] + t_star * d[2]]
         t_prev, g_prev = t, g
-    # past the last kink the derivative is linear in t: its slope from the regions there
-    y = [x[0] + (t_prev + 1.0) * d[0], x[1] + (t_prev + 1.0) * d[1], x[2] + (t_prev + 1.0) * d[2]]
-    _, jac, _, _ = _element_forces(y, elements, h)
-    extra = sum(d[n // 3] * jac[n] * d[n % 3] for n in range(9))
-    t_star = t_prev - g_prev / (curvature + h * extra)
+    # past the last kink the derivative is linear in t
+    _, rate = slope_along(t_prev + 1.0)
+    t_star = t_prev - g_prev / rate
     return [x[0] + t_star * d[0], x[1] + t_star * d[1], x[2] + t_star * d[2]]
 
 
