@@ -119,7 +119,7 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
 4. Applies the first move as the action the env's inverse map gives (`env.unwrapped.action_for(u_t + du)`;
    rate mode: du / (pi/16); position mode: (u_t + du) / pi; acceleration mode, which needs the env's
    `accel_limit` at least the QP's 20 rad/s^2 bound: the change of pulley speed). A failed
-   solve applies the shifted previous plan instead and is counted (`solver_failures`).
+   solve repeats the last applied move (the shifted previous plan after it) and is counted (`solver_failures`).
 
 ## What the physics plant asked for beyond Table 3 (default preset, all measured here)
 

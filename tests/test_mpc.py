@@ -291,7 +291,7 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
         errors.append(info["tracking_error"])
     assert agent.stats()["solver_failures"] == 20
     assert agent.failure_steps[:2] == [6, 13]
-    assert max(errors) < 5e-3  # the shifted previous plan carried the loop through
+    assert max(errors) < 5e-3  # the repeated move and the shifted plan carried the loop through
 
 
 def test_physics_plant_short_circle_in_every_action_mode():

@@ -4,8 +4,8 @@ Every 5 ms step: read the measured end effector y_t and pulley angles u_t from `
 output-disturbance estimate d = y_t - model(y_t) (offset-free feedback, MATLAB MPC's default), build
 the QP of Eq. (2) with Table 3's settings around u_t, solve it (hand-condensed DAQP by default, or
 the cvxpy DPP formulation), and return the first move as an action in the env's action space. A
-failed or infeasible solve never stops the loop: the shifted previous plan is applied instead, and
-counted.
+failed or infeasible solve never stops the loop: the last applied move is repeated, the shifted
+previous plan after it, and the failure is counted.
 """
 
 from __future__ import annotations
