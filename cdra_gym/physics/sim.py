@@ -519,6 +519,22 @@ class ArmSim:
         self._links = links
 
 
+def _pull(e2: float, alpha: float, c: float, cap: float, h: float) -> tuple[float, int]:
+    """An element's force for the penetration e2 it ends the step with, and its region: 0 slack,
+    1 rising with e2 (spring and damper), 2 leaving the edge within the step (a constant), 3 at
+    the cap. The discrete law f = clip(alpha + c e2+ / h, 0, F) of ``_element_forces``."""
+    if e2 > 0.0:
+        f = alpha + c * e2 / h
+        if f <= 0.0:
+            return 0.0, 0
+        if f >= cap:
+            return cap, 3
+        return f, 1
+    if alpha <= 0.0:
+        return 0.0, 0
+    return (alpha if alpha < cap else cap), 2
+
+
 def _element_forces(
     x: list[float], elements: list, h: float, n_cable: int = 0
 ) -> tuple[list[float], list[float], int, list[float]]:
@@ -544,23 +560,13 @@ def _element_forces(
         if n == n_cable:
             cable = [t0, t1, t2]
         regions <<= 2
-        e2 = e1 + h * (s * (g0 * x0 + g1 * x1 + g2 * x2) - v_edge)
-        if e2 > 0.0:
-            f = alpha + c * e2 / h
-            if f <= 0.0:
-                continue
-            if f >= cap:
-                f = cap
-                regions |= 3
-            else:
-                regions |= 1
-                for m, w in pattern:
-                    jac[m] += c * w
-        else:
-            if alpha <= 0.0:
-                continue
-            f = alpha if alpha < cap else cap
-            regions |= 2
+        f, region = _pull(e1 + h * (s * (g0 * x0 + g1 * x1 + g2 * x2) - v_edge), alpha, c, cap, h)
+        if not region:
+            continue
+        regions |= region
+        if region == 1:
+            for m, w in pattern:
+                jac[m] += c * w
         sf = s * f
         t0 -= sf * g0
         t1 -= sf * g1
@@ -600,19 +606,9 @@ def _line_search(
         """The derivative along d at t, and its rate of change past t."""
         pull, rate = 0.0, 0.0
         for gx, gd, s, v_edge, e1, alpha, c, cap in lines:
-            e2 = e1 + h * (s * (gx + t * gd) - v_edge)
-            if e2 > 0.0:
-                f = alpha + c * e2 / h
-                if f <= 0.0:
-                    continue
-                if f >= cap:
-                    f = cap
-                else:
-                    rate += c * gd * gd
-            elif alpha <= 0.0:
-                continue
-            else:
-                f = alpha if alpha < cap else cap
+            f, region = _pull(e1 + h * (s * (gx + t * gd) - v_edge), alpha, c, cap, h)
+            if region == 1:
+                rate += c * gd * gd
             pull += s * f * gd
         return g0 + t * curvature + h * pull, curvature + h * rate
 
