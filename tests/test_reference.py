@@ -39,7 +39,7 @@ CASES = {
     "critical-gravity-payload": _case(50.0, 1.0, backlash=0.0, payload_mass=0.5),
     # The links float across the deadband for most of this run: with nothing to hold them, every
     # error of the first-order integrator stays, and at the default 2 pymunk steps the end effector
-    # is 2.7 mm RMS (7.4 mm max) from the reference; 8 steps meet the target (0.58 / 1.2 mm).
+    # misses the target; 8 steps meet it.
     "critical-horizontal-backlash": _case(50.0, 1.0, gravity=0.0, backlash=0.3, substeps=8),
     # the paper's stiff, heavily overdamped cable
     "paper": _case(1e5, None),

@@ -166,8 +166,8 @@ _DOC_HISTORY = """
       law for any stiffness and damping (a soft cable rings; before, every cable was the paper's
       stiff overdamped limit); the mechanical energy never exceeds its start plus the pulleys' work,
       with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
-      raise ValueError. At the paper's parameters the motion changes by well under a millimetre.
-      The ids keep their names.
+      raise ValueError. Results at the paper's parameters moved too (docs/leaderboard.md has them
+      as now measured). The ids keep their names.
 """
 
 
