@@ -416,17 +416,20 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def load_surrogate(path: str | Path | None = None, kind: str = "static", params: ArmParams | None = None) -> Surrogate:
+def load_surrogate(
+    path: str | Path | None = None, kind: str | None = "static", params: ArmParams | None = None
+) -> Surrogate:
     """Load a surrogate saved by ``save_surrogate``; None loads the shipped default of ``kind``.
+    ``kind`` None takes the kind the file's metadata states (the shipped static one without a path).
 
     Raises FileNotFoundError for a missing ``.pt`` or ``.json`` and ValueError for a corrupt or
     mismatched file (bad JSON, other format or kind, a ``.pt`` whose hash or tensors do not match
     the metadata), each naming the file. If ``params`` differ from the ArmParams the model was
     fitted on, warns (``UserWarning``) naming the differing fields.
     """
-    if kind not in _CLASSES:
-        raise ValueError(f"kind must be 'static' or 'dynamic', got {kind!r}")
-    pt, js = _paths(DEFAULT_FILES[kind] if path is None else path)
+    if kind is not None and kind not in _CLASSES:
+        raise ValueError(f"kind must be 'static', 'dynamic' or None, got {kind!r}")
+    pt, js = _paths(DEFAULT_FILES[kind or "static"] if path is None else path)
     for f in (js, pt):
         if not f.is_file():
             raise FileNotFoundError(f"surrogate file {f} does not exist")
@@ -437,6 +440,8 @@ def load_surrogate(path: str | Path | None = None, kind: str = "static", params:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ValueError(f"surrogate metadata {js} has format {got!r}, expected {FORMAT!r}")
+    if kind is None and meta.get("kind") in _CLASSES:
+        kind = meta["kind"]
     if meta.get("kind") != kind:
         raise ValueError(f"surrogate {js} is a {meta.get('kind')!r} model, but kind={kind!r} was asked for")
     for key in ("architecture", "arm_params", "state_dict_sha256"):

@@ -4,7 +4,7 @@ from gymnasium.envs.registration import register
 
 from cdra_gym.physics import ArmParams, ArmSim
 
-__version__ = "0.2.0"
+__version__ = "0.2.1"
 
 # Table 3: 0.005 s control step; the paper tasks take 20 s = 4000 steps.
 register(id="CDRA-Rhombus-v0", entry_point="cdra_gym.envs.cdra_env:RhombusEnv", max_episode_steps=4000)

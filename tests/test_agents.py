@@ -51,7 +51,7 @@ def test_ikpi_tracks_slow_reference_on_physics_plant(mode):
 
 
 def test_ikpi_respects_max_rate():
-    env = gym.make("CDRA-Track-v0", reference=slow_circle(100, radius=0.2))
+    env = gym.make("CDRA-Track-v0", reference=slow_circle(100, radius=0.15))  # fast, near the boundary
     ep = run_episode(env, IKPIAgent(max_rate=0.25), seed=0)
     assert np.abs(ep.actions).max() <= 0.25 + 1e-6
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -16,14 +17,41 @@ from agents.nn_mpc.controller import BACKENDS, ONLINE_UPDATES, PRESETS, MPCConfi
 from agents.nn_mpc.run import PLANTS, TASKS, RunSpec, run, write_outputs
 
 
-def _param(text: str) -> tuple[str, float]:
+def _param(text: str) -> tuple[str, int | float]:
+    """NAME=VALUE; VALUE an integer literal (substeps=3) is an int, any other number a float."""
     name, sep, value = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"--param takes NAME=VALUE, got {text!r}")
+    for kind in (int, float):
+        try:
+            return name.strip(), kind(value)
+        except ValueError:
+            continue
+    raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number")
+
+
+def _positive_int(text: str) -> int:
     try:
-        return name.strip(), float(value)
+        value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _check_out(out: Path) -> str | None:
+    """Why ``out`` cannot take the outputs (it is a file, or cannot be written), or None."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out} exists and is not a directory"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        return f"--out {out} cannot be written: {exc.strerror or exc}"
+    return None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,13 +59,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--task", choices=TASKS, required=True, help="reference to track (track: random, from --seed)")
     ap.add_argument("--surrogate", default=None, help="path of a saved surrogate (default: the shipped static one)")
     ap.add_argument(
-        "--surrogate-kind", choices=("static", "dynamic"), default="static", help="kind of the shipped default to load"
+        "--surrogate-kind",
+        choices=("static", "dynamic"),
+        default=None,
+        help="kind of the shipped default to load (default static; a --surrogate file states its own kind)",
     )
     ap.add_argument("--preset", choices=PRESETS, default="default", help="default: |u| <= pi; paper: Table 3's pi/3")
     ap.add_argument(
         "--plant", choices=PLANTS, default="physics", help="physics plant, or the surrogate itself (Fig. 8)"
     )
-    ap.add_argument("--out", type=Path, required=True, help="output directory")
+    ap.add_argument("--out", type=Path, required=True, help="output directory (checked before the run)")
     ap.add_argument("--backend", choices=BACKENDS, default="daqp", help="QP path: hand-condensed DAQP or cvxpy DPP")
     ap.add_argument("--online-update", choices=ONLINE_UPDATES, default="none", help="online model update")
     ap.add_argument(
@@ -46,31 +77,34 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="ArmParams override of the plant",
+        help="ArmParams override of the plant, repeatable (e.g. --param payload_mass=0.2 --param substeps=4)",
     )
     ap.add_argument("--seed", type=int, default=0, help="env seed (the random reference of --task track)")
-    ap.add_argument("--steps", type=int, default=None, help="stop after this many steps (default: the whole task)")
+    ap.add_argument(
+        "--steps", type=_positive_int, default=None, help="stop after this many steps, >= 1 (default: the whole task)"
+    )
     ap.add_argument("--action-mode", choices=("rate", "position"), default="rate", help="the env's action mode")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from agents.nn_mpc.controller import _load
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    from agents.surrogates import load_surrogate
     from cdra_gym.physics import ArmParams
 
     params = dict(args.param)
     try:
         plant_params = ArmParams().replace(**params)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if args.surrogate is not None or args.surrogate_kind != "static":
-        from agents.surrogates import load_surrogate
-
-        surrogate = load_surrogate(args.surrogate, kind=args.surrogate_kind, params=plant_params)
-    else:
-        surrogate = _load(None, plant_params)
+        ap.error(str(exc))
+    if (why := _check_out(args.out)) is not None:
+        ap.error(why)
+    kind = args.surrogate_kind or (None if args.surrogate else "static")
+    try:
+        surrogate = load_surrogate(args.surrogate, kind=kind, params=plant_params)
+    except (FileNotFoundError, ValueError) as exc:
+        ap.error(str(exc))
     config = MPCConfig(preset=args.preset, backend=args.backend, online_update=args.online_update)
     spec = RunSpec(
         task=args.task,

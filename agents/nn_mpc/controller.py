@@ -348,4 +348,4 @@ def _load(spec: Any, params: ArmParams) -> Any:
         ) from exc
     if spec is None:
         return load_surrogate(None, kind="static", params=params)
-    return load_surrogate(spec, params=params)
+    return load_surrogate(spec, kind=None, params=params)  # a file says its own kind

@@ -133,5 +133,9 @@ class SurrogatePlantEnv(CDRAEnv):
         self.surrogate = surrogate
         super().__init__(reference=reference, params=params, action_mode=action_mode, **kwargs)
 
+    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
+        # the surrogate is the plant: it reaches what its model reaches, not the arm's workspace
+        return self._fixed_reference
+
     def _make_plant(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> SurrogatePlant:
         return SurrogatePlant(self.surrogate, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)

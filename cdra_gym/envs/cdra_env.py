@@ -6,6 +6,7 @@ observation, the reward and rendering.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 from collections.abc import Mapping
@@ -28,6 +29,7 @@ from cdra_gym.physics import (
     holding_pulley_angles,
     inverse_kinematics,
     pulley_targets,
+    reach_residuals,
 )
 
 __all__ = [
@@ -96,18 +98,20 @@ _DOC_COMMON = """
     impacts can reach the bound). K = ``preview_length``, s = ``preview_stride``. Entries the
     plant does not model (NaN in its state and in ``info``: the joint angles, joint speeds and
     deflection of a surrogate plant) are 0 in the observation, so that it stays in the space.
+    The bounds follow ``params``; with ``randomize`` each is the largest over the corners of the
+    randomised box, so that no plant a reset can draw is clipped. P = max(2.5, 4 link_length + 0.1).
 
     | index | entry | unit | bound |
     |---|---|---|---|
-    | 0-1 | end-effector position x, y | m | +-2.5 |
-    | 2-3 | current reference r_t | m | +-2.5 |
-    | 4-5 | tracking error r_t - ee | m | +-5 |
-    | 6 .. 5+2K | preview r_{t+ks} - ee for k = 1..K (x, y pairs) | m | +-5 |
+    | 0-1 | end-effector position x, y | m | +-P |
+    | 2-3 | current reference r_t | m | +-P |
+    | 4-5 | tracking error r_t - ee | m | +-2P |
+    | 6 .. 5+2K | preview r_{t+ks} - ee for k = 1..K (x, y pairs) | m | +-2P |
     | +3 | pulley angles C, B, A | rad | +-pulley_range |
     | +3 | pulley speeds over the last step | rad/s | +-pulley_rate_limit / dt |
     | +3 | relative joint angles C, B, A | rad | +-(joint_limit + 0.1) |
     | +3 | joint speeds | rad/s | +-50 |
-    | +3 | cable deflection: pulley angle minus absolute link angle | rad | +-(2 pi + 0.1) |
+    | +3 | cable deflection: pulley angle minus absolute link angle | rad | +-(pulley_range + 3 joint_limit + 0.1) |
 
     The preview repeats the last reference point past the end.
 
@@ -132,7 +136,8 @@ _DOC_COMMON = """
     ## Episode End
 
     Never terminated. Truncated when the reference ends (paper tasks: 4000 steps of 5 ms, also the
-    registered ``max_episode_steps``). A diverged simulation raises ``FloatingPointError``.
+    registered ``max_episode_steps``); a step after that raises ``RuntimeError`` until reset(). A
+    diverged simulation raises ``FloatingPointError``.
 
     ## Info
 
@@ -155,7 +160,7 @@ _DOC_COMMON = """
     | tracking_weight | 10.0 | weight of the tracking term, per m |
     | smooth_weight | 0.01 | weight of the action-change term |
     | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
-    | randomize | None | dict of ArmParams field -> (low, high), drawn uniformly on every reset |
+    | randomize | None | dict of ArmParams field -> (low, high), drawn uniformly on every reset (not control_dt, substeps, solver_iterations) |
 """
 
 _DOC_HISTORY = """
@@ -168,6 +173,10 @@ _DOC_HISTORY = """
       with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
       raise ValueError. Results at the paper's parameters moved too (docs/leaderboard.md has them
       as now measured). The ids keep their names.
+    * v0, cdra-gym 0.2.1: with ``randomize`` (or a longer link) the observation bounds cover every
+      plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
+      notice); a fixed reference is checked point by point at reset; a step after truncation raises
+      ``RuntimeError``; ``randomize`` refuses control_dt, substeps and solver_iterations.
 """
 
 
@@ -234,24 +243,12 @@ class CDRAEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.base_params.control_dt))}
         self._fixed_reference = None if reference is None else refs.validate_reference(reference)
 
-        p = self.base_params
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        k = self.preview_length
-        pos, err = 2.5, 5.0
-        high = np.concatenate(
-            [
-                np.full(4, pos),
-                np.full(2 + 2 * k, err),
-                np.full(3, p.pulley_range),
-                np.full(3, p.pulley_max_speed),
-                np.full(3, p.joint_limit + 0.1),
-                np.full(3, 50.0),
-                np.full(3, 2 * np.pi + 0.1),
-            ]
-        ).astype(np.float32)
+        # every plant a reset can draw stays inside the bounds: the largest over the randomised box
+        high = np.max([_obs_high(p, self.preview_length) for p in _box_corners(self.base_params, self.randomize)], 0)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
-        self._preview_offsets = np.arange(1, k + 1) * self.preview_stride
+        self._preview_offsets = np.arange(1, self.preview_length + 1) * self.preview_stride
 
         self.sim: Plant | None = None
         self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
@@ -262,6 +259,10 @@ class CDRAEnv(gym.Env):
         self._renderer = None
         self._trace: list[np.ndarray] = []
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the renderer holds pygame and its window: a pickled env (a copy, a subprocess) opens its own
+        return {**self.__dict__, "_renderer": None}
+
     # ------------------------------------------------------------------ Gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.sim is None or self._state is None:
@@ -271,6 +272,10 @@ class CDRAEnv(gym.Env):
             raise ValueError(f"action must have shape (3,), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}")
+        if self.t >= len(self.reference) - 1:
+            raise RuntimeError(
+                f"the episode was truncated at step {self.t} (the end of the reference); call reset() before step()"
+            )
         a = np.clip(a, -1.0, 1.0)
         p = self.params
         before = self._state.pulley_angles
@@ -370,6 +375,7 @@ class CDRAEnv(gym.Env):
     def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
         if self._fixed_reference is None:
             raise ValueError("CDRAEnv needs a reference; use CDRA-Track-v0 for random references")
+        _check_reachable(self._fixed_reference, self.params)
         return self._fixed_reference
 
     def _start_joint_angles(self) -> np.ndarray:
@@ -485,9 +491,9 @@ class TrackEnv(CDRAEnv):
     ## Description
 
     ``reference`` takes an (N, 2) array of end-effector targets in m, one per control step (a wrong
-    shape or non-finite values raise ``ValueError``; a point outside the workspace raises it at
-    reset). Without it, every reset draws a smooth random reference of ``duration`` seconds from
-    ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
+    shape or non-finite values raise ``ValueError``; any point outside the workspace raises it at
+    reset, naming the point). Without it, every reset draws a smooth random reference of
+    ``duration`` seconds (at least one control step) from ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
     generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None), ``duration`` (10.0 s) and
     ``amplitude`` (0.6: the random joint angles stay within amplitude * joint_limit; 1.0 covers
     the whole workspace, the paper tasks' corners included; up to 2.0, clipped at the joint
@@ -524,10 +530,14 @@ class TrackEnv(CDRAEnv):
         self.duration = float(duration)
         self.amplitude = float(amplitude)
         super().__init__(reference=reference, **kwargs)
+        if reference is None and refs.n_points(self.duration, self.base_params.control_dt) < 2:
+            raise ValueError(
+                f"duration must last at least one control step ({self.base_params.control_dt:g} s), got {duration!r}"
+            )
 
     def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
         if self._fixed_reference is not None:
-            return self._fixed_reference
+            return super()._make_reference(rng)
         ref, q = refs.random_reference(
             rng, self.params, duration=self.duration, amplitude=self.amplitude, return_joint_angles=True
         )
@@ -542,13 +552,26 @@ class TrackEnv(CDRAEnv):
         return super()._start_joint_angles()
 
 
+_NOT_RANDOMIZABLE = {
+    "control_dt": "it sets the reference's sampling and the episode length; make one env per control step",
+    "substeps": "it is an integer setting of the numerics, not a physical parameter",
+    "solver_iterations": "it is an integer setting of the numerics, not a physical parameter",
+}
+
+
 def _check_randomize(
     randomize: Mapping[str, tuple[float, float]] | None, params: ArmParams
 ) -> dict[str, tuple[float, float]]:
-    if not randomize:
+    if randomize is None:
         return {}
+    if not isinstance(randomize, Mapping):
+        raise ValueError(
+            f"randomize must be a dict of ArmParams field -> (low, high), got {type(randomize).__name__} {randomize!r}"
+        )
     out = {}
     for name, bounds in randomize.items():
+        if name in _NOT_RANDOMIZABLE:
+            raise ValueError(f"randomize[{name!r}]: {name} cannot be randomised: {_NOT_RANDOMIZABLE[name]}")
         try:
             lo, hi = (float(b) for b in bounds)
         except (TypeError, ValueError):
@@ -560,7 +583,50 @@ def _check_randomize(
         out[name] = (lo, hi)
     # every corner of the box must be a plant the numerics can hold (the pymunk steps a cable needs
     # rise with stiffness and payload and fall with damping, so the corners bound the box)
-    for corner in itertools.product(*out.values()):
-        draw = params.replace(**dict(zip(out, corner, strict=True)))
+    for draw in _box_corners(params, out):
         draw.pymunk_steps  # noqa: B018 -- raises ValueError for a cable the numerics cannot hold
     return out
+
+
+def _box_corners(params: ArmParams, box: Mapping[str, tuple[float, float]]) -> list[ArmParams]:
+    """The plants at the corners of a randomisation box (just ``params`` without one)."""
+    return [params.replace(**dict(zip(box, c, strict=True))) for c in itertools.product(*box.values())]
+
+
+def _obs_high(p: ArmParams, preview_length: int) -> np.ndarray:
+    """The observation's upper bounds for a plant (see the Observation Space table)."""
+    pos = max(2.5, 4 * p.link_length + 0.1)  # the end effector stays within 4 link lengths of the origin
+    return np.concatenate(
+        [
+            np.full(4, pos),
+            np.full(2 + 2 * preview_length, 2 * pos),
+            np.full(3, p.pulley_range),
+            np.full(3, p.pulley_max_speed),
+            np.full(3, p.joint_limit + 0.1),
+            np.full(3, 50.0),
+            np.full(3, p.pulley_range + 3 * p.joint_limit + 0.1),  # pulley angle minus link A's
+        ]
+    ).astype(np.float32)
+
+
+_REACHABLE: dict[tuple[bytes, float, float], None] = {}
+
+
+def _check_reachable(reference: np.ndarray, params: ArmParams) -> None:
+    """ValueError naming the first point of ``reference`` the arm cannot reach (checked once per
+    reference and workspace)."""
+    key = (hashlib.sha1(reference.tobytes()).digest(), params.link_length, params.joint_limit)
+    if key in _REACHABLE:
+        return
+    res = reach_residuals(reference, params)
+    bad = np.flatnonzero(res > 1e-6)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"reference point {i} {reference[i].tolist()} is outside the workspace (the nearest pose found "
+            f"is {res[i] * 1e3:.2f} mm away, with joint limits +-{params.joint_limit:.3f} rad); "
+            f"{bad.size} of {len(reference)} points are"
+        )
+    if len(_REACHABLE) > 64:
+        _REACHABLE.clear()
+    _REACHABLE[key] = None

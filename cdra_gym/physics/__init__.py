@@ -19,6 +19,7 @@ from cdra_gym.physics.kinematics import (
     jacobian,
     joint_positions,
     pulley_positions,
+    reach_residuals,
 )
 from cdra_gym.physics.params import ArmParams
 from cdra_gym.physics.plant import Plant
@@ -39,6 +40,7 @@ __all__ = [
     "gravity_torques",
     "holding_pulley_angles",
     "inverse_kinematics",
+    "reach_residuals",
     "jacobian",
     "joint_positions",
     "pulley_move",

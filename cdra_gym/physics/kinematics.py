@@ -101,6 +101,34 @@ def inverse_kinematics(
     return best
 
 
+def reach_residuals(points: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
+    """How far (m) each of ``points`` (N, 2) is from the nearest end-effector position found
+    within the joint limits: below 1e-6 m inside the workspace; outside it, an upper bound on the
+    distance to the workspace (the clipped iteration can stop short of the nearest pose).
+
+    Damped least squares on all points at once from the home pose; the few points that do not
+    converge so (near the boundary of the workspace) go through ``inverse_kinematics`` with its
+    other starts, from the pose found for their neighbour.
+    """
+    p = params or ArmParams()
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    lim, length = p.joint_limit, p.link_length
+    q = np.zeros((len(pts), 3))
+    for _ in range(60):
+        phi = np.cumsum(q, axis=1)
+        s, c = length * np.sin(phi), length * np.cos(phi)
+        err = pts - np.stack([length + c.sum(axis=1), s.sum(axis=1)], axis=1)
+        jac = np.stack([-np.cumsum(s[:, ::-1], axis=1)[:, ::-1], np.cumsum(c[:, ::-1], axis=1)[:, ::-1]], axis=1)
+        jjt = jac @ jac.transpose(0, 2, 1) + 1e-5 * np.eye(2)
+        q = np.clip(q + (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0], -lim, lim)
+    res = np.linalg.norm(pts - forward_kinematics(q, p), axis=1)
+    for i in np.flatnonzero(res > 1e-6):
+        q0 = q[i - 1] if i > 0 else None
+        q[i] = inverse_kinematics(pts[i], p, q0=q0, strict=False)
+        res[i] = float(np.linalg.norm(pts[i] - forward_kinematics(q[i], p)))
+    return res
+
+
 def _solve_ik(target: np.ndarray, p: ArmParams, q: np.ndarray, iterations: int, tol: float) -> np.ndarray:
     lim = p.joint_limit
     lam = 1e-5

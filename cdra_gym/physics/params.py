@@ -93,6 +93,9 @@ class ArmParams:
         non_negative = ("backlash", "joint_damping", "gravity", "payload_mass")
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, np.generic) and np.ndim(value) == 0:  # np.float32(0.1), np.int64(3)
+                value = value.item()
+                object.__setattr__(self, f.name, value)  # plain Python numbers: hashable, JSON-ready
             if f.name in ("substeps", "solver_iterations"):
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ValueError(f"ArmParams.{f.name} must be a positive integer, got {value!r}")
