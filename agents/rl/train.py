@@ -5,8 +5,8 @@
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
 git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
 timesteps, mean tracking error in mm, return), ``checkpoints/`` (model and replay buffer every
-``--checkpoint-freq`` steps, for ``--resume``), ``tb/`` (TensorBoard) and ``monitor/`` (SB3 Monitor
-CSVs).
+``--checkpoint-freq`` steps, for ``--resume``; each written atomically, and one that does not load is
+skipped with a warning), ``tb/`` (TensorBoard) and ``monitor/`` (SB3 Monitor CSVs).
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import re
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,8 @@ from agents.rl.common import (
 )
 
 _CKPT = re.compile(r"rl_model_(\d+)_steps\.zip$")
+_TMP_PREFIX = ".tmp-"
+"""Temporary files of an atomic save start with it (never a checkpoint name)."""
 
 
 def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
@@ -95,30 +99,82 @@ def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
 
 def save_checkpoint(model, out: Path) -> Path:
     """Save model and replay buffer as checkpoints/rl_model_<steps>_steps.zip (+ buffer .pkl),
-    deleting older replay buffers."""
+    deleting older replay buffers. Each file is written atomically (see ``_save_atomic``), so an
+    interrupted save never leaves a truncated checkpoint under a checkpoint name."""
     ckpt_dir = out / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     n = int(model.num_timesteps)
     path = ckpt_dir / f"rl_model_{n}_steps.zip"
-    model.save(path)
+    _save_atomic(model.save, path)
     if hasattr(model, "save_replay_buffer"):
         buffer = ckpt_dir / f"rl_model_replay_buffer_{n}_steps.pkl"
-        model.save_replay_buffer(buffer)
+        _save_atomic(model.save_replay_buffer, buffer)
         for old in ckpt_dir.glob("rl_model_replay_buffer_*_steps.pkl"):
             if old != buffer:
                 old.unlink()
     return path
 
 
+def _save_atomic(save, path: Path) -> None:
+    """Call ``save(tmp)`` with a temporary file beside ``path`` (same suffix, so SB3 adds none;
+    a name that ``latest_checkpoint`` ignores), then os.replace it onto ``path``."""
+    tmp = path.with_name(f"{_TMP_PREFIX}{os.getpid()}-{path.name}")
+    try:
+        save(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _remove_temporaries(ckpt_dir: Path) -> None:
+    """Delete what an interrupted ``_save_atomic`` left behind."""
+    for tmp in ckpt_dir.glob(f"{_TMP_PREFIX}*"):
+        tmp.unlink(missing_ok=True)
+
+
 def latest_checkpoint(out: Path) -> tuple[Path, int] | None:
     """The newest ``checkpoints/rl_model_<steps>_steps.zip`` in ``out`` and its step count."""
+    found = checkpoints(out)
+    return found[0] if found else None
+
+
+def checkpoints(out: Path) -> list[tuple[Path, int]]:
+    """Every ``checkpoints/rl_model_<steps>_steps.zip`` in ``out`` with its step count, newest first."""
     found = [
-        (int(m.group(1)), p) for p in (out / "checkpoints").glob("rl_model_*_steps.zip") if (m := _CKPT.search(p.name))
+        (int(m.group(1)), p) for p in (out / "checkpoints").glob("rl_model_*_steps.zip") if (m := _CKPT.match(p.name))
     ]
-    if not found:
-        return None
-    steps, path = max(found)
-    return path, steps
+    return [(path, steps) for steps, path in sorted(found, reverse=True)]
+
+
+def _warn(message: str) -> None:
+    """A warning (warnings.warn, for callers and tests) also printed to stderr (for log files)."""
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def _load_checkpoint(cls, env, out: Path):
+    """The newest checkpoint of ``out`` that loads (model, steps), with its replay buffer when that
+    loads too; a checkpoint that fails to load is skipped for the one before it, with a warning
+    naming the file. (None, None) when none loads."""
+    for path, steps in checkpoints(out):
+        try:
+            model = cls.load(path, env=env, device="cpu")
+        except Exception as exc:  # a truncated or foreign file: SB3 raises AssertionError, ValueError, ...
+            _warn(f"skipping checkpoint {path}: it does not load ({type(exc).__name__}: {exc})")
+            continue
+        buffer = path.with_name(f"rl_model_replay_buffer_{steps}_steps.pkl")
+        if hasattr(model, "load_replay_buffer"):
+            if not buffer.exists():
+                _warn(f"no replay buffer {buffer.name} beside {path}: resuming with an empty buffer")
+            else:
+                try:
+                    model.load_replay_buffer(buffer)
+                except Exception as exc:
+                    _warn(
+                        f"replay buffer {buffer} does not load ({type(exc).__name__}: {exc}): resuming with an empty buffer"
+                    )
+        return model, steps
+    return None, None
 
 
 def train(
@@ -138,7 +194,9 @@ def train(
     """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``.
 
     With ``resume``, continue from the newest checkpoint in ``out`` (model and replay buffer) up to
-    the same total; a finished run (model.zip with that many steps) is left as it is.
+    the same total; a checkpoint that does not load (e.g. truncated) is skipped for the one before
+    it, with a warning naming the file; a finished run (model.zip with that many steps) is left as
+    it is. Checkpoints and model.zip are written atomically (temporary file, then os.replace).
     ``overrides`` replaces SB3 keywords of the YAML (tests use it for tiny runs); ``extra_callbacks``
     are SB3 callbacks added to the run. Returns the metadata written to ``out/config.json``.
     """
@@ -152,8 +210,8 @@ def train(
     cfg = load_config(algo, env_id, hyperparams, overrides)
     meta_path = out / "config.json"
     prior_wall = 0.0
-    if resume and meta_path.exists():
-        meta = json.loads(meta_path.read_text())
+    meta = _read_meta(meta_path) if resume else None
+    if meta is not None:
         if meta.get("finished") and meta.get("num_timesteps", 0) >= timesteps and (out / "model.zip").exists():
             return meta
         prior_wall = float(meta.get("wall_time_s", 0.0))
@@ -165,13 +223,13 @@ def train(
 
     env = make_train_env(cfg, seed, monitor_dir=out / "monitor")
     cls = algo_class(algo)
-    ckpt = latest_checkpoint(out) if resume else None
-    if ckpt is not None:
-        model = cls.load(ckpt[0], env=env, device="cpu")
-        buffer = ckpt[0].with_name(f"rl_model_replay_buffer_{ckpt[1]}_steps.pkl")
-        if hasattr(model, "load_replay_buffer") and buffer.exists():
-            model.load_replay_buffer(buffer)
-    else:
+    model, resumed_from = None, None
+    if resume:
+        _remove_temporaries(out / "checkpoints")
+        model, resumed_from = _load_checkpoint(cls, env, out)
+        if model is None and checkpoints(out):
+            _warn(f"no checkpoint in {out / 'checkpoints'} loads: training from scratch")
+    if model is None:
         model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=verbose, **sb3_kwargs(cfg))
     model.set_logger(configure(str(out / "tb"), ["csv", "tensorboard"]))
 
@@ -182,7 +240,7 @@ def train(
         "git_revision": git_revision(),
         "versions": _versions(),
         "command": " ".join(sys.argv) if Path(sys.argv[0]).stem == "train" else None,
-        "resumed_from": None if ckpt is None else int(ckpt[1]),
+        "resumed_from": resumed_from,
         "finished": False,
     }
     t0 = time.perf_counter()
@@ -192,9 +250,9 @@ def train(
             remaining,
             callback=_callbacks(out, checkpoint_freq, cfg.n_envs, prior_wall) + list(extra_callbacks or []),
             progress_bar=progress_bar,
-            reset_num_timesteps=ckpt is None,
+            reset_num_timesteps=resumed_from is None,
         )
-    model.save(out / "model.zip")
+    _save_atomic(model.save, out / "model.zip")
     if remaining > 0:
         save_checkpoint(model, out)  # the final state, for a later --resume to more steps
     env.close()
@@ -207,6 +265,18 @@ def train(
     tmp.write_text(json.dumps(meta, indent=2))
     tmp.replace(meta_path)
     return meta
+
+
+def _read_meta(path: Path) -> dict[str, Any] | None:
+    """The config.json of an earlier run, or None when absent or unreadable (with a warning)."""
+    if not path.exists():
+        return None
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        _warn(f"ignoring {path}: it does not parse ({exc})")
+        return None
+    return meta if isinstance(meta, dict) else None
 
 
 def _curve_wall_time(path: Path) -> float:
@@ -249,7 +319,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timesteps", type=int, required=True, help="total env steps to train for (5 ms each)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="output directory (model.zip, config.json, logs)")
-    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the newest checkpoint in --out (one that does not load is skipped, with a warning)",
+    )
     ap.add_argument(
         "--checkpoint-freq", type=int, default=25_000, help="save model and replay buffer every N steps (default 25000)"
     )
