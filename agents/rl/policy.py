@@ -4,7 +4,8 @@
 ``agents.rl.train``) or a model ``.zip`` with its ``.json`` config beside it (the shipped
 checkpoints in ``agents/rl/checkpoints/``: ``<algo>-<env id>.zip`` and ``.json``). Without
 ``path``, the shipped checkpoint trained on CDRA-Track-v0 is used; a missing one raises
-FileNotFoundError saying how to train it.
+FileNotFoundError saying how to train it. A truncated or mismatched model or config raises
+ValueError naming the file and what is wrong with it.
 """
 
 from __future__ import annotations
@@ -41,6 +42,59 @@ def resolve(path: Path | str) -> tuple[Path, Path]:
     return model, config
 
 
+CONFIG_KEYS = ("algo", "env_id", "env_kwargs", "transform", "n_envs", "hyperparams")
+"""What a config.json's "config" holds (TrainConfig.to_dict); env_kwargs carries the action mode."""
+
+
+def read_config(path: Path) -> dict[str, Any]:
+    """The JSON config beside a model; ValueError naming the file when it does not parse or lacks
+    a key of CONFIG_KEYS."""
+    try:
+        meta = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"{path}: unreadable config JSON ({exc})") from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+        raise ValueError(f"{path}: no training config in it (expected an object with a 'config' entry)")
+    missing = [k for k in CONFIG_KEYS if k not in meta["config"]]
+    if missing:
+        raise ValueError(f"{path}: the config lacks {', '.join(missing)}")
+    return meta
+
+
+def load_model(algo: str, path: Path):
+    """The SB3 model of ``algo`` in the zip at ``path``; ValueError naming the file when it is not
+    a zip (e.g. truncated) or not an SB3 model of that algorithm."""
+    import zipfile
+
+    try:  # a truncated zip may still open, on the directory of the torch zip nested in it
+        with zipfile.ZipFile(path) as z:
+            names, bad = z.namelist(), z.testzip()
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a zip file (truncated or not an SB3 model: {exc})") from exc
+    if bad is not None or "data" not in names:
+        what = f"entry {bad} is corrupt" if bad is not None else "no 'data' entry"
+        raise ValueError(f"{path}: not a zip file of an SB3 model (truncated or foreign: {what})")
+    try:
+        return algo_class(algo).load(path, device="cpu")
+    except Exception as exc:  # SB3 raises AssertionError, KeyError, TypeError, ... on a foreign zip
+        raise ValueError(f"{path}: not a loadable {algo} model ({type(exc).__name__}: {exc})") from exc
+
+
+def check_spaces(model, cfg: TrainConfig, model_path: Path, config_path: Path) -> None:
+    """ValueError when the model's observation or action space is not the one its config gives."""
+    want_obs = cfg.transform.obs(np.zeros(cfg.transform.env_obs_dim, np.float32)).shape
+    got_obs = getattr(model.observation_space, "shape", None)
+    if got_obs != want_obs:
+        raise ValueError(
+            f"{model_path} takes observations of shape {got_obs}, but its config {config_path} gives {want_obs} "
+            f"(preview_length {cfg.transform.preview_length}, drop {list(cfg.transform.drop)}, "
+            f"prev_action {cfg.transform.prev_action})"
+        )
+    got_act = getattr(model.action_space, "shape", None)
+    if got_act != (3,):
+        raise ValueError(f"{model_path} acts with shape {got_act}, the env's actions have shape (3,) ({config_path})")
+
+
 class SB3Agent:
     """A trained SB3 policy behind the Agent interface, acting deterministically.
 
@@ -51,6 +105,12 @@ class SB3Agent:
         algo: "ppo", "sac" or "td3".
         path: a training run directory or a model zip (see the module docstring).
         name: the agent's name in tables (default: algo).
+
+    Raises:
+        FileNotFoundError: the model zip or its JSON config is absent.
+        ValueError: naming the file, when the zip is truncated or not an SB3 model of ``algo``, the
+            config does not parse, lacks keys or names another algorithm, or the model's
+            observation or action space is not the one the config gives.
     """
 
     def __init__(self, algo: str, path: Path | str, name: str | None = None) -> None:
@@ -58,15 +118,19 @@ class SB3Agent:
 
         torch.set_num_threads(1)
         model_path, config_path = resolve(path)
-        meta = json.loads(config_path.read_text())
-        self.cfg = TrainConfig.from_dict(meta["config"])
+        meta = read_config(config_path)
+        try:
+            self.cfg = TrainConfig.from_dict(meta["config"])
+        except (AttributeError, KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{config_path}: not a training config ({type(exc).__name__}: {exc})") from exc
         if self.cfg.algo != algo:
-            raise ValueError(f"{model_path} holds a {self.cfg.algo} model, not {algo}")
+            raise ValueError(f"{config_path} says algo {self.cfg.algo!r} but {algo!r} was asked for ({model_path})")
         self.meta = meta
         self.name = name or algo
         self.path = model_path
         self.transform: PolicyTransform = self.cfg.transform
-        self.model = algo_class(algo).load(model_path, device="cpu")
+        self.model = load_model(algo, model_path)
+        check_spaces(self.model, self.cfg, model_path, config_path)
         self.training_steps = int(meta.get("num_timesteps", 0))
         self.training_wall_time_s = float(meta.get("wall_time_s", 0.0))
         self._prev = np.zeros(3, np.float32)
