@@ -10,8 +10,11 @@ per step in ms).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -65,6 +68,57 @@ class _Progress(gym.Wrapper):
         return out
 
 
+# ---------------------------------------------------------------------------- job specifications
+VOLATILE_KEYS = ("progress",)
+"""Job keys that are not part of what a job computes (where it reports its progress)."""
+PATH_KEYS = ("dir", "model_dir")
+"""Job keys naming where a model lives: derived from the rest of the spec and --out."""
+MODEL_SPEC = "leaderboard_job.json"
+"""The train job spec, written into the model dir it trains (what the dir holds, and that it is ours)."""
+
+
+def job_spec(job: dict[str, Any]) -> dict[str, Any]:
+    """What a job computes, as JSON would store it: the job without VOLATILE_KEYS."""
+    return json.loads(json.dumps({k: v for k, v in job.items() if k not in VOLATILE_KEYS}))
+
+
+def spec_diff(stored: dict[str, Any] | None, planned: dict[str, Any]) -> list[str]:
+    """The keys in which two job specs differ (model paths ignored: they follow from the rest)."""
+    a = job_spec(stored) if isinstance(stored, dict) else {}
+    b = job_spec(planned)
+    return sorted(k for k in set(a) | set(b) if k not in PATH_KEYS and a.get(k) != b.get(k))
+
+
+def spec_hash(job: dict[str, Any]) -> str:
+    """A short hash of a job's spec (model paths left out): part of a model dir's name."""
+    spec = {k: v for k, v in job_spec(job).items() if k not in PATH_KEYS}
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:8]
+
+
+# ---------------------------------------------------------------------------- pool workers
+def die_with_parent(parent_pid: int) -> None:
+    """Pool initializer: end this worker as soon as ``parent_pid`` (the leaderboard) dies, even by
+    SIGKILL. On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG); everywhere a daemon thread
+    polls the parent pid every second and exits when the worker has been re-parented."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass  # the polling thread below still ends the worker
+    if os.getppid() != parent_pid:  # the parent died before the death signal was set
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="watch-parent", daemon=True).start()
+
+
+def _watch_parent(parent_pid: int, interval: float = 1.0) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(interval)
+    os._exit(1)
+
+
 # ---------------------------------------------------------------------------- jobs
 def job_id(job: dict[str, Any]) -> str:
     """A file-name-safe unique id of a job."""
@@ -96,6 +150,7 @@ def _train(job: dict[str, Any]) -> dict[str, Any]:
     from agents.rl.train import train
 
     progress = Path(job["progress"]) if job.get("progress") else None
+    claim_model_dir(job)
 
     class Report(BaseCallback):
         def _on_step(self) -> bool:
@@ -116,6 +171,37 @@ def _train(job: dict[str, Any]) -> dict[str, Any]:
         extra_callbacks=[Report()],
     )
     return {"num_timesteps": meta["num_timesteps"], "wall_time_s": meta["wall_time_s"], "dir": job["dir"]}
+
+
+def claim_model_dir(job: dict[str, Any]) -> None:
+    """Write the train job's spec into its model dir (MODEL_SPEC); ValueError when the dir holds
+    another spec's model or files the leaderboard did not write (never trained over)."""
+    out = Path(job["dir"])
+    marker = out / MODEL_SPEC
+    spec = job_spec(job)
+    if marker.exists():
+        try:
+            old = json.loads(marker.read_text())
+        except ValueError:
+            old = None
+        diff = spec_diff(old, spec)
+        if diff:
+            raise ValueError(f"{out} holds a model of another spec (differs in {', '.join(diff)}); move it away")
+    elif out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} is not empty and was not written by the leaderboard (no {MODEL_SPEC}); move it away")
+    write_json_atomic(marker, spec)
+
+
+def is_model_dir(path: Path) -> bool:
+    """Whether ``path`` is a model dir of the leaderboard (holds MODEL_SPEC, or, from before it
+    existed, the config.json of agents.rl.train)."""
+    if (path / MODEL_SPEC).is_file():
+        return True
+    try:
+        meta = json.loads((path / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and isinstance(meta.get("config"), dict) and "timesteps" in meta
 
 
 def _make_agent(job: dict[str, Any]):

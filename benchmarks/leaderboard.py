@@ -3,9 +3,15 @@
     python -m benchmarks.leaderboard --budget smoke --out runs/smoke
 
 Runs every (agent, training seed, task) job, writes each finished job as ``DIR/jobs/<id>.json``
-at once (atomically), then ``DIR/leaderboard.json`` (``{"rows": [...]}``), ``DIR/leaderboard.md``
-(mean +- std over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in
-``DIR/figures/``. ``--resume`` skips the jobs already done. See ``--help`` and docs/leaderboard.md.
+at once (atomically, with the job's whole spec and the git revision that ran it), then
+``DIR/leaderboard.json`` (``{"rows": [...], "failed": [...]}``), ``DIR/leaderboard.md`` (mean +- std
+over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in ``DIR/figures/``.
+
+One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the run is killed; the
+pool workers end with it). ``--resume`` reuses only the finished jobs whose stored spec matches the
+planned one and reruns the others; without it, the run replaces the results, model dirs and
+figures that the leaderboard wrote in DIR and keeps every other file. Exit status 1 when any job
+did not finish ok. See ``--help`` and docs/leaderboard.md.
 """
 
 from __future__ import annotations
@@ -15,10 +21,12 @@ import concurrent.futures as cf
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -26,17 +34,22 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl.common import RL_MSE_TARGET
+from agents.rl.common import RL_MSE_TARGET, load_config
 from benchmarks.aggregate import summarize
 from benchmarks.jobs import (
     EVAL_SEED,
     HELDOUT,
+    MODEL_SPEC,
     PAPER_TASKS,
     RL_ALGOS,
     TRAIN_ENV,
     VARIANTS,
+    die_with_parent,
+    is_model_dir,
     job_id,
     run_job,
+    spec_diff,
+    spec_hash,
     write_json_atomic,
 )
 
@@ -47,6 +60,11 @@ DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
 MSE_TARGET = RL_MSE_TARGET
 PAPER_MSE = {"rhombus": 1e-4, "circle": 4.99e-5}
 """The paper's tracking MSEs (its MPC on its own surrogate), m^2."""
+LOCK_NAME = ".leaderboard.lock"
+"""The lock file in --out that one run at a time holds (fcntl.flock; the holder's pid inside)."""
+FIGURE_MANIFEST = ".leaderboard-figures.json"
+"""The list of figures the leaderboard wrote into a figures dir (the only ones it deletes there)."""
+_RESULT_NAME = re.compile(r"^(train|eval)__[A-Za-z0-9._-]+\.json$")
 
 
 @dataclass(frozen=True)
@@ -147,15 +165,7 @@ def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: 
                 job = {"kind": "eval", "agent": spec, "task": task, "seed": seed}
                 if learning:
                     env_id = PAPER_TASKS[task] if variant == "task" else TRAIN_ENV
-                    tj = {
-                        "kind": "train",
-                        "algo": name,
-                        "env_id": env_id,
-                        "seed": seed,
-                        "steps": budget.train_steps[name],
-                        "overrides": budget.train_overrides.get(name, {}),
-                        "dir": str(out / "models" / f"{name}-{env_id}-s{seed}"),
-                    }
+                    tj = train_job(budget, name, env_id, seed, out)
                     train[job_id(tj)] = tj
                     job["model_dir"] = tj["dir"]
                     job["needs"] = job_id(tj)
@@ -165,6 +175,147 @@ def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: 
                 job["max_steps"] = budget.max_steps
                 evals.append(job)
     return list(train.values()), evals
+
+
+def train_job(budget: Budget, algo: str, env_id: str, seed: int, out: Path) -> dict[str, Any]:
+    """The job training ``algo`` on ``env_id``: its whole spec (steps, overrides and the resolved
+    training config of agents/rl/hyperparams.yaml) and a model dir named with the spec's hash, so
+    that a run of another spec never trains into, or reuses, this one's model."""
+    overrides = budget.train_overrides.get(algo, {})
+    job = {
+        "kind": "train",
+        "algo": algo,
+        "env_id": env_id,
+        "seed": seed,
+        "steps": budget.train_steps[algo],
+        "overrides": overrides,
+        "config": load_config(algo, env_id, overrides=overrides or None).to_dict(),
+    }
+    job["dir"] = str(out / "models" / f"{algo}-{env_id}-s{seed}-{spec_hash(job)}")
+    return job
+
+
+# ---------------------------------------------------------------------------- the output dir
+class OutputLocked(RuntimeError):
+    """Another leaderboard run holds the lock of the output dir."""
+
+
+def check_out(out: Path) -> None:
+    """Create ``out`` if needed and check that it is a writable directory (a probe file is made and
+    removed: permission bits are not the whole story); ValueError saying what is wrong."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot create the directory ({exc.strerror or exc})") from exc
+    probe = out / f".leaderboard-probe-{os.getpid()}"
+    try:
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"--out {out} is not writable ({exc.strerror or exc})") from exc
+
+
+@contextmanager
+def lock_out(out: Path):
+    """Hold ``out/.leaderboard.lock`` (fcntl.flock, with this pid written in it) for the block;
+    OutputLocked naming the holder's pid at once if another run holds it. The OS releases the lock
+    of a killed run."""
+    path = out / LOCK_NAME
+    f = open(path, "a+")  # noqa: SIM115 (held for the block)
+    try:
+        try:
+            import fcntl
+        except ImportError:  # no flock (Windows): runs are not serialised
+            yield
+            return
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            pid = f.read().strip() or "unknown"
+            raise OutputLocked(
+                f"{out} is in use by another leaderboard run (pid {pid}, lock {path}): "
+                "wait for it to end or choose another --out"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield
+    finally:
+        f.close()
+
+
+def _is_result_file(path: Path) -> bool:
+    """Whether ``path`` is a job result the leaderboard wrote (its name and content)."""
+    if not _RESULT_NAME.match(path.name):
+        return False
+    try:
+        res = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(res, dict) and res.get("id") == path.stem and isinstance(res.get("job"), dict)
+
+
+def clear_previous(out: Path, train_jobs: list[dict]) -> None:
+    """Before a fresh run: delete the job results of earlier runs and the model dirs this run
+    trains, only what the leaderboard wrote (foreign files stay); ValueError, before deleting
+    anything, if a model dir to train is not the leaderboard's."""
+    dirs = [Path(j["dir"]) for j in train_jobs if Path(j["dir"]).exists()]
+    foreign = [d for d in dirs if not (d.is_dir() and is_model_dir(d))]
+    if foreign:
+        raise ValueError(
+            f"{foreign[0]} is in the way of a model dir and was not written by the leaderboard; move it away"
+        )
+    for d in dirs:  # a fresh run retrains: stale models must not be picked up
+        shutil.rmtree(d)
+    for p in sorted((out / "jobs").glob("*.json")):
+        if _is_result_file(p):
+            p.unlink()
+
+
+def reusable(train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict]) -> tuple[dict, dict]:
+    """(results to reuse by id, reason by id of the finished jobs to rerun) for --resume: a finished
+    job is reused only if its stored spec is the planned one (every key but where it reported
+    progress), a training only with its model in place, an evaluation only with its training reused."""
+    reused: dict[str, dict] = {}
+    rerun: dict[str, str] = {}
+    for job in train_jobs:
+        jid = job_id(job)
+        if jid not in done:
+            continue
+        diff = spec_diff(done[jid].get("job"), job)
+        marker = Path(job["dir"]) / MODEL_SPEC
+        if diff:
+            rerun[jid] = f"spec changed ({', '.join(diff)})"
+        elif not (Path(job["dir"]) / "model.zip").exists() or not marker.exists():
+            rerun[jid] = f"no model in {job['dir']}"
+        else:
+            reused[jid] = {**done[jid], "dir": job["dir"]}
+    for job in eval_jobs:
+        jid = job_id(job)
+        if jid not in done:
+            continue
+        diff = spec_diff(done[jid].get("job"), job)
+        if diff:
+            rerun[jid] = f"spec changed ({', '.join(diff)})"
+        elif job.get("needs") and job["needs"] not in reused:
+            rerun[jid] = f"its training {job['needs']} runs again"
+        else:
+            reused[jid] = done[jid]
+    return reused, rerun
+
+
+def _say_reused(console, reused: dict[str, dict], rerun: dict[str, str], revision: str) -> None:
+    revs = Counter(r.get("git_revision", "unknown") for r in reused.values())
+    line = f"reused {len(reused)} finished jobs"
+    if set(revs) - {revision}:
+        line += " (from git " + ", ".join(f"{k}: {n}" for k, n in revs.most_common()) + f"; this is {revision})"
+    console.print(line)
+    for jid, why in sorted(rerun.items()):
+        console.print(f"rerun {jid}: {why}")
 
 
 # ---------------------------------------------------------------------------- execution
@@ -188,11 +339,16 @@ def _executor(backend: str, workers: int, ray_address: str | None):
     else:
         import multiprocessing as mp
 
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        pool = cf.ProcessPoolExecutor(  # workers end with this process, even when it is killed
+            max_workers=workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
+        )
     return (lambda job: pool.submit(run_job, job)), (lambda: pool.shutdown(wait=True, cancel_futures=True))
 
 
-def execute(jobs: list[dict], submit, out: Path, progress, label: str) -> dict[str, dict]:
+def execute(jobs: list[dict], submit, out: Path, progress, label: str, revision: str = "unknown") -> dict[str, dict]:
     """Hand every job to the engine, show progress, write each result the moment it arrives."""
     results = {}
     overall = progress.add_task(f"[bold]{label}", total=len(jobs))
@@ -207,7 +363,7 @@ def execute(jobs: list[dict], submit, out: Path, progress, label: str) -> dict[s
         for fut in done:
             job = futures[fut]
             res = fut.result()
-            _store(res, out)
+            _store(res, out, revision)
             results[res["id"]] = res
             progress.advance(overall)
             if res["id"] in running:
@@ -226,7 +382,8 @@ def execute(jobs: list[dict], submit, out: Path, progress, label: str) -> dict[s
     return results
 
 
-def _store(res: dict, out: Path) -> None:
+def _store(res: dict, out: Path, revision: str) -> None:
+    res.setdefault("git_revision", revision)  # of the code that ran the job (--resume reports it)
     episode = res.pop("episode", None)
     if episode is not None:
         ep_dir = out / "episodes"
@@ -251,9 +408,9 @@ def load_done(out: Path) -> dict[str, dict]:
     for p in sorted((out / "jobs").glob("*.json")):
         try:
             res = json.loads(p.read_text())
-        except ValueError:
+        except (OSError, ValueError):
             continue  # never half-written (atomic), but a foreign file is not ours to trust
-        if res.get("status") == "ok":
+        if isinstance(res, dict) and res.get("status") == "ok" and res.get("id") == p.stem:
             done[res["id"]] = res
     return done
 
@@ -270,11 +427,14 @@ def run(
     ray_address: str | None = None,
     command: str | None = None,
     quiet: bool = False,
+    publish_to: Path | None = None,
 ) -> dict[str, Any]:
-    """Run the leaderboard and write its outputs into ``out``; returns the leaderboard.json data."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    """Run the leaderboard and write its outputs into ``out``; returns the leaderboard.json data
+    (its "failed" entry lists the jobs that did not finish ok). ``publish_to``: also publish the
+    run into that docs dir (see ``publish``), still holding the lock of ``out``.
 
+    Raises ValueError for bad arguments or an unusable ``out`` (before any job runs or any file
+    is deleted) and OutputLocked when another run holds ``out``'s lock."""
     agents = list(agents or budget.agents)
     tasks = list(tasks or TASKS)
     bad = [t for t in tasks if t not in TASKS]
@@ -285,24 +445,53 @@ def run(
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
-    out.mkdir(parents=True, exist_ok=True)
     train_jobs, eval_jobs = plan(budget, out, agents, tasks, seeds)
-    done = load_done(out) if resume else {}
-    if not resume:
-        for job in train_jobs:  # a fresh run retrains: stale models must not be picked up
-            shutil.rmtree(job["dir"], ignore_errors=True)
-        shutil.rmtree(out / "jobs", ignore_errors=True)
+    check_out(out)
+    with lock_out(out):
+        data = _run(budget, out, train_jobs, eval_jobs, agents, tasks, seeds, workers, resume, backend,
+                    ray_address, command, quiet)  # fmt: skip
+        if publish_to is not None:
+            publish(out, publish_to)
+    return data
+
+
+def _run(
+    budget: Budget,
+    out: Path,
+    train_jobs: list[dict],
+    eval_jobs: list[dict],
+    agents: list[str],
+    tasks: list[str],
+    seeds: int,
+    workers: int,
+    resume: bool,
+    backend: str,
+    ray_address: str | None,
+    command: str | None,
+    quiet: bool,
+) -> dict[str, Any]:
+    """``run`` once ``out`` is locked."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True, quiet=quiet)
+    revision = _git_revision()
+    if resume:
+        reused, rerun = reusable(train_jobs, eval_jobs, load_done(out))
+        _say_reused(console, reused, rerun, revision)
+    else:
+        clear_previous(out, train_jobs)
+        reused, rerun = {}, {}
     t0 = time.perf_counter()
     submit, shutdown = _executor(backend, workers, ray_address)
-    console = Console(stderr=True, quiet=quiet)
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
     try:
         with Progress(*columns, console=console, transient=False) as progress:
-            todo = [j for j in train_jobs if job_id(j) not in done]
-            results = {**done, **execute(todo, submit, out, progress, "training")}
+            todo = [j for j in train_jobs if job_id(j) not in reused]
+            results = {**reused, **execute(todo, submit, out, progress, "training", revision)}
             ready, blocked = [], []
             for job in eval_jobs:
-                if job_id(job) in done:
+                if job_id(job) in reused:
                     continue
                 need = job.get("needs")
                 if need and results.get(need, {}).get("status") != "ok":
@@ -313,13 +502,14 @@ def run(
                 else:
                     ready.append(job)
             for res in blocked:
-                _store(res, out)
+                _store(res, out, revision)
                 results[res["id"]] = res
-            results.update(execute(ready, submit, out, progress, "evaluation"))
+            results.update(execute(ready, submit, out, progress, "evaluation", revision))
     finally:
         shutdown()
     wall = time.perf_counter() - t0
     evals = [results.get(job_id(j), {"status": "missing", "job": j, "id": job_id(j)}) for j in eval_jobs]
+    trains = [results[job_id(j)] for j in train_jobs if job_id(j) in results]
     meta = {
         "budget": budget.name,
         "command": command,
@@ -328,8 +518,13 @@ def run(
         "agents": agents,
         "wall_time_s": wall,
         "resumed": resume,
+        "reused": sorted(reused),
+        "rerun": dict(sorted(rerun.items())),
         "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "git_revision": _git_revision(),
+        "git_revision": revision,
+        "job_revisions": dict(
+            Counter(r.get("git_revision", "unknown") for r in [*evals, *trains] if r["status"] != "missing")
+        ),
         "heldout_seeds": list(budget.heldout_seeds),
         "heldout_duration": budget.heldout_duration,
         "max_steps": budget.max_steps,
@@ -345,8 +540,7 @@ def run(
             meta["wall_time_s"] += float(old.get("wall_time_s", 0.0))
             meta["resumed_with"] = command
             meta["command"] = old.get("command", command)
-    data = report(evals, [results[job_id(j)] for j in train_jobs if job_id(j) in results], meta, out)
-    return data
+    return report(evals, trains, meta, out)
 
 
 def _git_revision() -> str:
@@ -378,6 +572,7 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     ]
     skipped = [
         {
+            "id": r["id"],
             "agent": r["job"]["agent"],
             "task": r["job"]["task"],
             "seed": r["job"]["seed"],
@@ -387,14 +582,53 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
         for r in evals
         if r["status"] != "ok"
     ]
-    data = {"rows": rows, "skipped": skipped, "meta": meta}
+    failed = [
+        {"id": r["id"], "status": r["status"], "reason": r.get("reason", "")}
+        for r in [*trains, *evals]
+        if r["status"] != "ok"
+    ]
+    data = {"rows": rows, "skipped": skipped, "failed": failed, "meta": meta}
     write_json_atomic(out / "leaderboard.json", data)
     fig_dir = figures or out / "figures"
-    shutil.rmtree(fig_dir, ignore_errors=True)  # only this run's figures
+    remove_figures(fig_dir)  # the earlier run's figures, never a file the leaderboard did not write
     figs = make_figures(out, rows, trains, fig_dir)
+    write_json_atomic(fig_dir / FIGURE_MANIFEST, {"files": figure_files(figs)})
     md = render_markdown(data, figs, fig_dir.name)
     (out / "leaderboard.md").write_text(md)
     return data
+
+
+def figure_files(figs: dict[str, Any]) -> list[str]:
+    """The file names of the figures ``make_figures`` wrote."""
+    names = [*figs["episodes"].values(), *figs["overlays"].values()]
+    return sorted(names + ([figs["curves"]] if figs.get("curves") else []))
+
+
+def _figure_name_pattern() -> re.Pattern:
+    """File names the leaderboard gives its figures (for a figures dir without a manifest)."""
+    import agents
+
+    names = "|".join(re.escape(n) for n in agents.names())
+    variants, paper, tasks = "|".join(VARIANTS), "|".join(PAPER_TASKS), "|".join(TASKS)
+    return re.compile(rf"^(learning_curves|all_({tasks})|({names})(-({variants}))?_({paper}))\.png$")
+
+
+def our_figures(fig_dir: Path) -> list[str]:
+    """The figures in ``fig_dir`` that the leaderboard wrote: those of its manifest, or, in a dir
+    from before manifests, the files named as the leaderboard names its figures."""
+    try:
+        listed = json.loads((fig_dir / FIGURE_MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        pattern = _figure_name_pattern()
+        return sorted(p.name for p in fig_dir.glob("*.png") if pattern.match(p.name)) if fig_dir.is_dir() else []
+    return sorted(n for n in listed if isinstance(n, str) and Path(n).name == n and not n.startswith("."))
+
+
+def remove_figures(fig_dir: Path) -> None:
+    """Delete the figures (and manifest) the leaderboard wrote into ``fig_dir``, nothing else."""
+    for name in our_figures(fig_dir):
+        (fig_dir / name).unlink(missing_ok=True)
+    (fig_dir / FIGURE_MANIFEST).unlink(missing_ok=True)
 
 
 def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path) -> dict[str, Any]:
@@ -466,7 +700,8 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         + f"; {meta['seeds']} training seed(s) per RL agent.",
         f"- Run: {meta['date']}, git {meta['git_revision']}, {meta['wall_time_s'] / 60:.1f} min wall"
         + (" over all sessions" if meta.get("resumed_with") else "")
-        + ".",
+        + "."
+        + _revisions_note(meta),
         "",
         "## Evaluation protocol",
         "",
@@ -560,6 +795,15 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _revisions_note(meta: dict) -> str:
+    """Where --resume reused results of another code revision: how many jobs ran at which."""
+    revs = meta.get("job_revisions") or {}
+    if not set(revs) - {meta["git_revision"]}:
+        return ""
+    counts = ", ".join(f"{rev} ({n})" for rev, n in sorted(revs.items(), key=lambda kv: -kv[1]))
+    return f" Jobs by the git revision that ran them (--resume reused earlier results): {counts}."
+
+
 def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
     rl = [a for a in agents if a.partition(":")[0] in RL_ALGOS]
     if not rl:
@@ -598,7 +842,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m benchmarks.leaderboard",
         description="Run every agent on the same tasks under one protocol and write leaderboard.json, "
-        "leaderboard.md and figures into --out.",
+        "leaderboard.md and figures into --out. Exit status: 0 when every job finished ok, 1 when any did not "
+        "(listed on stderr), 2 for bad arguments, an unusable --out or one in use by another run.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="budgets:\n"
         + "\n".join(
@@ -613,7 +858,12 @@ def main(argv: list[str] | None = None) -> int:
         help="compute budget (see below)",
     )
     ap.add_argument(
-        "--out", type=Path, required=True, help="output directory (jobs/, leaderboard.json, leaderboard.md, figures/)"
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory (jobs/, models/, episodes/, leaderboard.json, leaderboard.md, figures/); created if "
+        "absent, must be writable. A run holds its lock (.leaderboard.lock): a second run into it stops at once. "
+        "Without --resume, the earlier results in it are replaced; files the leaderboard did not write are kept",
     )
     ap.add_argument(
         "--agents",
@@ -630,7 +880,15 @@ def main(argv: list[str] | None = None) -> int:
         default=min(2, os.cpu_count() or 1),
         help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs))",
     )
-    ap.add_argument("--resume", action="store_true", help="keep finished jobs in --out and run only the rest")
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the finished jobs in --out whose whole spec matches this run's (budget-derived settings: "
+        "training steps and overrides, held-out seeds and duration, max steps; agent, task, seed, env id, "
+        "training config) and run the rest; says how many were reused and which reruns because its spec "
+        "changed. The code revision need not match: each result records its git revision, and reused ones "
+        "from another revision are reported",
+    )
     ap.add_argument(
         "--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks (default local)"
     )
@@ -656,25 +914,35 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             ray_address=args.ray_address,
             command=command,
+            publish_to=REPO / "docs" if args.publish else None,
         )
-    except ValueError as exc:
+    except (ValueError, OutputLocked) as exc:
         ap.error(str(exc))
-    if args.publish:
-        publish(args.out)
     n_ok, n_skip = len(data["rows"]), len(data["skipped"])
     print(f"{n_ok} jobs ok, {n_skip} not run; {data['meta']['wall_time_s']:.0f} s. See {args.out / 'leaderboard.md'}")
+    if data["failed"]:
+        print(f"{len(data['failed'])} job(s) did not finish ok:", file=sys.stderr)
+        for f in data["failed"]:
+            first = f["reason"].splitlines()[0][:200] if f["reason"] else ""
+            print(f"  {f['id']}: {f['status']}: {first}", file=sys.stderr)
+        return 1
     return 0
 
 
 def publish(out: Path, docs: Path = REPO / "docs") -> None:
     """Copy a finished run into docs/: leaderboard.md (figure links rewritten) with its figures in
-    docs/leaderboard/, then regenerate docs/reproduction.md."""
+    docs/leaderboard/ (replacing the figures an earlier publish put there, no other file), then
+    regenerate docs/reproduction.md."""
     from benchmarks.reproduction import write_reproduction
 
     data = json.loads((out / "leaderboard.json").read_text())
     target = docs / "leaderboard"
-    shutil.rmtree(target, ignore_errors=True)
-    shutil.copytree(out / "figures", target)
+    target.mkdir(parents=True, exist_ok=True)
+    remove_figures(target)
+    names = our_figures(out / "figures")
+    for name in names:
+        shutil.copy2(out / "figures" / name, target / name)
+    write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
     md = (out / "leaderboard.md").read_text().replace("](figures/", "](leaderboard/")
     (docs / "leaderboard.md").write_text(md)
     write_json_atomic(target / "leaderboard.json", data)

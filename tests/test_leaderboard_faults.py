@@ -3,13 +3,23 @@ in --out, concurrent runs, truncated checkpoints, orphaned workers, exit codes, 
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import pytest
 import yaml
 
+import benchmarks.jobs as jobs
+import benchmarks.leaderboard as lb
 from agents.rl.common import HYPERPARAMS
+from benchmarks.jobs import job_id
+
+TINY = lb.BUDGETS["tiny"]
+REPO = lb.REPO
 
 
 def _tiny_yaml(tmp_path, duration=0.25):
@@ -157,3 +167,193 @@ def test_a_config_whose_observation_does_not_fit_the_model_is_a_value_error(sac_
         agents.make("sac", path=zip_)
     _edit_config(cfg, lambda m: m["config"]["transform"].update(prev_action=False))
     assert agents.make("sac", path=zip_).cfg.algo == "sac"  # the untouched copy loads
+
+
+# ---------------------------------------------------------------------------- --resume
+def _count_calls(monkeypatch) -> list[str]:
+    calls: list[str] = []
+    real = lb.run_job
+    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
+    return calls
+
+
+def test_resume_under_another_budget_reruns_every_job_whose_spec_changed(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "lb"
+    args = ["--agents", "hold", "ppo", "--tasks", "heldout", "--workers", "1", "--out", str(out)]
+    assert lb.main(["--budget", "tiny", *args]) == 0
+    first = json.loads((out / "jobs" / "train__ppo__CDRA-Track-v0__s0.json").read_text())
+    assert first["git_revision"] and first["job"]["steps"] == 128 and first["job"]["config"]["algo"] == "ppo"
+    other = dataclasses.replace(TINY, name="tiny2", heldout_duration=0.3, train_steps={**TINY.train_steps, "ppo": 160})
+    monkeypatch.setitem(lb.BUDGETS, "tiny2", other)
+    calls = _count_calls(monkeypatch)
+    capsys.readouterr()
+    assert lb.main(["--budget", "tiny2", "--resume", *args]) == 0
+    ids = ["train__ppo__CDRA-Track-v0__s0", "eval__hold__heldout__s0", "eval__ppo__heldout__s0"]
+    assert sorted(calls) == sorted(ids)  # nothing of the tiny run is reused
+    err = capsys.readouterr().err
+    assert "reused 0 finished jobs" in err
+    assert "rerun eval__hold__heldout__s0: spec changed (heldout_duration)" in err
+    assert "rerun train__ppo__CDRA-Track-v0__s0: spec changed (steps)" in err
+    data = json.loads((out / "leaderboard.json").read_text())
+    assert data["meta"]["reused"] == [] and set(data["meta"]["rerun"]) == set(ids)
+    assert {r["agent"]: r["training_steps"] >= 160 for r in data["rows"]}["ppo"]
+    res = json.loads((out / "jobs" / "eval__hold__heldout__s0.json").read_text())
+    assert res["job"]["heldout_duration"] == 0.3
+    assert len(list((out / "models").iterdir())) == 2  # the tiny model is not trained over
+
+    calls.clear()
+    assert lb.main(["--budget", "tiny2", "--resume", *args]) == 0
+    assert calls == [] and "reused 3 finished jobs" in capsys.readouterr().err
+    assert json.loads((out / "leaderboard.json").read_text())["meta"]["reused"] == sorted(ids)
+
+
+def test_resume_reruns_a_training_whose_model_is_gone_and_its_evaluations(tmp_path, monkeypatch):
+    out = tmp_path / "lb"
+    lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], quiet=True)
+    (model_dir,) = (out / "models").iterdir()
+    (model_dir / "model.zip").unlink()
+    calls = _count_calls(monkeypatch)
+    data = lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], resume=True, quiet=True)
+    assert calls == ["train__ppo__CDRA-Track-v0__s0", "eval__ppo__heldout__s0"]
+    assert "no model" in data["meta"]["rerun"]["train__ppo__CDRA-Track-v0__s0"]
+    assert "runs again" in data["meta"]["rerun"]["eval__ppo__heldout__s0"]
+
+
+def test_a_model_dir_of_another_spec_is_never_trained_over(tmp_path):
+    train, _ = lb.plan(TINY, tmp_path, ["sac"], ["heldout"], 1)
+    job = train[0]
+    jobs.claim_model_dir(job)
+    with pytest.raises(ValueError, match="another spec .*steps"):
+        jobs.claim_model_dir({**job, "steps": 999})
+    foreign = tmp_path / "foreign"
+    (foreign / "x").mkdir(parents=True)
+    with pytest.raises(ValueError, match="not written by the leaderboard"):
+        jobs.claim_model_dir({**job, "dir": str(foreign)})
+
+
+# ---------------------------------------------------------------------------- foreign files in --out
+def test_a_fresh_run_deletes_only_what_the_leaderboard_wrote(tmp_path):
+    out = tmp_path / "lb"
+    notes, plot = out / "jobs" / "notes.txt", out / "figures" / "plot.png"
+    mine = out / "jobs" / "eval__mine.json"  # named like a result, not one
+    models = out / "models" / "mine"
+    for d in (notes.parent, plot.parent, models):
+        d.mkdir(parents=True)
+    notes.write_text("my notes")
+    plot.write_bytes(b"my plot")
+    mine.write_text('{"x": 1}')
+    lb.run(TINY, out, agents=["hold"], tasks=["circle"], quiet=True)
+    assert (out / "figures" / "hold_circle.png").exists() and (out / "jobs" / "eval__hold__circle__s0.json").exists()
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    assert notes.read_text() == "my notes" and plot.read_bytes() == b"my plot" and mine.exists() and models.is_dir()
+    assert not (out / "figures" / "hold_circle.png").exists()  # the earlier run's figure
+    assert not (out / "jobs" / "eval__hold__circle__s0.json").exists()  # and its result
+    assert (out / "figures" / "all_heldout.png").exists()
+
+
+def test_publish_replaces_only_the_leaderboard_figures_in_docs(tmp_path):
+    out, docs = tmp_path / "lb", tmp_path / "docs"
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    target = docs / "leaderboard"
+    target.mkdir(parents=True)
+    (target / "plot.png").write_bytes(b"mine")
+    (target / "hold_rhombus.png").write_bytes(b"an earlier publish")  # no manifest: known by its name
+    lb.publish(out, docs)
+    names = {p.name for p in target.iterdir()}
+    assert names == {
+        ".leaderboard-figures.json",
+        "all_heldout.png",
+        "learning_curves.png",
+        "leaderboard.json",
+        "plot.png",
+    }
+    assert (docs / "leaderboard.md").exists()
+
+
+# ---------------------------------------------------------------------------- one run per --out
+def test_a_second_run_into_a_locked_out_stops_at_once_deleting_nothing(tmp_path, capsys):
+    import fcntl
+
+    out = tmp_path / "lb"
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    with open(out / lb.LOCK_NAME, "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.truncate(0)
+        held.write("4242\n")
+        held.flush()
+        with pytest.raises(SystemExit) as exit_:
+            lb.main(["--budget", "tiny", "--agents", "hold", "--tasks", "heldout", "--out", str(out)])
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert f"{out} is in use by another leaderboard run (pid 4242" in err
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+    # released: the next run goes ahead and writes its own pid
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    assert (out / lb.LOCK_NAME).read_text().strip() == str(os.getpid())
+
+
+# ---------------------------------------------------------------------------- exit status
+def test_exit_status_is_1_when_a_job_fails_with_the_failed_jobs_on_stderr(tmp_path, monkeypatch, capsys):
+    real = jobs._make_agent
+
+    def broken(job):
+        if job["agent"] == "ik-pi":
+            raise RuntimeError("boom\nsecond line")
+        return real(job)
+
+    monkeypatch.setattr(jobs, "_make_agent", broken)
+    args = ["--budget", "tiny", "--tasks", "heldout", "--workers", "1"]
+    assert lb.main([*args, "--agents", "hold", "ik-pi", "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err
+    assert "1 job(s) did not finish ok" in err
+    assert "eval__ik-pi__heldout__s0: error: RuntimeError: boom" in err and "second line" not in err
+    data = json.loads((tmp_path / "a" / "leaderboard.json").read_text())
+    assert [f["id"] for f in data["failed"]] == ["eval__ik-pi__heldout__s0"]
+
+    def no_training(job):
+        raise RuntimeError("cannot train")
+
+    monkeypatch.setattr(jobs, "_train", no_training)
+    assert lb.main([*args, "--agents", "sac", "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err
+    assert "train__sac__CDRA-Track-v0__s0: error: RuntimeError: cannot train" in err
+    assert "eval__sac__heldout__s0: skipped: training failed" in err
+
+    assert lb.main([*args, "--agents", "hold", "--out", str(tmp_path / "c")]) == 0
+    assert "did not finish ok" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- unusable --out
+def test_out_that_is_a_file_is_a_clear_error(tmp_path, capsys):
+    path = tmp_path / "file"
+    path.write_text("not a dir")
+    base = ["--budget", "tiny", "--agents", "hold", "--tasks", "heldout", "--out"]
+    with pytest.raises(SystemExit) as exit_:
+        lb.main([*base, str(path)])
+    assert exit_.value.code == 2
+    assert f"--out {path} is a file, not a directory" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        lb.main([*base, str(path / "below")])
+    assert exit_.value.code == 2 and "cannot create the directory" in capsys.readouterr().err
+    assert path.read_text() == "not a dir"
+
+
+def test_read_only_out_is_a_clear_error(tmp_path):
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o500)
+    cmd = [sys.executable, "-m", "benchmarks.leaderboard", "--budget", "tiny", "--agents", "hold", "--out", str(out)]
+    if os.geteuid() == 0:  # root writes into read-only dirs unless it drops CAP_DAC_OVERRIDE
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root, which ignores permission bits, and no setpriv to drop that capability")
+        cmd = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search", *cmd]
+    try:
+        proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    finally:
+        out.chmod(0o700)
+    if proc.stderr.startswith("setpriv:"):
+        pytest.skip(f"running as root, which ignores permission bits, and setpriv failed: {proc.stderr.strip()}")
+    assert proc.returncode == 2, proc.stderr
+    assert f"--out {out} is not writable" in proc.stderr
+    assert list(out.iterdir()) == []
