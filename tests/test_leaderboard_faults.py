@@ -7,8 +7,11 @@ import dataclasses
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 import yaml
@@ -357,3 +360,97 @@ def test_read_only_out_is_a_clear_error(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert f"--out {out} is not writable" in proc.stderr
     assert list(out.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------- killed runs
+def _children(pid: int) -> list[int]:
+    """Pids of the live processes whose parent is ``pid`` (from /proc/*/stat)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, ValueError):
+            continue
+        if int(ppid) == pid and state != "Z":
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _is_pool_worker(pid: int) -> bool:
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, exited but not yet reaped by its new parent, counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the pool workers in /proc")
+def test_pool_workers_end_when_the_leaderboard_is_killed(tmp_path):
+    out = tmp_path / "lb"
+    agents = ["sac", "td3", "ppo", "sac:task", "td3:task"]  # 5 trainings: ~20 s on 2 workers
+    cmd = [sys.executable, "-m", "benchmarks.leaderboard", "--budget", "tiny", "--agents", *agents]
+    cmd += ["--tasks", "rhombus", "heldout", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in _children(proc.pid) if _is_pool_worker(p)]
+            time.sleep(0.1)
+        assert len(workers) == 2, f"expected 2 pool workers, found {workers}"
+        time.sleep(2.0)  # into their training jobs
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [w for w in workers if _alive(w)], "pool workers outlived the killed leaderboard"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:  # what the test started, should the fix fail
+            if _alive(w) and _is_pool_worker(w):
+                os.kill(w, signal.SIGKILL)
+    with lb.lock_out(out):  # the killed run's lock went with it
+        pass
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="watches the processes in /proc")
+def test_the_portable_parent_watch_ends_a_worker_whose_parent_is_killed():
+    child = "import os, sys; from benchmarks.jobs import _watch_parent; print(os.getpid(), flush=True); _watch_parent(os.getppid())"
+    parent = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {child!r}]); time.sleep(120)"
+    proc = subprocess.Popen([sys.executable, "-c", parent], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    worker = None
+    try:
+        worker = int(proc.stdout.readline())  # it runs the watch now (no PR_SET_PDEATHSIG here)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if worker is not None and _alive(worker):
+            os.kill(worker, signal.SIGKILL)
+    with pytest.raises(subprocess.CalledProcessError) as exc:  # started after its parent died: ends at once
+        subprocess.run(
+            [sys.executable, "-c", "from benchmarks.jobs import die_with_parent; die_with_parent(-1)"],
+            cwd=REPO,
+            check=True,
+            timeout=60,
+        )
+    assert exc.value.returncode == 1
