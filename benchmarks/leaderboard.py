@@ -448,8 +448,18 @@ def run(
     train_jobs, eval_jobs = plan(budget, out, agents, tasks, seeds)
     check_out(out)
     with lock_out(out):
-        data = _run(budget, out, train_jobs, eval_jobs, agents, tasks, seeds, workers, resume, backend,
-                    ray_address, command, quiet)  # fmt: skip
+        data = _run(
+            budget,
+            out,
+            train_jobs,
+            eval_jobs,
+            {"command": command, "seeds": seeds, "tasks": tasks, "agents": agents},
+            workers=workers,
+            resume=resume,
+            backend=backend,
+            ray_address=ray_address,
+            quiet=quiet,
+        )
         if publish_to is not None:
             publish(out, publish_to)
     return data
@@ -460,17 +470,14 @@ def _run(
     out: Path,
     train_jobs: list[dict],
     eval_jobs: list[dict],
-    agents: list[str],
-    tasks: list[str],
-    seeds: int,
+    run_meta: dict[str, Any],
     workers: int,
     resume: bool,
     backend: str,
     ray_address: str | None,
-    command: str | None,
     quiet: bool,
 ) -> dict[str, Any]:
-    """``run`` once ``out`` is locked."""
+    """``run`` once ``out`` is locked; ``run_meta`` (command, seeds, tasks, agents) goes into the meta."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -510,12 +517,10 @@ def _run(
     wall = time.perf_counter() - t0
     evals = [results.get(job_id(j), {"status": "missing", "job": j, "id": job_id(j)}) for j in eval_jobs]
     trains = [results[job_id(j)] for j in train_jobs if job_id(j) in results]
+    command = run_meta["command"]
     meta = {
         "budget": budget.name,
-        "command": command,
-        "seeds": seeds,
-        "tasks": tasks,
-        "agents": agents,
+        **run_meta,
         "wall_time_s": wall,
         "resumed": resume,
         "reused": sorted(reused),
