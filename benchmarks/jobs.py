@@ -170,7 +170,12 @@ def _train(job: dict[str, Any]) -> dict[str, Any]:
         overrides=job.get("overrides") or None,
         extra_callbacks=[Report()],
     )
-    return {"num_timesteps": meta["num_timesteps"], "wall_time_s": meta["wall_time_s"], "dir": job["dir"]}
+    return {
+        "num_timesteps": meta["num_timesteps"],
+        "wall_time_s": meta["wall_time_s"],
+        "dir": job["dir"],
+        "skipped_checkpoints": meta.get("skipped_checkpoints", []),  # did not load on resuming
+    }
 
 
 def claim_model_dir(job: dict[str, Any]) -> None:

@@ -60,6 +60,7 @@ def test_resume_skips_a_truncated_checkpoint_with_a_warning_naming_it(tmp_path):
     with pytest.warns(RuntimeWarning, match=f"skipping checkpoint {newest}"):
         meta = train("sac", "CDRA-Track-v0", 400, seed=0, out=out, resume=True, **kw)
     assert meta["resumed_from"] == 200 and meta["num_timesteps"] == 400
+    assert meta["skipped_checkpoints"] == ["rl_model_300_steps.zip"]
     assert (out / "model.zip").exists()
 
 

@@ -147,20 +147,20 @@ def checkpoints(out: Path) -> list[tuple[Path, int]]:
 
 
 def _warn(message: str) -> None:
-    """A warning (warnings.warn, for callers and tests) also printed to stderr (for log files)."""
+    """A RuntimeWarning (on stderr under Python's default filters, in a pool worker too)."""
     warnings.warn(message, RuntimeWarning, stacklevel=3)
-    print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
-def _load_checkpoint(cls, env, out: Path):
+def _load_checkpoint(cls, env, out: Path, skipped: list[str]):
     """The newest checkpoint of ``out`` that loads (model, steps), with its replay buffer when that
     loads too; a checkpoint that fails to load is skipped for the one before it, with a warning
-    naming the file. (None, None) when none loads."""
+    naming the file (and its name added to ``skipped``). (None, None) when none loads."""
     for path, steps in checkpoints(out):
         try:
             model = cls.load(path, env=env, device="cpu")
         except Exception as exc:  # a truncated or foreign file: SB3 raises AssertionError, ValueError, ...
             _warn(f"skipping checkpoint {path}: it does not load ({type(exc).__name__}: {exc})")
+            skipped.append(path.name)
             continue
         buffer = path.with_name(f"rl_model_replay_buffer_{steps}_steps.pkl")
         if hasattr(model, "load_replay_buffer"):
@@ -223,10 +223,10 @@ def train(
 
     env = make_train_env(cfg, seed, monitor_dir=out / "monitor")
     cls = algo_class(algo)
-    model, resumed_from = None, None
+    model, resumed_from, skipped = None, None, []
     if resume:
         _remove_temporaries(out / "checkpoints")
-        model, resumed_from = _load_checkpoint(cls, env, out)
+        model, resumed_from = _load_checkpoint(cls, env, out, skipped)
         if model is None and checkpoints(out):
             _warn(f"no checkpoint in {out / 'checkpoints'} loads: training from scratch")
     if model is None:
@@ -241,6 +241,7 @@ def train(
         "versions": _versions(),
         "command": " ".join(sys.argv) if Path(sys.argv[0]).stem == "train" else None,
         "resumed_from": resumed_from,
+        "skipped_checkpoints": skipped,
         "finished": False,
     }
     t0 = time.perf_counter()
