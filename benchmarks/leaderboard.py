@@ -890,7 +890,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="keep the finished jobs in --out whose whole spec matches this run's (budget-derived settings: "
         "training steps and overrides, held-out seeds and duration, max steps; agent, task, seed, env id, "
-        "training config) and run the rest; says how many were reused and which reruns because its spec "
+        "training config) and run the rest; says how many were reused and lists those rerun because their spec "
         "changed. The code revision need not match: each result records its git revision, and reused ones "
         "from another revision are reported",
     )
@@ -901,7 +901,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--publish",
         action="store_true",
-        help="also write docs/leaderboard.md, its figures in docs/leaderboard/ and docs/reproduction.md",
+        help="also write docs/leaderboard.md, its figures in docs/leaderboard/ (replacing only the figures an "
+        "earlier --publish put there) and docs/reproduction.md",
     )
     args = ap.parse_args(argv)
     if args.ray_address and args.backend != "ray":
