@@ -1,0 +1,457 @@
+"""Faults of the leaderboard and of RL training/loading: resume under another spec, foreign files
+in --out, concurrent runs, truncated checkpoints, orphaned workers, exit codes, clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import benchmarks.jobs as jobs
+import benchmarks.leaderboard as lb
+from agents.rl.common import HYPERPARAMS
+from benchmarks.jobs import job_id
+
+TINY = lb.BUDGETS["tiny"]
+REPO = lb.REPO
+
+
+def _tiny_yaml(tmp_path, duration=0.25):
+    data = yaml.safe_load(HYPERPARAMS.read_text())
+    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = duration
+    path = tmp_path / "hp.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _truncate(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def test_resume_skips_a_truncated_checkpoint_with_a_warning_naming_it(tmp_path):
+    from agents.rl.train import train
+
+    kw = dict(
+        progress_bar=False,
+        hyperparams=_tiny_yaml(tmp_path),
+        overrides={"learning_starts": 100, "batch_size": 32},
+        checkpoint_freq=100,
+    )
+    out = tmp_path / "sac"
+    train("sac", "CDRA-Track-v0", 300, seed=0, out=out, **kw)
+    names = sorted(p.name for p in (out / "checkpoints").glob("rl_model_*_steps.zip"))
+    assert names == [f"rl_model_{n}_steps.zip" for n in (100, 200, 300)]
+    assert not list((out / "checkpoints").glob(".tmp-*")) and not list(out.glob(".tmp-*"))
+    (out / "model.zip").unlink()
+    (out / "config.json").unlink()  # as if killed while writing the 300-step checkpoint
+    newest = out / "checkpoints" / "rl_model_300_steps.zip"
+    _truncate(newest)
+    with pytest.warns(RuntimeWarning, match=f"skipping checkpoint {newest}"):
+        meta = train("sac", "CDRA-Track-v0", 400, seed=0, out=out, resume=True, **kw)
+    assert meta["resumed_from"] == 200 and meta["num_timesteps"] == 400
+    assert meta["skipped_checkpoints"] == ["rl_model_300_steps.zip"]
+    assert (out / "model.zip").exists()
+
+
+def test_an_interrupted_checkpoint_save_leaves_no_checkpoint_file(tmp_path):
+    from agents.rl.train import latest_checkpoint, save_checkpoint
+
+    class Dying:
+        num_timesteps = 500
+
+        def save(self, path):
+            path.write_bytes(b"PK half a zip")
+            raise KeyboardInterrupt  # killed in the middle of writing
+
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(Dying(), tmp_path)
+    assert latest_checkpoint(tmp_path) is None
+    assert list((tmp_path / "checkpoints").iterdir()) == []
+
+
+# ---------------------------------------------------------------------------- loading RL agents
+@pytest.fixture
+def sac_copy(tmp_path):
+    """The shipped SAC checkpoint (zip + json) copied into tmp_path."""
+    from agents.rl.policy import shipped_checkpoint
+
+    src = shipped_checkpoint("sac")
+    zip_, cfg = tmp_path / "sac-copy.zip", tmp_path / "sac-copy.json"
+    shutil.copy(src, zip_)
+    shutil.copy(src.with_suffix(".json"), cfg)
+    return zip_, cfg
+
+
+def _edit_config(path, edit):
+    meta = json.loads(path.read_text())
+    edit(meta)
+    path.write_text(json.dumps(meta))
+
+
+def test_a_truncated_model_zip_is_a_value_error_naming_it(sac_copy):
+    import agents
+
+    zip_, _ = sac_copy
+    _truncate(zip_)
+    with pytest.raises(ValueError, match=f"{zip_}: not a zip file .*truncated"):
+        agents.make("sac", path=zip_)
+    zip_.write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match="not a zip file"):
+        agents.make("sac", path=zip_)
+
+
+def test_a_zip_that_is_not_an_sb3_model_is_a_value_error_naming_it(sac_copy):
+    import zipfile
+
+    import agents
+
+    zip_, _ = sac_copy
+    zip_.unlink()
+    with zipfile.ZipFile(zip_, "w") as z:
+        z.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match=f"{zip_}: not a zip file of an SB3 model .*no 'data' entry"):
+        agents.make("sac", path=zip_)
+    with zipfile.ZipFile(zip_, "w") as z:
+        z.writestr("data", "{not json")
+    with pytest.raises(ValueError, match=f"{zip_}: not a loadable sac model"):
+        agents.make("sac", path=zip_)
+
+
+def test_an_unreadable_or_incomplete_config_is_a_value_error_naming_it(sac_copy):
+    import agents
+
+    zip_, cfg = sac_copy
+    original = cfg.read_text()
+    cfg.write_text(original[: len(original) // 2])
+    with pytest.raises(ValueError, match=f"{cfg}: unreadable config JSON"):
+        agents.make("sac", path=zip_)
+    cfg.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="no training config"):
+        agents.make("sac", path=zip_)
+    for key in ("algo", "env_kwargs"):
+        cfg.write_text(original)
+        _edit_config(cfg, lambda m, key=key: m["config"].pop(key))
+        with pytest.raises(ValueError, match=f"{cfg}: the config lacks {key}"):
+            agents.make("sac", path=zip_)
+    cfg.write_text(original)
+    _edit_config(cfg, lambda m: m["config"]["transform"].update(not_a_field=1))
+    with pytest.raises(ValueError, match=f"{cfg}: not a training config"):
+        agents.make("sac", path=zip_)
+
+
+def test_a_config_of_another_algo_is_a_value_error(sac_copy):
+    import agents
+
+    zip_, cfg = sac_copy
+    _edit_config(cfg, lambda m: m["config"].update(algo="td3"))
+    with pytest.raises(ValueError, match="says algo 'td3' but 'sac' was asked for"):
+        agents.make("sac", path=zip_)
+
+
+def test_a_config_whose_observation_does_not_fit_the_model_is_a_value_error(sac_copy):
+    import agents
+
+    zip_, cfg = sac_copy
+    _edit_config(cfg, lambda m: m["config"]["transform"].update(preview_length=4))
+    with pytest.raises(ValueError, match="takes observations of shape .* its config .* gives"):
+        agents.make("sac", path=zip_)
+    _edit_config(cfg, lambda m: m["config"]["transform"].update(preview_length=10, prev_action=True))
+    with pytest.raises(ValueError, match="observations of shape"):
+        agents.make("sac", path=zip_)
+    _edit_config(cfg, lambda m: m["config"]["transform"].update(prev_action=False))
+    assert agents.make("sac", path=zip_).cfg.algo == "sac"  # the untouched copy loads
+
+
+# ---------------------------------------------------------------------------- --resume
+def _count_calls(monkeypatch) -> list[str]:
+    calls: list[str] = []
+    real = lb.run_job
+    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
+    return calls
+
+
+def test_resume_under_another_budget_reruns_every_job_whose_spec_changed(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "lb"
+    args = ["--agents", "hold", "ppo", "--tasks", "heldout", "--workers", "1", "--out", str(out)]
+    assert lb.main(["--budget", "tiny", *args]) == 0
+    first = json.loads((out / "jobs" / "train__ppo__CDRA-Track-v0__s0.json").read_text())
+    assert first["git_revision"] and first["job"]["steps"] == 128 and first["job"]["config"]["algo"] == "ppo"
+    other = dataclasses.replace(TINY, name="tiny2", heldout_duration=0.3, train_steps={**TINY.train_steps, "ppo": 160})
+    monkeypatch.setitem(lb.BUDGETS, "tiny2", other)
+    calls = _count_calls(monkeypatch)
+    capsys.readouterr()
+    assert lb.main(["--budget", "tiny2", "--resume", *args]) == 0
+    ids = ["train__ppo__CDRA-Track-v0__s0", "eval__hold__heldout__s0", "eval__ppo__heldout__s0"]
+    assert sorted(calls) == sorted(ids)  # nothing of the tiny run is reused
+    err = capsys.readouterr().err
+    assert "reused 0 finished jobs" in err
+    assert "rerun eval__hold__heldout__s0: spec changed (heldout_duration)" in err
+    assert "rerun train__ppo__CDRA-Track-v0__s0: spec changed (steps)" in err
+    data = json.loads((out / "leaderboard.json").read_text())
+    assert data["meta"]["reused"] == [] and set(data["meta"]["rerun"]) == set(ids)
+    assert {r["agent"]: r["training_steps"] >= 160 for r in data["rows"]}["ppo"]
+    res = json.loads((out / "jobs" / "eval__hold__heldout__s0.json").read_text())
+    assert res["job"]["heldout_duration"] == 0.3
+    assert len(list((out / "models").iterdir())) == 2  # the tiny model is not trained over
+
+    calls.clear()
+    assert lb.main(["--budget", "tiny2", "--resume", *args]) == 0
+    assert calls == [] and "reused 3 finished jobs" in capsys.readouterr().err
+    assert json.loads((out / "leaderboard.json").read_text())["meta"]["reused"] == sorted(ids)
+
+
+def test_resume_reruns_a_training_whose_model_is_gone_and_its_evaluations(tmp_path, monkeypatch):
+    out = tmp_path / "lb"
+    lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], quiet=True)
+    (model_dir,) = (out / "models").iterdir()
+    (model_dir / "model.zip").unlink()
+    calls = _count_calls(monkeypatch)
+    data = lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], resume=True, quiet=True)
+    assert calls == ["train__ppo__CDRA-Track-v0__s0", "eval__ppo__heldout__s0"]
+    assert "no model" in data["meta"]["rerun"]["train__ppo__CDRA-Track-v0__s0"]
+    assert "runs again" in data["meta"]["rerun"]["eval__ppo__heldout__s0"]
+
+
+def test_a_model_dir_of_another_spec_is_never_trained_over(tmp_path):
+    train, _ = lb.plan(TINY, tmp_path, ["sac"], ["heldout"], 1)
+    job = train[0]
+    jobs.claim_model_dir(job)
+    with pytest.raises(ValueError, match="another spec .*steps"):
+        jobs.claim_model_dir({**job, "steps": 999})
+    foreign = tmp_path / "foreign"
+    (foreign / "x").mkdir(parents=True)
+    with pytest.raises(ValueError, match="not written by the leaderboard"):
+        jobs.claim_model_dir({**job, "dir": str(foreign)})
+
+
+# ---------------------------------------------------------------------------- foreign files in --out
+def test_a_fresh_run_deletes_only_what_the_leaderboard_wrote(tmp_path):
+    out = tmp_path / "lb"
+    notes, plot = out / "jobs" / "notes.txt", out / "figures" / "plot.png"
+    mine = out / "jobs" / "eval__mine.json"  # named like a result, not one
+    models = out / "models" / "mine"
+    for d in (notes.parent, plot.parent, models):
+        d.mkdir(parents=True)
+    notes.write_text("my notes")
+    plot.write_bytes(b"my plot")
+    mine.write_text('{"x": 1}')
+    lb.run(TINY, out, agents=["hold"], tasks=["circle"], quiet=True)
+    assert (out / "figures" / "hold_circle.png").exists() and (out / "jobs" / "eval__hold__circle__s0.json").exists()
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    assert notes.read_text() == "my notes" and plot.read_bytes() == b"my plot" and mine.exists() and models.is_dir()
+    assert not (out / "figures" / "hold_circle.png").exists()  # the earlier run's figure
+    assert not (out / "jobs" / "eval__hold__circle__s0.json").exists()  # and its result
+    assert (out / "figures" / "all_heldout.png").exists()
+
+
+def test_publish_replaces_only_the_leaderboard_figures_in_docs(tmp_path):
+    out, docs = tmp_path / "lb", tmp_path / "docs"
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    target = docs / "leaderboard"
+    target.mkdir(parents=True)
+    (target / "plot.png").write_bytes(b"mine")
+    (target / "hold_rhombus.png").write_bytes(b"an earlier publish")  # no manifest: known by its name
+    lb.publish(out, docs)
+    names = {p.name for p in target.iterdir()}
+    assert names == {
+        ".leaderboard-figures.json",
+        "all_heldout.png",
+        "learning_curves.png",
+        "leaderboard.json",
+        "plot.png",
+    }
+    assert (docs / "leaderboard.md").exists()
+
+
+# ---------------------------------------------------------------------------- one run per --out
+def test_a_second_run_into_a_locked_out_stops_at_once_deleting_nothing(tmp_path, capsys):
+    import fcntl
+
+    out = tmp_path / "lb"
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    with open(out / lb.LOCK_NAME, "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.truncate(0)
+        held.write("4242\n")
+        held.flush()
+        with pytest.raises(SystemExit) as exit_:
+            lb.main(["--budget", "tiny", "--agents", "hold", "--tasks", "heldout", "--out", str(out)])
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert f"{out} is in use by another leaderboard run (pid 4242" in err
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+    # released: the next run goes ahead and writes its own pid
+    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    assert (out / lb.LOCK_NAME).read_text().strip() == str(os.getpid())
+
+
+# ---------------------------------------------------------------------------- exit status
+def test_exit_status_is_1_when_a_job_fails_with_the_failed_jobs_on_stderr(tmp_path, monkeypatch, capsys):
+    real = jobs._make_agent
+
+    def broken(job):
+        if job["agent"] == "ik-pi":
+            raise RuntimeError("boom\nsecond line")
+        return real(job)
+
+    monkeypatch.setattr(jobs, "_make_agent", broken)
+    args = ["--budget", "tiny", "--tasks", "heldout", "--workers", "1"]
+    assert lb.main([*args, "--agents", "hold", "ik-pi", "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err
+    assert "1 job(s) did not finish ok" in err
+    assert "eval__ik-pi__heldout__s0: error: RuntimeError: boom" in err and "second line" not in err
+    data = json.loads((tmp_path / "a" / "leaderboard.json").read_text())
+    assert [f["id"] for f in data["failed"]] == ["eval__ik-pi__heldout__s0"]
+
+    def no_training(job):
+        raise RuntimeError("cannot train")
+
+    monkeypatch.setattr(jobs, "_train", no_training)
+    assert lb.main([*args, "--agents", "sac", "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err
+    assert "train__sac__CDRA-Track-v0__s0: error: RuntimeError: cannot train" in err
+    assert "eval__sac__heldout__s0: skipped: training failed" in err
+
+    assert lb.main([*args, "--agents", "hold", "--out", str(tmp_path / "c")]) == 0
+    assert "did not finish ok" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- unusable --out
+def test_out_that_is_a_file_is_a_clear_error(tmp_path, capsys):
+    path = tmp_path / "file"
+    path.write_text("not a dir")
+    base = ["--budget", "tiny", "--agents", "hold", "--tasks", "heldout", "--out"]
+    with pytest.raises(SystemExit) as exit_:
+        lb.main([*base, str(path)])
+    assert exit_.value.code == 2
+    assert f"--out {path} is a file, not a directory" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        lb.main([*base, str(path / "below")])
+    assert exit_.value.code == 2 and "cannot create the directory" in capsys.readouterr().err
+    assert path.read_text() == "not a dir"
+
+
+def test_read_only_out_is_a_clear_error(tmp_path):
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o500)
+    cmd = [sys.executable, "-m", "benchmarks.leaderboard", "--budget", "tiny", "--agents", "hold", "--out", str(out)]
+    if os.geteuid() == 0:  # root writes into read-only dirs unless it drops CAP_DAC_OVERRIDE
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root, which ignores permission bits, and no setpriv to drop that capability")
+        cmd = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search", *cmd]
+    try:
+        proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    finally:
+        out.chmod(0o700)
+    if proc.stderr.startswith("setpriv:"):
+        pytest.skip(f"running as root, which ignores permission bits, and setpriv failed: {proc.stderr.strip()}")
+    assert proc.returncode == 2, proc.stderr
+    assert f"--out {out} is not writable" in proc.stderr
+    assert list(out.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------- killed runs
+def _children(pid: int) -> list[int]:
+    """Pids of the live processes whose parent is ``pid`` (from /proc/*/stat)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, ValueError):
+            continue
+        if int(ppid) == pid and state != "Z":
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _is_pool_worker(pid: int) -> bool:
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, exited but not yet reaped by its new parent, counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the pool workers in /proc")
+def test_pool_workers_end_when_the_leaderboard_is_killed(tmp_path):
+    out = tmp_path / "lb"
+    agents = ["sac", "td3", "ppo", "sac:task", "td3:task"]  # 5 trainings: ~20 s on 2 workers
+    cmd = [sys.executable, "-m", "benchmarks.leaderboard", "--budget", "tiny", "--agents", *agents]
+    cmd += ["--tasks", "rhombus", "heldout", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in _children(proc.pid) if _is_pool_worker(p)]
+            time.sleep(0.1)
+        assert len(workers) == 2, f"expected 2 pool workers, found {workers}"
+        time.sleep(2.0)  # into their training jobs
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [w for w in workers if _alive(w)], "pool workers outlived the killed leaderboard"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:  # what the test started, should the fix fail
+            if _alive(w) and _is_pool_worker(w):
+                os.kill(w, signal.SIGKILL)
+    with lb.lock_out(out):  # the killed run's lock went with it
+        pass
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="watches the processes in /proc")
+def test_the_portable_parent_watch_ends_a_worker_whose_parent_is_killed():
+    child = "import os, sys; from benchmarks.jobs import _watch_parent; print(os.getpid(), flush=True); _watch_parent(os.getppid())"
+    parent = f"import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', {child!r}]); time.sleep(120)"
+    proc = subprocess.Popen([sys.executable, "-c", parent], cwd=REPO, stdout=subprocess.PIPE, text=True)
+    worker = None
+    try:
+        worker = int(proc.stdout.readline())  # it runs the watch now (no PR_SET_PDEATHSIG here)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if worker is not None and _alive(worker):
+            os.kill(worker, signal.SIGKILL)
+    with pytest.raises(subprocess.CalledProcessError) as exc:  # started after its parent died: ends at once
+        subprocess.run(
+            [sys.executable, "-c", "from benchmarks.jobs import die_with_parent; die_with_parent(-1)"],
+            cwd=REPO,
+            check=True,
+            timeout=60,
+        )
+    assert exc.value.returncode == 1
