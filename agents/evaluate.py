@@ -11,6 +11,18 @@ import numpy as np
 
 from agents.base import Agent
 
+_RECORDED = (
+    "ee_pos",
+    "ref_pos",
+    "pulley_angles",
+    "joint_angles",
+    "cable_tension",
+    "joint_on_stop",
+    "cable_slack",
+    "cable_at_slip",
+)
+"""The info keys an Episode keeps, one entry per step."""
+
 
 @dataclass
 class Episode:
@@ -24,13 +36,28 @@ class Episode:
     cable_tension: np.ndarray
     actions: np.ndarray
     step_ms: np.ndarray
+    joint_on_stop: np.ndarray | None = None
+    cable_slack: np.ndarray | None = None
+    cable_at_slip: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
         """The paper's Eq. 3 MSE (m^2, mean over steps and both coordinates), RMSE and max error
-        (mm, Euclidean), and controller time per step (ms). Step 0 (the start) is excluded."""
+        (mm, Euclidean), controller time per step (ms), and the safety figures: the simulated time
+        (s) spent with any joint on its stop, any cable slack and any cable at its slip tension
+        (the info keys ``joint_on_stop``, ``cable_slack``, ``cable_at_slip``), each control step
+        counted with its length. Step 0 (the start) is excluded."""
         err = self.ref_pos[1:] - self.ee_pos[1:]
         dist = np.linalg.norm(err, axis=1)
+        dt = np.diff(self.time)
+        safety = {}
+        for key, flags in (
+            ("time_on_stop_s", self.joint_on_stop),
+            ("time_slack_s", self.cable_slack),
+            ("time_at_slip_s", self.cable_at_slip),
+        ):
+            if flags is not None:
+                safety[key] = float(dt[np.asarray(flags)[1:].any(axis=1)].sum())
         return {
             "mse": float(np.mean(err**2)),
             "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
@@ -38,6 +65,7 @@ class Episode:
             "ms_per_step": float(np.median(self.step_ms)),
             "ms_per_step_p99": float(np.percentile(self.step_ms, 99)),
             "steps": int(len(self.actions)),
+            **safety,
         }
 
 
@@ -45,9 +73,7 @@ def run_episode(env: gym.Env, agent: Agent, seed: int | None = 0, max_steps: int
     """Reset env (with seed) and agent, then step until the episode ends (or max_steps)."""
     obs, info = env.reset(seed=seed)
     agent.reset(env)
-    rec: dict[str, list] = {
-        k: [info[k]] for k in ("ee_pos", "ref_pos", "pulley_angles", "joint_angles", "cable_tension")
-    }
+    rec: dict[str, list] = {k: [info[k]] for k in _RECORDED}
     rec["time"] = [info["time"]]
     actions, step_ms = [], []
     done = False
@@ -57,7 +83,7 @@ def run_episode(env: gym.Env, agent: Agent, seed: int | None = 0, max_steps: int
         step_ms.append((time.perf_counter() - t0) * 1e3)
         obs, _, terminated, truncated, info = env.step(action)
         actions.append(np.asarray(action, dtype=float))
-        for k in ("ee_pos", "ref_pos", "pulley_angles", "joint_angles", "cable_tension"):
+        for k in _RECORDED:
             rec[k].append(info[k])
         rec["time"].append(info["time"])
         done = terminated or truncated or (max_steps is not None and len(actions) >= max_steps)
@@ -70,4 +96,7 @@ def run_episode(env: gym.Env, agent: Agent, seed: int | None = 0, max_steps: int
         cable_tension=np.array(rec["cable_tension"]),
         actions=np.array(actions),
         step_ms=np.array(step_ms),
+        joint_on_stop=np.array(rec["joint_on_stop"], dtype=bool),
+        cable_slack=np.array(rec["cable_slack"], dtype=bool),
+        cable_at_slip=np.array(rec["cable_at_slip"], dtype=bool),
     )

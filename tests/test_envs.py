@@ -23,6 +23,9 @@ INFO_KEYS = (
     "joint_angles",
     "joint_velocities",
     "cable_tension",
+    "joint_on_stop",
+    "cable_slack",
+    "cable_at_slip",
 )
 
 

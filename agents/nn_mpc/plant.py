@@ -6,7 +6,7 @@ the network. ``SurrogatePlantEnv`` is a CDRAEnv that drives it, so it has the CD
 modes, observation, reward, reference, ``reference_window``, ``action_for`` and info keys, and the
 same agent and evaluation loop run on it. States the network does not model (joint angles and
 speeds, link angles, cable tensions) are NaN in the ArmState and in ``info``, and 0 in the
-observation.
+observation; its safety flags (``joint_on_stop``, ``cable_slack``, ``cable_at_slip``) are False.
 """
 
 from __future__ import annotations

@@ -142,6 +142,19 @@ _DOC_COMMON = """
     counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track`` and
     ``reward_smooth`` (0 after reset).
 
+    Safety figures, boolean arrays of shape (3,) (joints or cables C, B, A), over the last pymunk
+    step of the control step, as ``cable_tension`` is (``cdra_gym.physics.ArmState``):
+
+    | key | True when |
+    |---|---|
+    | ``joint_on_stop`` | the joint's stop pushed on it, or abs(joint angle) >= joint_limit - 1e-9 rad |
+    | ``cable_slack`` | neither side of the cable's deadband pulled: the whole cable carried no force (cable_tension exactly 0) |
+    | ``cable_at_slip`` | the cable pulled with its slip force F = cable_max_tension (the spring at its cap) |
+
+    Under gravity a held link rests on one edge of its deadband, so the other side is always
+    slack; ``cable_slack`` means both are. After reset (no step yet) every cable is slack, as its
+    tension is 0. A surrogate plant, which models neither cables nor stops, reports False.
+
     ## Arguments
 
     | argument | default | meaning |
@@ -424,6 +437,9 @@ class CDRAEnv(gym.Env):
             "link_angles": s.link_angles,
             "joint_velocities": s.joint_velocities,
             "cable_tension": s.cable_tension,
+            "joint_on_stop": s.joint_on_stop,
+            "cable_slack": s.cable_slack,
+            "cable_at_slip": s.cable_at_slip,
             "time": s.time,
             "step": self.t,
             **terms,

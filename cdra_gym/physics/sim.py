@@ -20,7 +20,7 @@ Design (explained at length in docs/physics.md):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pymunk
@@ -48,6 +48,9 @@ _FULL_STEPS = 4
 # A deadband edge or stop farther away than the link could travel in a step at its speed plus this
 # (rad/s) cannot engage within the step and is left out of the solve.
 _REACH_SPEED = 200.0
+# A joint within this (rad) of +-joint_limit is on its stop (the projection puts a joint that
+# overshoots exactly on the limit; this only absorbs the rounding of phi_j - phi_{j-1}).
+JOINT_STOP_TOLERANCE = 1e-9
 # Speeds an element acts on: a cable on its link's absolute angle, a joint stop on the relative one.
 _UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 _JOINT = ((1.0, 0.0, 0.0), (-1.0, 1.0, 0.0), (0.0, -1.0, 1.0))
@@ -77,6 +80,17 @@ class ArmState:
     cable_tension: np.ndarray
     """Signed cable tension, in N: the torque the cable puts on its link divided by pulley_radius
     (positive turns the link counter-clockwise), over the last pymunk step. 0 inside the deadband."""
+    joint_on_stop: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    """Per joint C, B, A: its stop pushed on it during the last pymunk step, or its relative angle is
+    within ``JOINT_STOP_TOLERANCE`` of +-joint_limit, shape (3,) bool."""
+    cable_slack: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    """Per cable C, B, A: neither side of its deadband pulled during the last pymunk step (the whole
+    cable carried no force, cable_tension exactly 0), shape (3,) bool. True after reset (no step yet)."""
+    cable_at_slip: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    """Per cable C, B, A: it pulled with its slip force cable_max_tension (the cap F of the
+    elasto-backlash law) during the last pymunk step, shape (3,) bool.
+
+    A plant that models neither the cables nor the stops (a surrogate) reports False in all three."""
 
 
 class ArmSim:
@@ -128,6 +142,7 @@ class ArmSim:
         self._pulley = u.copy()
         self._pulley_vel = np.zeros(3)
         self._torque = [0.0, 0.0, 0.0]
+        self._contacts = ((False, False, False), (False, False, False), (False, False, False))
         self.pulley_work = 0.0
         return self.state()
 
@@ -157,6 +172,7 @@ class ArmSim:
             space.step(h)
             self._project(h)
         self._torque = cable
+        self._contacts = self._last_regions()
         self.pulley_work += work
         self._pulley = self._pulley + move
         self._pulley_vel = vel
@@ -182,6 +198,10 @@ class ArmSim:
             pulley_angles=self._pulley.copy(),
             pulley_velocities=self._pulley_vel.copy(),
             cable_tension=self.cable_tension(),
+            joint_on_stop=np.array(self._contacts[2])
+            | (np.abs([pa, pb - pa, pc - pb]) >= self.params.joint_limit - JOINT_STOP_TOLERANCE),
+            cable_slack=~np.array(self._contacts[0]),
+            cable_at_slip=np.array(self._contacts[1]),
         )
 
     def cable_tension(self) -> np.ndarray:
@@ -271,7 +291,7 @@ class ArmSim:
         # The elements, each a unilateral law on a speed g . omega': both sides of each cable's
         # deadband and of each joint's stops. A side that cannot engage within the step (its
         # edge farther than the link could travel) is left out.
-        elements = []
+        elements, owners = [], []  # owner: the cable (0-2) or the joint stop (3-5) of each element
         reach = h * (abs(w0) + abs(w1) + abs(w2) + _REACH_SPEED)
         x = list(w)  # Newton starts from the present speeds, the solution of the last step
         for i in range(3):
@@ -284,6 +304,7 @@ class ArmSim:
                 spring = k * e1p if k * e1p < cap else cap
                 g = _UNIT[i]
                 elements.append((g, s, s * udot[i], e1, spring - c * e1p / h, c, cap, _UNIT_JAC[i]))
+                owners.append(i)
         n_cable = len(elements)
         for j in range(3):
             q = phi[j] - (phi[j - 1] if j else 0.0)
@@ -304,6 +325,7 @@ class ArmSim:
                         _JOINT_JAC[j],
                     )
                 )
+                owners.append(3 + j)
         mass = (k0, m01, m02, m01, k1, m12, m02, m12, k2)
         tau, jac, regions, cable = _element_forces(x, elements, h, n_cable)
         scale = 1e-12 * (abs(b0) + abs(b1) + abs(b2) + h * (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) + 1e-300)
@@ -338,7 +360,26 @@ class ArmSim:
             else:  # regions keep changing: the exact line search cannot cycle
                 x = _line_search(x, d, [r0, r1, r2], mass, tau, elements, h)
                 tau, jac, regions, cable = _element_forces(x, elements, h, n_cable)
+        # the regions of the solution (every branch above leaves those of the final x)
+        self._regions = (regions, owners)
         return tau, cable
+
+    def _last_regions(self) -> tuple[tuple[bool, ...], tuple[bool, ...], tuple[bool, ...]]:
+        """From the regions of the last cable solve: which cables pulled, which pulled with the
+        cap F (region 3, the only way a force reaches F: see ``_pull``) and which stops pushed."""
+        regions, owners = self._regions
+        pulled, slipped, pushed = [False] * 3, [False] * 3, [False] * 3
+        n = len(owners)
+        for m, owner in enumerate(owners):
+            region = (regions >> (2 * (n - 1 - m))) & 3  # _element_forces packs the first element highest
+            if not region:
+                continue
+            if owner < 3:
+                pulled[owner] = True
+                slipped[owner] = slipped[owner] or region == 3
+            else:
+                pushed[owner - 3] = True
+        return tuple(pulled), tuple(slipped), tuple(pushed)
 
     # ------------------------------------------------------------------ post-stabilisation
     def _project(self, h: float) -> None:
