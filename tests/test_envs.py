@@ -300,3 +300,82 @@ def test_observation_layout_matches_the_observation():
     np.testing.assert_allclose(obs[layout["pulley_angles"]], info["pulley_angles"], atol=1e-6)
     np.testing.assert_allclose(obs[layout["joint_angles"]], info["joint_angles"], atol=1e-6)
     np.testing.assert_allclose(obs[layout["joint_speeds"]], info["joint_velocities"], atol=1e-5)
+
+
+# ---------------------------------------------------------------------------- the harder worlds
+def test_every_world_is_registered_for_every_task_with_the_paper_time_limits():
+    from cdra_gym.envs.presets import TASKS, WORLDS, env_id
+
+    assert len(cdra_gym.ENV_IDS) == len(set(cdra_gym.ENV_IDS)) == len(TASKS) * (1 + len(WORLDS))
+    for world in WORLDS:
+        for task in TASKS:
+            spec = gym.spec(env_id(task, world))
+            assert spec.max_episode_steps == gym.spec(env_id(task)).max_episode_steps
+            env = gym.make(spec.id).unwrapped
+            assert type(env) is TASKS[task]
+            for name, value in WORLDS[world].params.items():
+                assert getattr(env.base_params, name) == value
+            assert set(env.randomize) == set(WORLDS[world].randomize)
+
+
+def test_readme_lists_every_id():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for env_id in cdra_gym.ENV_IDS:
+        assert f"`{env_id}`" in readme, env_id
+
+
+def test_user_kwargs_merge_over_a_preset():
+    env = gym.make("CDRA-Circle-SoftCable-v0", params={"payload_mass": 0.2, "cable_damping": 0.1}).unwrapped
+    assert (env.base_params.cable_stiffness, env.base_params.cable_damping, env.base_params.payload_mass) == (
+        50.0,
+        0.1,
+        0.2,
+    )
+    # an ArmParams is a complete parameter set
+    assert gym.make("CDRA-Rhombus-Horizontal-v0", params=cdra_gym.ArmParams()).unwrapped.base_params.gravity == 9.81
+    env = gym.make("CDRA-Track-Randomized-v0", randomize={"payload_mass": (0.1, 0.1)}, duration=1.0).unwrapped
+    env.reset(seed=0)
+    assert env.params.payload_mass == 0.1 and env.params.cable_stiffness != cdra_gym.ArmParams().cable_stiffness
+    assert env.duration == 1.0
+
+
+def test_every_corner_of_the_randomised_box_builds_and_steps():
+    import itertools
+
+    from cdra_gym.envs.presets import WORLDS
+
+    box = WORLDS["Randomized"].randomize
+    for corner in itertools.product(*((b[0], b[1]) for b in box.values())):
+        env = gym.make("CDRA-Track-v0", params=dict(zip(box, corner, strict=True)), duration=0.5)
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        for _ in range(20):
+            obs, *_, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and env.unwrapped.sim.fk_error() < 1e-6
+
+
+def test_log_uniform_ranges_draw_across_the_decades():
+    env = gym.make("CDRA-Circle-v0", randomize={"cable_stiffness": (1e3, 1e5, "log")}).unwrapped
+    draws = []
+    for seed in range(200):
+        env.reset(seed=seed)
+        draws.append(env.params.cable_stiffness)
+    draws = np.log10(draws)
+    assert draws.min() >= 3 and draws.max() <= 5
+    # uniform in log10: half the draws below 1e4 (a uniform draw would put 9% there)
+    assert 0.4 < np.mean(draws < 4) < 0.6
+
+
+@pytest.mark.parametrize(
+    "randomize, match",
+    [
+        ({"cable_stiffness": (1e3, 1e5, "cubic")}, "third entry"),
+        ({"payload_mass": (0.0, 0.5, "log")}, "low > 0"),
+        ({"payload_mass": (0.0,)}, "pair"),
+    ],
+)
+def test_bad_randomize_ranges_raise(randomize, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("CDRA-Circle-v0", randomize=randomize)

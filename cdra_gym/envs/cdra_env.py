@@ -34,12 +34,17 @@ __all__ = [
     "ACTION_MODES",
     "DEFAULT_ACCEL_LIMIT",
     "OBS_GROUPS",
+    "RANDOMIZE_SCALES",
     "CDRAEnv",
     "CircleEnv",
     "RhombusEnv",
     "TrackEnv",
     "observation_layout",
 ]
+
+RANDOMIZE_SCALES = ("uniform", "log")
+"""How a ``randomize`` range is drawn: (low, high) or (low, high, "uniform") uniformly, and
+(low, high, "log") log-uniformly (uniform in log(value); low > 0), for a field spanning decades."""
 
 OBS_GROUPS = (
     "ee",
@@ -127,7 +132,8 @@ _DOC_COMMON = """
     CDRA-Track-v0 reference was drawn from) and the pulleys sit at
     the angles that hold that pose with the backlash taken up against gravity. Opt-in and seeded
     from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
-    ``randomize`` draws ArmParams fields from uniform ranges on every reset.
+    ``randomize`` draws ArmParams fields on every reset, each from its range: ``(low, high)``
+    uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``).
 
     ## Episode End
 
@@ -168,7 +174,7 @@ _DOC_COMMON = """
     | tracking_weight | 10.0 | weight of the tracking term, per m |
     | smooth_weight | 0.01 | weight of the action-change term |
     | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
-    | randomize | None | dict of ArmParams field -> (low, high), drawn uniformly on every reset |
+    | randomize | None | dict of ArmParams field -> (low, high) drawn uniformly, or (low, high, "log") log-uniformly, on every reset |
 """
 
 _DOC_HISTORY = """
@@ -181,6 +187,10 @@ _DOC_HISTORY = """
       with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
       raise ValueError. Results at the paper's parameters moved too (docs/leaderboard.md has them
       as now measured). The ids keep their names.
+    * v0, harder worlds (cdra-gym 0.2.0): every task also registered in the Horizontal, SoftCable
+      and Randomized worlds of ``cdra_gym.envs.presets`` (CDRA-<Task>-<World>-v0, all in
+      ``cdra_gym.ENV_IDS``); ``randomize`` takes log-uniform ranges; ``info`` gains the safety
+      flags ``joint_on_stop``, ``cable_slack`` and ``cable_at_slip``.
 """
 
 
@@ -307,8 +317,7 @@ class CDRAEnv(gym.Env):
         rng = self.np_random
         self.params = self.base_params
         if self.randomize:
-            draws = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in self.randomize.items()}
-            self.params = self.base_params.replace(**draws)
+            self.params = self.base_params.replace(**_draw(self.randomize, rng))
         self.reference = self._make_reference(rng)
         q = self._start_joint_angles()
         if self.init_noise > 0:
@@ -558,6 +567,18 @@ class TrackEnv(CDRAEnv):
         return super()._start_joint_angles()
 
 
+def _draw(randomize: Mapping[str, tuple[float, float, str]], rng: np.random.Generator) -> dict[str, float]:
+    """One draw of each randomised field, in the order of ``randomize`` (one generator call each)."""
+    out = {}
+    for name, (lo, hi, scale) in randomize.items():
+        if scale == "log":
+            # clipped: exp(log(x)) may round just past the range it was checked at
+            out[name] = min(max(math.exp(rng.uniform(math.log(lo), math.log(hi))), lo), hi)
+        else:
+            out[name] = float(rng.uniform(lo, hi))
+    return out
+
+
 def _check_randomize(
     randomize: Mapping[str, tuple[float, float]] | None, params: ArmParams
 ) -> dict[str, tuple[float, float]]:
@@ -565,18 +586,30 @@ def _check_randomize(
         return {}
     out = {}
     for name, bounds in randomize.items():
+        bounds = tuple(bounds) if isinstance(bounds, (tuple, list)) else bounds
+        scale = "uniform"
+        if isinstance(bounds, tuple) and len(bounds) == 3:
+            bounds, scale = bounds[:2], bounds[2]
+            if scale not in RANDOMIZE_SCALES:
+                raise ValueError(
+                    f"randomize[{name!r}]: the third entry must be one of {RANDOMIZE_SCALES}, got {scale!r}"
+                )
         try:
             lo, hi = (float(b) for b in bounds)
         except (TypeError, ValueError):
-            raise ValueError(f"randomize[{name!r}] must be a (low, high) pair, got {bounds!r}") from None
+            raise ValueError(
+                f"randomize[{name!r}] must be a (low, high) pair or a (low, high, 'log') triple, got {bounds!r}"
+            ) from None
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {bounds!r}")
+        if scale == "log" and lo <= 0:
+            raise ValueError(f"randomize[{name!r}]: a log-uniform range needs low > 0, got {bounds!r}")
         params.replace(**{name: lo})  # unknown field or invalid value -> ValueError naming it
         params.replace(**{name: hi})
-        out[name] = (lo, hi)
+        out[name] = (lo, hi, scale)
     # every corner of the box must be a plant the numerics can hold (the pymunk steps a cable needs
     # rise with stiffness and payload and fall with damping, so the corners bound the box)
-    for corner in itertools.product(*out.values()):
+    for corner in itertools.product(*((lo, hi) for lo, hi, _ in out.values())):
         draw = params.replace(**dict(zip(out, corner, strict=True)))
         draw.pymunk_steps  # noqa: B018 -- raises ValueError for a cable the numerics cannot hold
     return out
