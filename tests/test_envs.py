@@ -379,3 +379,15 @@ def test_log_uniform_ranges_draw_across_the_decades():
 def test_bad_randomize_ranges_raise(randomize, match):
     with pytest.raises(ValueError, match=match):
         gym.make("CDRA-Circle-v0", randomize=randomize)
+
+
+def test_presets_page_is_rendered_from_its_json(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from benchmarks import presets
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    shutil.copy(docs / "presets.json", tmp_path / "presets.json")
+    presets.main(["--out", str(tmp_path), "--render-only"])
+    assert (tmp_path / "presets.md").read_text() == (docs / "presets.md").read_text()

@@ -1,0 +1,230 @@
+"""What the harder worlds of cdra_gym.envs.presets do, measured: the ringing of the links when the
+pulleys stop, the ik-pi baseline with its safety figures, and env steps/s at the corners of the
+randomised box. Writes docs/presets.json and docs/presets.md (rendered from the JSON).
+
+    python -m benchmarks.presets [--out docs] [--render-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import agents
+import cdra_gym
+from agents.evaluate import run_episode
+from agents.rl.common import git_revision
+from cdra_gym.envs.presets import WORLDS, env_id
+from cdra_gym.physics import ArmParams
+
+REPO = Path(__file__).resolve().parents[1]
+MOVE_STEPS = 500  # ik-pi along the rhombus's first side for 2.5 s, at 89 mm/s ...
+HOLD_STEPS = 600  # ... then the pulleys held for 3 s
+RING_THRESHOLD = 5e-4  # m: an extremum of the end effector's swing counted as an oscillation half
+RANDOMIZED_SEEDS = range(5)
+SPEED_STEPS = 400
+DRAWS = 500  # resets of CDRA-Track-Randomized-v0 whose pymunk steps are counted
+# the issue's first try at a soft cable, beside the preset chosen
+RING_CASES = {
+    "default": {},
+    "issue (k=50, c=0.5)": {"cable_stiffness": 50.0, "cable_damping": 0.5},
+    **{name: dict(w.params) for name, w in WORLDS.items() if not w.randomize},
+}
+
+
+def ringing(params: dict) -> dict:
+    """ik-pi for MOVE_STEPS on CDRA-Rhombus-v0 with these params, then the pulleys held: the end
+    effector's swing about where it comes to rest (the mean of its last 0.5 s)."""
+    env = gym.make("CDRA-Rhombus-v0", params=params)
+    base = env.unwrapped
+    agent = agents.make("ik-pi")
+    obs, info = env.reset(seed=0)
+    agent.reset(env)
+    for _ in range(MOVE_STEPS):
+        obs, *_, info = env.step(agent.act(obs, info))
+    ee, slack = [], 0
+    for _ in range(HOLD_STEPS):
+        obs, *_, info = env.step(base.action_for(info["pulley_angles"]))
+        ee.append(info["ee_pos"])
+        slack += bool(info["cable_slack"].any())
+    dev = np.array(ee) - np.mean(ee[-100:], axis=0)
+    x = dev @ np.linalg.svd(dev, full_matrices=False)[2][0]  # along the main direction of the swing
+    extrema = [
+        i for i in range(1, len(x) - 1) if (x[i] - x[i - 1]) * (x[i + 1] - x[i]) < 0 and abs(x[i]) > RING_THRESHOLD
+    ]
+    dt = base.params.control_dt
+    p = base.params
+    return {
+        "params": params,
+        "damping_ratio_link_a": p.cable_damping_ratio,
+        "pymunk_steps": p.pymunk_steps,
+        "peak_mm": float(np.abs(x).max() * 1e3),
+        "oscillations": len(extrema) / 2,
+        "last_extremum_s": float(extrema[-1] * dt) if extrema else 0.0,
+        "after_1s_mm": float(np.abs(x[int(round(1 / dt)) :]).max() * 1e3),
+        "time_slack_s": slack * dt,
+    }
+
+
+def ik_pi(world: str | None) -> list[dict]:
+    """ik-pi on the rhombus and the circle in ``world`` (None: the default), with the safety figures."""
+    rows = []
+    for task in ("Rhombus", "Circle"):
+        seeds = RANDOMIZED_SEEDS if world and WORLDS[world].randomize else [0]
+        for seed in seeds:
+            m = run_episode(gym.make(env_id(task, world)), agents.make("ik-pi"), seed=seed).metrics()
+            keep = ("rmse_mm", "max_error_mm", "time_on_stop_s", "time_slack_s", "time_at_slip_s")
+            rows.append({"world": world or "default", "task": task, "seed": seed, **{k: m[k] for k in keep}})
+    return rows
+
+
+def steps_per_s(params: dict) -> float:
+    env = gym.make("CDRA-Track-v0", params=params)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(SPEED_STEPS)]
+    t0 = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return SPEED_STEPS / (time.perf_counter() - t0)
+
+
+def speed() -> dict:
+    """Steps/s (CDRA-Track-v0, random actions, one run each) at the default params and at every
+    corner of the Randomized box, and the pymunk steps of DRAWS draws from the box."""
+    box = WORLDS["Randomized"].randomize
+    corners = []
+    for corner in itertools.product(*((b[0], b[1]) for b in box.values())):
+        params = dict(zip(box, corner, strict=True))
+        corners.append(
+            {"params": params, "pymunk_steps": ArmParams(**params).pymunk_steps, "steps_per_s": steps_per_s(params)}
+        )
+    env = gym.make("CDRA-Track-Randomized-v0", duration=0.1).unwrapped
+    draws = []
+    for seed in range(DRAWS):
+        env.reset(seed=seed)
+        draws.append(env.params.pymunk_steps)
+    return {
+        "default_steps_per_s": steps_per_s({}),
+        "corners": corners,
+        "draws_pymunk_steps": {
+            "mean": float(np.mean(draws)),
+            "median": float(np.median(draws)),
+            "p90": float(np.percentile(draws, 90)),
+            "max": int(np.max(draws)),
+        },
+    }
+
+
+def measure() -> dict:
+    return {
+        "git_revision": git_revision(REPO),
+        "cdra_gym": cdra_gym.__version__,
+        "protocol": {
+            "move_steps": MOVE_STEPS,
+            "hold_steps": HOLD_STEPS,
+            "ring_threshold_m": RING_THRESHOLD,
+            "randomized_seeds": list(RANDOMIZED_SEEDS),
+            "speed_steps": SPEED_STEPS,
+            "draws": DRAWS,
+        },
+        "ringing": {name: ringing(p) for name, p in RING_CASES.items()},
+        "ik_pi": [row for world in (None, *WORLDS) for row in ik_pi(world)],
+        "speed": speed(),
+    }
+
+
+def render(data: dict) -> str:
+    pr = data["protocol"]
+    out = [
+        "# The harder worlds, measured",
+        "",
+        f"Written by `python -m benchmarks.presets` from `docs/presets.json` (git {data['git_revision'][:12]}, "
+        f"cdra-gym {data['cdra_gym']}). The presets' values are in `cdra_gym.envs.presets.WORLDS`.",
+        "",
+        "## Ringing when the pulleys stop",
+        "",
+        f"ik-pi drives CDRA-Rhombus-v0 (with the params shown) for {pr['move_steps']} steps along its first side, "
+        f"then the pulleys are held for {pr['hold_steps']} steps. The end effector's swing about where it comes to "
+        f"rest (its mean over the last 0.5 s), along the swing's main direction: the peak, the extrema beyond "
+        f"{pr['ring_threshold_m'] * 1e3:g} mm counted in oscillations (two per oscillation), the last of them, "
+        "the largest swing from 1 s after the stop on, and the time with any cable slack while held.",
+        "",
+        "| case | params | link A damping ratio | pymunk steps | peak (mm) | oscillations | last (s) | after 1 s (mm) | slack (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in data["ringing"].items():
+        params = ", ".join(f"{k}={v:g}" for k, v in r["params"].items()) or "-"
+        out.append(
+            f"| {name} | {params} | {r['damping_ratio_link_a']:.3g} | {r['pymunk_steps']} | {r['peak_mm']:.1f} | "
+            f"{r['oscillations']:g} | {r['last_extremum_s']:.2f} | {r['after_1s_mm']:.2f} | {r['time_slack_s']:.2f} |"
+        )
+    out += [
+        "",
+        "## The ik-pi baseline in each world",
+        "",
+        f"One episode per task (seed 0); the Randomized world over seeds {pr['randomized_seeds']}, each a different "
+        "plant, mean and worst. Safety figures: the simulated time (s, of 20) with any joint on its stop, any cable "
+        "slack, any cable at its slip tension.",
+        "",
+        "| world | task | episodes | RMSE (mm) | max error (mm) | on stop (s) | slack (s) | at slip (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    rows = data["ik_pi"]
+    for world, task in dict.fromkeys((r["world"], r["task"]) for r in rows):
+        rs = [r for r in rows if r["world"] == world and r["task"] == task]
+
+        def cell(key, fmt, rs=rs):
+            v = [r[key] for r in rs]
+            return format(v[0], fmt) if len(v) == 1 else f"{format(np.mean(v), fmt)} (worst {format(max(v), fmt)})"
+
+        out.append(
+            f"| {world} | {task} | {len(rs)} | {cell('rmse_mm', '.1f')} | {cell('max_error_mm', '.1f')} | "
+            f"{cell('time_on_stop_s', '.2f')} | {cell('time_slack_s', '.2f')} | {cell('time_at_slip_s', '.2f')} |"
+        )
+    sp = data["speed"]
+    d = sp["draws_pymunk_steps"]
+    out += [
+        "",
+        "## Cost of the Randomized world",
+        "",
+        f"CDRA-Track-v0 with random actions, {pr['speed_steps']} steps per run, one run each (the machine's other load "
+        f"shows in single runs). Default params: {sp['default_steps_per_s']:,.0f} steps/s. pymunk steps per control "
+        f"step over {pr['draws']} resets of CDRA-Track-Randomized-v0: mean {d['mean']:.1f}, median {d['median']:g}, 90th percentile "
+        f"{d['p90']:g}, max {d['max']}. At the corners of the box:",
+        "",
+        "| payload (kg) | stiffness (N m/rad) | damping (N m s/rad) | backlash (rad) | pymunk steps | steps/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in sp["corners"]:
+        p = c["params"]
+        out.append(
+            f"| {p['payload_mass']:g} | {p['cable_stiffness']:g} | {p['cable_damping']:g} | {p['backlash']:.3g} | "
+            f"{c['pymunk_steps']} | {c['steps_per_s']:,.0f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=REPO / "docs", help="directory for presets.json and presets.md")
+    parser.add_argument("--render-only", action="store_true", help="rebuild presets.md from presets.json")
+    args = parser.parse_args(argv)
+    path = args.out / "presets.json"
+    if args.render_only:
+        data = json.loads(path.read_text())
+    else:
+        data = measure()
+        args.out.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    (args.out / "presets.md").write_text(render(data))
+
+
+if __name__ == "__main__":
+    main()
