@@ -90,7 +90,7 @@ _ppo: &ppo
     log_std_init: -4.0  # std 0.018 x pi rad of pulley noise, ~2 cm at the end effector
 
 # The main setting: random smooth references, evaluated on the paper tasks (generalisation).
-CDRA-Track-v0:
+CDRA-Track-v0: &track
   env_kwargs:
     duration: 5.0
     action_mode: position
@@ -132,7 +132,7 @@ _sac_task: &sac_task
   gamma: 0.95
   target_entropy: auto
 
-CDRA-Rhombus-v0:
+CDRA-Rhombus-v0: &rhombus
   env_kwargs:
     action_mode: position
   transform: *transform
@@ -140,10 +140,21 @@ CDRA-Rhombus-v0:
   sac: *sac_task
   td3: *td3
 
-CDRA-Circle-v0:
+CDRA-Circle-v0: &circle
   env_kwargs:
     action_mode: position
   transform: *transform
   ppo: *ppo
   sac: *sac_task
   td3: *td3
+
+# The harder worlds (cdra_gym.envs.presets): each task's settings above, never tuned there.
+CDRA-Track-Horizontal-v0: *track
+CDRA-Track-SoftCable-v0: *track
+CDRA-Track-Randomized-v0: *track
+CDRA-Rhombus-Horizontal-v0: *rhombus
+CDRA-Rhombus-SoftCable-v0: *rhombus
+CDRA-Rhombus-Randomized-v0: *rhombus
+CDRA-Circle-Horizontal-v0: *circle
+CDRA-Circle-SoftCable-v0: *circle
+CDRA-Circle-Randomized-v0: *circle
