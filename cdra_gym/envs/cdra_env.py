@@ -36,12 +36,17 @@ __all__ = [
     "ACTION_MODES",
     "DEFAULT_ACCEL_LIMIT",
     "OBS_GROUPS",
+    "RANDOMIZE_SCALES",
     "CDRAEnv",
     "CircleEnv",
     "RhombusEnv",
     "TrackEnv",
     "observation_layout",
 ]
+
+RANDOMIZE_SCALES = ("uniform", "log")
+"""How a ``randomize`` range is drawn: (low, high) or (low, high, "uniform") uniformly, and
+(low, high, "log") log-uniformly (uniform in log(value); low > 0), for a field spanning decades."""
 
 OBS_GROUPS = (
     "ee",
@@ -131,7 +136,8 @@ _DOC_COMMON = """
     CDRA-Track-v0 reference was drawn from) and the pulleys sit at
     the angles that hold that pose with the backlash taken up against gravity. Opt-in and seeded
     from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
-    ``randomize`` draws ArmParams fields from uniform ranges on every reset.
+    ``randomize`` draws ArmParams fields on every reset, each from its range: ``(low, high)``
+    uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``).
 
     ## Episode End
 
@@ -147,6 +153,19 @@ _DOC_COMMON = """
     counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track`` and
     ``reward_smooth`` (0 after reset).
 
+    Safety figures, boolean arrays of shape (3,) (joints or cables C, B, A), over the last pymunk
+    step of the control step, as ``cable_tension`` is (``cdra_gym.physics.ArmState``):
+
+    | key | True when |
+    |---|---|
+    | ``joint_on_stop`` | the joint's stop pushed on it, or abs(joint angle) >= joint_limit - 1e-9 rad |
+    | ``cable_slack`` | neither side of the cable's deadband pulled: the whole cable carried no force (cable_tension exactly 0) |
+    | ``cable_at_slip`` | the cable pulled with its slip force F = cable_max_tension (the spring at its cap) |
+
+    Under gravity a held link rests on one edge of its deadband, so the other side is always
+    slack; ``cable_slack`` means both are. After reset (no step yet) every cable is slack, as its
+    tension is 0. A surrogate plant, which models neither cables nor stops, reports False.
+
     ## Arguments
 
     | argument | default | meaning |
@@ -160,7 +179,7 @@ _DOC_COMMON = """
     | tracking_weight | 10.0 | weight of the tracking term, per m |
     | smooth_weight | 0.01 | weight of the action-change term |
     | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
-    | randomize | None | dict of ArmParams field -> (low, high), drawn uniformly on every reset (not control_dt, substeps, solver_iterations) |
+    | randomize | None | dict of ArmParams field -> (low, high) drawn uniformly, or (low, high, "log") log-uniformly, on every reset (not control_dt, substeps, solver_iterations) |
 """
 
 _DOC_HISTORY = """
@@ -173,10 +192,14 @@ _DOC_HISTORY = """
       with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
       raise ValueError. Results at the paper's parameters moved too (docs/leaderboard.md has them
       as now measured). The ids keep their names.
-    * v0, cdra-gym 0.2.1: with ``randomize`` (or a longer link) the observation bounds cover every
+    * v0, cdra-gym 0.2.1: every task also registered in the Horizontal, SoftCable and Randomized
+      worlds of ``cdra_gym.envs.presets`` (CDRA-<Task>-<World>-v0, all in ``cdra_gym.ENV_IDS``);
+      ``randomize`` takes log-uniform ranges and refuses control_dt, substeps and
+      solver_iterations; ``info`` gains the safety flags ``joint_on_stop``, ``cable_slack`` and
+      ``cable_at_slip``; with ``randomize`` (or a longer link) the observation bounds cover every
       plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
       notice); a fixed reference is checked point by point at reset; a step after truncation raises
-      ``RuntimeError``; ``randomize`` refuses control_dt, substeps and solver_iterations.
+      ``RuntimeError``.
 """
 
 
@@ -299,8 +322,7 @@ class CDRAEnv(gym.Env):
         rng = self.np_random
         self.params = self.base_params
         if self.randomize:
-            draws = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in self.randomize.items()}
-            self.params = self.base_params.replace(**draws)
+            self.params = self.base_params.replace(**_draw(self.randomize, rng))
         self.reference = self._make_reference(rng)
         q = self._start_joint_angles()
         if self.init_noise > 0:
@@ -430,6 +452,9 @@ class CDRAEnv(gym.Env):
             "link_angles": s.link_angles,
             "joint_velocities": s.joint_velocities,
             "cable_tension": s.cable_tension,
+            "joint_on_stop": s.joint_on_stop,
+            "cable_slack": s.cable_slack,
+            "cable_at_slip": s.cable_at_slip,
             "time": s.time,
             "step": self.t,
             **terms,
@@ -559,6 +584,18 @@ _NOT_RANDOMIZABLE = {
 }
 
 
+def _draw(randomize: Mapping[str, tuple[float, float, str]], rng: np.random.Generator) -> dict[str, float]:
+    """One draw of each randomised field, in the order of ``randomize`` (one generator call each)."""
+    out = {}
+    for name, (lo, hi, scale) in randomize.items():
+        if scale == "log":
+            # clipped: exp(log(x)) may round just past the range it was checked at
+            out[name] = min(max(math.exp(rng.uniform(math.log(lo), math.log(hi))), lo), hi)
+        else:
+            out[name] = float(rng.uniform(lo, hi))
+    return out
+
+
 def _check_randomize(
     randomize: Mapping[str, tuple[float, float]] | None, params: ArmParams
 ) -> dict[str, tuple[float, float]]:
@@ -572,15 +609,27 @@ def _check_randomize(
     for name, bounds in randomize.items():
         if name in _NOT_RANDOMIZABLE:
             raise ValueError(f"randomize[{name!r}]: {name} cannot be randomised: {_NOT_RANDOMIZABLE[name]}")
+        bounds = tuple(bounds) if isinstance(bounds, (tuple, list)) else bounds
+        scale = "uniform"
+        if isinstance(bounds, tuple) and len(bounds) == 3:
+            bounds, scale = bounds[:2], bounds[2]
+            if scale not in RANDOMIZE_SCALES:
+                raise ValueError(
+                    f"randomize[{name!r}]: the third entry must be one of {RANDOMIZE_SCALES}, got {scale!r}"
+                )
         try:
             lo, hi = (float(b) for b in bounds)
         except (TypeError, ValueError):
-            raise ValueError(f"randomize[{name!r}] must be a (low, high) pair, got {bounds!r}") from None
+            raise ValueError(
+                f"randomize[{name!r}] must be a (low, high) pair or a (low, high, 'log') triple, got {bounds!r}"
+            ) from None
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {bounds!r}")
+        if scale == "log" and lo <= 0:
+            raise ValueError(f"randomize[{name!r}]: a log-uniform range needs low > 0, got {bounds!r}")
         params.replace(**{name: lo})  # unknown field or invalid value -> ValueError naming it
         params.replace(**{name: hi})
-        out[name] = (lo, hi)
+        out[name] = (lo, hi, scale)
     # every corner of the box must be a plant the numerics can hold (the pymunk steps a cable needs
     # rise with stiffness and payload and fall with damping, so the corners bound the box)
     for draw in _box_corners(params, out):
@@ -588,14 +637,16 @@ def _check_randomize(
     return out
 
 
-def _box_corners(params: ArmParams, box: Mapping[str, tuple[float, float]]) -> list[ArmParams]:
-    """The plants at the corners of a randomisation box (just ``params`` without one)."""
-    return [params.replace(**dict(zip(box, c, strict=True))) for c in itertools.product(*box.values())]
+def _box_corners(params: ArmParams, box: Mapping[str, tuple]) -> list[ArmParams]:
+    """The plants at the corners of a randomisation box, (low, high[, scale]) per field (just
+    ``params`` without one)."""
+    corners = itertools.product(*((b[0], b[1]) for b in box.values()))
+    return [params.replace(**dict(zip(box, c, strict=True))) for c in corners]
 
 
 def _obs_high(p: ArmParams, preview_length: int) -> np.ndarray:
     """The observation's upper bounds for a plant (see the Observation Space table)."""
-    pos = max(2.5, 4 * p.link_length + 0.1)  # the end effector stays within 4 link lengths of the origin
+    pos = max(2.5, p.reach + 0.1)  # the end effector never gets farther from the origin than its reach
     return np.concatenate(
         [
             np.full(4, pos),
