@@ -34,6 +34,59 @@ ROBUSTNESS = {
 }
 
 
+def _ratio(zeta: float, stiffness: float, **extra: float) -> dict[str, float]:
+    """ArmParams overrides for a cable of this stiffness at this damping ratio (link A's, as
+    ``ArmParams.cable_damping_ratio`` defines it)."""
+    from cdra_gym.physics import ArmParams
+
+    moment = ArmParams(**extra).payload_link_moment
+    return {"cable_stiffness": stiffness, "cable_damping": zeta * 2 * math.sqrt(stiffness * moment), **extra}
+
+
+SWEEP = {
+    "none (the paper's plant)": {},
+    "payload 0.5 kg": {"payload_mass": 0.5},
+    "backlash 0": {"backlash": 0.0},
+    "backlash pi/2": {"backlash": math.pi / 2},
+    "gravity 0": {"gravity": 0.0},
+    "gravity 4.9": {"gravity": 4.905},
+    "k 50, c 0.5": {"cable_stiffness": 50.0, "cable_damping": 0.5},
+    "k 50, ratio 0.1": _ratio(0.1, 50.0),
+    "k 50, ratio 1": _ratio(1.0, 50.0),
+    "k 50, ratio 50": _ratio(50.0, 50.0),
+    "k 1e3, ratio 0.1": _ratio(0.1, 1e3),
+    "k 1e4, ratio 0.1": _ratio(0.1, 1e4),
+    "k 1e6, ratio 1": _ratio(1.0, 1e6),
+    "k 1e6, ratio 50": _ratio(50.0, 1e6),
+    "k 50, ratio 0.1, payload 0.5 kg": _ratio(0.1, 50.0, payload_mass=0.5),
+    "k 50, ratio 0.1, gravity 0": _ratio(0.1, 50.0, gravity=0.0),
+}
+"""Plant changes across the ranges the NN-MPC must stand (payload 0 to 0.5 kg, cable stiffness 50 to
+1e6 N m/rad at damping ratios 0.1 to 50, backlash 0 to pi/2, gravity 0 to 9.81), both paper tasks."""
+OLD_LOOP = {"disturbance_gain": 0.1, "fallback_error": None}
+"""The loop before the plant-derived estimator gain and the safeguard (cdra-gym 0.2.0)."""
+OLD_LOOP_CASES = ("k 50, c 0.5", "k 1e3, ratio 0.1", "k 1e6, ratio 50")
+"""Where that loop is rerun, to show why it changed."""
+
+
+def sweep_target(ik_pi_mse: float) -> float:
+    """The robustness target: MSE no worse than the better of 1e-4 m^2 and twice ik-pi's."""
+    return max(1e-4, 2.0 * ik_pi_mse)
+
+
+def _ik_pi(task: str, params: dict[str, Any]) -> dict[str, Any]:
+    import gymnasium as gym
+
+    from agents.classical import IKPIAgent
+    from agents.evaluate import run_episode
+    from benchmarks.jobs import PAPER_TASKS
+
+    ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0)
+    m = ep.metrics()
+    print(f"{task:8s} ik-pi     {params} mse {m['mse']:.3g} max {m['max_error_mm']:.1f} mm", flush=True)
+    return m
+
+
 def reach_needed(task: str) -> dict[str, float]:
     """Pulley angles that hold each reference point (IK within the joint limits, warm-started; the
     links hang backlash/2 below their pulleys): the largest |u| and the share of points beyond pi/3."""
@@ -110,7 +163,8 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
    reference points from the env (`reference_window`).
 2. Evaluates the surrogate at u_t (static: y = f(u), the paper's 3-20-2 tanh net; dynamic: the NARX
    model of `agents.surrogates`) with its analytic Jacobian, and updates the output-disturbance
-   estimate d <- d + 0.1 (y_t - model(u_t) - d), started at the first measurement (offset-free feedback).
+   estimate d <- d + g (y_t - model(u_t) - d), started at the first measurement (offset-free feedback),
+   with the gain g set by the plant's cables (below).
 3. Builds the QP of Eq. (2) with Table 3's settings around u_t: Np 60, Nc 10, weights 1 / 1e-4 / 5e-5,
    |du| <= pi/16 per step, soft |y| <= 1.6 m (one slack, weight 1e5), and |u| <= pi/3 (paper preset)
    or |u| <= pi (default preset). `agents/mpc_qp.py` holds it twice: in cvxpy, built once with
@@ -132,9 +186,15 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   kinematic singularity where bending has no first-order effect: linearised at u_t alone the
   controller rotated the straight arm, accumulated x error, then jumped and lost the arm (seen with
   the nominal kinematics as the model, during development).
-- **Disturbance gain 0.1** instead of a deadbeat 1: with the nominal kinematics as the model, gains
-  of 0.5 and 1 made the loop unstable on 2 or 3 of 3 random references where 0.1 tracked all of them
-  (the links lag their cables and lift off them).
+- **Disturbance gain from the cables** instead of a deadbeat 1: g = 0.25 * 2 * `slow_cable_rate` * dt,
+  at most 0.03 (`MPCConfig.estimator_gain`; on a randomised env, the slowest corner of its box). The
+  estimator closes a loop around a surrogate that has no cable dynamics, so it must stay slower than
+  the slowest cable mode settles; the robustness sweep below shows the former fixed 0.1 diverging.
+  Earlier, with the nominal kinematics as the model, gains of 0.5 and 1 made the loop unstable on 2 or 3
+  of 3 random references where 0.1 tracked all of them (the links lag their cables and lift off them).
+- **Safeguard** (`fallback_error`, 0.2 m): past that measured error the ik-pi law, run beside the MPC
+  every step, takes the arm for the rest of the episode, its moves held to the same rate, input and
+  acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
 - **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): a
   pulley-speed jump of 2.7 rad/s in one step (the rhombus' first moves) gave a 75 N tension spike and
   then threw the arm off all three cables. Bounding the whole plan's move changes instead distorted
@@ -241,6 +301,7 @@ def render(res: dict[str, Any]) -> str:
         f"{max(m['max_disturbance_m'] for (n, u), m in res['robust'].items() if u == 'none') * 1e3:.0f} mm: "
         "a changed backlash moves every link against its pulley), so the default keeps the online update off.",
         "",
+        *_render_sweep(res.get("sweep", {})),
         "### Random references (CDRA-Track-v0, 10 s each, default preset, static surrogate)",
         "",
         "| seed | MSE (m^2) | max error (mm) | solver failures |",
@@ -250,6 +311,65 @@ def render(res: dict[str, Any]) -> str:
         L.append(f"| {seed} | {_fmt(m['mse'])} | {m['max_error_mm']:.1f} | {m['solver_failures']} |")
     L.append(END)
     return "\n".join(L) + "\n"
+
+
+def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
+    if not sweep:
+        return []
+    L = [
+        "### Robustness sweep: the default agent beside ik-pi on changed plants (both paper tasks)",
+        "",
+        "Target: MSE no worse than the better of 1e-4 m^2 and twice ik-pi's on the same task. The agent reads the "
+        "env's ArmParams only for its bounds and its estimator gain; its surrogate stays the one fitted on the "
+        "paper's plant. `safeguard` is the step at which the ik-pi law took over (`fallback_error`), if it did.",
+        "",
+        "| plant change | task | estimator gain | nn-mpc MSE | ik-pi MSE | target | verdict | nn-mpc max error (mm) | "
+        "safeguard |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    worst = None
+    for (name, task, agent), m in sweep.items():
+        if agent != "nn-mpc":
+            continue
+        ik = sweep[(name, task, "ik-pi")]["mse"]
+        target = sweep_target(ik)
+        ok = m["mse"] <= target
+        if worst is None or m["mse"] / target > worst[0]:
+            worst = (m["mse"] / target, name, task, m["mse"], ik)
+        fb = "-" if m.get("fallback_step") is None else f"step {m['fallback_step']}"
+        L.append(
+            f"| {name} | {task} | {m['disturbance_gain']:.4f} | {_fmt(m['mse'])} | {_fmt(ik)} | {_fmt(target)} | "
+            f"{'met' if ok else '**missed**'} | {m['max_error_mm']:.1f} | {fb} |"
+        )
+    L += [
+        "",
+        f"Worst case against its target: {worst[1]}, {worst[2]}: nn-mpc {_fmt(worst[3])} beside ik-pi "
+        f"{_fmt(worst[4])} ({worst[0]:.2g} x the target).",
+        "",
+    ]
+    old = [(k, m) for k, m in sweep.items() if k[2] == "old loop"]
+    if old:
+        L += [
+            "**Why it diverged on the softer cable.** The output-disturbance estimator closes a feedback loop "
+            "around the surrogate, a static map with no cable dynamics: whatever the measurement does that the "
+            "map does not predict, the estimator feeds back, and the QP cancels it with the pulleys. On a soft "
+            "cable the arm rings in a lightly damped mode; an estimator faster than that mode settles "
+            "(``ArmParams.slow_cable_rate``) feeds the ringing back in phase and the oscillation grows. The same loop "
+            "with the former fixed gain 0.1 and no safeguard:",
+            "",
+            "| plant change | task | MSE (m^2) | max error (mm) |",
+            "|---|---|---|---|",
+        ]
+        for (name, task, _), m in old:
+            L.append(f"| {name} | {task} | {_fmt(m['mse'])} | {m['max_error_mm']:.1f} |")
+        L += [
+            "",
+            "The default gain is therefore a quarter of twice that rate per step, capped at 0.03 "
+            "(``MPCConfig.estimator_gain``), and a safeguard hands the arm to the ik-pi law if the error still "
+            "passes 0.2 m.",
+            "",
+        ]
+    return L
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -285,6 +405,17 @@ def main(argv: list[str] | None = None) -> int:
         for name, change in ROBUSTNESS.items():
             for upd in ("none", "rls"):
                 res["robust"][(name, upd)] = _run("circle", "physics", static, static, params=change, online_update=upd)
+    if not args.skip_robustness:
+        res["sweep"] = {}
+        for name, change in SWEEP.items():
+            for task in ("rhombus", "circle"):
+                m = _run(task, "physics", static, static, params=change)
+                res["sweep"][(name, task, "nn-mpc")] = m
+                res["sweep"][(name, task, "ik-pi")] = _ik_pi(task, change)
+                if name in OLD_LOOP_CASES:
+                    res["sweep"][(name, task, "old loop")] = _run(
+                        task, "physics", static, static, params=change, **OLD_LOOP
+                    )
     for seed in range(args.tracks):
         res["track"][seed] = _run("track", "physics", static, static, seed=seed)
     FIG_DIR.mkdir(parents=True, exist_ok=True)

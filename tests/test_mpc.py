@@ -244,6 +244,7 @@ def test_linear_plant_offset_free_and_bounds_exact(backend):
         input_weight=0.0,
         accel_bound=None,  # Table 3's bounds only: this plant is not an arm
         joint_constraints=False,
+        fallback_error=None,  # the safeguard's ik-pi law drives an arm, not this plant
     )
     ep = run_episode(env, agent, seed=0)
     err = np.abs(ep.ref_pos[-1] - ep.ee_pos[-1])
@@ -262,7 +263,9 @@ def test_input_bound_holds_when_the_target_is_out_of_reach():
     plant = LinearStatic(m, np.array([1.6, 0.0]), u0)
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.6, 3.0]), 200)  # needs u >> bound
     env = SurrogatePlantEnv(plant, ref, params=p)
-    ep = run_episode(env, make_paper(surrogate=plant, accel_bound=None, joint_constraints=False), seed=0)
+    ep = run_episode(
+        env, make_paper(surrogate=plant, accel_bound=None, joint_constraints=False, fallback_error=None), seed=0
+    )
     assert np.abs(ep.pulley_angles).max() <= p.joint_limit + 1e-9  # Table 3: |u| <= pi/3
     assert np.isclose(ep.pulley_angles.max(), p.joint_limit, atol=1e-6)
 
@@ -404,3 +407,54 @@ def test_cli_end_to_end(tmp_path, monkeypatch):
     assert metrics["steps"] == 40
     for fig in ("trajectory.png", "error.png", "pulleys.png"):
         assert (out / fig).stat().st_size > 1000
+
+
+# ---------------------------------------------------------------------------- changed plants
+def test_estimator_gain_follows_the_slowest_cable_mode():
+    cfg = MPCConfig()
+    stiff = ArmParams()  # the paper's overdamped cable settles in ~10 ms: the cap holds
+    soft = ArmParams(cable_stiffness=50.0, cable_damping=0.1036)  # link A's damping ratio 0.1
+    assert cfg.estimator_gain(stiff) == cfg.max_disturbance_gain
+    assert soft.slow_cable_rate < 1.0  # rings for seconds
+    assert cfg.estimator_gain(soft) == pytest.approx(0.5 * soft.slow_cable_rate * soft.control_dt)
+    assert cfg.estimator_gain([stiff, soft]) == cfg.estimator_gain(soft)  # the slowest plant sets it
+    assert MPCConfig(disturbance_gain=0.2).estimator_gain(soft) == 0.2
+    with pytest.raises(ValueError, match="fallback_error"):
+        MPCConfig(fallback_error=0.0)
+
+
+def test_a_randomised_env_sets_the_gain_by_the_slowest_corner_of_its_box():
+    env = gym.make("CDRA-Circle-v0", randomize={"cable_damping": (0.5, 1e3)}, params={"cable_stiffness": 50.0})
+    env.reset(seed=0)
+    agent = make_default()
+    agent.reset(env)
+    corners = [ArmParams(cable_stiffness=50.0, cable_damping=c) for c in (0.5, 1e3)]
+    gains = [MPCConfig().estimator_gain(p) for p in corners]
+    # the slowest corner sets it: here the heavily damped one, which creeps (slow root ~ k / c)
+    assert agent.disturbance_gain == pytest.approx(min(gains)) and gains[1] < gains[0]
+
+
+def test_a_soft_cable_no_longer_drives_the_arm_away():
+    """k = 50 N m/rad, c = 0.5: with the former fixed estimator gain 0.1 the loop rang up to 467 mm
+    RMS on the rhombus (MSE 0.11 m^2) while ik-pi tracked to 3.8 mm."""
+    env = gym.make("CDRA-Rhombus-v0", params={"cable_stiffness": 50.0, "cable_damping": 0.5})
+    agent = make_default()
+    ep = run_episode(env, agent, seed=0)
+    assert ep.metrics()["mse"] < 1e-4
+    assert agent.stats()["fallback_step"] is None  # tracked by the MPC itself, not the safeguard
+
+
+def test_the_safeguard_hands_a_diverging_loop_to_ik_pi():
+    params = {"cable_stiffness": 50.0, "cable_damping": 0.5}
+    mse = {}
+    for fallback in (None, 0.2):
+        env = gym.make("CDRA-Circle-v0", params=params)
+        agent = make_default(disturbance_gain=0.1, fallback_error=fallback)  # the former, diverging gain
+        ep = run_episode(env, agent, seed=0, max_steps=1500)
+        mse[fallback] = ep.metrics()["mse"]
+        if fallback is not None:
+            step = agent.stats()["fallback_step"]
+            assert step is not None
+            du = np.diff(ep.pulley_angles[step:], axis=0)
+            assert np.abs(np.diff(du, axis=0)).max() <= MPCConfig().accel_bound * 0.005**2 + 1e-9  # no jerk
+    assert mse[0.2] < 0.25 * mse[None]

@@ -10,6 +10,7 @@ previous plan after it, and the failure is counted.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -76,10 +77,21 @@ class MPCConfig:
     """Largest speed of the input target, rad/s (None: unlimited); see ReferenceInverse.max_step."""
     centring_gain: float = 0.5
     """Null-space gain that keeps the input target's joints mid-range; see ReferenceInverse.null_gain."""
-    disturbance_gain: float = 0.1
+    disturbance_gain: float | None = None
     """Gain of the output-disturbance estimator d += gain (y - model - d), in (0, 1]: 1 takes the whole
-    last model error (deadbeat); 0.1 (a 50 ms time constant) because gains of 0.5 and more made the loop
-    unstable on the physics plant, whose links lag their cables and lift off them (docs/mpc.md)."""
+    last model error (deadbeat). None: ``estimator_gain(params)``, from the plant's cables: the
+    estimator closes a loop around the surrogate, which has no cable dynamics, and a loop faster than
+    the slowest cable mode settles pumps that mode into a growing oscillation (docs/mpc.md)."""
+    max_disturbance_gain: float = 0.03
+    """Upper bound of the plant-derived gain (a 170 ms time constant): 0.1 made the paper's rhombus
+    diverge on a stiffer cable (1e6 N m/rad, damping ratio 50) at the vertex where the joints sit on
+    their stops (docs/mpc.md)."""
+    fallback_error: float | None = 0.2
+    """Safeguard: once the measured end-effector error exceeds this (m), the agent hands the arm to
+    the ik-pi law (``agents.classical.IKPIAgent``, run beside it every step so that it takes over
+    warm) for the rest of the episode, its moves held to ``accel_bound`` so that the handover does
+    not jerk the cables; None: never. 0.2 m lies above the start transients of a soft cable with a
+    heavy payload (the arm sags onto its cables) and below a diverging loop (docs/mpc.md)."""
     online_update: str = "none"
     """"none", or "rls": recursive least squares on an affine output correction beside the surrogate."""
     rls_forgetting: float = 0.998
@@ -94,12 +106,28 @@ class MPCConfig:
             raise ValueError(f"online_update must be one of {ONLINE_UPDATES}, got {self.online_update!r}")
         if self.input_target not in INPUT_TARGETS:
             raise ValueError(f"input_target must be one of {INPUT_TARGETS}, got {self.input_target!r}")
-        if not 0.0 < self.disturbance_gain <= 1.0:
-            raise ValueError(f"disturbance_gain must be in (0, 1], got {self.disturbance_gain!r}")
+        if self.disturbance_gain is not None and not 0.0 < self.disturbance_gain <= 1.0:
+            raise ValueError(f"disturbance_gain must be None or in (0, 1], got {self.disturbance_gain!r}")
+        if not 0.0 < self.max_disturbance_gain <= 1.0:
+            raise ValueError(f"max_disturbance_gain must be in (0, 1], got {self.max_disturbance_gain!r}")
+        if self.fallback_error is not None and not (math.isfinite(self.fallback_error) and self.fallback_error > 0):
+            raise ValueError(f"fallback_error must be None or finite and > 0 m, got {self.fallback_error!r}")
         for name in ("u_bound", "du_bound"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be None or finite and > 0, got {v!r}")
+
+    def estimator_gain(self, params: ArmParams | list[ArmParams]) -> float:
+        """The disturbance estimator's gain for a plant (or the slowest of several plants, such as
+        the corners of a randomised box): ``disturbance_gain`` if set, else a quarter of twice the
+        slowest cable mode's settling rate per step, ``0.25 * 2 * slow_cable_rate * control_dt``,
+        at most ``max_disturbance_gain``. The quarter is the margin measured on cables of damping
+        ratio 0.1 to 50 (docs/mpc.md)."""
+        if self.disturbance_gain is not None:
+            return self.disturbance_gain
+        plants = params if isinstance(params, list) else [params]
+        rate = min(p.slow_cable_rate * p.control_dt for p in plants)
+        return float(min(self.max_disturbance_gain, 0.5 * rate))
 
     def qp_settings(self, params: ArmParams) -> QPSettings:
         """The QP's settings for a plant: the bounds come from ArmParams unless set here."""
@@ -186,6 +214,14 @@ class NNMPCAgent:
         if self.surrogate is None:
             self.surrogate = _load(self._surrogate_spec, base.params)
         self.settings = self.config.qp_settings(self.params)
+        self.disturbance_gain = self.config.estimator_gain(_plants(base))
+        self._fallback = None
+        if self.config.fallback_error is not None:
+            from agents.classical import IKPIAgent
+
+            self._fallback = IKPIAgent()
+            self._fallback.reset(env)
+        self.fallback_step: int | None = None
         online = AffineRLS(self.config.rls_forgetting) if self.config.online_update == "rls" else None
         self.predictor = make_predictor(self.surrogate, online)
         self.inverse = None
@@ -220,9 +256,30 @@ class NNMPCAgent:
         self._log: dict[str, list] = {"disturbance": [], "slack": [], "du": []}
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """The first move of the optimal plan, as an action in the env's action space."""
+        """The first move of the optimal plan, as an action in the env's action space (after the
+        safeguard tripped, the ik-pi law's action)."""
         if self.env is None:
             raise RuntimeError("call reset(env) before act()")
+        if self._fallback is not None:
+            backup = self._fallback.act(obs, info)  # every step, so that it takes over warm
+            if self.fallback_step is None and info["tracking_error"] > self.config.fallback_error:
+                self.fallback_step = int(info["step"])
+            if self.fallback_step is not None:
+                return self._fallback_act(info, backup)
+        return self._mpc_act(info)
+
+    def _fallback_act(self, info: dict[str, Any], backup: np.ndarray) -> np.ndarray:
+        """The ik-pi law's move, within the rate, input and acceleration bounds of the MPC's own."""
+        s = self.settings
+        u = np.asarray(info["pulley_angles"], float)
+        du = np.clip(self.env.pulley_targets_for(backup) - u, -s.du_max, s.du_max)
+        if s.ddu_max is not None:
+            du = np.clip(du, self._du_prev - s.ddu_max, self._du_prev + s.ddu_max)
+        du = np.clip(u + du, s.u_min, s.u_max) - u
+        self._du_prev = du
+        return self._to_action(u, du)
+
+    def _mpc_act(self, info: dict[str, Any]) -> np.ndarray:
         y = np.asarray(info["ee_pos"], float)
         u = np.asarray(info["pulley_angles"], float)
         t = int(info["step"])
@@ -240,7 +297,7 @@ class NNMPCAgent:
             self._d = y - y_model  # the estimator starts at the first measurement
             self._d_started = True
         else:
-            self._d += self.config.disturbance_gain * (y - y_model - self._d)
+            self._d += self.disturbance_gain * (y - y_model - self._d)
         free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, u)
         ref = self.env.reference_window(s.prediction_horizon, start=t + 1)
         if self.inverse is not None:
@@ -280,6 +337,8 @@ class NNMPCAgent:
         dist = np.array(self._log["disturbance"]) if self._log["disturbance"] else np.zeros((0, 2))
         slack = np.array(self._log["slack"], float)
         return {
+            "fallback_step": self.fallback_step,
+            "disturbance_gain": self.disturbance_gain,
             "solver_failures": int(self.failures),
             "failure_steps": list(self.failure_steps[:50]),
             "max_slack_m": float(np.nanmax(slack)) if np.any(np.isfinite(slack)) else 0.0,
@@ -323,6 +382,15 @@ class NNMPCAgent:
             a32[high] = np.nextafter(a32[high], np.float32(-1.0))
             a32[low] = np.nextafter(a32[low], np.float32(1.0))
         return a32
+
+
+def _plants(env: Any) -> list[ArmParams]:
+    """The plants an env can present: its ArmParams, or every corner of its randomisation box
+    (the box is the env's public configuration, not the draw of the episode)."""
+    box = getattr(env, "randomize", None) or {}
+    base = getattr(env, "base_params", env.params)
+    corners = itertools.product(*((b[0], b[1]) for b in box.values()))  # (low, high[, scale])
+    return [base.replace(**dict(zip(box, c, strict=True))) for c in corners]
 
 
 def _cvxpy_options(solver: str) -> dict[str, Any]:

@@ -84,6 +84,8 @@ def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> t
         "max_abs_pulley_rad": float(np.abs(ep.pulley_angles).max()),
         "max_slack_m": stats["max_slack_m"],
         "max_disturbance_m": stats["max_disturbance_m"],
+        "disturbance_gain": stats["disturbance_gain"],
+        "fallback_step": stats["fallback_step"],
         "task": spec.task,
         "plant": spec.plant,
         "seed": spec.seed,

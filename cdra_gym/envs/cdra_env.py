@@ -104,7 +104,8 @@ _DOC_COMMON = """
     plant does not model (NaN in its state and in ``info``: the joint angles, joint speeds and
     deflection of a surrogate plant) are 0 in the observation, so that it stays in the space.
     The bounds follow ``params``; with ``randomize`` each is the largest over the corners of the
-    randomised box, so that no plant a reset can draw is clipped. P = max(2.5, 4 link_length + 0.1).
+    randomised box, so that no plant a reset can draw is clipped. P = max(2.5, reach + 0.1), the
+    reach being 4 link_length.
 
     | index | entry | unit | bound |
     |---|---|---|---|

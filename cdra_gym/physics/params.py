@@ -194,7 +194,7 @@ class ArmParams:
 
         Raises ValueError past ``MAX_PYMUNK_STEPS``.
         """
-        mu = 1.0 / self._least_mass_eigenvalue()
+        mu = 1.0 / self._mass_eigenvalue_range()[0]
         k, c = self.cable_stiffness, self.cable_damping
         disc = 1.0 - 4.0 * k / (c * c * mu)
         slow = math.sqrt(k * mu) if disc <= 0 else 2.0 * k / (c * (1.0 + math.sqrt(disc)))
@@ -208,9 +208,20 @@ class ArmParams:
             )
         return n
 
-    def _least_mass_eigenvalue(self) -> float:
-        """Least eigenvalue of the chain's mass matrix in absolute link angles over a grid of the
-        joint range (it depends on the joint angles of B and A only)."""
+    @property
+    def slow_cable_rate(self) -> float:
+        """How fast, in 1/s, the slowest mode of the arm on engaged cables settles: its decay rate
+        c mu / 2 where it rings, its slow root about k / c where it is overdamped (s^2 + c mu s +
+        k mu = 0, mu the least eigenvalue of the inverse mass matrix over the joint range; gravity
+        left out). A feedback loop faster than this excites the mode (agents.nn_mpc uses it)."""
+        mu = 1.0 / self._mass_eigenvalue_range()[1]
+        k, c = self.cable_stiffness, self.cable_damping
+        disc = 1.0 - 4.0 * k / (c * c * mu)
+        return c * mu / 2.0 if disc <= 0 else 2.0 * k / (c * (1.0 + math.sqrt(disc)))
+
+    def _mass_eigenvalue_range(self) -> tuple[float, float]:
+        """Least and greatest eigenvalues of the chain's mass matrix in absolute link angles over a
+        grid of the joint range (it depends on the joint angles of B and A only)."""
         m, half, length = self.link_mass, self.link_length / 2, self.link_length
         mp = self.payload_mass
         m2 = m + mp
@@ -222,7 +233,7 @@ class ArmParams:
         d1 = masses[1] * reach[1] ** 2 + m2 * length**2 + moments[1]
         d2 = m2 * reach[2] ** 2 + moments[2]
         k01, k02 = (masses[1] * reach[1] + m2 * length) * length, m2 * reach[2] * length
-        least = math.inf
+        least, greatest = math.inf, 0.0
         grid = np.linspace(-self.joint_limit, self.joint_limit, 9)
         for qb, qa in itertools.product(grid, grid):
             mm = np.array(
@@ -232,8 +243,9 @@ class ArmParams:
                     [k02 * math.cos(qb + qa), k02 * math.cos(qa), d2],
                 ]
             )
-            least = min(least, float(np.linalg.eigvalsh(mm)[0]))
-        return least
+            eig = np.linalg.eigvalsh(mm)
+            least, greatest = min(least, float(eig[0])), max(greatest, float(eig[-1]))
+        return least, greatest
 
     @property
     def cable_max_torque(self) -> float:
