@@ -23,16 +23,45 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from cdra_gym.envs.presets import WORLDS, env_id
+
 EVAL_SEED = 0
 """Env seed of every evaluation episode (the paper tasks and held-out references are fixed anyway)."""
 PAPER_TASKS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}
 HELDOUT = "heldout"
 TRAIN_ENV = "CDRA-Track-v0"
+RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
+_BASE_TASKS = {"rhombus": "Rhombus", "circle": "Circle", HELDOUT: "Track"}
+"""Leaderboard task -> the task part of its env id (held-out references run on the Track env)."""
+TASK_WORLDS: dict[str, tuple[str, str | None]] = {
+    **{base: (base, None) for base in _BASE_TASKS},
+    **{f"{base}-{world.lower()}": (base, world) for world in WORLDS for base in _BASE_TASKS},
+}
+"""Every leaderboard task -> (paper task or heldout, world of cdra_gym.envs.presets; None: the paper's)."""
+
+
+def task_env_id(task: str) -> str:
+    """The env id a leaderboard task runs on (``heldout`` tasks: the Track env of their world)."""
+    if task not in TASK_WORLDS:
+        raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASK_WORLDS)}")
+    base, world = TASK_WORLDS[task]
+    return env_id(_BASE_TASKS[base], world)
+
+
+def is_heldout(task: str) -> bool:
+    """Whether ``task`` runs the held-out random references (in some world)."""
+    return TASK_WORLDS[task][0] == HELDOUT
+
+
 RL_ALGOS = ("ppo", "sac", "td3")
-VARIANTS = ("budget", "shipped", "task")
+SAFETY_KEYS = ("time_on_stop_s", "time_slack_s", "time_at_slip_s")
+"""Per episode: time with a joint on its stop, with a cable slack, with a cable at its slip tension."""
+VARIANTS = ("budget", "shipped", "task", "rand")
 """How an RL agent gets its policy: trained at the budget on CDRA-Track-v0 ("budget", the default),
-the checkpoint shipped in agents/rl/checkpoints ("shipped"), or trained at the budget on the
-evaluated paper task itself ("task", the second, labelled setting)."""
+the checkpoint shipped in agents/rl/checkpoints ("shipped"), trained at the budget on the evaluated
+paper task itself ("task", the second, labelled setting), or trained at the budget on
+CDRA-Track-Randomized-v0 ("rand": random references on a plant drawn anew every episode, the
+setting that suits the harder worlds)."""
 
 
 # ---------------------------------------------------------------------------- file helpers
@@ -232,18 +261,17 @@ def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
     progress = Path(job["progress"]) if job.get("progress") else None
     mode = getattr(agent, "action_mode", "rate")  # RL policies act in the mode they were trained in
     kwargs = getattr(agent, "action_kwargs", {"action_mode": mode})
-    if task in PAPER_TASKS:
-        envs = [gym.make(PAPER_TASKS[task], **kwargs)]
-    elif task == HELDOUT:
+    if is_heldout(task):
         refs = heldout_references(job["heldout_seeds"], job["heldout_duration"])
-        envs = [gym.make(TRAIN_ENV, reference=r, **kwargs) for r in refs]
+        envs = [gym.make(task_env_id(task), reference=r, **kwargs) for r in refs]
     else:
-        raise ValueError(f"unknown task {task!r}; valid: {', '.join([*PAPER_TASKS, HELDOUT])}")
+        envs = [gym.make(task_env_id(task), **kwargs)]
     lengths = [min(e.unwrapped.reference.shape[0] - 1, max_steps or 10**9) for e in envs]
     episodes, done = [], 0
-    for env, n in zip(envs, lengths, strict=True):
+    for i, (env, n) in enumerate(zip(envs, lengths, strict=True)):
         wrapped = _Progress(env, progress, sum(lengths), offset=done)
-        episodes.append(run_episode(wrapped, agent, seed=EVAL_SEED, max_steps=max_steps))
+        # seed EVAL_SEED + i: in a randomised world each held-out reference meets its own plant
+        episodes.append(run_episode(wrapped, agent, seed=EVAL_SEED + i, max_steps=max_steps))
         done += n
         env.close()
     per_ref = [ep.metrics() for ep in episodes]
@@ -257,10 +285,12 @@ def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
         "ms_per_step": float(np.median(step_ms)),
         "ms_per_step_p99": float(np.percentile(step_ms, 99)),
         "steps": int(sum(len(ep.actions) for ep in episodes)),
-        "per_reference": per_ref if task == HELDOUT else None,
+        "per_reference": per_ref if is_heldout(task) else None,
         "action_mode": mode,
         "training_steps": int(getattr(agent, "training_steps", 0)),
         "training_wall_time_s": float(getattr(agent, "training_wall_time_s", 0.0)),
+        # safety figures (safe-control-gym style): seconds per episode, averaged over the job's episodes
+        **{k: float(np.mean([m[k] for m in per_ref])) for k in SAFETY_KEYS},
     }
     ep = episodes[0]  # the figures show the first episode of a job
     metrics["episode"] = {

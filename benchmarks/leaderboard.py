@@ -38,13 +38,16 @@ from agents.rl.common import RL_MSE_TARGET, load_config
 from benchmarks.aggregate import summarize
 from benchmarks.jobs import (
     EVAL_SEED,
-    HELDOUT,
     MODEL_SPEC,
     PAPER_TASKS,
+    RAND_TRAIN_ENV,
     RL_ALGOS,
+    SAFETY_KEYS,
+    TASK_WORLDS,
     TRAIN_ENV,
     VARIANTS,
     die_with_parent,
+    is_heldout,
     is_model_dir,
     job_id,
     run_job,
@@ -54,7 +57,9 @@ from benchmarks.jobs import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-TASKS = (*PAPER_TASKS, HELDOUT)
+TASKS = tuple(TASK_WORLDS)
+"""The paper's rhombus, circle and held-out references, in the paper's world and in every harder
+world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
 CLASSICAL = ("hold", "ik-pi", "nn-mpc", "nn-mpc-paper")
 DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
 MSE_TARGET = RL_MSE_TARGET
@@ -105,7 +110,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
-        agents=(*DEFAULT_AGENTS, "sac:task"),
+        agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
         cost="30.9 min measured with --workers 2 while another training ran (15 training runs: 9 of SAC, 6 of them for sac:task, ~200-330 s "
         "each; TD3 ~170 s; PPO ~95-130 s)",
     ),
@@ -115,7 +120,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
         heldout_seeds=tuple(range(1001, 1011)),
         heldout_duration=20.0,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:task" for a in RL_ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
         cost="40M env steps of training: ~27 process-hours at the per-process rates measured in the quick "
         "run (SAC ~205, TD3 ~300, PPO ~1250 steps/s); meant for --backend ray on a cluster; not yet run",
     ),
@@ -164,12 +169,12 @@ def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: 
                     continue  # trained on a paper task: evaluated there only
                 job = {"kind": "eval", "agent": spec, "task": task, "seed": seed}
                 if learning:
-                    env_id = PAPER_TASKS[task] if variant == "task" else TRAIN_ENV
+                    env_id = {"task": PAPER_TASKS.get(task), "rand": RAND_TRAIN_ENV}.get(variant, TRAIN_ENV)
                     tj = train_job(budget, name, env_id, seed, out)
                     train[job_id(tj)] = tj
                     job["model_dir"] = tj["dir"]
                     job["needs"] = job_id(tj)
-                if task == HELDOUT:
+                if is_heldout(task):
                     job["heldout_seeds"] = list(budget.heldout_seeds)
                     job["heldout_duration"] = budget.heldout_duration
                 job["max_steps"] = budget.max_steps
@@ -565,13 +570,19 @@ ROW_KEYS = (
     "steps",
     "training_steps",
     "training_wall_time_s",
+    *SAFETY_KEYS,
 )
 
 
 def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures: Path | None = None) -> dict:
     """Write leaderboard.json, leaderboard.md and the figures from the job results."""
     rows = [
-        {"agent": r["job"]["agent"], "task": r["job"]["task"], "seed": r["job"]["seed"], **{k: r[k] for k in ROW_KEYS}}
+        {
+            "agent": r["job"]["agent"],
+            "task": r["job"]["task"],
+            "seed": r["job"]["seed"],
+            **{k: r.get(k) for k in ROW_KEYS},
+        }
         for r in evals
         if r["status"] == "ok"
     ]
@@ -678,6 +689,16 @@ def _fmt(x: float) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
 
 
+def _fmt_s(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:.2f}"
+
+
+def _world_ids(world: str) -> str:
+    from cdra_gym.envs.presets import env_id
+
+    return env_id("Rhombus", world).replace("Rhombus", "<Task>")
+
+
 def _cell(values: list[float]) -> str:
     s = summarize(values)
     if s.n == 1:
@@ -722,17 +743,31 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         "interval (2000 resamples, as rliable recommends), and n, the seeds behind it. Non-learning agents are "
         "deterministic and so run once (n=1). `sac` etc. are trained at this budget on CDRA-Track-v0 random references; "
         "`sac:shipped` is the checkpoint in `agents/rl/checkpoints/` (a single run, its own training budget shown "
-        "below); `sac:task` is trained on the evaluated paper task itself (the second, labelled setting).",
+        "below); `sac:task` is trained on the evaluated paper task itself (the second, labelled setting); `sac:rand` "
+        "is trained at this budget on CDRA-Track-Randomized-v0 (random references, a plant drawn anew every episode), "
+        "the setting chosen for the harder worlds. Every agent runs in every world.",
+        "- The harder worlds are presets of the same envs (`cdra_gym.envs.presets`, values in docs/presets.md): "
+        "`-horizontal` (gravity 0: the links float in the deadband), `-softcable` (soft, lightly damped cables that "
+        "ring), `-randomized` (payload, cable stiffness and damping, backlash drawn on every reset: env seed "
+        f"{EVAL_SEED} for the paper tasks, {EVAL_SEED} + i for the i-th held-out reference, the same draws for every "
+        "agent). The classical agents read the env's ArmParams (nn-mpc: its bounds and estimator gain; on a "
+        "randomised env the box, not the draw); ik-pi inverts the nominal model.",
     ]
     if meta.get("max_steps"):
         lines.append(f"- Episodes truncated to {meta['max_steps']} steps (test budget): not comparable with the paper.")
-    lines += ["", "## Tracking MSE (m^2)", "", "| agent | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
-    for a in agents:
-        lines.append(
-            f"| {a} | "
-            + " | ".join(_cell([r["mse"] for r in cells[(a, t)]]) if cells[(a, t)] else "-" for t in tasks)
-            + " |"
-        )
+    lines += ["", "## Tracking MSE (m^2)"]
+    for world in dict.fromkeys(TASK_WORLDS.get(t, (t, None))[1] for t in tasks):
+        cols = [t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == world]
+        title = "the paper's world" if world is None else f"the {world} world (`{_world_ids(world)}`)"
+        lines += ["", f"### In {title}", "", "| agent | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for a in agents:
+            if not any(cells[(a, t)] for t in cols):
+                continue
+            lines.append(
+                f"| {a} | "
+                + " | ".join(_cell([r["mse"] for r in cells[(a, t)]]) if cells[(a, t)] else "-" for t in cols)
+                + " |"
+            )
     lines += [
         "",
         f"Paper (its MPC on its own surrogate, not on a physics plant): rhombus {PAPER_MSE['rhombus']:g}, circle {PAPER_MSE['circle']:g} m^2.",
@@ -746,8 +781,13 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         "",
         "## Other metrics (mean over seeds)",
         "",
-        "| agent | task | n | RMSE (mm) | max error (mm) | ms/step (median) | ms/step (p99) | training steps | training wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "Safety figures as safe-control-gym reports them, in s per episode (of 20 s on the paper tasks): time with a "
+        "joint on its stop, with a cable slack (carrying no force), with a cable at its slip tension "
+        "(`info['joint_on_stop']`, `['cable_slack']`, `['cable_at_slip']`).",
+        "",
+        "| agent | task | n | RMSE (mm) | max error (mm) | ms/step (median) | ms/step (p99) | training steps | "
+        "training wall (s) | on stop (s) | slack (s) | at slip (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a in agents:
         for t in tasks:
@@ -756,11 +796,13 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
                 continue
 
             def m(k, rs=rs):
-                return float(np.mean([r[k] for r in rs]))
+                vals = [r[k] for r in rs if r.get(k) is not None]
+                return float(np.mean(vals)) if vals else math.nan
 
+            safety = " | ".join(_fmt_s(m(k)) for k in SAFETY_KEYS)
             lines.append(
                 f"| {a} | {t} | {len(rs)} | {m('rmse_mm'):.2f} | {m('max_error_mm'):.1f} | {m('ms_per_step'):.3f} | "
-                f"{m('ms_per_step_p99'):.3f} | {int(m('training_steps')):,} | {m('training_wall_time_s'):.0f} |"
+                f"{m('ms_per_step_p99'):.3f} | {int(m('training_steps')):,} | {m('training_wall_time_s'):.0f} | {safety} |"
             )
     if data["skipped"]:
         lines += ["", "## Not run", ""]
@@ -874,10 +916,17 @@ def main(argv: list[str] | None = None) -> int:
         "--agents",
         nargs="+",
         help="agents to run (default: the budget's list). NAME or, for ppo/sac/td3, NAME:VARIANT with VARIANT "
-        "budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints) or task "
-        "(train on the evaluated paper task)",
+        "budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints), task "
+        "(train on the evaluated paper task) or rand (train at the budget on CDRA-Track-Randomized-v0)",
     )
-    ap.add_argument("--tasks", nargs="+", choices=TASKS, help=f"tasks to run (default: all of {', '.join(TASKS)})")
+    ap.add_argument(
+        "--tasks",
+        nargs="+",
+        choices=TASKS,
+        metavar="TASK",
+        help=f"tasks to run (default: all): rhombus, circle, heldout, each also as TASK-WORLD in a harder world "
+        f"(-horizontal, -softcable, -randomized; see docs/presets.md): {', '.join(TASKS)}",
+    )
     ap.add_argument("--seeds", type=int, help="training seeds per RL agent (default: the budget's)")
     ap.add_argument(
         "--workers",

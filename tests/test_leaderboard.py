@@ -167,3 +167,25 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
     assert "1.5e-06" in text and "0.999990" in text
     assert "| rhombus | 0.0001 | 2.5e-07 | not yet measured | not yet measured |" in text
     assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | not yet measured | 4e-07 (`ik-pi`, n=1) |" in text
+
+
+def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
+    from benchmarks.jobs import task_env_id
+
+    assert task_env_id("circle-softcable") == "CDRA-Circle-SoftCable-v0"
+    assert task_env_id("heldout-randomized") == "CDRA-Track-Randomized-v0"
+    assert {"rhombus-horizontal", "circle-randomized", "heldout-softcable"} <= set(lb.TASKS)
+    train, _ = lb.plan(lb.BUDGETS["tiny"], tmp_path, ["sac:rand"], ["rhombus", "heldout-horizontal"], 1)
+    assert [j["env_id"] for j in train] == ["CDRA-Track-Randomized-v0"]  # one policy for every task
+    tasks = ["rhombus-horizontal", "heldout-randomized"]
+    data = lb.run(lb.BUDGETS["tiny"], tmp_path / "lb", agents=["hold", "ik-pi"], tasks=tasks, quiet=True)
+    rows = {(r["agent"], r["task"]): r for r in data["rows"]}
+    assert set(rows) == {(a, t) for a in ("hold", "ik-pi") for t in tasks}
+    for r in rows.values():
+        for key in ("time_on_stop_s", "time_slack_s", "time_at_slip_s"):
+            assert 0.0 <= r[key] <= 40 * 0.005 + 1e-9  # at most the (truncated) episode
+    # in the horizontal world a held arm floats in the deadband: its cables are slack
+    assert rows[("hold", "rhombus-horizontal")]["time_slack_s"] > 0.1
+    md = (tmp_path / "lb" / "leaderboard.md").read_text()
+    assert "### In the Horizontal world" in md and "### In the Randomized world" in md
+    assert "| on stop (s) | slack (s) | at slip (s) |" in md
