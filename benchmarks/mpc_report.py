@@ -354,7 +354,7 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
             "around the surrogate, a static map with no cable dynamics: whatever the measurement does that the "
             "map does not predict, the estimator feeds back, and the QP cancels it with the pulleys. On a soft "
             "cable the arm rings in a lightly damped mode; an estimator faster than that mode settles "
-            "(``ArmParams.slow_cable_rate``) feeds the ringing back in phase and the oscillation grows. The same loop "
+            "(`ArmParams.slow_cable_rate`) feeds the ringing back in phase and the oscillation grows. The same loop "
             "with the former fixed gain 0.1 and no safeguard:",
             "",
             "| plant change | task | MSE (m^2) | max error (mm) |",
@@ -364,8 +364,11 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
             L.append(f"| {name} | {task} | {_fmt(m['mse'])} | {m['max_error_mm']:.1f} |")
         L += [
             "",
+            "On the stiff, heavily damped cable the former gain failed otherwise: at the rhombus vertex (1.2, 0), "
+            "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links "
+            "until the cables slipped, and the arm fell off them. "
             "The default gain is therefore a quarter of twice that rate per step, capped at 0.03 "
-            "(``MPCConfig.estimator_gain``), and a safeguard hands the arm to the ik-pi law if the error still "
+            "(`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law if the error still "
             "passes 0.2 m.",
             "",
         ]
