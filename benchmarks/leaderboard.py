@@ -101,8 +101,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=(1001,),
         heldout_duration=5.0,
-        cost="33 s (27 s of jobs) measured with the default 2 workers on a fresh clone after .ci/run "
-        "(tiny training: it proves the pipeline, not the policies)",
+        cost="2.6 min measured with the default 2 workers (120 jobs: every task in every world; tiny training: "
+        "it proves the pipeline, not the policies)",
     ),
     "quick": Budget(
         "quick",
@@ -111,8 +111,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
         agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="30.9 min measured with --workers 2 while another training ran (15 training runs: 9 of SAC, 6 of them for sac:task, ~200-330 s "
-        "each; TD3 ~170 s; PPO ~95-130 s)",
+        cost="36 min measured with --workers 2 (24 training runs, 9 of them on the randomised plant, 28 min; "
+        "306 evaluations, 7.6 min)",
     ),
     "full": Budget(
         "full",
