@@ -87,14 +87,6 @@ def test_ikpi_moves_the_pulleys_as_in_rate_mode():
 
 
 # ---------------------------------------------------------------------------- RL config
-def _tiny_yaml(tmp_path, duration=0.25):
-    data = yaml.safe_load(HYPERPARAMS.read_text())
-    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = duration
-    path = tmp_path / "hp.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def test_shipped_yaml_loads_for_every_env_and_algo():
     for env_id in cdra_gym.ENV_IDS:
         for algo in ("ppo", "sac", "td3"):
@@ -151,10 +143,10 @@ def test_policy_transform_drops_groups_scales_speeds_and_appends_the_previous_ac
 
 
 # ---------------------------------------------------------------------------- training
-def test_train_sac_smoke_writes_model_config_and_curve(tmp_path):
+def test_train_sac_smoke_writes_model_config_and_curve(tmp_path, tiny_hyperparams):
     out = tmp_path / "sac"
     meta = train(
-        "sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False, hyperparams=_tiny_yaml(tmp_path),
+        "sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False, hyperparams=tiny_hyperparams,
         overrides={"learning_starts": 100, "batch_size": 32}, checkpoint_freq=100,
     )  # fmt: skip
     assert (out / "model.zip").exists() and (out / "tb").is_dir()
@@ -182,8 +174,8 @@ def test_train_sac_smoke_writes_model_config_and_curve(tmp_path):
         agent.reset(gym.make("CDRA-Circle-v0", action_mode=other))
 
 
-def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path):
-    data = yaml.safe_load(_tiny_yaml(tmp_path).read_text())
+def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path, tiny_hyperparams):
+    data = yaml.safe_load(tiny_hyperparams.read_text())
     data["CDRA-Track-v0"]["td3"] = {
         **data["CDRA-Track-v0"]["td3"],
         "env_kwargs": {"action_mode": "acceleration", "accel_limit": 10.0},
@@ -202,8 +194,8 @@ def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path):
         agent.reset(gym.make("CDRA-Circle-v0", action_mode="acceleration"))
 
 
-def test_train_resume_continues_from_checkpoint(tmp_path):
-    hp = _tiny_yaml(tmp_path)
+def test_train_resume_continues_from_checkpoint(tmp_path, tiny_hyperparams):
+    hp = tiny_hyperparams
     kw = dict(
         progress_bar=False, hyperparams=hp, overrides={"learning_starts": 50, "batch_size": 16}, checkpoint_freq=100
     )

@@ -14,23 +14,13 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
-from agents.rl.common import HYPERPARAMS
 from benchmarks.jobs import job_id
 
 TINY = lb.BUDGETS["tiny"]
 REPO = lb.REPO
-
-
-def _tiny_yaml(tmp_path, duration=0.25):
-    data = yaml.safe_load(HYPERPARAMS.read_text())
-    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = duration
-    path = tmp_path / "hp.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
 
 
 def _truncate(path):
@@ -39,12 +29,12 @@ def _truncate(path):
 
 
 # ---------------------------------------------------------------------------- checkpoints
-def test_resume_skips_a_truncated_checkpoint_with_a_warning_naming_it(tmp_path):
+def test_resume_skips_a_truncated_checkpoint_with_a_warning_naming_it(tmp_path, tiny_hyperparams):
     from agents.rl.train import train
 
     kw = dict(
         progress_bar=False,
-        hyperparams=_tiny_yaml(tmp_path),
+        hyperparams=tiny_hyperparams,
         overrides={"learning_starts": 100, "batch_size": 32},
         checkpoint_freq=100,
     )
