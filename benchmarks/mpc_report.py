@@ -60,6 +60,9 @@ SWEEP = {
     "k 1e6, ratio 50": _ratio(50.0, 1e6),
     "k 50, ratio 0.1, payload 0.5 kg": _ratio(0.1, 50.0, payload_mass=0.5),
     "k 50, ratio 0.1, gravity 0": _ratio(0.1, 50.0, gravity=0.0),
+    "k 1e6, ratio 0.1": _ratio(0.1, 1e6),
+    "k 1e6, ratio 0.1, backlash 0": _ratio(0.1, 1e6, backlash=0.0),
+    "k 50, ratio 0.1, payload 0.5 kg, backlash pi/2": _ratio(0.1, 50.0, payload_mass=0.5, backlash=math.pi / 2),
 }
 """Plant changes across the ranges the NN-MPC must stand (payload 0 to 0.5 kg, cable stiffness 50 to
 1e6 N m/rad at damping ratios 0.1 to 50, backlash 0 to pi/2, gravity 0 to 9.81), both paper tasks."""
@@ -67,6 +70,15 @@ OLD_LOOP = {"disturbance_gain": 0.1, "fallback_error": None}
 """The loop before the plant-derived estimator gain and the safeguard (cdra-gym 0.2.0)."""
 OLD_LOOP_CASES = ("k 50, c 0.5", "k 1e3, ratio 0.1", "k 1e6, ratio 50")
 """Where that loop is rerun, to show why it changed."""
+
+
+def error_growth(ep: Any) -> float:
+    """RMS tracking error over the last quarter of an episode over that of its second quarter: above 1
+    the error grew (a growing oscillation shows as a ratio well above 1 with a large late error)."""
+    err = np.linalg.norm(ep.ref_pos[1:] - ep.ee_pos[1:], axis=1)
+    q = len(err) // 4
+    late, early = np.sqrt(np.mean(err[3 * q :] ** 2)), np.sqrt(np.mean(err[q : 2 * q] ** 2))
+    return float(late / max(early, 1e-9))
 
 
 def sweep_target(ik_pi_mse: float) -> float:
@@ -83,6 +95,7 @@ def _ik_pi(task: str, params: dict[str, Any]) -> dict[str, Any]:
 
     ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0)
     m = ep.metrics()
+    m["error_growth"] = error_growth(ep)
     print(f"{task:8s} ik-pi     {params} mse {m['mse']:.3g} max {m['max_error_mm']:.1f} mm", flush=True)
     return m
 
@@ -123,6 +136,7 @@ def _run(task: str, plant: str, surrogate: Any, static: Any, fig: str | None = N
     t0 = time.perf_counter()
     m, ep = run(spec, surrogate=surrogate, static_surrogate=static)
     m["wall_s"] = time.perf_counter() - t0
+    m["error_growth"] = error_growth(ep)
     m["share_at_u_bound"] = float(
         np.mean(np.isclose(np.abs(ep.pulley_angles[1:]).max(axis=1), cfg.qp_settings(_params(spec)).u_max, atol=1e-6))
     )
@@ -192,6 +206,11 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   the slowest cable mode settles; the robustness sweep below shows the former fixed 0.1 diverging.
   Earlier, with the nominal kinematics as the model, gains of 0.5 and 1 made the loop unstable on 2 or 3
   of 3 random references where 0.1 tracked all of them (the links lag their cables and lift off them).
+- **The surrogate shifted to the plant's ArmParams** (`params_shift`): where the env's (nominal)
+  ArmParams differ from those the surrogate was fitted on, the model is evaluated at u minus
+  `holding_offset`, the change of the pulley angles that hold the measured pose (the backlash taken up
+  against gravity, the cables' stretch under their load). Without it a changed backlash, or a soft
+  cable with a payload, leaves an offset along the path that only the slow estimator removes.
 - **Safeguard** (`fallback_error`, 0.2 m): past that measured error the ik-pi law, run beside the MPC
   every step, takes the arm for the rest of the episode, its moves held to the same rate, input and
   acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
@@ -321,11 +340,13 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
         "",
         "Target: MSE no worse than the better of 1e-4 m^2 and twice ik-pi's on the same task. The agent reads the "
         "env's ArmParams only for its bounds and its estimator gain; its surrogate stays the one fitted on the "
-        "paper's plant. `safeguard` is the step at which the ik-pi law took over (`fallback_error`), if it did.",
+        "paper's plant. `safeguard` is the step at which the ik-pi law took over (`fallback_error`), if it did. "
+        "`growth` is the RMS error over the last quarter of the episode over that of the second quarter (nn-mpc, "
+        "then ik-pi): above 1 the error grew.",
         "",
         "| plant change | task | estimator gain | nn-mpc MSE | ik-pi MSE | target | verdict | nn-mpc max error (mm) | "
-        "safeguard |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "safeguard | growth |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     worst = None
     for (name, task, agent), m in sweep.items():
@@ -337,9 +358,10 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
         if worst is None or m["mse"] / target > worst[0]:
             worst = (m["mse"] / target, name, task, m["mse"], ik)
         fb = "-" if m.get("fallback_step") is None else f"step {m['fallback_step']}"
+        growth = f"{m['error_growth']:.2g} / {sweep[(name, task, 'ik-pi')]['error_growth']:.2g}"
         L.append(
             f"| {name} | {task} | {m['disturbance_gain']:.4f} | {_fmt(m['mse'])} | {_fmt(ik)} | {_fmt(target)} | "
-            f"{'met' if ok else '**missed**'} | {m['max_error_mm']:.1f} | {fb} |"
+            f"{'met' if ok else '**missed**'} | {m['max_error_mm']:.1f} | {fb} | {growth} |"
         )
     L += [
         "",

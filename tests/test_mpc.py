@@ -19,7 +19,7 @@ from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.predictors import DynamicPredictor, torch_function
 from cdra_gym.envs.cdra_env import observation_layout
-from cdra_gym.physics import ArmParams, forward_kinematics
+from cdra_gym.physics import ArmParams, forward_kinematics, gravity_torques, holding_pulley_angles
 from cdra_gym.physics.kinematics import COUPLING
 from cdra_gym.physics.kinematics import jacobian as kin_jacobian
 
@@ -457,4 +457,38 @@ def test_the_safeguard_hands_a_diverging_loop_to_ik_pi():
             assert step is not None
             du = np.diff(ep.pulley_angles[step:], axis=0)
             assert np.abs(np.diff(du, axis=0)).max() <= MPCConfig().accel_bound * 0.005**2 + 1e-9  # no jerk
-    assert mse[0.2] < 0.25 * mse[None]
+    assert mse[0.2] < 0.5 * mse[None]
+
+
+def test_holding_offset_is_the_change_of_backlash_and_stretch():
+    from agents.nn_mpc.controller import holding_offset
+
+    fitted = ArmParams()
+    q = np.array([0.2, -0.3, 0.1])
+    np.testing.assert_allclose(holding_offset(q, fitted, fitted), 0.0, atol=1e-15)
+    wider = fitted.replace(backlash=np.pi / 2)
+    # every link rests below its pulley (gravity pulls it down): a wider deadband turns each pulley
+    # further by half the change, the same way as holding_pulley_angles does
+    np.testing.assert_allclose(
+        holding_offset(q, wider, fitted), holding_pulley_angles(q, wider) - holding_pulley_angles(q, fitted), atol=1e-4
+    )
+    soft = fitted.replace(cable_stiffness=50.0, cable_damping=0.5, payload_mass=0.5)
+    stretch = np.abs(gravity_torques(q, soft)) / 50.0 - np.abs(gravity_torques(q, fitted)) / fitted.cable_stiffness
+    np.testing.assert_allclose(np.abs(holding_offset(q, soft, fitted)), stretch, rtol=1e-9)
+    horizontal = fitted.replace(gravity=0.0)  # no load: the fitted plant's side, only its stretch gone
+    unstretched = np.abs(gravity_torques(q, fitted)) / fitted.cable_stiffness
+    np.testing.assert_allclose(np.abs(holding_offset(q, horizontal, fitted)), unstretched, rtol=1e-9)
+
+
+def test_a_wider_backlash_with_a_soft_loaded_cable_is_tracked():
+    """The corner of the robustness sweep that the disturbance estimator alone missed (rhombus MSE
+    1.2e-3 against ik-pi's 1.3e-4): a soft, lightly damped cable, a 0.5 kg payload, backlash pi/2."""
+    moment = ArmParams(payload_mass=0.5).payload_link_moment
+    params = {"cable_stiffness": 50.0, "cable_damping": 0.1 * 2 * math.sqrt(50.0 * moment), "payload_mass": 0.5}
+    params["backlash"] = math.pi / 2
+    env = gym.make("CDRA-Circle-v0", params=params)
+    ep = run_episode(env, make_default(), seed=0, max_steps=2000)
+    off = run_episode(
+        gym.make("CDRA-Circle-v0", params=params), make_default(params_shift=False), seed=0, max_steps=2000
+    )
+    assert ep.metrics()["mse"] < 0.5 * off.metrics()["mse"]

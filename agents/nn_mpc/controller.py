@@ -20,7 +20,7 @@ import numpy as np
 
 from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
-from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, holding_pulley_angles
+from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")
 BACKENDS = ("daqp", "cvxpy")
@@ -92,6 +92,12 @@ class MPCConfig:
     warm) for the rest of the episode, its moves held to ``accel_bound`` so that the handover does
     not jerk the cables; None: never. 0.2 m lies above the start transients of a soft cable with a
     heavy payload (the arm sags onto its cables) and below a diverging loop (docs/mpc.md)."""
+    params_shift: bool = True
+    """Correct a static surrogate for the plant's ArmParams where they differ from those it was fitted
+    on: the pulley angles that hold the measured pose differ by the change of the backlash taken up
+    against gravity and of the cables' stretch under the load (``holding_offset``); the model is
+    evaluated at u minus that difference. A changed backlash or a soft cable with a payload otherwise
+    leaves an offset that only the slow disturbance estimator removes."""
     online_update: str = "none"
     """"none", or "rls": recursive least squares on an affine output correction beside the surrogate."""
     rls_forgetting: float = 0.998
@@ -215,6 +221,10 @@ class NNMPCAgent:
             self.surrogate = _load(self._surrogate_spec, base.params)
         self.settings = self.config.qp_settings(self.params)
         self.disturbance_gain = self.config.estimator_gain(_plants(base))
+        self._nominal = getattr(base, "base_params", base.params)  # a randomised env's draw stays unknown
+        self._fitted = None
+        if self.config.params_shift and getattr(self.surrogate, "kind", None) == "static":
+            self._fitted = _fitted_params(self.surrogate)
         self._fallback = None
         if self.config.fallback_error is not None:
             from agents.classical import IKPIAgent
@@ -268,6 +278,14 @@ class NNMPCAgent:
                 return self._fallback_act(info, backup)
         return self._mpc_act(info)
 
+    def _shift(self, info: dict[str, Any]) -> np.ndarray:
+        """The model's input shift at the measured pose (0 without params_shift, for a dynamic
+        surrogate, or where the plant does not report its joints)."""
+        q = np.asarray(info.get("joint_angles", np.full(3, np.nan)), float)
+        if self._fitted is None or not np.all(np.isfinite(q)):
+            return np.zeros(3)
+        return holding_offset(q, self._nominal, self._fitted)
+
     def _fallback_act(self, info: dict[str, Any], backup: np.ndarray) -> np.ndarray:
         """The ik-pi law's move, within the rate, input and acceleration bounds of the MPC's own."""
         s = self.settings
@@ -289,19 +307,22 @@ class NNMPCAgent:
             self._u_nominal = u.copy()  # Table 3: input target "nominal", the operating point at reset
             self._u_rest = holding_pulley_angles(np.zeros(3), self.params)  # all joints 0
             self._du_prev = np.zeros(3)  # at rest
+            shift0 = self._shift(info)
             if self.inverse is not None:
-                self.inverse.reset(u, rest=self._u_rest)
+                self.inverse.reset(u - shift0, rest=self._u_rest - shift0)
             self._started = True
-        y_model = self.predictor.observe(y, u)
+        shift = self._shift(info)
+        um = u - shift  # where the fitted model holds the pose the plant holds at u
+        y_model = self.predictor.observe(y, um)
         if t == 0 or not self._d_started:
             self._d = y - y_model  # the estimator starts at the first measurement
             self._d_started = True
         else:
             self._d += self.disturbance_gain * (y - y_model - self._d)
-        free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, u)
+        free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, um)
         ref = self.env.reference_window(s.prediction_horizon, start=t + 1)
         if self.inverse is not None:
-            u_target = self.inverse.window(ref, t + 1)
+            u_target = self.inverse.window(ref, t + 1) + shift
         else:
             u_target = np.tile(self._u_nominal, (s.prediction_horizon, 1))
         data = StepData(
@@ -382,6 +403,30 @@ class NNMPCAgent:
             a32[high] = np.nextafter(a32[high], np.float32(-1.0))
             a32[low] = np.nextafter(a32[low], np.float32(1.0))
         return a32
+
+
+def holding_offset(q: np.ndarray, plant: ArmParams, fitted: ArmParams) -> np.ndarray:
+    """How much farther (rad) each pulley must turn to hold the joints at ``q`` on ``plant`` than on
+    ``fitted``: the link rests on the loaded edge of its deadband, backlash / 2 from the pulley, and
+    the cable stretches by its load over its stiffness. The loaded side is the plant's where gravity
+    loads the link, else the fitted plant's (a horizontal arm has no loaded side)."""
+
+    def needed(p: ArmParams, side: np.ndarray) -> np.ndarray:
+        load = np.abs(gravity_torques(q, p))
+        return side * (p.backlash / 2 + np.minimum(load, p.cable_max_torque) / p.cable_stiffness)
+
+    tau_plant, tau_fitted = gravity_torques(q, plant), gravity_torques(q, fitted)
+    side_fitted = np.where(tau_fitted > 0, -1.0, 1.0)
+    side = np.where(tau_plant > 0, -1.0, np.where(tau_plant < 0, 1.0, side_fitted))
+    return needed(plant, side) - needed(fitted, side_fitted)
+
+
+def _fitted_params(surrogate: Any) -> ArmParams | None:
+    """The ArmParams a surrogate was fitted on (its metadata), or None when it does not say."""
+    meta = getattr(surrogate, "metadata", None)
+    if not isinstance(meta, dict) or "arm_params" not in meta:
+        return None
+    return ArmParams.from_any(meta["arm_params"])
 
 
 def _plants(env: Any) -> list[ArmParams]:
