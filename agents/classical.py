@@ -94,6 +94,13 @@ class IKPIAgent:
         self._saturated = False
         self._q = inverse_kinematics(base.reference[0], self.params)
 
+    def take_over(self, env: gym.Env, joint_angles: np.ndarray) -> None:
+        """Reset for ``env`` mid-episode, from the joint angles (rad) the arm is at: the hand-over from
+        another controller (the IK continues from that pose, the integral starts at 0)."""
+        self.reset(env)
+        lim = self.params.joint_limit
+        self._q = np.clip(np.asarray(joint_angles, dtype=float), -lim, lim)
+
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The pulley action (env units) for this step; needs info's ee_pos, pulley_angles, step."""
         if self._env is None:

@@ -211,8 +211,8 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   `holding_offset`, the change of the pulley angles that hold the measured pose (the backlash taken up
   against gravity, the cables' stretch under their load). Without it a changed backlash, or a soft
   cable with a payload, leaves an offset along the path that only the slow estimator removes.
-- **Safeguard** (`fallback_error`, 0.2 m): past that measured error the ik-pi law, run beside the MPC
-  every step, takes the arm for the rest of the episode, its moves held to the same rate, input and
+- **Safeguard** (`fallback_error`, 0.2 m): past that measured error the ik-pi law takes the arm from
+  the measured pose for the rest of the episode, its moves held to the same rate, input and
   acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
 - **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): a
   pulley-speed jump of 2.7 rad/s in one step (the rhombus' first moves) gave a 75 N tension spike and

@@ -271,3 +271,15 @@ def test_an_algorithm_section_may_override_env_kwargs_and_transform(tmp_path):
     assert ppo.transform.prev_action and not sac.transform.prev_action
     assert ppo.transform.error_gain == sac.transform.error_gain
     assert "env_kwargs" not in ppo.hyperparams
+
+
+def test_ikpi_takes_over_from_the_pose_the_arm_is_in():
+    env = gym.make("CDRA-Track-v0", reference=slow_circle(200))
+    obs, info = env.reset(seed=0)
+    agent = IKPIAgent()
+    q = np.array([0.3, -0.2, 0.1])
+    agent.take_over(env, q)
+    np.testing.assert_allclose(agent._q, q)
+    agent.take_over(env, np.array([2.0, -2.0, 0.0]))  # beyond the joint limits: clipped
+    assert np.abs(agent._q).max() <= env.unwrapped.params.joint_limit
+    assert env.action_space.contains(np.asarray(agent.act(obs, info), dtype=np.float32))

@@ -88,9 +88,9 @@ class MPCConfig:
     their stops (docs/mpc.md)."""
     fallback_error: float | None = 0.2
     """Safeguard: once the measured end-effector error exceeds this (m), the agent hands the arm to
-    the ik-pi law (``agents.classical.IKPIAgent``, run beside it every step so that it takes over
-    warm) for the rest of the episode, its moves held to ``accel_bound`` so that the handover does
-    not jerk the cables; None: never. 0.2 m lies above the start transients of a soft cable with a
+    the ik-pi law (``agents.classical.IKPIAgent``, taking over from the measured pose) for the rest
+    of the episode, its moves held to ``accel_bound`` so that the handover does not jerk the cables;
+    None: never. 0.2 m lies above the start transients of a soft cable with a
     heavy payload (the arm sags onto its cables) and below a diverging loop (docs/mpc.md)."""
     params_shift: bool = True
     """Correct a static surrogate for the plant's ArmParams where they differ from those it was fitted
@@ -224,13 +224,14 @@ class NNMPCAgent:
         self._nominal = getattr(base, "base_params", base.params)  # a randomised env's draw stays unknown
         self._fitted = None
         if self.config.params_shift and getattr(self.surrogate, "kind", None) == "static":
-            self._fitted = _fitted_params(self.surrogate)
+            fitted = _fitted_params(self.surrogate)
+            self._fitted = None if fitted == self._nominal else fitted  # no shift to compute
         self._fallback = None
         if self.config.fallback_error is not None:
             from agents.classical import IKPIAgent
 
             self._fallback = IKPIAgent()
-            self._fallback.reset(env)
+            self._fallback.reset(env)  # a surrogate plant reports no joints: ik-pi then starts from its own IK
         self.fallback_step: int | None = None
         online = AffineRLS(self.config.rls_forgetting) if self.config.online_update == "rls" else None
         self.predictor = make_predictor(self.surrogate, online)
@@ -271,11 +272,13 @@ class NNMPCAgent:
         if self.env is None:
             raise RuntimeError("call reset(env) before act()")
         if self._fallback is not None:
-            backup = self._fallback.act(obs, info)  # every step, so that it takes over warm
             if self.fallback_step is None and info["tracking_error"] > self.config.fallback_error:
                 self.fallback_step = int(info["step"])
+                q = np.asarray(info["joint_angles"], float)
+                if np.all(np.isfinite(q)):
+                    self._fallback.take_over(self.env, q)  # from the pose the arm is in
             if self.fallback_step is not None:
-                return self._fallback_act(info, backup)
+                return self._fallback_act(info, self._fallback.act(obs, info))
         return self._mpc_act(info)
 
     def _shift(self, info: dict[str, Any]) -> np.ndarray:
