@@ -339,8 +339,8 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
         "### Robustness sweep: the default agent beside ik-pi on changed plants (both paper tasks)",
         "",
         "Target: MSE no worse than the better of 1e-4 m^2 and twice ik-pi's on the same task. The agent reads the "
-        "env's ArmParams only for its bounds and its estimator gain; its surrogate stays the one fitted on the "
-        "paper's plant. `safeguard` is the step at which the ik-pi law took over (`fallback_error`), if it did. "
+        "env's ArmParams only for its bounds, its estimator gain and the surrogate's shift (`params_shift`); the "
+        "surrogate's weights stay those fitted on the paper's plant. `safeguard` is the step at which the ik-pi law took over (`fallback_error`), if it did. "
         "`growth` is the RMS error over the last quarter of the episode over that of the second quarter (nn-mpc, "
         "then ik-pi): above 1 the error grew.",
         "",
@@ -387,8 +387,8 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
         L += [
             "",
             "On the stiff, heavily damped cable the former gain failed otherwise: at the rhombus vertex (1.2, 0), "
-            "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links "
-            "until the cables slipped, and the arm fell off them. "
+            "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links, "
+            "the tensions of cables B and A rose to about 450 N (they slip at 500 N) and the arm fell off its cables. "
             "The default gain is therefore a quarter of twice that rate per step, capped at 0.03 "
             "(`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law if the error still "
             "passes 0.2 m.",
