@@ -121,8 +121,9 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=tuple(range(1001, 1011)),
         heldout_duration=20.0,
         agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
-        cost="40M env steps of training: ~27 process-hours at the per-process rates measured in the quick "
-        "run (SAC ~205, TD3 ~300, PPO ~1250 steps/s); meant for --backend ray on a cluster; not yet run",
+        cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
+        "rand): ~110 process-hours at the per-process rates of the quick run (SAC ~205, TD3 ~300, PPO ~1250 "
+        "steps/s; more on the randomised plant); meant for --backend ray on a cluster; not yet run",
     ),
     # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
     "tiny": Budget(
