@@ -133,3 +133,27 @@ def test_soft_cable_rings_at_the_linearised_frequency_and_decay():
     (amp, sigma, omega, phase), _ = curve_fit(model, t, x, p0=guess, maxfev=20000)
     assert abs(omega / lam.imag - 1) < 0.05, f"frequency {omega:.4f} rad/s, linearised {lam.imag:.4f}"
     assert abs(sigma / lam.real - 1) < 0.05, f"decay rate {sigma:.4f} 1/s, linearised {lam.real:.4f}"
+
+
+@pytest.mark.parametrize(
+    "k, zeta, fields",
+    [
+        (5.0, 0.1, {}),
+        (50.0, 0.1, {"payload_mass": 0.5}),
+        (50.0, 0.1, {"gravity": 4.905}),
+        (1e3, 1.0, {}),
+        (50.0, None, {"cable_damping": 50.0}),  # overdamped: the slow root
+        (1e5, None, {}),  # the paper's cable
+    ],
+)
+def test_slow_cable_rate_is_the_slowest_mode_of_the_linearised_model(k, zeta, fields):
+    """ArmParams.slow_cable_rate (mass-matrix eigenvalues over the joint range, gravity left out)
+    against the slowest eigenvalue of the reference model linearised about the hanging home pose."""
+    fields = dict(fields)
+    if zeta is not None:
+        fields["cable_damping"] = _damping(k, zeta, **fields)
+    p = ArmParams(cable_stiffness=k, **fields)
+    ref = ReferenceArm(p)
+    u = holding_pulley_angles(np.zeros(3), p)
+    vals = np.linalg.eigvals(ref.linearise(ref.equilibrium(u, np.zeros(3)), u))
+    assert p.slow_cable_rate == pytest.approx(float(np.min(-vals.real)), rel=0.06)
