@@ -91,7 +91,7 @@ class Budget:
     train_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     """SB3 keyword overrides by algorithm (tiny runs only)."""
     cost: str = ""
-    """Measured or estimated cost on the reference 2-core machine."""
+    """The cost in words, an estimate (a run's measured wall time is in its own page, from its meta)."""
 
 
 BUDGETS: dict[str, Budget] = {
@@ -101,8 +101,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=(1001,),
         heldout_duration=5.0,
-        cost="2.6 min measured with the default 2 workers (120 jobs: every task in every world; tiny training: "
-        "it proves the pipeline, not the policies)",
+        cost="minutes on 2 workers (120 jobs: every task in every world; tiny training: it proves the pipeline, "
+        "not the policies)",
     ),
     "quick": Budget(
         "quick",
@@ -111,8 +111,7 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=(1001, 1002, 1003),
         heldout_duration=10.0,
         agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="36 min measured with --workers 2 (24 training runs, 9 of them on the randomised plant, 28 min; "
-        "306 evaluations, 7.6 min)",
+        cost="tens of minutes on 2 workers (24 training runs, 9 of them on the randomised plant; 306 evaluations)",
     ),
     "full": Budget(
         "full",
@@ -122,8 +121,7 @@ BUDGETS: dict[str, Budget] = {
         heldout_duration=20.0,
         agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
         cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
-        "rand): ~110 process-hours at the per-process rates of the quick run (SAC ~205, TD3 ~300, PPO ~1250 "
-        "steps/s; more on the randomised plant); meant for --backend ray on a cluster; not yet run",
+        "rand): process-hours, meant for --backend ray on a cluster; not yet run",
     ),
     # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
     "tiny": Budget(
@@ -818,13 +816,15 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         "",
         "## Budgets",
         "",
-        "| budget | RL seeds | RL training steps per run | held-out references | cost |",
-        "|---|---|---|---|---|",
+        "| budget | RL seeds | RL training steps per run | held-out references | cost (estimate) | measured |",
+        "|---|---|---|---|---|---|",
     ]
     for b in (b for b in BUDGETS.values() if b.name != "tiny"):
         steps = ", ".join(f"{k} {v:,}" for k, v in b.train_steps.items())
+        measured = f"this run: {meta['wall_time_s'] / 60:.1f} min wall" if b.name == meta["budget"] else "-"
         lines.append(
-            f"| {b.name} | {b.seeds} | {steps} | {len(b.heldout_seeds)} x {b.heldout_duration:g} s | {b.cost} |"
+            f"| {b.name} | {b.seeds} | {steps} | {len(b.heldout_seeds)} x {b.heldout_duration:g} s | {b.cost} | "
+            f"{measured} |"
         )
     lines += ["", "## Figures", ""]
     if figs.get("curves"):

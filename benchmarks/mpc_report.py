@@ -200,10 +200,10 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   kinematic singularity where bending has no first-order effect: linearised at u_t alone the
   controller rotated the straight arm, accumulated x error, then jumped and lost the arm (seen with
   the nominal kinematics as the model, during development).
-- **Disturbance gain from the cables** instead of a deadbeat 1: g = 0.25 * 2 * `slow_cable_rate` * dt,
-  at most 0.03 (`MPCConfig.estimator_gain`; on a randomised env, the slowest corner of its box). The
+- **Disturbance gain from the cables** instead of a deadbeat 1: g = {margin} * 2 * `slow_cable_rate` * dt,
+  at most {cap} (`MPCConfig.estimator_gain`; on a randomised env, the slowest corner of its box). The
   estimator closes a loop around a surrogate that has no cable dynamics, so it must stay slower than
-  the slowest cable mode settles; the robustness sweep below shows the former fixed 0.1 diverging.
+  the slowest cable mode settles; the robustness sweep below shows the former fixed {old_gain} diverging.
   Earlier, with the nominal kinematics as the model, gains of 0.5 and 1 made the loop unstable on 2 or 3
   of 3 random references where 0.1 tracked all of them (the links lag their cables and lift off them).
 - **The surrogate shifted to the plant's ArmParams** (`params_shift`): where the env's (nominal)
@@ -211,7 +211,7 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   `holding_offset`, the change of the pulley angles that hold the measured pose (the backlash taken up
   against gravity, the cables' stretch under their load). Without it a changed backlash, or a soft
   cable with a payload, leaves an offset along the path that only the slow estimator removes.
-- **Safeguard** (`fallback_error`, 0.2 m): past that measured error the ik-pi law takes the arm from
+- **Safeguard** (`fallback_error`, {fallback} m): past that measured error the ik-pi law takes the arm from
   the measured pose for the rest of the episode, its moves held to the same rate, input and
   acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
 - **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): a
@@ -228,8 +228,24 @@ that the two presets differ by the bound alone.
 """
 
 
+def _design_values() -> dict[str, Any]:
+    """The controller settings the prose names, read from their one home (agents.nn_mpc)."""
+    from agents.nn_mpc.controller import ESTIMATOR_MARGIN, MPCConfig
+
+    cfg = MPCConfig()
+    return {
+        "margin": ESTIMATOR_MARGIN,
+        "cap": cfg.max_disturbance_gain,
+        "fallback": cfg.fallback_error,
+        "old_gain": OLD_LOOP["disturbance_gain"],
+    }
+
+
 def render(res: dict[str, Any]) -> str:
-    L = [START, DESIGN, "## Results (`python -m benchmarks.mpc_report`)", ""]
+    design = DESIGN
+    for key, value in _design_values().items():  # not str.format: the prose has {a,b} choices in it
+        design = design.replace("{" + key + "}", str(value))
+    L = [START, design, "## Results (`python -m benchmarks.mpc_report`)", ""]
     L += [
         "Every row is one deterministic closed loop (env seed 0, the shipped surrogates "
         "`agents/models/static` and `agents/models/dynamic`), 4000 steps for the paper tasks. MSE is the "
@@ -377,7 +393,7 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
             "map does not predict, the estimator feeds back, and the QP cancels it with the pulleys. On a soft "
             "cable the arm rings in a lightly damped mode; an estimator faster than that mode settles "
             "(`ArmParams.slow_cable_rate`) feeds the ringing back in phase and the oscillation grows. The same loop "
-            "with the former fixed gain 0.1 and no safeguard:",
+            f"with the former fixed gain {OLD_LOOP['disturbance_gain']} and no safeguard:",
             "",
             "| plant change | task | MSE (m^2) | max error (mm) |",
             "|---|---|---|---|",
@@ -387,11 +403,11 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
         L += [
             "",
             "On the stiff, heavily damped cable the former gain failed otherwise: at the rhombus vertex (1.2, 0), "
-            "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links, "
-            "the tensions of cables B and A rose to about 450 N (they slip at 500 N) and the arm fell off its cables. "
-            "The default gain is therefore a quarter of twice that rate per step, capped at 0.03 "
-            "(`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law if the error still "
-            "passes 0.2 m.",
+            "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links "
+            "and the arm fell off its cables (the rhombus row above; the circle has no such vertex). "
+            f"The default gain is therefore {_design_values()['margin']} of twice that rate per step, capped at "
+            f"{_design_values()['cap']} (`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law "
+            f"if the error still passes {_design_values()['fallback']} m.",
             "",
         ]
     return L

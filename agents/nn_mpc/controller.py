@@ -26,6 +26,9 @@ PRESETS = ("default", "paper")
 BACKENDS = ("daqp", "cvxpy")
 ONLINE_UPDATES = ("none", "rls")
 INPUT_TARGETS = ("reference", "nominal")
+ESTIMATOR_MARGIN = 0.25
+"""The estimator's bandwidth as a fraction of twice the slowest cable mode's settling rate (the
+margin measured on cables of damping ratio 0.1 to 50, docs/mpc.md)."""
 
 
 @dataclass(frozen=True)
@@ -133,7 +136,7 @@ class MPCConfig:
             return self.disturbance_gain
         plants = params if isinstance(params, list) else [params]
         rate = min(p.slow_cable_rate * p.control_dt for p in plants)
-        return float(min(self.max_disturbance_gain, 0.5 * rate))
+        return float(min(self.max_disturbance_gain, ESTIMATOR_MARGIN * 2.0 * rate))
 
     def qp_settings(self, params: ArmParams) -> QPSettings:
         """The QP's settings for a plant: the bounds come from ArmParams unless set here."""
