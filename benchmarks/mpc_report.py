@@ -181,7 +181,7 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
    with the gain g set by the plant's cables (below).
 3. Builds the QP of Eq. (2) with Table 3's settings around u_t: Np 60, Nc 10, weights 1 / 1e-4 / 5e-5,
    |du| <= pi/16 per step, soft |y| <= 1.6 m (one slack, weight 1e5), and |u| <= pi/3 (paper preset)
-   or |u| <= pi (default preset). `agents/mpc_qp.py` holds it twice: in cvxpy, built once with
+   or |u| <= pi (default preset). `agents/nn_mpc/qp.py` holds it twice: in cvxpy, built once with
    Parameters (DPP, asserted), and condensed by hand (30 moves + 1 slack) for DAQP, the default; a test
    checks that both give the same first move within 1e-5 rad.
 4. Applies the first move as the action the env's inverse map gives (`env.unwrapped.action_for(u_t + du)`;
@@ -248,8 +248,9 @@ def render(res: dict[str, Any]) -> str:
     L = [START, design, "## Results (`python -m benchmarks.mpc_report`)", ""]
     L += [
         "Every row is one deterministic closed loop (env seed 0, the shipped surrogates "
-        "`agents/models/static` and `agents/models/dynamic`), 4000 steps for the paper tasks. MSE is the "
-        "paper's Eq. 3 in m^2, averaged over both coordinates; errors in mm are Euclidean. ms/step is "
+        "`agents/surrogates/models/static` and `agents/surrogates/models/dynamic`), 4000 steps for the "
+        "paper tasks. MSE is the paper's Eq. 3 in m^2, averaged over both coordinates; errors in mm are "
+        "Euclidean. ms/step is "
         "the controller's `act` time in that run (noisy: the machine's 2 cores were shared; "
         "see the speed section for the side-by-side benchmark).",
         "",

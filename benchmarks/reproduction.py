@@ -3,7 +3,7 @@
 Reads what the other benchmarks wrote, if present:
 
 * system identification (the paper's Table 2): ``docs/sysid/**/*.json``, then the shipped
-  surrogate's metadata ``agents/models/static.json``, holding a split (``train``/``training``,
+  surrogate's metadata ``agents/surrogates/models/static.json``, holding a split (``train``/``training``,
   ``validation``, ``test``/``testing``) with ``mse`` and ``r`` entries, at the top level or under
   ``table2``, ``splits`` or ``metrics``;
 * the NN-MPC closed loops: ``docs/mpc/**/metrics.json`` (``mse`` in m^2), the task, the plant
@@ -46,7 +46,10 @@ def _read_json(path: Path) -> Any:
 
 def sysid_table(docs: Path) -> tuple[dict[str, tuple[float, float]], Path | None]:
     """Our Table 2 (split -> (mse, r)) from the first sysid JSON that has it, and its path."""
-    candidates = [*sorted((docs / "sysid").glob("**/*.json")), docs.parent / "agents" / "models" / "static.json"]
+    candidates = [
+        *sorted((docs / "sysid").glob("**/*.json")),
+        docs.parent / "agents" / "surrogates" / "models" / "static.json",
+    ]
     for path in candidates:
         data = _read_json(path)
         if not isinstance(data, dict):

@@ -13,11 +13,11 @@ import pytest
 
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.evaluate import run_episode
-from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.predictors import DynamicPredictor, torch_function
+from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.physics import ArmParams, forward_kinematics, gravity_torques, holding_pulley_angles
 from cdra_gym.physics.kinematics import COUPLING

@@ -18,8 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.mpc_qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
+from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")

@@ -119,7 +119,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--models-dir",
         type=Path,
         default=None,
-        help="where to save the surrogates (default OUT/models; agents/models updates the shipped ones)",
+        help="where to save the surrogates (default OUT/models; agents/surrogates/models updates the shipped ones)",
     )
     g.add_argument(
         "--docs", type=Path, default=None, help="also write the report as DOCS/sysid.md with figures in DOCS/sysid/"

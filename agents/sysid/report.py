@@ -228,7 +228,7 @@ def markdown(metrics: dict, fig_dir: str, fig_names: list[str], command: str) ->
     lab = metrics["lm_vs_adam"]
     lines += [
         "",
-        f"Best 20-neuron model (by validation MSE): `{metrics['best_static']}`, shipped as `agents/models/static.pt`.",
+        f"Best 20-neuron model (by validation MSE): `{metrics['best_static']}`, shipped as `agents/surrogates/models/static.pt`.",
         "",
         f"![error histogram]({fig_dir}/error_histogram.png)",
         "",
