@@ -17,8 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.nn_mpc.predictors import torch_function
-
 DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
 START, END = "<!-- mpc_speed:start -->", "<!-- mpc_speed:end -->"
 
@@ -38,7 +36,7 @@ def jacobian_timings(surrogate: Any, n: int = 2000) -> dict[str, float]:
 
     torch.set_num_threads(1)
     u = np.array([0.6, 0.5, 0.7])
-    f = torch_function(surrogate)
+    f = surrogate.net.torch_function()
     ut = torch.tensor(u)
     jr = torch.func.jacrev(f)
     res = {

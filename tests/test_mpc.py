@@ -16,7 +16,7 @@ from agents.evaluate import run_episode
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
-from agents.nn_mpc.predictors import DynamicPredictor, torch_function
+from agents.nn_mpc.predictors import DynamicPredictor
 from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.physics import ArmParams, forward_kinematics, gravity_torques, holding_pulley_angles
@@ -176,7 +176,7 @@ def test_surrogate_jacobian_matches_finite_differences_and_torch():
 
     rng = np.random.default_rng(3)
     s = _random_static_surrogate(rng)
-    f = torch_function(s)
+    f = s.net.torch_function()
     for u in rng.uniform(-1, 2, (5, 3)):
         jac = s.jacobian(u)
         h = 1e-6

@@ -8,23 +8,20 @@ forms the output-disturbance estimate (offset-free feedback).
 Conventions (the plant's, ``agents.sysid``'s and the env's): sample k holds the pulley angles
 after step k and the end effector at the same instant, so the newest input in a NARX input
 history is u_{k+1}, the one applied during the step that produces y_{k+1} (direct feed-through).
+
+A surrogate here is any object with the API of ``agents.surrogates.Surrogate`` that the predictor
+uses: ``kind``, and ``predict``/``jacobian`` (static) or ``na``, ``nb``, ``step``/``jacobians``
+(dynamic); a static one with a tanh net (``net``) is evaluated in one pass.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from cdra_gym.physics.kinematics import COUPLING
-
-
-class Surrogate(Protocol):
-    """What the MPC needs from a surrogate (``agents.surrogates``); see there for the full API."""
-
-    kind: str
-
 
 # ----------------------------------------------------------------------------- online update
 
@@ -197,41 +194,12 @@ def _inv2(m: np.ndarray) -> np.ndarray:
     return np.array([[m[1, 1], -m[0, 1]], [-m[1, 0], m[0, 0]]]) / det
 
 
-class _NetEvaluator:
-    """f(u) and df/du of a ``TanhNet`` (``agents.surrogates``) with its scalings folded in once."""
-
-    def __init__(self, net: Any) -> None:
-        xs, ys = net.x_scale, net.y_scale
-        self.w1 = np.asarray(net.w1, float)
-        self.b1 = np.asarray(net.b1, float)
-        self.w2 = np.asarray(net.w2, float)
-        self.b2 = np.asarray(net.b2, float)
-        self.xg = np.asarray(xs.gain, float)
-        self.x0 = np.asarray(xs.x_min, float) - xs.y_min / self.xg  # scaled x = (u - x0) * xg
-        yg = np.asarray(ys.gain, float)
-        self.y0 = np.asarray(ys.x_min, float) - ys.y_min / yg  # y = z / yg + y0
-        self.w2s = self.w2 / yg[:, None]
-        self.b2s = self.b2 / yg
-        self.w1s = self.w1 * self.xg[None, :]
-
-    def __call__(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        h = np.tanh(self.w1s @ u - self.w1 @ (self.x0 * self.xg) + self.b1)
-        return self.w2s @ h + self.b2s + self.y0, (self.w2s * (1.0 - h * h)) @ self.w1s
-
-
-_EVALUATORS: dict[int, tuple[Any, _NetEvaluator]] = {}
-
-
 def value_and_jacobian(surrogate: Any, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """f(u) (2,) and df/du (2, 3) of a static surrogate; analytic and in one pass when the
-    surrogate is a tanh net (``surrogate.net``), else through its predict and jacobian."""
+    """f(u) (2,) and df/du (2, 3) of a static surrogate; in one pass when the surrogate is a tanh
+    net (``surrogate.net``, an ``agents.surrogates.TanhNet``), else through its predict and jacobian."""
     net = getattr(surrogate, "net", None)
-    if net is not None and hasattr(net, "w1") and hasattr(net, "x_scale"):
-        cached = _EVALUATORS.get(id(net))
-        if cached is None or cached[0] is not net:
-            cached = (net, _NetEvaluator(net))
-            _EVALUATORS[id(net)] = cached
-        return cached[1](np.asarray(u, float))
+    if net is not None and hasattr(net, "value_and_jacobian"):
+        return net.value_and_jacobian(np.asarray(u, float))
     return np.asarray(surrogate.predict(u), float), np.asarray(surrogate.jacobian(u), float)
 
 
@@ -306,14 +274,12 @@ class ReferenceInverse:
         self._centring = diff.T @ diff / np.linalg.eigvalsh(diff.T @ diff).max()  # unit largest gain
         self._rest = np.zeros(3)
         self._cache: dict[int, np.ndarray] = {}
-        self.worst_residual = 0.0
 
     def reset(self, u0: np.ndarray, rest: np.ndarray | None = None) -> None:
         """Start a new window at the inputs u0 (rad); ``rest``: the pulley angles with all joints 0."""
         self._rest = np.asarray(u0 if rest is None else rest, float).copy()
         self._cache = {-1: np.asarray(u0, float).copy()}
         self._last = -1
-        self.worst_residual = 0.0
 
     def invert(self, r: np.ndarray, u_start: np.ndarray) -> np.ndarray:
         """Inputs u (rad) with f(u) ~ r (m), from u_start, within the bounds: Gauss-Newton on the
@@ -324,7 +290,6 @@ class ReferenceInverse:
         eye3 = np.eye(3)
         pull_gain = self.null_gain * self._centring
         lo, hi = self.u_min, self.u_max
-        res = 0.0
         for _ in range(self.iterations):
             y, jac = value_and_jacobian(self.surrogate, u)
             e = r - y
@@ -340,7 +305,6 @@ class ReferenceInverse:
                 if abs(q).max() > self.joint_bound:
                     q = np.minimum(np.maximum(q, -self.joint_bound), self.joint_bound)
                     u = np.minimum(np.maximum(self._rest + COUPLING @ q, lo), hi)
-        self.worst_residual = max(self.worst_residual, res)
         return u
 
     def window(self, reference: np.ndarray, first: int) -> np.ndarray:
@@ -359,20 +323,3 @@ class ReferenceInverse:
         for old in [i for i in self._cache if i < first - 1]:
             del self._cache[old]
         return out
-
-
-def torch_function(surrogate: Any):
-    """The static surrogate's net as a torch function of u (3,), for the autograd comparison."""
-    import torch
-
-    net = surrogate.net
-    w1, b1, w2, b2 = (torch.tensor(np.asarray(a, float)) for a in (net.w1, net.b1, net.w2, net.b2))
-    xs, ys = net.x_scale, net.y_scale
-    xg, xm = torch.tensor(xs.gain), torch.tensor(np.asarray(xs.x_min, float))
-    yg, ym = torch.tensor(ys.gain), torch.tensor(np.asarray(ys.x_min, float))
-
-    def f(u):
-        h = torch.tanh(w1 @ ((u - xm) * xg + xs.y_min) + b1)
-        return (w2 @ h + b2 - ys.y_min) / yg + ym
-
-    return f

@@ -27,7 +27,7 @@ with eps >= 0 (soft, so the QP is always feasible).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -172,7 +172,6 @@ class QPResult:
     ok: bool
     status: str
     iterations: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- condensing

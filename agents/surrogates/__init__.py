@@ -24,7 +24,7 @@ import hashlib
 import json
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -109,25 +109,46 @@ class TanhNet:
         return int(self.w2.shape[0])
 
     @cached_property
-    def _folded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        # the scalings folded into the weights: y = W2 tanh(W1 x + c1) + c2 in physical units
+    def _folded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        # the scalings folded into the weights once per net: y = W2 tanh(W1 x - k1 + b1) + b2 + y0
+        # in physical units, with W1 = w1 gx, k1 = w1 (x0 gx), W2 = w2 / gy, b2 = b2 / gy
         gx, gy = self.x_scale.gain, self.y_scale.gain
-        w1 = self.w1 * gx
-        c1 = self.b1 + self.w1 @ (self.x_scale.y_min - gx * self.x_scale.x_min)
-        w2 = self.w2 / gy[:, None]
-        c2 = (self.b2 - self.y_scale.y_min) / gy + self.y_scale.x_min
-        return w1, c1, w2, c2
+        x0 = self.x_scale.x_min - self.x_scale.y_min / gx  # scaled x = (x - x0) gx
+        y0 = self.y_scale.x_min - self.y_scale.y_min / gy  # y = z / gy + y0
+        return self.w1 * gx[None, :], self.w1 @ (x0 * gx), self.b1, self.w2 / gy[:, None], self.b2 / gy, y0
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Outputs (..., n_out) in physical units for inputs (..., n_in)."""
-        w1, c1, w2, c2 = self._folded
-        return np.tanh(np.asarray(x, dtype=float) @ w1.T + c1) @ w2.T + c2
+        w1, k1, b1, w2, b2, y0 = self._folded
+        return np.tanh(np.asarray(x, dtype=float) @ w1.T - k1 + b1) @ w2.T + b2 + y0
 
     def value_and_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Output (n_out,) and d output / d x (n_out, n_in) at one input x (n_in,)."""
-        w1, c1, w2, c2 = self._folded
-        a = np.tanh(w1 @ x + c1)
-        return w2 @ a + c2, (w2 * (1.0 - a * a)) @ w1
+        """Output (n_out,) and d output / d x (n_out, n_in) at one input x (n_in,), in one pass."""
+        w1, k1, b1, w2, b2, y0 = self._folded
+        a = np.tanh(w1 @ np.asarray(x, dtype=float) - k1 + b1)
+        return w2 @ a + b2 + y0, (w2 * (1.0 - a * a)) @ w1
+
+    def jacobians(self, x: np.ndarray) -> np.ndarray:
+        """d output / d x for inputs x (N, n_in): shape (N, n_out, n_in)."""
+        w1, k1, b1, w2, _, _ = self._folded
+        a = np.tanh(np.asarray(x, dtype=float) @ w1.T - k1 + b1)
+        return np.einsum("oh,nh,hi->noi", w2, 1.0 - a * a, w1)
+
+    def torch_function(self) -> Callable[[Any], Any]:
+        """The net as a torch function of one input (n_in,) in physical units, written from the
+        stored weights and scalings (not the folded ones), for autograd checks of the Jacobian."""
+        import torch
+
+        w1, b1, w2, b2 = (torch.tensor(np.asarray(a, float)) for a in (self.w1, self.b1, self.w2, self.b2))
+        xs, ys = self.x_scale, self.y_scale
+        xg, xm = torch.tensor(xs.gain), torch.tensor(np.asarray(xs.x_min, float))
+        yg, ym = torch.tensor(ys.gain), torch.tensor(np.asarray(ys.x_min, float))
+
+        def f(x: Any) -> Any:
+            h = torch.tanh(w1 @ ((x - xm) * xg + xs.y_min) + b1)
+            return (w2 @ h + b2 - ys.y_min) / yg + ym
+
+        return f
 
     def state_dict(self, prefix: str) -> dict[str, np.ndarray]:
         return {
@@ -215,11 +236,7 @@ class StaticSurrogate:
     def jacobian(self, u: np.ndarray) -> np.ndarray:
         """dy/du (m/rad) at u (3,): shape (2, 3); for u (N, 3), (N, 2, 3). Analytic."""
         arr, single = _as_inputs(u, 3, "u")
-        if single:
-            return self.net.value_and_jacobian(arr)[1]
-        w1, c1, w2, _ = self.net._folded
-        a = np.tanh(arr @ w1.T + c1)
-        return np.einsum("oh,nh,hi->noi", w2, 1.0 - a * a, w1)
+        return self.net.value_and_jacobian(arr)[1] if single else self.net.jacobians(arr)
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return self.net.state_dict("")
@@ -362,6 +379,7 @@ class DynamicSurrogate:
 
 
 Surrogate = StaticSurrogate | DynamicSurrogate
+"""A surrogate of either kind, as ``load_surrogate`` returns it and the NN-MPC's predictors use it."""
 _CLASSES: dict[str, type] = {"static": StaticSurrogate, "dynamic": DynamicSurrogate}
 
 
