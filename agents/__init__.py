@@ -16,6 +16,7 @@ REGISTRY: dict[str, str] = {
     "nn-mpc": "agents.nn_mpc:make_default",
     "nn-mpc-paper": "agents.nn_mpc:make_paper",
     "ik-pi": "agents.classical:IKPIAgent",
+    "ik-bc": "agents.classical:BacklashAgent",
     "hold": "agents.classical:HoldAgent",
     "ppo": "agents.rl.policy:make_ppo",
     "sac": "agents.rl.policy:make_sac",

@@ -1,10 +1,13 @@
-"""Classical baselines that need no learning: inverse kinematics with a PI loop, and a floor.
+"""Classical baselines that need no learning: inverse kinematics with a PI loop, the same inverse
+kinematics behind an inverse deadband driven by the measured link angles, and a floor.
 
 ``IKPIAgent`` inverts the nominal geometry (``cdra_gym.physics.inverse_kinematics`` at the start,
 then damped least squares warm-started along the path), corrects it by a PI loop on the measured
 end-effector error, turns the joint angles into pulley angles
 with the backlash taken up against gravity (``holding_pulley_angles``) and moves the pulleys there
-within the rate limit. ``HoldAgent`` keeps the pulleys where they start: the score of doing nothing.
+within the rate limit. ``BacklashAgent`` turns the same joint path into pulley motion that puts a
+chosen edge of each cable's deadband against its link, from the measured link angles and speeds:
+the law that tracks where no load keeps the cables taken up (``gravity=0``). ``HoldAgent`` keeps the pulleys where they start: the score of doing nothing.
 """
 
 from __future__ import annotations
@@ -15,7 +18,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cdra_gym.physics import ArmParams, forward_kinematics, holding_pulley_angles, inverse_kinematics, jacobian
+from cdra_gym.physics import (
+    ArmParams,
+    absolute_angles,
+    forward_kinematics,
+    gravity_torques,
+    holding_pulley_angles,
+    inverse_kinematics,
+    jacobian,
+)
 
 
 def _unwrapped_cdra(env: gym.Env):
@@ -128,19 +139,146 @@ class IKPIAgent:
         return self._env.action_for(pulley + move)
 
     def _solve_ik(self, target: np.ndarray) -> np.ndarray:
-        """Damped least squares warm-started at the last solution, within the joint limits; outside
-        the workspace, the closest reach from there. Unlike ``inverse_kinematics`` (used at reset),
-        it never restarts from another pose, so the arm cannot jump to a mirror-image branch."""
+        return follow_ik(self._q, target, self.params)
+
+
+def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarray:
+    """Joint angles (rad) that reach ``target`` (m): damped least squares warm-started at ``q``,
+    within the joint limits; outside the workspace, the closest reach from there. Unlike
+    ``inverse_kinematics`` (used at reset), it never restarts from another pose, so an arm that
+    follows a path with it cannot jump to a mirror-image branch."""
+    q = np.asarray(q, dtype=float).copy()
+    lim = params.joint_limit
+    for _ in range(50):
+        e = target - forward_kinematics(q, params)
+        if float(e @ e) < 1e-20:
+            break
+        jac = jacobian(q, params)
+        q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
+    return q
+
+
+class BacklashAgent:
+    """Inverse kinematics behind an inverse deadband: each pulley puts one edge of its cable's deadband
+    against its link and moves that edge so the link follows the reference's joint path.
+
+    A cable only pulls: with its deadband of width ``backlash`` it can push link i up (its lower
+    edge, pulley angle u_i = phi_i + backlash/2: side s_i = +1) or down (upper edge, s_i = -1), never
+    both. Under gravity the load keeps a link on one edge (``holding_pulley_angles``); with no load
+    (``gravity=0``) a link coasts on inside the deadband as soon as its edge slows down, so the side
+    has to follow the motion. Every step, with phi and w the measured absolute link angles and
+    speeds (from ``info``: a plant that measures them, not a surrogate), phi_ref the path of
+    ``follow_ik`` along the reference and w_ref its central difference:
+
+        w_des = w_ref + gain (phi_ref - phi)                              (rad/s, per link)
+        side  = the load's side where |gravity torque| > load_threshold, else flipped when
+                s (w - w_des) > speed_tolerance (the link runs ahead of where its edge can hold
+                it back); a side changes only while the edge is in contact
+        gap   = s (phi - edge),  edge = u - s backlash/2                   (rad, >= 0 off contact)
+        edge' = phi + w dt - s landing gap   while gap > 2 contact_gap (closing in on the link),
+                phi + w_des dt                otherwise (in contact: the link moves with its edge)
+        u'    = edge' + s backlash/2, through ``env.action_for`` (the rate limit)
+
+    An engaged stiff cable makes the link move with its edge, so the edge's speed on contact is the
+    link's speed after it: the edge closes in by a fraction ``landing`` of the gap left each step,
+    rather than striking the link at the pulley's rate limit. The half backlash of each cable is
+    taken from ``params`` and re-measured while the cable pulls (u - phi on the pulling side), so a
+    plant whose backlash differs from the nominal one is followed.
+
+    Args:
+        gain: link-angle feedback on the edge speed, in 1/s.
+        speed_tolerance: link speed past the desired one (rad/s) that makes a cable change sides.
+        landing: fraction in [0, 1) of the gap to the link left after each step of an approach.
+        contact_gap: gap (rad) within which an edge counts as in contact.
+        load_threshold: gravity torque on a link (N m) above which its side is the load's.
+        params: the geometry to invert (default: the env's configured ``ArmParams``, without any
+            per-reset randomisation: the nominal model).
+    """
+
+    name = "ik-bc"
+
+    def __init__(
+        self,
+        gain: float = 10.0,
+        speed_tolerance: float = 0.1,
+        landing: float = 0.1,
+        contact_gap: float = 0.001,
+        load_threshold: float = 0.01,
+        params: ArmParams | None = None,
+    ) -> None:
+        for label, value in (
+            ("gain", gain),
+            ("speed_tolerance", speed_tolerance),
+            ("contact_gap", contact_gap),
+            ("load_threshold", load_threshold),
+        ):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
+        if not (0 <= landing < 1):
+            raise ValueError(f"landing must be in [0, 1), got {landing!r}")
+        self.gain = float(gain)
+        self.speed_tolerance = float(speed_tolerance)
+        self.landing = float(landing)
+        self.contact_gap = float(contact_gap)
+        self.load_threshold = float(load_threshold)
+        self._fixed_params = params
+        self._env = None
+
+    def reset(self, env: gym.Env) -> None:
+        """Read the reference, action mode and nominal params of the (unwrapped) env."""
+        base = _unwrapped_cdra(env)
+        self._env = base
+        self.params = self._fixed_params or base.base_params
+        q = inverse_kinematics(base.reference[0], self.params)
+        self._path = [absolute_angles(q)]
+        self._q = q
+        self._side: np.ndarray | None = None
+        self._half = np.full(3, self.params.backlash / 2)
+
+    def _path_at(self, k: int) -> np.ndarray:
+        """phi_ref at reference index k (clipped to the reference), extending the path as needed."""
+        ref = self._env.reference
+        k = min(k, len(ref) - 1)
+        while len(self._path) <= k:
+            self._q = follow_ik(self._q, ref[len(self._path)], self.params)
+            self._path.append(absolute_angles(self._q))
+        return self._path[k]
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The pulley action (env units) for this step; needs info's link_angles, joint_velocities,
+        joint_angles, pulley_angles, cable_tension and step."""
+        if self._env is None:
+            raise RuntimeError("call reset(env) before act()")
         p = self.params
-        q = self._q.copy()
-        lim = p.joint_limit
-        for _ in range(50):
-            e = target - forward_kinematics(q, p)
-            if float(e @ e) < 1e-20:
-                break
-            jac = jacobian(q, p)
-            q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
-        return q
+        phi = np.asarray(info["link_angles"], dtype=float)
+        q = np.asarray(info["joint_angles"], dtype=float)
+        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(info["joint_velocities"]))):
+            raise ValueError("ik-bc needs measured link angles and speeds; this plant does not model them")
+        w = np.cumsum(np.asarray(info["joint_velocities"], dtype=float))  # absolute link speeds
+        u = np.asarray(info["pulley_angles"], dtype=float)
+        tension = np.asarray(info["cable_tension"], dtype=float)
+        t = int(info["step"])
+        dt = p.control_dt
+        if self._side is None:
+            self._side = np.where(u - phi >= 0, 1.0, -1.0)
+        s = self._side
+        pulling = (np.sign(tension) == s) & (tension != 0)
+        self._half = np.where(pulling, np.maximum(s * (u - phi), 0.0), self._half)
+        phi_ref = self._path_at(t + 1)
+        w_ref = (self._path_at(t + 2) - self._path_at(t)) / (2 * dt)
+        w_des = w_ref + self.gain * (phi_ref - phi)
+
+        new = np.where(s * (w - w_des) > self.speed_tolerance, -s, s)
+        load = gravity_torques(q, p)
+        new = np.where(np.abs(load) > self.load_threshold, np.where(load > 0, -1.0, 1.0), new)
+        # a cable changes sides only once its edge is in contact (an approach runs to its end)
+        in_contact = s * (phi - (u - s * self._half)) <= 2 * self.contact_gap
+        self._side = s = np.where(in_contact, new, s)
+
+        gap = s * (phi - (u - s * self._half))
+        approach = phi + w * dt - s * self.landing * gap
+        edge = np.where(gap > 2 * self.contact_gap, approach, phi + w_des * dt)
+        return self._env.action_for(edge + s * self._half)
 
 
 class HoldAgent:
