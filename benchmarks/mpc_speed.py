@@ -77,9 +77,9 @@ def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
             obs, _, _, trunc, info = envs[k].step(a)
             state[k] = (obs, info)
         if t % 25 == 0:
-            recorded.append(agents["daqp"]._last_data)
+            recorded.append(agents["daqp"].last_step_data)
     # the same QPs through both paths
-    fast, ref = agents["daqp"]._qp, agents["cvxpy"]._qp
+    fast, ref = agents["daqp"].qp, agents["cvxpy"].qp
     first_move = [float(np.abs(fast.solve(d).moves[0] - ref.solve(d).moves[0]).max()) for d in recorded]
     qp_fast = np.concatenate([_timeit(lambda d=d: fast.solve(d), 5) for d in recorded])
     qp_ref = np.concatenate([_timeit(lambda d=d: ref.solve(d), 5) for d in recorded])

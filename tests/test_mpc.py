@@ -276,7 +276,7 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
     agent = make_default(surrogate=k)
     obs, info = env.reset(seed=0)
     agent.reset(env)
-    real = agent._qp.solve
+    real = agent.qp.solve
     calls = {"n": 0}
 
     def flaky(data):
@@ -285,7 +285,7 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
             return QPResult(np.zeros((10, 3)), 0.0, False, "forced failure")
         return real(data)
 
-    monkeypatch.setattr(agent._qp, "solve", flaky)
+    monkeypatch.setattr(agent.qp, "solve", flaky)
     errors = []
     for _ in range(140):
         a = agent.act(obs, info)

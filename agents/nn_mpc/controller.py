@@ -196,6 +196,7 @@ class NNMPCAgent:
         self.static_surrogate = static_surrogate
         self.surrogate = surrogate if _is_surrogate(surrogate) else None
         self._qp: CondensedMPC | CvxpyMPC | None = None
+        self._last_data: StepData | None = None
         self._qp_key: tuple | None = None
         self.env: gym.Env | None = None
         self.failures = 0
@@ -263,6 +264,7 @@ class NNMPCAgent:
         self.failures = 0
         self.failure_steps = []
         self._plan = None
+        self._last_data = None
         self._u_nominal: np.ndarray | None = None
         self._d = np.zeros(2)
         self._d_started = False
@@ -359,6 +361,18 @@ class NNMPCAgent:
         return self._to_action(u, du)
 
     # ------------------------------------------------------------------ reporting
+    @property
+    def qp(self) -> CondensedMPC | CvxpyMPC:
+        """The QP the agent solves each step (built by ``reset``), e.g. to time or check its solves."""
+        if self._qp is None:
+            raise RuntimeError("call reset(env) before reading the agent's qp")
+        return self._qp
+
+    @property
+    def last_step_data(self) -> StepData | None:
+        """The QP data of the last MPC step (None before the first, or while the safeguard acts)."""
+        return self._last_data
+
     def stats(self) -> dict[str, Any]:
         """Solver failures, their steps, the largest slack (m) and disturbance estimate (m)."""
         dist = np.array(self._log["disturbance"]) if self._log["disturbance"] else np.zeros((0, 2))
