@@ -171,32 +171,32 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
 (`--preset {default,paper}`, `--plant {physics,surrogate}`, `--surrogate PATH`, `--online-update rls`,
 `--param NAME=VALUE`), writing `DIR/metrics.json` and the three figures.
 
-## What it does each 5 ms step
+## What it does each {dt_ms} ms step
 
-1. Reads the measured end effector y_t and pulley angles u_t from `info`, and the next Np = 60
+1. Reads the measured end effector y_t and pulley angles u_t from `info`, and the next Np = {np}
    reference points from the env (`reference_window`).
 2. Evaluates the surrogate at u_t (static: y = f(u), the paper's 3-20-2 tanh net; dynamic: the NARX
    model of `agents.surrogates`) with its analytic Jacobian, and updates the output-disturbance
    estimate d <- d + g (y_t - model(u_t) - d), started at the first measurement (offset-free feedback),
    with the gain g set by the plant's cables (below).
-3. Builds the QP of Eq. (2) with Table 3's settings around u_t: Np 60, Nc 10, weights 1 / 1e-4 / 5e-5,
-   |du| <= pi/16 per step, soft |y| <= 1.6 m (one slack, weight 1e5), and |u| <= pi/3 (paper preset)
-   or |u| <= pi (default preset). `agents/nn_mpc/qp.py` holds it twice: in cvxpy, built once with
-   Parameters (DPP, asserted), and condensed by hand (30 moves + 1 slack) for DAQP, the default; a test
+3. Builds the QP of Eq. (2) with Table 3's settings around u_t: Np {np}, Nc {nc}, weights {w_y} / {w_u} / {w_du},
+   |du| <= {du_max} per step, soft |y| <= {y_max} m (one slack, weight {rho}), and |u| <= {u_paper} (paper preset)
+   or |u| <= {u_default} (default preset). `agents/nn_mpc/qp.py` holds it twice: in cvxpy, built once with
+   Parameters (DPP, asserted), and condensed by hand ({n_moves} moves + 1 slack) for DAQP, the default; a test
    checks that both give the same first move within 1e-5 rad.
 4. Applies the first move as the action the env's inverse map gives (`env.unwrapped.action_for(u_t + du)`;
-   rate mode: du / (pi/16); position mode: (u_t + du) / pi; acceleration mode, which needs the env's
-   `accel_limit` at least the QP's 20 rad/s^2 bound: the change of pulley speed). A failed
+   rate mode: du / ({rate_limit}); position mode: (u_t + du) / {pulley_range}; acceleration mode, which needs the env's
+   `accel_limit` at least the QP's {accel} rad/s^2 bound: the change of pulley speed). A failed
    solve repeats the last applied move (the shifted previous plan after it) and is counted (`solver_failures`).
 
 ## What the physics plant asked for beyond Table 3 (default preset, all measured here)
 
-Table 3 was tuned on the network as the plant. On the physics plant a cable acts only at the edges of its pi/3
+Table 3 was tuned on the network as the plant. On the physics plant a cable acts only at the edges of its {backlash}
 deadband, with stiff dampers, and the tasks touch the joint stops; the default preset therefore adds:
 
 - **Input target from the inverted reference** (`input_target="reference"`): the input weight pulls
   towards the surrogate inverted along the previewed reference (Gauss-Newton, warm-started, with the
-  joints kept mid-range in the Jacobian's null space, at most 1 rad/s). The arm starts stretched, a
+  joints kept mid-range in the Jacobian's null space, at most {target_speed} rad/s). The arm starts stretched, a
   kinematic singularity where bending has no first-order effect: linearised at u_t alone the
   controller rotated the straight arm, accumulated x error, then jumped and lost the arm (seen with
   the nominal kinematics as the model, during development).
@@ -214,7 +214,7 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
 - **Safeguard** (`fallback_error`, {fallback} m): past that measured error the ik-pi law takes the arm from
   the measured pose for the rest of the episode, its moves held to the same rate, input and
   acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
-- **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): a
+- **Pulley acceleration bound, {accel} rad/s^2, on the applied move** (|du_1 - du_0| <= {accel} dt^2): a
   pulley-speed jump of 2.7 rad/s in one step (the rhombus' first moves) gave a 75 N tension spike and
   then threw the arm off all three cables. Bounding the whole plan's move changes instead distorted
   the first move (random references: MSE 3e-4 with the bound on the plan, 5e-9 to 5e-7 with it on the
@@ -223,21 +223,61 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   within +-joint_limit, so that the pulleys do not wind past a link held by its stop; both paper
   tasks need a joint at its stop.
 
-The paper preset keeps Table 3's input bound (|u| <= joint_limit = pi/3) and the same additions, so
+The paper preset keeps Table 3's input bound (|u| <= joint_limit = {u_paper}) and the same additions, so
 that the two presets differ by the bound alone.
 """
 
 
-def _design_values() -> dict[str, Any]:
-    """The controller settings the prose names, read from their one home (agents.nn_mpc)."""
-    from agents.nn_mpc.controller import ESTIMATOR_MARGIN, MPCConfig
+def _rad(x: float) -> str:
+    """An angle as the paper writes it, a fraction of pi where it is one (pi/16, pi/3, pi)."""
+    for d in range(1, 65):
+        n = round(x * d / math.pi)
+        if n and math.isclose(x, n * math.pi / d, rel_tol=1e-12):
+            g = math.gcd(n, d)
+            n, d = n // g, d // g
+            return ("pi" if n == 1 else f"{n}pi") + ("" if d == 1 else f"/{d}")
+    return f"{x:.4g}"
 
-    cfg = MPCConfig()
+
+def _num(x: float) -> str:
+    """A setting as the prose writes it: 20, 1.6, 1e-4, 1e5."""
+    if float(x).is_integer() and abs(x) < 1000:
+        return str(int(x))
+    if 0.01 <= abs(x) < 1000:
+        return f"{x:g}"
+    mantissa, exponent = f"{x:.2e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+def _design_values() -> dict[str, Any]:
+    """The controller settings the prose names, read from their one home (agents.nn_mpc, ArmParams)."""
+    from agents.nn_mpc.controller import ESTIMATOR_MARGIN, MPCConfig
+    from cdra_gym.physics import ArmParams
+
+    cfg, arm = MPCConfig(), ArmParams()
+    qp_default, qp_paper = cfg.qp_settings(arm), MPCConfig(preset="paper").qp_settings(arm)
     return {
         "margin": ESTIMATOR_MARGIN,
         "cap": cfg.max_disturbance_gain,
         "fallback": cfg.fallback_error,
         "old_gain": OLD_LOOP["disturbance_gain"],
+        "dt_ms": _num(arm.control_dt * 1e3),
+        "np": qp_default.prediction_horizon,
+        "nc": qp_default.control_horizon,
+        "n_moves": qp_default.n_moves,
+        "w_y": _num(qp_default.output_weight),
+        "w_u": _num(qp_default.input_weight),
+        "w_du": _num(qp_default.rate_weight),
+        "rho": _num(qp_default.slack_weight),
+        "du_max": _rad(qp_default.du_max),
+        "y_max": _num(qp_default.y_max),
+        "u_paper": _rad(qp_paper.u_max),
+        "u_default": _rad(qp_default.u_max),
+        "rate_limit": _rad(arm.pulley_rate_limit),
+        "pulley_range": _rad(arm.pulley_range),
+        "accel": _num(cfg.accel_bound),
+        "backlash": _rad(arm.backlash),
+        "target_speed": _num(cfg.target_speed),
     }
 
 

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
-from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
+from agents.nn_mpc.qp import TABLE3, CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")
@@ -33,29 +33,30 @@ margin measured on cables of damping ratio 0.1 to 50, docs/mpc.md)."""
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """NN-MPC settings (Table 3 unless said otherwise). Bounds of None are read from ``ArmParams``."""
+    """NN-MPC settings (Table 3 unless said otherwise: those defaults are ``TABLE3``'s, the QP
+    settings of ``agents.nn_mpc.qp``). Bounds of None are read from ``ArmParams``."""
 
     preset: str = "default"
     """"paper": |u| <= joint_limit (pi/3, Table 3's input bound); "default": |u| <= pulley_range (pi),
     the bound the pulleys really have (with gravity the links hang pi/6 below their pulleys, so the
     tasks need pulley angles beyond pi/3; docs/mpc.md measures it)."""
-    prediction_horizon: int = 60
+    prediction_horizon: int = TABLE3.prediction_horizon
     """Np (Table 3)."""
-    control_horizon: int = 10
+    control_horizon: int = TABLE3.control_horizon
     """Nc (Table 3)."""
     u_bound: float | None = None
     """|u| bound in rad; None: from the preset and ArmParams."""
     du_bound: float | None = None
     """|du| bound per step in rad; None: ArmParams.pulley_rate_limit (pi/16, Table 3)."""
-    y_bound: float = 1.6
+    y_bound: float = TABLE3.y_max
     """Soft |y| bound, m (Table 3)."""
-    output_weight: float = 1.0
+    output_weight: float = TABLE3.output_weight
     """Table 3."""
-    input_weight: float = 1e-4
+    input_weight: float = TABLE3.input_weight
     """Table 3; the input target is the pulley angles at reset (the nominal operating point)."""
-    rate_weight: float = 5e-5
+    rate_weight: float = TABLE3.rate_weight
     """Table 3."""
-    slack_weight: float = 1e5
+    slack_weight: float = TABLE3.slack_weight
     """Weight of the soft output bound's slack, per m^2."""
     accel_bound: float | None = DEFAULT_ACCEL_LIMIT
     """Largest pulley acceleration of the applied move, rad/s^2 (None: none; Table 3 has none). The
@@ -174,7 +175,7 @@ class NNMPCAgent:
 
     It acts in every action mode: the planned move becomes an action through the env's inverse map
     (``env.unwrapped.action_for``). In "acceleration" mode ``accel_bound`` must not exceed the env's
-    ``accel_limit`` (both 20 rad/s^2 by default), so that the applied move is realised.
+    ``accel_limit`` (both ``DEFAULT_ACCEL_LIMIT`` by default), so that the applied move is realised.
 
     After an episode, ``stats()`` reports solver failures, slack use and the disturbance estimate.
     """

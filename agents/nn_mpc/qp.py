@@ -31,25 +31,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdra_gym.physics import ArmParams
 from cdra_gym.physics.kinematics import COUPLING
 
 # ----------------------------------------------------------------------------- problem data
 
+_ARM = ArmParams()
+
 
 @dataclass(frozen=True)
 class QPSettings:
-    """Horizons, weights and bounds of the MPC QP (units: rad for inputs, m for outputs)."""
+    """Horizons, weights and bounds of the MPC QP (units: rad for inputs, m for outputs).
+
+    The defaults are the paper's Table 3 (``TABLE3``), the one place its values are written;
+    ``MPCConfig`` takes its defaults from here.
+    """
 
     prediction_horizon: int = 60
     """Np, steps of predicted output (Table 3: 60)."""
     control_horizon: int = 10
     """Nc, free moves; the inputs are held after it (Table 3: 10)."""
-    u_min: float = -math.pi / 3
-    """Lower input bound, rad (Table 3: -pi/3)."""
-    u_max: float = math.pi / 3
-    """Upper input bound, rad (Table 3: pi/3)."""
-    du_max: float = math.pi / 16
-    """Largest move per step, rad (Table 3: RateMax pi/16)."""
+    u_min: float = -_ARM.joint_limit
+    """Lower input bound, rad (Table 3: -pi/3, ArmParams.joint_limit)."""
+    u_max: float = _ARM.joint_limit
+    """Upper input bound, rad (Table 3: pi/3, ArmParams.joint_limit)."""
+    du_max: float = _ARM.pulley_rate_limit
+    """Largest move per step, rad (Table 3: RateMax pi/16, ArmParams.pulley_rate_limit)."""
     y_min: float = -1.6
     """Soft lower output bound, m (Table 3: -1.6)."""
     y_max: float = 1.6
@@ -107,6 +114,10 @@ class QPSettings:
     def n_moves(self) -> int:
         """Decision variables for the moves, 3 Nc (30 with Table 3)."""
         return self.n_u * self.control_horizon
+
+
+TABLE3 = QPSettings()
+"""The paper's Table 3 as a QP (the defaults above: no joint or acceleration bound)."""
 
 
 @dataclass
