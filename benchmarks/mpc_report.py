@@ -104,19 +104,13 @@ def reach_needed(task: str) -> dict[str, float]:
     """Pulley angles that hold each reference point (IK within the joint limits, warm-started; the
     links hang backlash/2 below their pulleys): the largest |u| and the share of points beyond pi/3."""
     from cdra_gym.envs import references as refs
-    from cdra_gym.physics import ArmParams, holding_pulley_angles, inverse_kinematics
+    from cdra_gym.physics import ArmParams, path_holding_angles
 
     p = ArmParams()
     ref = refs.rhombus(p.control_dt) if task == "rhombus" else refs.circle(p.control_dt)
-    q, us, missed = None, [], 0
-    for r in ref[1::10]:
-        try:
-            q = inverse_kinematics(r, p, q0=q)
-        except ValueError:
-            missed += 1
-            continue
-        us.append(holding_pulley_angles(q, p))
-    u = np.array(us)
+    _, u = path_holding_angles(ref[1::10], p, strict=True)
+    reached = np.all(np.isfinite(u), axis=1)
+    missed, u = int(np.sum(~reached)), u[reached]
     return {
         "max_abs_u": float(np.abs(u).max()),
         "share_beyond_pi_3": float(np.mean(np.abs(u).max(axis=1) > p.joint_limit + 1e-9)),

@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cdra_gym.envs import references
-from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
+from cdra_gym.physics import ArmParams, ArmSim, path_holding_angles
 
 
 def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float]:
@@ -44,12 +44,8 @@ def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float
 def feedforward_run(reference: np.ndarray, params: ArmParams) -> np.ndarray:
     """End effector when the pulleys follow the holding angles of the reference's inverse kinematics."""
     sim = ArmSim(params)
-    q = np.zeros(3)
-    out = []
-    for point in reference[1:]:
-        q = inverse_kinematics(point, params, q0=q, strict=False)
-        out.append(sim.step(holding_pulley_angles(q, params)).ee_pos)
-    return np.array(out)
+    _, u = path_holding_angles(reference[1:], params, q0=np.zeros(3))
+    return np.array([sim.step(uk).ee_pos for uk in u])
 
 
 def step_response(stiffness: float, damping: float, steps: int = 400) -> tuple[float, float, int]:

@@ -190,3 +190,20 @@ def test_energy_never_rises_with_pulleys_held():
                 e = new
             assert sim.pulley_work == 0.0
             assert e0 - e > 0.95 * ke0 or sim.kinetic_energy() < 0.05 * ke0
+
+
+def test_path_holding_angles_follows_the_path_and_marks_what_it_cannot_reach():
+    """IK along a path, warm-started, then the holding angles; strict leaves NaN rows for a point
+    out of reach and carries on from the last pose reached."""
+    from cdra_gym.physics import path_holding_angles
+
+    p = ArmParams()
+    points = np.array([[1.4, 0.1], [1.35, 0.2], [3.0, 0.0], [1.3, 0.3]])
+    q, u = path_holding_angles(points, p, strict=True)
+    assert np.isnan(q[2]).all() and np.isnan(u[2]).all()
+    reached = [0, 1, 3]
+    np.testing.assert_allclose(forward_kinematics(q[reached], p), points[reached], atol=1e-6)
+    for i in reached:
+        np.testing.assert_array_equal(u[i], holding_pulley_angles(q[i], p))
+    q_closest, _ = path_holding_angles(points, p)
+    assert np.all(np.isfinite(q_closest)) and np.abs(q_closest[2]).max() <= p.joint_limit

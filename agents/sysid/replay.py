@@ -7,7 +7,7 @@ import numpy as np
 from agents.surrogates import DynamicSurrogate, StaticSurrogate
 from agents.sysid.metrics import fit_metrics
 from cdra_gym.envs.references import circle, rhombus
-from cdra_gym.physics import ArmParams, ArmSim, forward_kinematics, holding_pulley_angles, inverse_kinematics
+from cdra_gym.physics import ArmParams, ArmSim, forward_kinematics, inverse_kinematics, path_holding_angles
 
 REFERENCES = {"rhombus": rhombus, "circle": circle}
 IK_TOLERANCE = 5e-5
@@ -22,26 +22,22 @@ def reference_pulley_angles(ref: np.ndarray, params: ArmParams) -> tuple[np.ndar
     started from home with more iterations; points on the reach boundary where neither converges
     to IK_TOLERANCE are moved 0.1 mm towards the first pivot, and their count is returned.
     """
-    q_prev, qs, nudged = None, [], 0
     pivot = np.array([params.link_length, 0.0])
-    for xy in np.asarray(ref, dtype=float):
+    nudged = 0
+
+    def solve(xy: np.ndarray, q_prev: np.ndarray | None) -> np.ndarray:
+        nonlocal nudged
         inward = xy - 1e-4 * (xy - pivot) / np.linalg.norm(xy - pivot)
-        q = None
         for q0, iterations in ((q_prev, 30), (None, 3000)):
             for target in (xy, inward):
                 cand = inverse_kinematics(target, params, q0=q0, iterations=iterations, strict=False)
                 if np.linalg.norm(forward_kinematics(cand, params) - target) <= IK_TOLERANCE:
-                    q = cand
                     nudged += int(target is inward)
-                    break
-            if q is not None:
-                break
-        if q is None:
-            raise ValueError(f"reference point {xy.tolist()} is outside the workspace")
-        qs.append(q)
-        q_prev = q
-    q = np.array(qs)
-    return q, np.array([holding_pulley_angles(qk, params) for qk in q]), nudged
+                    return cand
+        raise ValueError(f"reference point {xy.tolist()} is outside the workspace")
+
+    q, u = path_holding_angles(ref, params, ik=solve)
+    return q, u, nudged
 
 
 def replay(

@@ -18,6 +18,7 @@ from cdra_gym.physics.kinematics import (
     inverse_kinematics,
     jacobian,
     joint_positions,
+    path_holding_angles,
     pulley_positions,
     reach_residuals,
 )
@@ -43,6 +44,7 @@ __all__ = [
     "reach_residuals",
     "jacobian",
     "joint_positions",
+    "path_holding_angles",
     "pulley_move",
     "pulley_positions",
     "pulley_targets",

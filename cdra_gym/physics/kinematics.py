@@ -9,6 +9,7 @@ r * phi_i when the arm moves, so pulley i acts on phi_i through the elasto-backl
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -171,6 +172,45 @@ def holding_pulley_angles(q: np.ndarray, params: ArmParams | None = None) -> np.
     tau = gravity_torques(q, p)
     side = np.where(tau > 0, -1.0, 1.0)
     return phi + side * p.backlash / 2
+
+
+def path_holding_angles(
+    points: np.ndarray,
+    params: ArmParams | None = None,
+    q0: np.ndarray | None = None,
+    strict: bool = False,
+    ik: Callable[[np.ndarray, np.ndarray | None], np.ndarray | None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles (N, 3) along a path of end-effector points (N, 2) and the pulley angles that
+    hold them (``holding_pulley_angles``), both in rad: what the pulleys must do for the arm to
+    follow the path quasi-statically.
+
+    Each point's inverse kinematics starts from the pose found for the point before (``q0`` for
+    the first; None: ``inverse_kinematics``' own starts), so the pose follows the path
+    continuously. A point out of reach takes its closest pose, or, with ``strict``, NaN rows (the
+    next point starts from the last pose reached). ``ik(point, q_start)`` replaces the per-point
+    solve (None for a point it cannot reach).
+    """
+    p = params or ArmParams()
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    q_all = np.full((len(pts), 3), np.nan)
+    u_all = np.full((len(pts), 3), np.nan)
+    q = None if q0 is None else np.asarray(q0, dtype=float)
+    for i, point in enumerate(pts):
+        if ik is not None:
+            found = ik(point, q)
+        elif strict:
+            try:
+                found = inverse_kinematics(point, p, q0=q)
+            except ValueError:  # out of reach
+                found = None
+        else:
+            found = inverse_kinematics(point, p, q0=q, strict=False)
+        if found is None:
+            continue
+        q = np.asarray(found, dtype=float)
+        q_all[i], u_all[i] = q, holding_pulley_angles(q, p)
+    return q_all, u_all
 
 
 def pulley_positions(params: ArmParams | None = None) -> np.ndarray:
