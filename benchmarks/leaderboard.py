@@ -649,7 +649,8 @@ def remove_figures(fig_dir: Path) -> None:
 def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path) -> dict[str, Any]:
     """Per agent and paper task (seed 0): the paper's three panels; per task: every agent
     overlaid; the learning curves of every RL run."""
-    from benchmarks.plots import episode_figure, learning_curves_figure, overlay_figure
+    from agents.figures import episode_figure
+    from benchmarks.plots import learning_curves_figure, overlay_figure
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     figs: dict[str, Any] = {"episodes": {}, "overlays": {}, "curves": None}

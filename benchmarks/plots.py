@@ -1,5 +1,5 @@
-"""The leaderboard's figures: the paper's Figs. 9-14 for every agent (trajectory against reference,
-x/y error over time, pulley inputs over time) and the RL learning curves."""
+"""The leaderboard's figures beside the paper's three panels of each episode (``agents.figures``):
+every agent's trajectory on a task, and the RL learning curves."""
 
 from __future__ import annotations
 
@@ -17,35 +17,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def episode_figure(episode: dict[str, Any], title: str, path: Path) -> Path:
-    """Three panels as the paper's Figs. 9/12 (trajectory), 10/13 (x, y error) and 11/14 (pulleys)."""
-    plt = _plt()
-    t = np.asarray(episode["time"])
-    ee, ref = np.asarray(episode["ee_pos"]), np.asarray(episode["ref_pos"])
-    pulley = np.asarray(episode["pulley_angles"])
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
-    ax[0].plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference")
-    ax[0].plot(ee[:, 0], ee[:, 1], "C0", lw=1.2, label="end effector")
-    ax[0].set(xlabel="x (m)", ylabel="y (m)", title="trajectory")
-    ax[0].set_aspect("equal", adjustable="datalim")
-    ax[0].legend(loc="best", fontsize=8)
-    err = (ref - ee) * 1e3
-    ax[1].plot(t, err[:, 0], label="x error")
-    ax[1].plot(t, err[:, 1], label="y error")
-    ax[1].set(xlabel="time (s)", ylabel="error (mm)", title="position error")
-    ax[1].legend(loc="best", fontsize=8)
-    for i, name in enumerate("CBA"):
-        ax[2].plot(t, pulley[:, i], label=f"pulley {name}")
-    ax[2].set(xlabel="time (s)", ylabel="angle (rad)", title="pulley inputs")
-    ax[2].legend(loc="best", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
 
 
 def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -> Path:

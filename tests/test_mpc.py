@@ -394,11 +394,9 @@ def test_agent_rejects_a_non_cdra_env():
 # ----------------------------------------------------------------------------- CLI
 
 
-def test_cli_end_to_end(tmp_path, monkeypatch):
-    import agents.nn_mpc.controller as controller
+def test_cli_end_to_end(tmp_path):
     from agents.nn_mpc.__main__ import main
 
-    monkeypatch.setattr(controller, "_load", lambda spec, params: KinematicStatic(params))
     out = tmp_path / "run"
     assert main(["--task", "rhombus", "--steps", "40", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())

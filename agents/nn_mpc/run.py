@@ -12,8 +12,10 @@ import gymnasium as gym
 import numpy as np
 
 from agents.evaluate import Episode, run_episode
+from agents.figures import episode_figures
 from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
 from agents.nn_mpc.plant import SurrogatePlantEnv
+from agents.nn_mpc.qp import TABLE3
 from cdra_gym.envs import references as refs
 from cdra_gym.physics import ArmParams
 
@@ -100,44 +102,12 @@ def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> t
 
 def write_outputs(out: Path, metrics: dict[str, Any], ep: Episode, title: str = "") -> None:
     """DIR/metrics.json and the paper's figures: trajectory (Figs. 9, 12), x/y error (10, 13), pulleys (11, 14)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    t = ep.time
-    fig, ax = plt.subplots(figsize=(5, 5))
-    ax.plot(ep.ref_pos[:, 0], ep.ref_pos[:, 1], "k--", lw=1, label="reference")
-    ax.plot(ep.ee_pos[:, 0], ep.ee_pos[:, 1], "C0", lw=1, label="end effector")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=title or "trajectory", aspect="equal")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "trajectory.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 3))
-    err = (ep.ref_pos - ep.ee_pos) * 1e3
-    ax.plot(t, err[:, 0], lw=0.8, label="x error")
-    ax.plot(t, err[:, 1], lw=0.8, label="y error")
-    ax.set(xlabel="time (s)", ylabel="error (mm)", title="position error (reference - end effector)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "error.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 3))
-    for i, name in enumerate("CBA"):
-        ax.plot(t, ep.pulley_angles[:, i], lw=0.8, label=f"pulley {name}")
-    bound = metrics["config"].get("u_bound")
-    ax.axhline(np.pi / 3, color="grey", ls=":", lw=0.8)
-    ax.axhline(-np.pi / 3, color="grey", ls=":", lw=0.8, label="|u| = pi/3 (Table 3)")
-    if bound is not None:
-        ax.axhline(bound, color="k", ls=":", lw=0.8)
-    ax.set(xlabel="time (s)", ylabel="angle (rad)", title="pulley inputs")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "pulleys.png", dpi=110)
-    plt.close(fig)
+    bounds = {"Table 3's |u| bound": TABLE3.u_max}
+    if metrics["config"].get("u_bound") is not None:
+        bounds["u_bound"] = metrics["config"]["u_bound"]
+    episode_figures(ep, out, title=title, u_bounds=bounds)
 
 
 def _default_surrogate() -> Any:
