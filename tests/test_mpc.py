@@ -276,7 +276,7 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
     agent = make_default(surrogate=k)
     obs, info = env.reset(seed=0)
     agent.reset(env)
-    real = agent._qp.solve
+    real = agent.qp.solve
     calls = {"n": 0}
 
     def flaky(data):
@@ -285,7 +285,7 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
             return QPResult(np.zeros((10, 3)), 0.0, False, "forced failure")
         return real(data)
 
-    monkeypatch.setattr(agent._qp, "solve", flaky)
+    monkeypatch.setattr(agent.qp, "solve", flaky)
     errors = []
     for _ in range(140):
         a = agent.act(obs, info)
@@ -394,11 +394,9 @@ def test_agent_rejects_a_non_cdra_env():
 # ----------------------------------------------------------------------------- CLI
 
 
-def test_cli_end_to_end(tmp_path, monkeypatch):
-    import agents.nn_mpc.controller as controller
+def test_cli_end_to_end(tmp_path):
     from agents.nn_mpc.__main__ import main
 
-    monkeypatch.setattr(controller, "_load", lambda spec, params: KinematicStatic(params))
     out = tmp_path / "run"
     assert main(["--task", "rhombus", "--steps", "40", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
