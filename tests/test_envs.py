@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import cdra_gym
 from cdra_gym.envs import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
 from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.physics import forward_kinematics
 
 INFO_KEYS = (
     "ee_pos",
@@ -353,7 +354,8 @@ def test_every_corner_of_the_randomised_box_builds_and_steps():
         env.action_space.seed(0)
         for _ in range(20):
             obs, *_, info = env.step(env.action_space.sample())
-        assert np.all(np.isfinite(obs)) and env.unwrapped.sim.fk_error() < 1e-6
+        chain_gap = np.linalg.norm(info["ee_pos"] - forward_kinematics(info["joint_angles"], env.unwrapped.params))
+        assert np.all(np.isfinite(obs)) and chain_gap < 1e-6
 
 
 def test_log_uniform_ranges_draw_across_the_decades():

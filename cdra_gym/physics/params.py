@@ -147,11 +147,6 @@ class ArmParams:
         return 4 * self.link_length
 
     @property
-    def pivots_x(self) -> tuple[float, float, float]:
-        """x of the pivots of links C, B, A in the home pose, in m."""
-        return (self.link_length, 2 * self.link_length, 3 * self.link_length)
-
-    @property
     def home_ee(self) -> tuple[float, float]:
         """End-effector position in the home pose (all joints 0), in m."""
         return (self.reach, 0.0)

@@ -26,7 +26,7 @@ import numpy as np
 import pymunk
 
 from cdra_gym.physics.actuation import pulley_move
-from cdra_gym.physics.kinematics import absolute_angles, forward_kinematics, holding_pulley_angles
+from cdra_gym.physics.kinematics import absolute_angles, holding_pulley_angles
 from cdra_gym.physics.params import ArmParams
 
 # Largest correction speed (rad/s, m/s) a constraint may add: position errors are fixed in
@@ -197,16 +197,12 @@ class ArmSim:
             link_angles=np.array([pa, pb, pc]),
             pulley_angles=self._pulley.copy(),
             pulley_velocities=self._pulley_vel.copy(),
-            cable_tension=self.cable_tension(),
+            cable_tension=np.array(self._torque) / self.params.pulley_radius,
             joint_on_stop=np.array(self._contacts[2])
             | (np.abs([pa, pb - pa, pc - pb]) >= self.params.joint_limit - JOINT_STOP_TOLERANCE),
             cable_slack=~np.array(self._contacts[0]),
             cable_at_slip=np.array(self._contacts[1]),
         )
-
-    def cable_tension(self) -> np.ndarray:
-        """Signed cable tensions, in N, over the last pymunk step (torque on the link / pulley_radius)."""
-        return np.array(self._torque) / self.params.pulley_radius
 
     def kinetic_energy(self) -> float:
         """Kinetic energy of the moving links and the payload, in J."""
@@ -247,12 +243,6 @@ class ArmSim:
                 v = b.local_to_world((x, 0.0))
                 out[i, j] = (v.x, v.y)
         return out
-
-    def fk_error(self) -> float:
-        """Distance (m) between the simulated end effector and the forward kinematics of the
-        simulated joint angles: zero for a chain that holds together."""
-        s = self.state()
-        return float(np.linalg.norm(s.ee_pos - forward_kinematics(s.joint_angles, self.params)))
 
     # ------------------------------------------------------------------ cables
     def _cable_torques(self, u: list[float], udot: list[float], h: float) -> tuple[list[float], list[float]]:
@@ -397,8 +387,6 @@ class ArmSim:
           keep it there; this only removes rounding);
         * every body is put where its angle says along the chain (the pivots coincide) and given the
           velocity its link rates imply.
-
-        ``last_projection`` keeps the largest stop overshoot (rad) it removed, for diagnostics.
         """
         p = self.params
         lim = p.joint_limit
@@ -408,7 +396,6 @@ class ArmSim:
         omega = self._chain_rates([links[0].angle, links[1].angle, links[2].angle])
         start = self._phi
         prev_phi = 0.0
-        overshoot = 0.0
         px, py = length, 0.0
         vx, vy = 0.0, 0.0
         phis = []
@@ -418,7 +405,6 @@ class ArmSim:
             phi = start[i] + h * omega[i]
             q = phi - prev_phi
             if q > lim or q < -lim:
-                overshoot = max(overshoot, abs(q) - lim)
                 phi = prev_phi + (lim if q > 0 else -lim)
             prev_phi = phi
             phis.append(phi)
@@ -433,7 +419,6 @@ class ArmSim:
             vx, vy = vx - w * length * s, vy + w * length * c
         self._phi = phis
         self._omega = omega
-        self.last_projection = overshoot
 
     # pymunk does not pickle its solver's warm-start impulses, so a pickled space would not step
     # like the original; a pickle holds the episode's start and pulley targets and replays them.
@@ -556,7 +541,6 @@ class ArmSim:
             p.gravity * (m1 * r1 + m2 * length),
             p.gravity * m2 * r2,
         ]
-        self.last_projection = 0.0
         self._links = links
 
 
