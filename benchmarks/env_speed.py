@@ -1,8 +1,10 @@
 """Single-env stepping speed of every CDRA id beside Reacher-v5 (MuJoCo), CartPole-v1, the bare
 pymunk world the CDRA envs wrap and the previous plant (ArmSim before the elastic cables, read from
-git), measured side by side in one run; writes docs/benchmarks.md.
+git), measured side by side in one run. Writes the timings and the machine they ran on to
+docs/benchmarks.json and renders docs/benchmarks.md from it (``--render-only``: from the JSON alone).
 
     python -m benchmarks.env_speed [--steps 4000] [--repeats 5] [--baseline REV] [--out docs/benchmarks.md]
+        [--render-only]
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib.util
+import json
+import os
 import platform
 import pstats
 import statistics
@@ -42,23 +46,14 @@ def _time_env(env_id: str, steps: int) -> float:
     return steps / elapsed
 
 
-def _time_loop(step: Callable[[int], None], steps: int) -> float:
-    t0 = time.perf_counter()
-    for k in range(steps):
-        step(k)
-    return steps / (time.perf_counter() - t0)
-
-
 def _bare_pymunk(steps: int) -> float:
     """The same pymunk space stepped as ArmSim does (substeps per control step), nothing else."""
     sim = ArmSim()
-    space, dt, n = sim._space, sim.params.sim_dt, sim.params.pymunk_steps
-
-    def step(_: int) -> None:
-        for _ in range(n):
-            space.step(dt)
-
-    return _time_loop(step, steps)
+    space, dt, n = sim.space, sim.params.sim_dt, sim.params.pymunk_steps
+    t0 = time.perf_counter()
+    for _ in range(steps * n):
+        space.step(dt)
+    return steps / (time.perf_counter() - t0)
 
 
 PREVIOUS_PLANT = "e6ca74b"
@@ -90,42 +85,159 @@ def _arm_sim(steps: int, make: Callable[[], object] = ArmSim) -> float:
     sim = make()
     rng = np.random.default_rng(0)
     moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
+    u = sim.state().pulley_angles
+    t0 = time.perf_counter()
+    for m in moves:
+        u = sim.step(u + m).pulley_angles
+    return steps / (time.perf_counter() - t0)
 
-    def step(k: int) -> None:
-        sim.step(sim._pulley + moves[k])
 
-    return _time_loop(step, steps)
-
-
-def _profile(steps: int) -> list[str]:
+def _profile(steps: int) -> list[dict]:
     """Where ArmSim.step's time goes: cProfile's own time per function over random actions (the
-    profiler slows Python calls, so read the shares, not the totals)."""
+    profiler slows Python calls, so read the shares, not the totals), the eight largest."""
     sim = ArmSim()
     rng = np.random.default_rng(0)
     moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
+    u = sim.state().pulley_angles
     profiler = cProfile.Profile()
     profiler.enable()
     for m in moves:
-        sim.step(sim._pulley + m)
+        u = sim.step(u + m).pulley_angles
     profiler.disable()
     stats = pstats.Stats(profiler).stats
     total = sum(v[2] for v in stats.values())
     rows = sorted(stats.items(), key=lambda kv: kv[1][2], reverse=True)[:8]
-    out = [
+    return [
+        {
+            "function": f"{Path(path).name if path != '~' else 'built-in'}:{name}",
+            "calls_per_step": ncalls / steps,
+            "share": tottime / total,
+        }
+        for (path, _, name), (_, ncalls, tottime, *_rest) in rows
+    ]
+
+
+def _machine() -> dict:
+    """What the timings ran on, as the page states it."""
+    return {
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "load_average_1min": os.getloadavg()[0],
+    }
+
+
+def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT) -> dict:
+    """Every entry timed ``repeats`` times, interleaved, with the machine's facts and the profile."""
+    # name -> (what it is, the timing); "what" is the env id for an env, else arm_sim, previous, bare
+    entries: dict[str, tuple[str, Callable[[], float]]] = {
+        f"{i} (gym.make)": (i, lambda i=i: _time_env(i, steps)) for i in cdra_gym.ENV_IDS
+    }
+    entries["ArmSim.step (physics, no env)"] = ("arm_sim", lambda: _arm_sim(steps))
+    previous = _previous_plant(baseline) if baseline else None
+    if previous is not None:
+        old = ArmParams(solver_iterations=300)
+        entries[f"previous ArmSim.step ({baseline}, rigid cable contacts)"] = (
+            "previous",
+            lambda: _arm_sim(steps, lambda: previous(old)),
+        )
+    entries["bare pymunk space.step x substeps"] = ("bare", lambda: _bare_pymunk(steps))
+    for other in ("Reacher-v5", "CartPole-v1"):
+        try:
+            gym.make(other).close()
+        except Exception as exc:  # a missing optional dependency (mujoco) is reported, not fatal
+            print(f"skipping {other}: {exc}")
+            continue
+        entries[f"{other} (gym.make)"] = (other, lambda other=other: _time_env(other, steps))
+
+    from agents.rl.common import git_revision
+
+    machine_before = _machine()
+    samples: dict[str, list[float]] = {name: [] for name in entries}
+    # interleave the entries so that machine load hits all of them alike
+    for r in range(repeats):
+        for name, (_, fn) in entries.items():
+            samples[name].append(fn())
+        print(f"repeat {r + 1}/{repeats} done", flush=True)
+    return {
+        "settings": {"steps": steps, "repeats": repeats, "baseline": baseline},
+        "git_revision": git_revision(),
+        "cdra_gym": cdra_gym.__version__,
+        "machine": {**machine_before, "load_average_1min_after": os.getloadavg()[0]},
+        "entries": [{"name": name, "what": what, "steps_per_s": samples[name]} for name, (what, _) in entries.items()],
+        "profile": {"steps": steps, "rows": _profile(steps)},
+    }
+
+
+def render(data: dict) -> str:
+    """docs/benchmarks.md from the stored timings (no measurement here)."""
+    st, mc = data["settings"], data["machine"]
+    med = {e["what"]: statistics.median(e["steps_per_s"]) for e in data["entries"]}
+    options = "".join(
+        f" --{k} {st[k]}"
+        for k, default in (("steps", 4000), ("repeats", 5), ("baseline", PREVIOUS_PLANT))
+        if st[k] != default
+    )
+    lines = [
+        "# Benchmarks: environment speed",
+        "",
+        f"Generated by `python -m benchmarks.env_speed{options}` into `docs/benchmarks.json` (git "
+        f"{data['git_revision'][:12]}, cdra-gym {data['cdra_gym']}), rendered from it; do not edit by hand.",
+        f"Single env, random actions, median of {st['repeats']} interleaved timings of {st['steps']} steps each, "
+        f"on {mc['processor']} (Python {mc['python']}, {mc['cpus']} CPUs; 1-minute load average "
+        f"{mc['load_average_1min']:.2f} before the timings, {mc['load_average_1min_after']:.2f} after): absolute "
+        "figures move with the machine's other load, ratios measured side by side are the ones to read.",
+        "",
+        "| what | steps/s (median) | min | max |",
+        "|---|---:|---:|---:|",
+    ]
+    for e in data["entries"]:
+        v = e["steps_per_s"]
+        lines.append(f"| {e['name']} | {statistics.median(v):,.0f} | {min(v):,.0f} | {max(v):,.0f} |")
+    rhombus, bare, arm = med["CDRA-Rhombus-v0"], med["bare"], med["arm_sim"]
+    lines += ["", "## Targets", ""]
+    if "Reacher-v5" in med:
+        reacher = med["Reacher-v5"]
+        verdict = "met" if rhombus >= reacher else "missed"
+        lines.append(
+            f"- CDRA-Rhombus-v0 at least as fast as Reacher-v5: {rhombus:,.0f} vs {reacher:,.0f} steps/s, "
+            f"ratio {rhombus / reacher:.2f} ({verdict})."
+        )
+    ratio = bare / rhombus
+    verdict = "met" if ratio <= 2 else "missed"
+    lines.append(f"- The env costs at most 2x the bare pymunk stepping it wraps: {ratio:.2f}x ({verdict}).")
+    lines.append(
+        "- The env against the physics step it wraps (ArmSim.step: the cable solve, pymunk, the "
+        f"post-stabilisation): {arm / rhombus:.2f}x."
+    )
+    if "previous" in med:
+        old = med["previous"]
+        floor = "met" if arm >= old else "missed"
+        lines.append(
+            f"- Floor: the plant is not slower than the previous one at the default parameters: ArmSim.step "
+            f"{arm:,.0f} vs {old:,.0f} steps/s, ratio {arm / old:.2f} ({floor})."
+        )
+    lines.append(
+        f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's cable solve, post-stabilisation and "
+        f"read-out {1e6 / arm - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
+        f"{1e6 / rhombus - 1e6 / arm:.0f} us."
+    )
+    pr = data["profile"]
+    lines += [
+        "",
         "## Where ArmSim.step's time goes",
         "",
-        f"cProfile over {steps} steps of random actions: each function's own time, as a share of the step.",
+        f"cProfile over {pr['steps']} steps of random actions: each function's own time, as a share of the step.",
         "",
         "| function | calls per step | share of the time |",
         "|---|---:|---:|",
     ]
-    for (path, _, name), (_, ncalls, tottime, *_rest) in rows:
-        where = Path(path).name if path != "~" else "built-in"
-        out.append(f"| `{where}:{name}` | {ncalls / steps:.1f} | {100 * tottime / total:.0f}% |")
-    return out
+    for row in pr["rows"]:
+        lines.append(f"| `{row['function']}` | {row['calls_per_step']:.1f} | {100 * row['share']:.0f}% |")
+    return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> dict[str, float]:
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=4000, help="steps per timing (default 4000)")
     parser.add_argument("--repeats", type=int, default=5, help="timings per entry; the median is reported (default 5)")
@@ -134,87 +246,24 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         default=PREVIOUS_PLANT,
         help=f"git revision of the previous plant timed beside today's (default {PREVIOUS_PLANT}; '' skips it)",
     )
-    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks.md"), help="Markdown file to write")
+    parser.add_argument(
+        "--out", type=Path, default=Path("docs/benchmarks.md"), help="Markdown file to write (its JSON beside it)"
+    )
+    parser.add_argument("--render-only", action="store_true", help="rebuild the page from its JSON without timing")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be >= 1")
-
-    entries: dict[str, Callable[[], float]] = {
-        f"{i} (gym.make)": (lambda i=i: _time_env(i, args.steps)) for i in cdra_gym.ENV_IDS
-    }
-    entries["ArmSim.step (physics, no env)"] = lambda: _arm_sim(args.steps)
-    previous = _previous_plant(args.baseline) if args.baseline else None
-    if previous is not None:
-        old = ArmParams(solver_iterations=300)
-        entries[f"previous ArmSim.step ({args.baseline}, rigid cable contacts)"] = lambda: _arm_sim(
-            args.steps, lambda: previous(old)
-        )
-    entries["bare pymunk space.step x substeps"] = lambda: _bare_pymunk(args.steps)
-    for other in ("Reacher-v5", "CartPole-v1"):
-        try:
-            gym.make(other).close()
-        except Exception as exc:  # a missing optional dependency (mujoco) is reported, not fatal
-            print(f"skipping {other}: {exc}")
-            continue
-        entries[f"{other} (gym.make)"] = lambda other=other: _time_env(other, args.steps)
-
-    samples: dict[str, list[float]] = {name: [] for name in entries}
-    # interleave the entries so that machine load hits all of them alike
-    for r in range(args.repeats):
-        for name, fn in entries.items():
-            samples[name].append(fn())
-        print(f"repeat {r + 1}/{args.repeats} done", flush=True)
-    med = {name: statistics.median(v) for name, v in samples.items()}
-
-    rhombus = med["CDRA-Rhombus-v0 (gym.make)"]
-    bare = med["bare pymunk space.step x substeps"]
-    reacher = med.get("Reacher-v5 (gym.make)")
-    lines = [
-        "# Benchmarks: environment speed",
-        "",
-        "Generated by `python -m benchmarks.env_speed"
-        + (f" --steps {args.steps} --repeats {args.repeats}" if (args.steps, args.repeats) != (4000, 5) else "")
-        + "`; do not edit by hand.",
-        f"Single env, random actions, median of {args.repeats} interleaved timings of {args.steps} steps each, "
-        f"on {platform.processor() or platform.machine()} ({platform.python_version()}), a shared 2-core machine: "
-        "absolute figures are noisy, ratios measured side by side are the ones to read.",
-        "",
-        "| what | steps/s (median) | min | max |",
-        "|---|---:|---:|---:|",
-    ]
-    for name, v in samples.items():
-        lines.append(f"| {name} | {med[name]:,.0f} | {min(v):,.0f} | {max(v):,.0f} |")
-    lines += ["", "## Targets", ""]
-    if reacher:
-        verdict = "met" if rhombus >= reacher else "missed"
-        lines.append(
-            f"- CDRA-Rhombus-v0 at least as fast as Reacher-v5: {rhombus:,.0f} vs {reacher:,.0f} steps/s, ratio {rhombus / reacher:.2f} ({verdict})."
-        )
-    ratio = bare / rhombus
-    verdict = "met" if ratio <= 2 else "missed"
-    lines.append(f"- The env costs at most 2x the bare pymunk stepping it wraps: {ratio:.2f}x ({verdict}).")
-    sim_ratio = med["ArmSim.step (physics, no env)"] / rhombus
-    lines.append(
-        f"- The env against the physics step it wraps (ArmSim.step: the cable solve, pymunk, the post-stabilisation): {sim_ratio:.2f}x."
-    )
-    arm = med["ArmSim.step (physics, no env)"]
-    old_name = f"previous ArmSim.step ({args.baseline}, rigid cable contacts)"
-    if old_name in med:
-        floor = "met" if arm >= med[old_name] else "missed"
-        lines.append(
-            f"- Floor: the plant is not slower than the previous one at the default parameters: ArmSim.step "
-            f"{arm:,.0f} vs {med[old_name]:,.0f} steps/s, ratio {arm / med[old_name]:.2f} ({floor})."
-        )
-    lines.append(
-        f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's cable solve, post-stabilisation and "
-        f"read-out {1e6 / arm - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
-        f"{1e6 / rhombus - 1e6 / arm:.0f} us."
-    )
-    lines += ["", *_profile(args.steps)]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return med
+    path = args.out.with_suffix(".json")
+    if args.render_only:
+        data = json.loads(path.read_text())
+    else:
+        data = measure(args.steps, args.repeats, args.baseline)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    page = render(data)
+    args.out.write_text(page)
+    print(page)
+    return data
 
 
 if __name__ == "__main__":

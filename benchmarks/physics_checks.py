@@ -1,24 +1,41 @@
 """Measurements behind docs/physics.md: gravity against a horizontal arm, the step response of soft
 and stiff cables, the pymunk steps the cables need, the energy balance under bang-bang actions with
-a payload, and time-step convergence. Writes docs/physics_measurements.md.
+a payload, and time-step convergence. Writes the measurements to docs/physics_measurements.json and
+renders docs/physics_measurements.md from it (``--render-only``: from the JSON alone).
 
-    python -m benchmarks.physics_checks [--out docs/physics_measurements.md]
+    python -m benchmarks.physics_checks [--out docs/physics_measurements.md] [--render-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import platform
 import time
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+import cdra_gym
 from cdra_gym.envs import references
 from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
 
+SWEEP_AMPLITUDE = 0.6  # rad, pulley C about the home hold
+SWEEP_STEPS = 2000
+REFERENCE_SUBSTEPS = 8  # the time-step convergence compares with this many pymunk steps per control step
+STEP_TARGET = 0.3  # rad, pulley C in the step response
+STEP_STEPS = 400
+STEP_CABLES = ((5.0, 0.05), (50.0, 0.1), (50.0, 1.0), (1e5, 1e3))  # (k N m/rad, c N m s/rad)
+GRID_STIFFNESS = (1.0, 1e2, 1e4, 1e5, 1e6)  # N m/rad
+GRID_DAMPING_RATIOS = (0.05, 0.3, 1.0, 5.0, 50.0)
+GRID_STEPS = 50  # timed ArmSim steps per cell
+BANG_BANG_STEPS = 4000
+BANG_BANG_PAYLOADS = (0.0, 0.2, 1.0)  # kg
 
-def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float]:
+
+def backlash_sweep(gravity: float, amplitude: float = SWEEP_AMPLITUDE) -> tuple[float, float]:
     """Slow sweep of pulley C by +-amplitude about the home hold: (pulley-minus-link loop width in
     rad, distance in m between the end effector at the same pulley angle going down and going up)."""
     sim = ArmSim(ArmParams(gravity=gravity))
@@ -26,9 +43,9 @@ def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float
     base = u[0]
     sweep = np.concatenate(
         [
-            np.linspace(0, amplitude, 400),
-            np.linspace(amplitude, -amplitude, 800),
-            np.linspace(-amplitude, amplitude, 800),
+            np.linspace(0, amplitude, SWEEP_STEPS // 5),
+            np.linspace(amplitude, -amplitude, 2 * SWEEP_STEPS // 5),
+            np.linspace(-amplitude, amplitude, 2 * SWEEP_STEPS // 5),
         ]
     )
     deflection, ee = [], []
@@ -37,8 +54,11 @@ def backlash_sweep(gravity: float, amplitude: float = 0.6) -> tuple[float, float
         s = sim.step(u)
         deflection.append(s.pulley_angles[0] - s.link_angles[0])
         ee.append(s.ee_pos)
-    d, e = np.array(deflection[400:]), np.array(ee[400:])
-    return float(d.max() - d.min()), float(np.linalg.norm(e[400] - e[1200]))
+    # the first fifth only takes up the backlash; after it, entries fifth and 3 fifth of the rest
+    # are the pulley at its base angle going down and going up
+    fifth = SWEEP_STEPS // 5
+    d, e = np.array(deflection[fifth:]), np.array(ee[fifth:])
+    return float(d.max() - d.min()), float(np.linalg.norm(e[fifth] - e[3 * fifth]))
 
 
 def feedforward_run(reference: np.ndarray, params: ArmParams) -> np.ndarray:
@@ -52,13 +72,13 @@ def feedforward_run(reference: np.ndarray, params: ArmParams) -> np.ndarray:
     return np.array(out)
 
 
-def step_response(stiffness: float, damping: float, steps: int = 400) -> tuple[float, float, int]:
+def step_response(stiffness: float, damping: float, steps: int = STEP_STEPS) -> tuple[float, float, int]:
     """Pulley C driven at the rate limit to 0.3 rad and held (position mode), no backlash, gravity or
     joint friction: link C's largest absolute angle (rad), its angle at the end, and how often its
     speed changed sign (the rings)."""
     p = ArmParams(backlash=0.0, gravity=0.0, joint_damping=0.0, cable_stiffness=stiffness, cable_damping=damping)
     sim = ArmSim(p, pulley_angles=np.zeros(3))
-    target = np.array([0.3, 0.0, 0.0])
+    target = np.array([STEP_TARGET, 0.0, 0.0])
     angles, speeds = [], []
     for _ in range(steps):
         s = sim.step(target)
@@ -68,7 +88,7 @@ def step_response(stiffness: float, damping: float, steps: int = 400) -> tuple[f
     return float(max(angles)), float(angles[-1]), int(np.count_nonzero(np.diff(signs)))
 
 
-def bang_bang_energy(payload: float, steps: int = 4000) -> tuple[float, float]:
+def bang_bang_energy(payload: float, steps: int = BANG_BANG_STEPS) -> tuple[float, float]:
     """The issue's bang-bang actions in rate mode on CDRA-Rhombus-v0 (sign(sin(k / (7 + 13 i))) for
     joint i at step k): the largest joint speed (rad/s) and the largest excess of the mechanical
     energy over its start value plus the pulleys' work (J; <= 0 is the balance holding)."""
@@ -89,110 +109,212 @@ def bang_bang_energy(payload: float, steps: int = 4000) -> tuple[float, float]:
     return fastest, excess
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("docs/physics_measurements.md"), help="Markdown file to write")
-    parser.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 4], help="substep counts compared against 8")
-    args = parser.parse_args(argv)
+def _pymunk_steps_grid() -> list[dict]:
+    """ArmParams.pymunk_steps and the time of one ArmSim.step under random actions, across the
+    stiffness and link A's damping ratio (the default arm, no payload)."""
+    moment = ArmParams().payload_link_moment
+    out = []
+    for k in GRID_STIFFNESS:
+        for zeta in GRID_DAMPING_RATIOS:
+            p = ArmParams(cable_stiffness=k, cable_damping=2 * zeta * np.sqrt(k * moment))
+            sim = ArmSim(p)
+            rng = np.random.default_rng(0)
+            t0 = time.perf_counter()
+            for _ in range(GRID_STEPS):
+                sim.step(sim.state().pulley_angles + rng.uniform(-1, 1, 3) * p.pulley_rate_limit)
+            per_step = (time.perf_counter() - t0) / GRID_STEPS
+            out.append(
+                {"stiffness": k, "damping_ratio": zeta, "pymunk_steps": p.pymunk_steps, "step_ms": per_step * 1e3}
+            )
+    return out
 
+
+def measure(substeps: list[int]) -> dict:
+    """Every measurement of the page, with the protocol that backs it and the machine it ran on."""
+    from agents.rl.common import git_revision
+
+    default = ArmParams()
+    data = {
+        "git_revision": git_revision(),
+        "cdra_gym": cdra_gym.__version__,
+        "machine": {
+            "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "load_average_1min": os.getloadavg()[0],
+        },
+        "protocol": {
+            "sweep_amplitude_rad": SWEEP_AMPLITUDE,
+            "sweep_steps": SWEEP_STEPS,
+            "control_dt": default.control_dt,
+            "reference_substeps": REFERENCE_SUBSTEPS,
+            "step_target_rad": STEP_TARGET,
+            "step_steps": STEP_STEPS,
+            "grid_steps": GRID_STEPS,
+            "bang_bang_steps": BANG_BANG_STEPS,
+        },
+        "default": {"backlash": default.backlash, "pymunk_steps": default.pymunk_steps},
+    }
+    data["backlash_sweep"] = []
+    for gravity in (default.gravity, 0.0):
+        width, gap = backlash_sweep(gravity)
+        data["backlash_sweep"].append({"gravity": gravity, "loop_width_rad": width, "ee_gap_m": gap})
+    data["convergence"] = []
+    tasks = {"rhombus": references.rhombus(), "circle": references.circle()}
+    for name, ref in tqdm(tasks.items(), desc="convergence"):
+        fine = feedforward_run(ref, ArmParams(substeps=REFERENCE_SUBSTEPS))
+        for sub in substeps:
+            d = np.linalg.norm(feedforward_run(ref, ArmParams(substeps=sub)) - fine, axis=1) * 1e3
+            data["convergence"].append(
+                {
+                    "task": name,
+                    "substeps": sub,
+                    "rms_mm": float(np.sqrt(np.mean(d**2))),
+                    "p99_mm": float(np.percentile(d, 99)),
+                    "max_mm": float(d.max()),
+                }
+            )
+    data["step_response"] = []
+    for k, c in STEP_CABLES:
+        p = ArmParams(cable_stiffness=k, cable_damping=c)
+        peak, end, rings = step_response(k, c)
+        data["step_response"].append(
+            {
+                "stiffness": k,
+                "damping": c,
+                "damping_ratio": p.cable_damping_ratio,
+                "pymunk_steps": p.pymunk_steps,
+                "peak_rad": peak,
+                "end_rad": end,
+                "speed_reversals": rings,
+            }
+        )
+    data["pymunk_steps"] = _pymunk_steps_grid()
+    data["bang_bang"] = []
+    for payload in tqdm(BANG_BANG_PAYLOADS, desc="bang-bang"):
+        fastest, excess = bang_bang_energy(payload)
+        data["bang_bang"].append({"payload": payload, "largest_joint_speed": fastest, "largest_excess_j": excess})
+    return data
+
+
+def render(data: dict) -> str:
+    """docs/physics_measurements.md from the stored measurements (no measurement here)."""
+    pr, mc = data["protocol"], data["machine"]
+    dt_ms = pr["control_dt"] * 1e3
     lines = [
         "# Physics measurements",
         "",
-        "Generated by `python -m benchmarks.physics_checks`; do not edit by hand. Background in `docs/physics.md`.",
+        "Generated by `python -m benchmarks.physics_checks` into `docs/physics_measurements.json` (git "
+        f"{data['git_revision'][:12]}, cdra-gym {data['cdra_gym']}), rendered from it; do not edit by hand. "
+        "Background in `docs/physics.md`.",
         "",
         "## Gravity keeps the cables loaded",
         "",
-        "Slow sweep of pulley C by +-0.6 rad about the home hold (2000 steps of 5 ms).",
+        f"Slow sweep of pulley C by +-{pr['sweep_amplitude_rad']:g} rad about the home hold "
+        f"({pr['sweep_steps']} steps of {dt_ms:g} ms).",
         "",
         "| world | pulley-minus-link loop width (rad) | end effector at the same pulley angle, down vs up (mm) |",
         "|---|---:|---:|",
     ]
-    for gravity, name in ((9.81, "vertical (gravity 9.81)"), (0.0, "horizontal (gravity 0)")):
-        width, gap = backlash_sweep(gravity)
-        lines.append(f"| {name} | {width:.4f} | {gap * 1e3:.1f} |")
+    for r in data["backlash_sweep"]:
+        name = f"vertical (gravity {r['gravity']:g})" if r["gravity"] else "horizontal (gravity 0)"
+        lines.append(f"| {name} | {r['loop_width_rad']:.4f} | {r['ee_gap_m'] * 1e3:.1f} |")
     lines += [
         "",
-        f"The backlash is {ArmParams().backlash:.4f} rad.",
+        f"The backlash is {data['default']['backlash']:.4f} rad.",
         "",
         "## Time-step convergence",
         "",
         "The pulleys follow the holding angles of the reference's inverse kinematics (an ideal feedforward);",
-        "the end-effector path is compared with the same run at 8 pymunk steps per 5 ms control step",
-        "(`substeps`, the least number; the paper's cable needs no more than 2).",
+        f"the end-effector path is compared with the same run at {pr['reference_substeps']} pymunk steps per "
+        f"{dt_ms:g} ms control step",
+        f"(`substeps`, the least number; the paper's cable needs {data['default']['pymunk_steps']}).",
         "",
         "| task | substeps | RMS difference (mm) | 99th percentile (mm) | max (mm) |",
         "|---|---:|---:|---:|---:|",
     ]
-    tasks = {"rhombus": references.rhombus(), "circle": references.circle()}
-    for name, ref in tqdm(tasks.items(), desc="convergence"):
-        fine = feedforward_run(ref, ArmParams(substeps=8))
-        for sub in args.substeps:
-            d = np.linalg.norm(feedforward_run(ref, ArmParams(substeps=sub)) - fine, axis=1) * 1e3
-            lines.append(
-                f"| {name} | {sub} | {np.sqrt(np.mean(d**2)):.3f} | {np.percentile(d, 99):.3f} | {d.max():.3f} |"
-            )
+    for r in data["convergence"]:
+        lines.append(f"| {r['task']} | {r['substeps']} | {r['rms_mm']:.3f} | {r['p99_mm']:.3f} | {r['max_mm']:.3f} |")
     lines += [
         "",
         "## The cables are springs",
         "",
-        "Pulley C driven at the rate limit to 0.3 rad and held (position mode, 400 steps of 5 ms), no",
-        "backlash, gravity or joint friction: link C's absolute angle. Before the elastic cables the plant",
-        "gave 0.300 rad and no overshoot for every k; the reference Lagrangian model of the issue gave",
-        "0.491 rad (k = 5, c = 0.05) and 0.514 rad (k = 50, c = 0.1). `tests/test_reference.py` and",
+        f"Pulley C driven at the rate limit to {pr['step_target_rad']:g} rad and held (position mode, "
+        f"{pr['step_steps']} steps of {dt_ms:g} ms), no",
+        "backlash, gravity or joint friction: link C's absolute angle. `tests/test_reference.py` and",
         "`tests/test_cables.py` compare the plant with an independent model across the parameters.",
         "",
-        "| k (N m/rad) | c (N m s/rad) | damping ratio (link A) | pymunk steps | peak (rad) | at 2 s (rad) | speed reversals |",
+        f"| k (N m/rad) | c (N m s/rad) | damping ratio (link A) | pymunk steps | peak (rad) | "
+        f"at {pr['step_steps'] * pr['control_dt']:g} s (rad) | speed reversals |",
         "|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for k, c in ((5.0, 0.05), (50.0, 0.1), (50.0, 1.0), (1e5, 1e3)):
-        p = ArmParams(cable_stiffness=k, cable_damping=c)
-        peak, end, rings = step_response(k, c)
+    for r in data["step_response"]:
         lines.append(
-            f"| {k:g} | {c:g} | {p.cable_damping_ratio:.3g} | {p.pymunk_steps} | {peak:.3f} | {end:.3f} | {rings} |"
+            f"| {r['stiffness']:g} | {r['damping']:g} | {r['damping_ratio']:.3g} | {r['pymunk_steps']} | "
+            f"{r['peak_rad']:.3f} | {r['end_rad']:.3f} | {r['speed_reversals']} |"
         )
+    grid = data["pymunk_steps"]
+    ratios = list(dict.fromkeys(c["damping_ratio"] for c in grid))
     lines += [
         "",
         "## pymunk steps per control step",
         "",
         "`ArmParams.pymunk_steps` across the stiffness and the damping ratio of link A on its cable (the",
-        "default arm, no payload); time per control step of `ArmSim.step` under random actions on this",
-        "shared machine.",
+        f"default arm, no payload); in brackets the time of one `ArmSim.step` under random actions (mean of "
+        f"{pr['grid_steps']}), on {mc['processor']}",
+        f"(Python {mc['python']}, {mc['cpus']} CPUs, 1-minute load average {mc['load_average_1min']:.2f} at the start).",
         "",
-        "| k (N m/rad) | damping ratio 0.05 | 0.3 | 1 | 5 | 50 |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "| k (N m/rad) | damping ratio " + " | ".join(f"{z:g}" for z in ratios) + " |",
+        "|---:|" + "---:|" * len(ratios),
     ]
-    moment = ArmParams().payload_link_moment
-    for k in (1.0, 1e2, 1e4, 1e5, 1e6):
-        cells = []
-        for zeta in (0.05, 0.3, 1.0, 5.0, 50.0):
-            p = ArmParams(cable_stiffness=k, cable_damping=2 * zeta * np.sqrt(k * moment))
-            sim = ArmSim(p)
-            rng = np.random.default_rng(0)
-            t0 = time.perf_counter()
-            for _ in range(50):
-                sim.step(sim.state().pulley_angles + rng.uniform(-1, 1, 3) * p.pulley_rate_limit)
-            per_step = (time.perf_counter() - t0) / 50
-            cells.append(f"{p.pymunk_steps} ({per_step * 1e3:.2f} ms)")
+    for k in dict.fromkeys(c["stiffness"] for c in grid):
+        cells = [f"{c['pymunk_steps']} ({c['step_ms']:.2f} ms)" for c in grid if c["stiffness"] == k]
         lines.append(f"| {k:g} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "## Energy comes only from the pulleys",
         "",
         "Bang-bang actions in rate mode on CDRA-Rhombus-v0, sign(sin(k / (7 + 13 i))) for joint i at step k,",
-        "4000 steps. Before the elastic cables the largest joint speed was 134 rad/s without a payload,",
-        "1,092 rad/s with 0.2 kg and 366,407 rad/s with 1 kg. The excess is the largest value over the run",
+        f"{pr['bang_bang_steps']} steps. The excess is the largest value over the run",
         "of the mechanical energy (kinetic, gravitational, the cables' elastic energy) minus its start",
         "value and the work the pulleys did through the cables: the balance holds where it is <= 0.",
         "",
         "| payload (kg) | largest joint speed (rad/s) | largest excess (J) |",
         "|---:|---:|---:|",
     ]
-    for payload in tqdm((0.0, 0.2, 1.0), desc="bang-bang"):
-        fastest, excess = bang_bang_energy(payload)
-        lines.append(f"| {payload:g} | {fastest:.1f} | {excess:.2e} |")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    for r in data["bang_bang"]:
+        lines.append(f"| {r['payload']:g} | {r['largest_joint_speed']:.1f} | {r['largest_excess_j']:.2e} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("docs/physics_measurements.md"),
+        help="Markdown file to write (its JSON beside it)",
+    )
+    parser.add_argument(
+        "--substeps",
+        type=int,
+        nargs="+",
+        default=[1, 2, 4],
+        help=f"substep counts compared against {REFERENCE_SUBSTEPS}",
+    )
+    parser.add_argument("--render-only", action="store_true", help="rebuild the page from its JSON without measuring")
+    args = parser.parse_args(argv)
+    path = args.out.with_suffix(".json")
+    if args.render_only:
+        data = json.loads(path.read_text())
+    else:
+        data = measure(args.substeps)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    page = render(data)
+    args.out.write_text(page)
+    print(page)
+    return data
 
 
 if __name__ == "__main__":

@@ -233,6 +233,13 @@ class ArmSim:
         """Kinetic + gravitational + cable elastic energy, in J."""
         return self.kinetic_energy() + self.potential_energy() + self.cable_energy()
 
+    @property
+    def space(self) -> pymunk.Space:
+        """The pymunk space of the links, rebuilt on every reset. Stepping it directly leaves out
+        the cables and the post-stabilisation: it is there for inspection and for timing pymunk
+        alone (``benchmarks/env_speed.py``)."""
+        return self._space
+
     def pivot_positions(self) -> np.ndarray:
         """World positions (m) of the pivots and the tip as carried by each body: shape (3, 2, 2),
         [link, (near end, far end), xy]. Used by tests of chain integrity and by the renderer."""
