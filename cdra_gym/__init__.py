@@ -12,15 +12,12 @@ from cdra_gym.physics import ArmParams, ArmSim
 
 __version__ = "0.2.1"
 
-# Table 3: 0.005 s control step; the paper tasks take 20 s = 4000 steps. The reference sets the
-# length of a Track episode: the env truncates when it ends.
-_MAX_EPISODE_STEPS = {"Rhombus": 4000, "Circle": 4000, "Track": None}
-
+# No max_episode_steps: the reference is the one source of an episode's length (the env truncates
+# at its end), so a 20 s task lasts 20 s at any control_dt; a fixed TimeLimit would cut it short.
 for _task in TASKS:
     register(
         id=env_id(_task),
         entry_point=f"cdra_gym.envs.cdra_env:{TASKS[_task].__name__}",
-        max_episode_steps=_MAX_EPISODE_STEPS[_task],
     )
 for _world in WORLDS:
     for _task in TASKS:
@@ -28,7 +25,6 @@ for _world in WORLDS:
             id=env_id(_task, _world),
             entry_point="cdra_gym.envs.presets:make",
             kwargs={"task": _task, "world": _world},
-            max_episode_steps=_MAX_EPISODE_STEPS[_task],
         )
 
 ENV_IDS = tuple(env_id(t) for t in TASKS) + tuple(env_id(t, w) for w in WORLDS for t in TASKS)

@@ -135,6 +135,22 @@ def test_paper_tasks_start_at_home_and_last_4000_steps():
         np.testing.assert_allclose(info["ref_pos"], first, atol=1e-9)
 
 
+@pytest.mark.parametrize("env_id", ["CDRA-Rhombus-v0", "CDRA-Circle-SoftCable-v0"])
+def test_a_paper_task_lasts_20_s_at_any_control_dt(env_id):
+    # the reference is the one source of the episode length: no TimeLimit of 4000 steps cuts it
+    env = gym.make(env_id, params={"control_dt": 0.0025})
+    assert env.spec.max_episode_steps is None
+    env.reset(seed=0)
+    steps, trunc = 0, False
+    while not trunc:
+        _, _, term, trunc, info = env.step(np.zeros(3))
+        assert not term
+        steps += 1
+    assert steps == 8000 and info["time"] == pytest.approx(20.0)
+    with pytest.raises(RuntimeError, match="truncated at step 8000"):
+        env.step(np.zeros(3))
+
+
 def test_rhombus_and_circle_pass_through_the_papers_points():
     ref = gym.make("CDRA-Rhombus-v0").unwrapped.reference
     for k, point in zip(
@@ -304,14 +320,14 @@ def test_observation_layout_matches_the_observation():
 
 
 # ---------------------------------------------------------------------------- the harder worlds
-def test_every_world_is_registered_for_every_task_with_the_paper_time_limits():
+def test_every_world_is_registered_for_every_task_without_a_time_limit():
     from cdra_gym.envs.presets import TASKS, WORLDS, env_id
 
     assert len(cdra_gym.ENV_IDS) == len(set(cdra_gym.ENV_IDS)) == len(TASKS) * (1 + len(WORLDS))
     for world in WORLDS:
         for task in TASKS:
             spec = gym.spec(env_id(task, world))
-            assert spec.max_episode_steps == gym.spec(env_id(task)).max_episode_steps
+            assert spec.max_episode_steps is None  # the reference sets the episode length
             env = gym.make(spec.id).unwrapped
             assert type(env) is TASKS[task]
             for name, value in WORLDS[world].params.items():

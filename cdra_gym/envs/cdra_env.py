@@ -142,9 +142,13 @@ _DOC_COMMON = """
 
     ## Episode End
 
-    Never terminated. Truncated when the reference ends (paper tasks: 4000 steps of 5 ms, also the
-    registered ``max_episode_steps``); a step after that raises ``RuntimeError`` until reset(). A
-    diverged simulation raises ``FloatingPointError``.
+    Never terminated. Truncated when the reference ends, after ``len(env.unwrapped.reference) - 1``
+    steps (paper tasks: 20 s, 4000 steps at the default 5 ms control_dt, 8000 at 2.5 ms); a step
+    after that raises ``RuntimeError`` until reset(). A diverged simulation raises
+    ``FloatingPointError``. The reference is the only source of the episode length: the ids register
+    no ``max_episode_steps`` (``env.spec.max_episode_steps`` is None, and ``gym.make`` adds no
+    ``TimeLimit``), so the end of the task comes as ``truncated``, which SB3 and other libraries
+    treat as a time-out. ``gym.make(id, max_episode_steps=n)`` still cuts episodes shorter.
 
     ## Info
 
@@ -201,6 +205,9 @@ _DOC_HISTORY = """
       plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
       notice); a fixed reference is checked point by point at reset; a step after truncation raises
       ``RuntimeError``.
+    * v0, unreleased: the ids register no ``max_episode_steps``; the reference alone sets the
+      episode length, so a paper task at another control_dt lasts its full 20 s (before, a
+      ``TimeLimit`` of 4000 steps stopped it after 10 s at control_dt 0.0025).
 """
 
 
