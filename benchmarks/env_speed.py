@@ -12,9 +12,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib.util
-import json
-import os
-import platform
 import pstats
 import statistics
 import subprocess
@@ -28,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import cdra_gym
+from benchmarks import stored
 from cdra_gym.physics import ArmParams, ArmSim
 
 
@@ -117,16 +115,6 @@ def _profile(steps: int) -> list[dict]:
     ]
 
 
-def _machine() -> dict:
-    """What the timings ran on, as the page states it."""
-    return {
-        "processor": platform.processor() or platform.machine(),
-        "python": platform.python_version(),
-        "cpus": os.cpu_count(),
-        "load_average_1min": os.getloadavg()[0],
-    }
-
-
 def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT) -> dict:
     """Every entry timed ``repeats`` times, interleaved, with the machine's facts and the profile."""
     # name -> (what it is, the timing); "what" is the env id for an env, else arm_sim, previous, bare
@@ -152,7 +140,7 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT)
 
     from agents.rl.common import git_revision
 
-    machine_before = _machine()
+    machine_before = stored.machine()
     samples: dict[str, list[float]] = {name: [] for name in entries}
     # interleave the entries so that machine load hits all of them alike
     for r in range(repeats):
@@ -163,7 +151,7 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT)
         "settings": {"steps": steps, "repeats": repeats, "baseline": baseline},
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
-        "machine": {**machine_before, "load_average_1min_after": os.getloadavg()[0]},
+        "machine": {**machine_before, "load_average_1min_after": stored.machine()["load_average_1min"]},
         "entries": [{"name": name, "what": what, "steps_per_s": samples[name]} for name, (what, _) in entries.items()],
         "profile": {"steps": steps, "rows": _profile(steps)},
     }
@@ -246,24 +234,11 @@ def main(argv: list[str] | None = None) -> dict:
         default=PREVIOUS_PLANT,
         help=f"git revision of the previous plant timed beside today's (default {PREVIOUS_PLANT}; '' skips it)",
     )
-    parser.add_argument(
-        "--out", type=Path, default=Path("docs/benchmarks.md"), help="Markdown file to write (its JSON beside it)"
-    )
-    parser.add_argument("--render-only", action="store_true", help="rebuild the page from its JSON without timing")
+    stored.add_arguments(parser, "docs/benchmarks.md")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be >= 1")
-    path = args.out.with_suffix(".json")
-    if args.render_only:
-        data = json.loads(path.read_text())
-    else:
-        data = measure(args.steps, args.repeats, args.baseline)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1) + "\n")
-    page = render(data)
-    args.out.write_text(page)
-    print(page)
-    return data
+    return stored.write(args.out, lambda: measure(args.steps, args.repeats, args.baseline), render, args.render_only)
 
 
 if __name__ == "__main__":

@@ -9,16 +9,13 @@ renders docs/physics_measurements.md from it (``--render-only``: from the JSON a
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 import cdra_gym
+from benchmarks import stored
 from cdra_gym.envs import references
 from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles, inverse_kinematics
 
@@ -137,12 +134,7 @@ def measure(substeps: list[int]) -> dict:
     data = {
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
-        "machine": {
-            "processor": platform.processor() or platform.machine(),
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "load_average_1min": os.getloadavg()[0],
-        },
+        "machine": stored.machine(),
         "protocol": {
             "sweep_amplitude_rad": SWEEP_AMPLITUDE,
             "sweep_steps": SWEEP_STEPS,
@@ -289,12 +281,7 @@ def render(data: dict) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("docs/physics_measurements.md"),
-        help="Markdown file to write (its JSON beside it)",
-    )
+    stored.add_arguments(parser, "docs/physics_measurements.md")
     parser.add_argument(
         "--substeps",
         type=int,
@@ -302,19 +289,8 @@ def main(argv: list[str] | None = None) -> dict:
         default=[1, 2, 4],
         help=f"substep counts compared against {REFERENCE_SUBSTEPS}",
     )
-    parser.add_argument("--render-only", action="store_true", help="rebuild the page from its JSON without measuring")
     args = parser.parse_args(argv)
-    path = args.out.with_suffix(".json")
-    if args.render_only:
-        data = json.loads(path.read_text())
-    else:
-        data = measure(args.substeps)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1) + "\n")
-    page = render(data)
-    args.out.write_text(page)
-    print(page)
-    return data
+    return stored.write(args.out, lambda: measure(args.substeps), render, args.render_only)
 
 
 if __name__ == "__main__":

@@ -267,6 +267,28 @@ def test_rgb_array_render_draws_the_arm():
     env.close()
 
 
+def test_a_recorded_episode_draws_without_its_env():
+    from cdra_gym.envs.rendering import Frame, Renderer
+
+    env = gym.make("CDRA-Circle-Randomized-v0", render_mode="rgb_array")
+    _, info = env.reset(seed=2)
+    infos, live = [info], []
+    for k in range(30):
+        infos.append(env.step(np.array([np.sin(k / 5), 0.5, -1.0]))[4])
+        live.append(env.render())
+    params, reference = env.unwrapped.params, env.unwrapped.reference.copy()
+    env.close()
+    del env
+    # the record: the infos, the episode's params and its reference; nothing of the env
+    renderer = Renderer("rgb_array")
+    trace = [i["ee_pos"] for i in infos]
+    for k in (0, 14, 29):
+        frame = renderer.draw(Frame.from_info(infos[k + 1], params, reference, trace[: k + 2]), params)
+        np.testing.assert_array_equal(frame, live[k])
+    # the pictures differ as the arm moves
+    assert np.any(live[0] != live[29])
+
+
 def _documented_defaults(doc: str) -> dict[str, str]:
     section = doc.split("## Arguments", 1)[1].split("##", 1)[0]
     return {

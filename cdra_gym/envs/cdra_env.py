@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from cdra_gym.envs import references as refs
+from cdra_gym.envs.rendering import Frame, Renderer
 from cdra_gym.physics import (
     ACTION_MODES,
     DEFAULT_ACCEL_LIMIT,
@@ -353,10 +354,9 @@ class CDRAEnv(gym.Env):
             )
             return None
         if self._renderer is None:
-            from cdra_gym.envs.rendering import Renderer
-
-            self._renderer = Renderer(self.base_params, self.render_mode, self.metadata["render_fps"])
-        return self._renderer.draw(self)
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+        frame = Frame.from_info(self._get_info({}), self.params, self.reference, self._trace)
+        return self._renderer.draw(frame, self.params)
 
     def close(self) -> None:
         if self._renderer is not None:

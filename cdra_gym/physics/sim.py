@@ -242,7 +242,7 @@ class ArmSim:
 
     def pivot_positions(self) -> np.ndarray:
         """World positions (m) of the pivots and the tip as carried by each body: shape (3, 2, 2),
-        [link, (near end, far end), xy]. Used by tests of chain integrity and by the renderer."""
+        [link, (near end, far end), xy]: where the chain would show a gap (tests of chain integrity)."""
         half = self.params.link_length / 2
         out = np.empty((3, 2, 2))
         for i, b in enumerate(self._links):
