@@ -160,7 +160,8 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT)
 def render(data: dict) -> str:
     """docs/benchmarks.md from the stored timings (no measurement here)."""
     st, mc = data["settings"], data["machine"]
-    med = {e["what"]: statistics.median(e["steps_per_s"]) for e in data["entries"]}
+    samples = {e["what"]: e["steps_per_s"] for e in data["entries"]}
+    med = {what: statistics.median(v) for what, v in samples.items()}
     options = "".join(
         f" --{k} {st[k]}"
         for k, default in (("steps", 4000), ("repeats", 5), ("baseline", PREVIOUS_PLANT))
@@ -205,10 +206,14 @@ def render(data: dict) -> str:
             f"- Floor: the plant is not slower than the previous one at the default parameters: ArmSim.step "
             f"{arm:,.0f} vs {old:,.0f} steps/s, ratio {arm / old:.2f} ({floor})."
         )
+    # the three are timed in every repeat: the median of the differences within a repeat
+    us = {what: [1e6 / v for v in e] for what, e in samples.items() if what in ("CDRA-Rhombus-v0", "arm_sim", "bare")}
+    sim_us = statistics.median(a - b for a, b in zip(us["arm_sim"], us["bare"], strict=True))
+    env_us = statistics.median(a - b for a, b in zip(us["CDRA-Rhombus-v0"], us["arm_sim"], strict=True))
     lines.append(
         f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's cable solve, post-stabilisation and "
-        f"read-out {1e6 / arm - 1e6 / bare:.0f} us, the env (observation, reward, info, wrappers) "
-        f"{1e6 / rhombus - 1e6 / arm:.0f} us."
+        f"read-out {sim_us:.0f} us, the env (observation, reward, info, wrappers) {env_us:.0f} us (medians over "
+        "the repeats of the differences within a repeat)."
     )
     pr = data["profile"]
     lines += [
