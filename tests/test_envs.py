@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import cdra_gym
 from cdra_gym.envs import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
 from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.physics import forward_kinematics
 
 INFO_KEYS = (
     "ee_pos",
@@ -134,6 +135,22 @@ def test_paper_tasks_start_at_home_and_last_4000_steps():
         np.testing.assert_allclose(info["ref_pos"], first, atol=1e-9)
 
 
+@pytest.mark.parametrize("env_id", ["CDRA-Rhombus-v0", "CDRA-Circle-SoftCable-v0"])
+def test_a_paper_task_lasts_20_s_at_any_control_dt(env_id):
+    # the reference is the one source of the episode length: no TimeLimit of 4000 steps cuts it
+    env = gym.make(env_id, params={"control_dt": 0.0025})
+    assert env.spec.max_episode_steps is None
+    env.reset(seed=0)
+    steps, trunc = 0, False
+    while not trunc:
+        _, _, term, trunc, info = env.step(np.zeros(3))
+        assert not term
+        steps += 1
+    assert steps == 8000 and info["time"] == pytest.approx(20.0)
+    with pytest.raises(RuntimeError, match="truncated at step 8000"):
+        env.step(np.zeros(3))
+
+
 def test_rhombus_and_circle_pass_through_the_papers_points():
     ref = gym.make("CDRA-Rhombus-v0").unwrapped.reference
     for k, point in zip(
@@ -250,6 +267,28 @@ def test_rgb_array_render_draws_the_arm():
     env.close()
 
 
+def test_a_recorded_episode_draws_without_its_env():
+    from cdra_gym.envs.rendering import Frame, Renderer
+
+    env = gym.make("CDRA-Circle-Randomized-v0", render_mode="rgb_array")
+    _, info = env.reset(seed=2)
+    infos, live = [info], []
+    for k in range(30):
+        infos.append(env.step(np.array([np.sin(k / 5), 0.5, -1.0]))[4])
+        live.append(env.render())
+    params, reference = env.unwrapped.params, env.unwrapped.reference.copy()
+    env.close()
+    del env
+    # the record: the infos, the episode's params and its reference; nothing of the env
+    renderer = Renderer("rgb_array")
+    trace = [i["ee_pos"] for i in infos]
+    for k in (0, 14, 29):
+        frame = renderer.draw(Frame.from_info(infos[k + 1], params, reference, trace[: k + 2]), params)
+        np.testing.assert_array_equal(frame, live[k])
+    # the pictures differ as the arm moves
+    assert np.any(live[0] != live[29])
+
+
 def _documented_defaults(doc: str) -> dict[str, str]:
     section = doc.split("## Arguments", 1)[1].split("##", 1)[0]
     return {
@@ -303,14 +342,14 @@ def test_observation_layout_matches_the_observation():
 
 
 # ---------------------------------------------------------------------------- the harder worlds
-def test_every_world_is_registered_for_every_task_with_the_paper_time_limits():
+def test_every_world_is_registered_for_every_task_without_a_time_limit():
     from cdra_gym.envs.presets import TASKS, WORLDS, env_id
 
     assert len(cdra_gym.ENV_IDS) == len(set(cdra_gym.ENV_IDS)) == len(TASKS) * (1 + len(WORLDS))
     for world in WORLDS:
         for task in TASKS:
             spec = gym.spec(env_id(task, world))
-            assert spec.max_episode_steps == gym.spec(env_id(task)).max_episode_steps
+            assert spec.max_episode_steps is None  # the reference sets the episode length
             env = gym.make(spec.id).unwrapped
             assert type(env) is TASKS[task]
             for name, value in WORLDS[world].params.items():
@@ -353,7 +392,8 @@ def test_every_corner_of_the_randomised_box_builds_and_steps():
         env.action_space.seed(0)
         for _ in range(20):
             obs, *_, info = env.step(env.action_space.sample())
-        assert np.all(np.isfinite(obs)) and env.unwrapped.sim.fk_error() < 1e-6
+        chain_gap = np.linalg.norm(info["ee_pos"] - forward_kinematics(info["joint_angles"], env.unwrapped.params))
+        assert np.all(np.isfinite(obs)) and chain_gap < 1e-6
 
 
 def test_log_uniform_ranges_draw_across_the_decades():

@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from cdra_gym.envs import references as refs
+from cdra_gym.envs.rendering import Frame, Renderer
 from cdra_gym.physics import (
     ACTION_MODES,
     DEFAULT_ACCEL_LIMIT,
@@ -142,9 +143,13 @@ _DOC_COMMON = """
 
     ## Episode End
 
-    Never terminated. Truncated when the reference ends (paper tasks: 4000 steps of 5 ms, also the
-    registered ``max_episode_steps``); a step after that raises ``RuntimeError`` until reset(). A
-    diverged simulation raises ``FloatingPointError``.
+    Never terminated. Truncated when the reference ends, after ``len(env.unwrapped.reference) - 1``
+    steps (paper tasks: 20 s, 4000 steps at the default 5 ms control_dt, 8000 at 2.5 ms); a step
+    after that raises ``RuntimeError`` until reset(). A diverged simulation raises
+    ``FloatingPointError``. The reference is the only source of the episode length: the ids register
+    no ``max_episode_steps`` (``env.spec.max_episode_steps`` is None, and ``gym.make`` adds no
+    ``TimeLimit``), so the end of the task comes as ``truncated``, which SB3 and other libraries
+    treat as a time-out. ``gym.make(id, max_episode_steps=n)`` still cuts episodes shorter.
 
     ## Info
 
@@ -201,6 +206,9 @@ _DOC_HISTORY = """
       plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
       notice); a fixed reference is checked point by point at reset; a step after truncation raises
       ``RuntimeError``.
+    * v0, unreleased: the ids register no ``max_episode_steps``; the reference alone sets the
+      episode length, so a paper task at another control_dt lasts its full 20 s (before, a
+      ``TimeLimit`` of 4000 steps stopped it after 10 s at control_dt 0.0025).
 """
 
 
@@ -346,10 +354,9 @@ class CDRAEnv(gym.Env):
             )
             return None
         if self._renderer is None:
-            from cdra_gym.envs.rendering import Renderer
-
-            self._renderer = Renderer(self.base_params, self.render_mode, self.metadata["render_fps"])
-        return self._renderer.draw(self)
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+        frame = Frame.from_info(self._get_info({}), self.params, self.reference, self._trace)
+        return self._renderer.draw(frame, self.params)
 
     def close(self) -> None:
         if self._renderer is not None:
