@@ -1,54 +1,77 @@
 """Aggregate scores over seeds: mean, standard deviation, and the interquartile mean (IQM) with a
-percentile-bootstrap confidence interval, as rliable recommends (Agarwal et al., 2021).
+95% percentile-bootstrap confidence interval, computed by ``rliable`` (Agarwal et al., 2021):
 
-Plain numpy, so the definitions are on the page:
-
-* IQM: the mean of the middle 50% of the scores, i.e. scipy.stats.trim_mean(x, 0.25), which
-  rliable uses: floor(0.25 n) scores are dropped from each end of the sorted scores (n < 4 drops
-  none, so the IQM is then the mean).
-* Interval: resample the n scores with replacement ``n_boot`` times, take the IQM of each resample,
-  and report the (alpha/2, 1 - alpha/2) percentiles. A single score has no interval (NaN, NaN).
+* IQM: ``rliable.metrics.aggregate_iqm``, the mean of the middle 50% of the scores
+  (scipy.stats.trim_mean(x, 0.25): floor(0.25 n) scores dropped from each end; n < 4 drops none,
+  so the IQM is then the mean).
+* Interval: ``rliable.library.get_interval_estimates``, ``N_BOOT`` resamples of the n scores with
+  replacement, the IQM of each, and the (2.5, 97.5) percentiles; seeded, so a page re-rendered
+  from the same scores prints the same interval. A single score has no interval (NaN, NaN).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+N_BOOT = 2000
+"""Bootstrap resamples of each interval."""
+CONFIDENCE = 0.95
+SEED = 0
+"""Seed of the bootstrap's random state."""
+
 
 def iqm(scores: Sequence[float] | np.ndarray) -> float:
-    """Interquartile mean of the scores (trimmed mean with 25% cut from each end)."""
-    x = np.sort(np.asarray(scores, dtype=float).ravel())
-    if x.size == 0:
-        raise ValueError("iqm of no scores")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"scores must be finite, got {x.tolist()}")
-    cut = int(0.25 * x.size)
-    return float(x[cut : x.size - cut].mean())
+    """Interquartile mean of the scores (rliable's aggregate_iqm)."""
+    from rliable import metrics
+
+    x = _scores(scores)
+    return float(metrics.aggregate_iqm(x))
 
 
-def bootstrap_ci(
-    scores: Sequence[float] | np.ndarray,
-    statistic=iqm,
-    n_boot: int = 2000,
-    confidence: float = 0.95,
-    seed: int = 0,
+def iqm_interval(
+    scores: Sequence[float] | np.ndarray, n_boot: int = N_BOOT, confidence: float = CONFIDENCE, seed: int = SEED
 ) -> tuple[float, float]:
-    """Percentile-bootstrap interval of ``statistic`` over the scores (seeded, so reproducible)."""
-    x = np.asarray(scores, dtype=float).ravel()
+    """rliable's percentile-bootstrap interval of the IQM over the scores (NaN, NaN for one score)."""
+    from rliable import library, metrics
+
+    x = _scores(scores)
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     if x.size < 2:
         return (math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, size=(n_boot, x.size))
-    stats = np.array([statistic(x[i]) for i in idx])
-    alpha = 1 - confidence
-    lo, hi = np.percentile(stats, [100 * alpha / 2, 100 * (1 - alpha / 2)])
+    # rliable's StratifiedBootstrap draws its resamples from numpy's global state whatever
+    # random_state says (rliable 1.2.0): seed that state for the call and restore it afterwards.
+    saved = np.random.get_state()  # noqa: NPY002 (the state rliable draws from)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch's notice that random_state will become generator
+            warnings.simplefilter("ignore", FutureWarning)
+            _, intervals = library.get_interval_estimates(
+                {"scores": x.reshape(-1, 1)},  # runs x tasks: one task, its seeds the runs
+                lambda s: np.array([metrics.aggregate_iqm(s)]),
+                method="percentile",
+                reps=n_boot,
+                confidence_interval_size=confidence,
+                random_state=np.random.RandomState(seed),
+            )
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+    lo, hi = intervals["scores"][:, 0]
     return float(lo), float(hi)
+
+
+def _scores(scores: Sequence[float] | np.ndarray) -> np.ndarray:
+    x = np.asarray(scores, dtype=float).ravel()
+    if x.size == 0:
+        raise ValueError("no scores")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"scores must be finite, got {x.tolist()}")
+    return x
 
 
 @dataclass(frozen=True)
@@ -66,11 +89,9 @@ class Summary:
     ci_high: float
 
 
-def summarize(scores: Sequence[float] | np.ndarray, n_boot: int = 2000, seed: int = 0) -> Summary:
+def summarize(scores: Sequence[float] | np.ndarray, n_boot: int = N_BOOT, seed: int = SEED) -> Summary:
     """Mean, std, IQM and its 95% bootstrap interval of the scores."""
-    x = np.asarray(scores, dtype=float).ravel()
-    if x.size == 0:
-        raise ValueError("summarize needs at least one score")
-    lo, hi = bootstrap_ci(x, iqm, n_boot=n_boot, seed=seed)
+    x = _scores(scores)
+    lo, hi = iqm_interval(x, n_boot=n_boot, seed=seed)
     std = float(x.std(ddof=1)) if x.size > 1 else 0.0
     return Summary(n=int(x.size), mean=float(x.mean()), std=std, iqm=iqm(x), ci_low=lo, ci_high=hi)

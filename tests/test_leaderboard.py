@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import benchmarks.leaderboard as lb
-from benchmarks.aggregate import bootstrap_ci, iqm, summarize
+from benchmarks.aggregate import iqm, iqm_interval, summarize
 from benchmarks.jobs import job_id, write_json_atomic
 
 
@@ -35,15 +36,24 @@ def test_summarize_hand_made_numbers():
 
 
 def test_bootstrap_interval_is_seeded_and_degenerate_for_constants():
-    assert bootstrap_ci([3.0] * 6) == (3.0, 3.0)
+    assert iqm_interval([3.0] * 6) == (3.0, 3.0)
     x = np.random.default_rng(0).normal(size=10)
-    assert bootstrap_ci(x, seed=1) == bootstrap_ci(x, seed=1)
-    lo, hi = bootstrap_ci(x)
+    assert iqm_interval(x, seed=1) == iqm_interval(x, seed=1)
+    lo, hi = iqm_interval(x)
     assert lo < iqm(x) < hi
-    wide = bootstrap_ci(x * 10)
+    wide = iqm_interval(x * 10)
     assert wide[1] - wide[0] == pytest.approx(10 * (hi - lo))
     with pytest.raises(ValueError):
-        bootstrap_ci(x, confidence=1.5)
+        iqm_interval(x, confidence=1.5)
+
+
+def test_rliable_interval_matches_a_percentile_bootstrap_by_hand():
+    from scipy.stats import trim_mean
+
+    x = np.random.default_rng(3).lognormal(size=7)
+    idx = np.random.default_rng(4).integers(0, x.size, size=(20_000, x.size))
+    by_hand = np.percentile([trim_mean(x[i], 0.25) for i in idx], [2.5, 97.5])
+    assert iqm_interval(x, n_boot=20_000) == pytest.approx(tuple(by_hand), rel=0.03)
 
 
 def test_write_json_atomic_leaves_no_temporary_files(tmp_path):
