@@ -42,31 +42,45 @@ class Episode:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
-        """The paper's Eq. 3 MSE (m^2, mean over steps and both coordinates), RMSE and max error
-        (mm, Euclidean), controller time per step (ms), and the safety figures: the simulated time
-        (s) spent with any joint on its stop, any cable slack and any cable at its slip tension
-        (the info keys ``joint_on_stop``, ``cable_slack``, ``cable_at_slip``), each control step
-        counted with its length. Step 0 (the start) is excluded."""
-        err = self.ref_pos[1:] - self.ee_pos[1:]
-        dist = np.linalg.norm(err, axis=1)
+        """The metrics of this episode alone (see ``pooled_metrics``)."""
+        return pooled_metrics([self])
+
+    def safety_times(self) -> dict[str, float]:
+        """The simulated time (s) spent with any joint on its stop, any cable slack and any cable at
+        its slip tension (the info keys ``joint_on_stop``, ``cable_slack``, ``cable_at_slip``), each
+        control step counted with its length, step 0 excluded; the keys of flags not recorded are absent."""
         dt = np.diff(self.time)
-        safety = {}
-        for key, flags in (
-            ("time_on_stop_s", self.joint_on_stop),
-            ("time_slack_s", self.cable_slack),
-            ("time_at_slip_s", self.cable_at_slip),
-        ):
-            if flags is not None:
-                safety[key] = float(dt[np.asarray(flags)[1:].any(axis=1)].sum())
         return {
-            "mse": float(np.mean(err**2)),
-            "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
-            "max_error_mm": float(dist.max() * 1e3),
-            "ms_per_step": float(np.median(self.step_ms)),
-            "ms_per_step_p99": float(np.percentile(self.step_ms, 99)),
-            "steps": int(len(self.actions)),
-            **safety,
+            key: float(dt[np.asarray(flags)[1:].any(axis=1)].sum())
+            for key, flags in (
+                ("time_on_stop_s", self.joint_on_stop),
+                ("time_slack_s", self.cable_slack),
+                ("time_at_slip_s", self.cable_at_slip),
+            )
+            if flags is not None
         }
+
+
+def pooled_metrics(episodes: list[Episode]) -> dict[str, float]:
+    """The metrics of one or more episodes pooled over all their steps: the paper's Eq. 3 MSE (m^2,
+    mean over steps and both coordinates), RMSE and max error (mm, Euclidean), controller time per
+    step (median and 99th percentile, ms), the steps, and the safety times of ``Episode.safety_times``
+    averaged over the episodes (s per episode). Step 0 (the start) of each episode is excluded."""
+    if not episodes:
+        raise ValueError("pooled_metrics needs at least one episode")
+    err = np.concatenate([ep.ref_pos[1:] - ep.ee_pos[1:] for ep in episodes])
+    dist = np.linalg.norm(err, axis=1)
+    step_ms = np.concatenate([ep.step_ms for ep in episodes])
+    safety = [ep.safety_times() for ep in episodes]
+    return {
+        "mse": float(np.mean(err**2)),
+        "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
+        "max_error_mm": float(dist.max() * 1e3),
+        "ms_per_step": float(np.median(step_ms)),
+        "ms_per_step_p99": float(np.percentile(step_ms, 99)),
+        "steps": int(sum(len(ep.actions) for ep in episodes)),
+        **{k: float(np.mean([s[k] for s in safety])) for k in safety[0]},
+    }
 
 
 def run_episode(env: gym.Env, agent: Agent, seed: int | None = 0, max_steps: int | None = None) -> Episode:

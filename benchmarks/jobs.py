@@ -27,7 +27,6 @@ from cdra_gym.envs.presets import WORLDS, env_id
 
 EVAL_SEED = 0
 """Env seed of every evaluation episode (the paper tasks and held-out references are fixed anyway)."""
-PAPER_TASKS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}
 HELDOUT = "heldout"
 TRAIN_ENV = "CDRA-Track-v0"
 RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
@@ -254,7 +253,7 @@ def _make_agent(job: dict[str, Any]):
 
 def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
     import cdra_gym  # noqa: F401  (registers the envs)
-    from agents.evaluate import run_episode
+    from agents.evaluate import pooled_metrics, run_episode
 
     agent = _make_agent(job)
     task, max_steps = job["task"], job.get("max_steps")
@@ -274,23 +273,12 @@ def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
         episodes.append(run_episode(wrapped, agent, seed=EVAL_SEED + i, max_steps=max_steps))
         done += n
         env.close()
-    per_ref = [ep.metrics() for ep in episodes]
-    err = np.concatenate([ep.ref_pos[1:] - ep.ee_pos[1:] for ep in episodes])
-    dist = np.linalg.norm(err, axis=1)
-    step_ms = np.concatenate([ep.step_ms for ep in episodes])
     metrics = {
-        "mse": float(np.mean(err**2)),
-        "rmse_mm": float(np.sqrt(np.mean(dist**2)) * 1e3),
-        "max_error_mm": float(dist.max() * 1e3),
-        "ms_per_step": float(np.median(step_ms)),
-        "ms_per_step_p99": float(np.percentile(step_ms, 99)),
-        "steps": int(sum(len(ep.actions) for ep in episodes)),
-        "per_reference": per_ref if is_heldout(task) else None,
+        **pooled_metrics(episodes),
+        "per_reference": [ep.metrics() for ep in episodes] if is_heldout(task) else None,
         "action_mode": mode,
         "training_steps": int(getattr(agent, "training_steps", 0)),
         "training_wall_time_s": float(getattr(agent, "training_wall_time_s", 0.0)),
-        # safety figures (safe-control-gym style): seconds per episode, averaged over the job's episodes
-        **{k: float(np.mean([m[k] for m in per_ref])) for k in SAFETY_KEYS},
     }
     ep = episodes[0]  # the figures show the first episode of a job
     metrics["episode"] = {

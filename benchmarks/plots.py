@@ -3,7 +3,6 @@ x/y error over time, pulley inputs over time) and the RL learning curves."""
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
@@ -69,15 +68,6 @@ def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -
     return path
 
 
-def read_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(timesteps, mean tracking error in mm) of an agents.rl.train learning_curve.csv."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    steps = np.array([float(r["timesteps"]) for r in rows])
-    err = np.array([float(r["mean_error_mm"]) for r in rows])
-    return steps, err
-
-
 def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: int = 10) -> Path | None:
     """Mean tracking error of training episodes against env steps, one line per run (smoothed over
     ``window`` episodes), one colour per agent."""
@@ -85,12 +75,15 @@ def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: in
     curves = {k: v for k, v in curves.items() if v}
     if not curves:
         return None
+    from agents.rl.train import read_learning_curve
+
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     drawn = 0
     for i, (agent, paths) in enumerate(sorted(curves.items())):
         for j, p in enumerate(paths):
-            steps, err = read_curve(p)
+            columns = read_learning_curve(p)
+            steps, err = columns["timesteps"], columns["mean_error_mm"]
             if steps.size == 0:
                 continue
             w = max(1, min(window, steps.size))

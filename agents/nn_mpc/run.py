@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,11 +14,12 @@ from agents.evaluate import Episode, run_episode
 from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from cdra_gym.envs import references as refs
+from cdra_gym.envs.presets import env_id
 from cdra_gym.physics import ArmParams
+from cdra_gym.provenance import git_revision
 
 TASKS = ("rhombus", "circle", "track")
 PLANTS = ("physics", "surrogate")
-_ENV_IDS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0", "track": "CDRA-Track-v0"}
 
 
 @dataclass
@@ -54,7 +54,7 @@ def make_env(spec: RunSpec, surrogate: Any) -> gym.Env:
     """The env of a run: the physics env for the task, or the surrogate plant on its reference."""
     params = ArmParams().replace(**spec.params)
     if spec.plant == "physics":
-        return gym.make(_ENV_IDS[spec.task], params=params, action_mode=spec.action_mode)
+        return gym.make(env_id(spec.task.capitalize()), params=params, action_mode=spec.action_mode)
     if spec.task == "rhombus":
         ref = refs.rhombus(params.control_dt)
     elif spec.task == "circle":
@@ -92,7 +92,7 @@ def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> t
         "params_overrides": dict(spec.params),
         "config": stats["config"],
         "surrogate": getattr(agent.surrogate, "name", type(agent.surrogate).__name__),
-        "git_rev": _git_rev(),
+        "git_rev": git_revision(),
     }
     env.close()
     return metrics, ep
@@ -144,12 +144,3 @@ def _default_surrogate() -> Any:
     from agents.surrogates import load_surrogate
 
     return load_surrogate(None, kind="static")
-
-
-def _git_rev() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, timeout=5
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"

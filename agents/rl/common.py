@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import subprocess
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -269,23 +268,3 @@ def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None)
         wrapper_kwargs={"transform": cfg.transform},
         monitor_kwargs={"info_keywords": ()},
     )
-
-
-def git_revision(repo: Path | None = None) -> str:
-    """The git commit of the code (with "-dirty" when the tree has changes), or "unknown"."""
-    cwd = repo or Path(__file__).resolve().parents[2]
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True, timeout=10
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=cwd,
-            capture_output=True,
-            text=True,
-            check=True,
-            timeout=10,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return rev + ("-dirty" if dirty else "")

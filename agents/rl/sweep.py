@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import json
 import sys
 from pathlib import Path
@@ -27,9 +26,9 @@ import numpy as np
 import yaml
 
 from agents.rl.common import ALGOS, HYPERPARAMS, RL_MSE_TARGET, TrainConfig, load_config
+from cdra_gym.paper import TASKS
 
 SWEEP = Path(__file__).with_name("sweep.yaml")
-TASKS = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}
 _SECTIONS = ("env_kwargs", "transform")
 
 
@@ -192,18 +191,18 @@ def _plot_curves(results: list[dict[str, Any]], out: Path, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from agents.rl.train import read_learning_curve
+
     fig, ax = plt.subplots(figsize=(9, 5))
     colours = plt.get_cmap("tab20").colors
     for i, r in enumerate(results):
         curve = out / r["name"] / "learning_curve.csv"
         if not curve.exists():
             continue
-        with open(curve, newline="") as f:
-            rows = list(csv.DictReader(f))
-        if not rows:
+        columns = read_learning_curve(curve)
+        steps, err = columns["timesteps"], columns["mean_error_mm"]
+        if not steps.size:
             continue
-        steps = np.array([float(row["timesteps"]) for row in rows])
-        err = np.array([float(row["mean_error_mm"]) for row in rows])
         k = min(10, len(err))
         smooth = np.convolve(err, np.ones(k) / k, mode="valid")
         ax.plot(steps[k - 1 :], smooth, label=r["name"], lw=1.2, color=colours[i % len(colours)])

@@ -28,12 +28,14 @@ from agents.rl.common import (
     ALGOS,
     HYPERPARAMS,
     algo_class,
-    git_revision,
     load_config,
     make_train_env,
     sb3_kwargs,
 )
+from cdra_gym.provenance import git_revision
 
+CURVE_COLUMNS = ("timesteps", "mean_error_mm", "return", "length", "wall_time_s")
+"""The columns of learning_curve.csv, one row per finished training episode."""
 _CKPT = re.compile(r"rl_model_(\d+)_steps\.zip$")
 _TMP_PREFIX = ".tmp-"
 """Temporary files of an atomic save start with it (never a checkpoint name)."""
@@ -58,7 +60,7 @@ def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
             self._file = open(self.path, "a", newline="")  # noqa: SIM115 (closed in _on_training_end)
             self._csv = csv.writer(self._file)
             if new:
-                self._csv.writerow(["timesteps", "mean_error_mm", "return", "length", "wall_time_s"])
+                self._csv.writerow(CURVE_COLUMNS)
 
         def _on_step(self) -> bool:
             for i, (info, done) in enumerate(zip(self.locals["infos"], self.locals["dones"], strict=True)):
@@ -280,13 +282,20 @@ def _read_meta(path: Path) -> dict[str, Any] | None:
     return meta if isinstance(meta, dict) else None
 
 
+def read_learning_curve(path: Path) -> dict[str, np.ndarray]:
+    """The columns (CURVE_COLUMNS) of a learning_curve.csv as float arrays, one entry per training
+    episode (empty arrays for a curve without a finished episode)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in CURVE_COLUMNS}
+
+
 def _curve_wall_time(path: Path) -> float:
     """Wall time (s) of the last episode logged in a learning curve (an interrupted run's cost)."""
     if not path.exists():
         return 0.0
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return float(rows[-1]["wall_time_s"]) if rows else 0.0
+    wall = read_learning_curve(path)["wall_time_s"]
+    return float(wall[-1]) if wall.size else 0.0
 
 
 def _versions() -> dict[str, str]:

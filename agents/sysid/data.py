@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles
+from cdra_gym.provenance import git_revision
 
 STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "link_angles", "cable_tension")
 """ArmState fields recorded per sample (arrays keyed by these names in a Dataset)."""
@@ -198,22 +198,6 @@ class Dataset:
             raise ValueError(f"dataset {path} is not a cdra-gym sysid dataset: {e}") from e
         extra = {k.removeprefix("state_"): v for k, v in data.items()}
         return cls(**base, extra=extra, metadata=metadata)
-
-
-def git_revision(cwd: str | Path | None = None) -> str | None:
-    """``git rev-parse HEAD`` of the code, or None outside a git checkout."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=cwd or Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
 
 
 def generate(

@@ -11,24 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-PAPER_TABLE2 = {
-    # Table 2 of the paper: (MSE, std, R, CI_s = R^2) per part
-    "static-h10-70/15/15": {
-        "train": (1.77553e-3, 7.9617e-04, 0.998903, 0.997807),
-        "validation": (1.82997e-3, 0.0017, 0.998893, 0.997787),
-        "test": (1.78486e-3, 0.0017, 0.998896, 0.997793),
-    },
-    "static-h20-80/10/10": {
-        "train": (4.56565e-4, 3.7767e-04, 0.999720, 0.999440),
-        "validation": (4.23544e-4, 0.0010, 0.999728, 0.999456),
-        "test": (6.12947e-4, 0.0012, 0.999620, 0.999240),
-    },
-    "static-h20-70/15/15": {
-        "train": (2.59517e-4, 3.0439e-04, 0.999840, 0.999680),
-        "validation": (2.49828e-4, 6.4528e-04, 0.999848, 0.999696),
-        "test": (3.00858e-4, 7.0812e-04, 0.999810, 0.999620),
-    },
-}
+from cdra_gym.paper import TABLE2 as PAPER_TABLE2  # noqa: E402
 
 
 def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynamic: dict, replays: dict) -> list[str]:
