@@ -35,11 +35,10 @@ from typing import Any
 import numpy as np
 
 from agents.rl.common import RL_MSE_TARGET, load_config
-from benchmarks.aggregate import summarize
+from benchmarks.aggregate import N_BOOT, summarize
 from benchmarks.jobs import (
     EVAL_SEED,
     MODEL_SPEC,
-    PAPER_TASKS,
     RAND_TRAIN_ENV,
     RL_ALGOS,
     SAFETY_KEYS,
@@ -55,6 +54,9 @@ from benchmarks.jobs import (
     spec_hash,
     write_json_atomic,
 )
+from cdra_gym.paper import TASKS as PAPER_TASKS
+from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
+from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[1]
 TASKS = tuple(TASK_WORLDS)
@@ -63,8 +65,6 @@ world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
 CLASSICAL = ("hold", "ik-pi", "nn-mpc", "nn-mpc-paper")
 DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
 MSE_TARGET = RL_MSE_TARGET
-PAPER_MSE = {"rhombus": 1e-4, "circle": 4.99e-5}
-"""The paper's tracking MSEs (its MPC on its own surrogate), m^2."""
 LOCK_NAME = ".leaderboard.lock"
 """The lock file in --out that one run at a time holds (fcntl.flock; the holder's pid inside)."""
 FIGURE_MANIFEST = ".leaderboard-figures.json"
@@ -486,7 +486,7 @@ def _run(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = Console(stderr=True, quiet=quiet)
-    revision = _git_revision()
+    revision = git_revision(REPO)
     if resume:
         reused, rerun = reusable(train_jobs, eval_jobs, load_done(out))
         _say_reused(console, reused, rerun, revision)
@@ -552,12 +552,6 @@ def _run(
     return report(evals, trains, meta, out)
 
 
-def _git_revision() -> str:
-    from agents.rl.common import git_revision
-
-    return git_revision(REPO)
-
-
 # ---------------------------------------------------------------------------- report
 ROW_KEYS = (
     "action_mode",
@@ -602,20 +596,34 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
         for r in [*trains, *evals]
         if r["status"] != "ok"
     ]
-    data = {"rows": rows, "skipped": skipped, "failed": failed, "meta": meta}
-    write_json_atomic(out / "leaderboard.json", data)
     fig_dir = figures or out / "figures"
     remove_figures(fig_dir)  # the earlier run's figures, never a file the leaderboard did not write
     figs = make_figures(out, rows, trains, fig_dir)
+    data = {"rows": rows, "cells": aggregate_cells(rows), "skipped": skipped, "failed": failed, "meta": meta}
+    data["figures"] = figs
+    write_json_atomic(out / "leaderboard.json", data)
     write_json_atomic(fig_dir / FIGURE_MANIFEST, {"files": figure_files(figs)})
-    md = render_markdown(data, figs, fig_dir.name)
-    (out / "leaderboard.md").write_text(md)
+    (out / "leaderboard.md").write_text(render_markdown(data, fig_dir.name))
     return data
+
+
+def aggregate_cells(rows: list[dict]) -> list[dict[str, Any]]:
+    """Per (agent, task): the MSE over its seeds summarised (``benchmarks.aggregate.summarize``:
+    mean, std, rliable's IQM and interval; None where a single score has no interval)."""
+    by_cell: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for r in rows:
+        by_cell[(r["agent"], r["task"])].append(r["mse"])
+    cells = []
+    for (agent, task), scores in by_cell.items():
+        s = summarize(scores)
+        summary = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in vars(s).items()}
+        cells.append({"agent": agent, "task": task, "metric": "mse", **summary})
+    return cells
 
 
 def figure_files(figs: dict[str, Any]) -> list[str]:
     """The file names of the figures ``make_figures`` wrote."""
-    names = [*figs["episodes"].values(), *figs["overlays"].values()]
+    names = [e["file"] for e in figs["episodes"]] + list(figs["overlays"].values())
     return sorted(names + ([figs["curves"]] if figs.get("curves") else []))
 
 
@@ -648,11 +656,13 @@ def remove_figures(fig_dir: Path) -> None:
 
 def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path) -> dict[str, Any]:
     """Per agent and paper task (seed 0): the paper's three panels; per task: every agent
-    overlaid; the learning curves of every RL run."""
+    overlaid; the learning curves of every RL run. Returns the record of what it drew (stored in
+    leaderboard.json): ``{"episodes": [{"agent", "task", "file"}], "overlays": {task: file},
+    "curves": file or None}``."""
     from benchmarks.plots import episode_figure, learning_curves_figure, overlay_figure
 
     fig_dir.mkdir(parents=True, exist_ok=True)
-    figs: dict[str, Any] = {"episodes": {}, "overlays": {}, "curves": None}
+    figs: dict[str, Any] = {"episodes": [], "overlays": {}, "curves": None}
     by_task: dict[str, dict] = defaultdict(dict)
     for row in rows:
         if row["seed"] != min(r["seed"] for r in rows if r["agent"] == row["agent"]):
@@ -666,7 +676,8 @@ def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path)
         if row["task"] in PAPER_TASKS:
             name = f"{row['agent'].replace(':', '-')}_{row['task']}.png"
             title = f"{row['agent']} on {row['task']} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
-            figs["episodes"][(row["agent"], row["task"])] = episode_figure(ep, title, fig_dir / name).name
+            drawn = episode_figure(ep, title, fig_dir / name).name
+            figs["episodes"].append({"agent": row["agent"], "task": row["task"], "file": drawn})
     for task, eps in by_task.items():
         figs["overlays"][task] = overlay_figure(eps, task, fig_dir / f"all_{task}.png").name
     curves: dict[str, list[Path]] = defaultdict(list)
@@ -698,19 +709,28 @@ def _world_ids(world: str) -> str:
     return env_id("Rhombus", world).replace("Rhombus", "<Task>")
 
 
-def _cell(values: list[float]) -> str:
-    s = summarize(values)
-    if s.n == 1:
-        return f"{_fmt(s.mean)} (n=1)"
-    return f"{_fmt(s.mean)} ± {_fmt(s.std)}; IQM {_fmt(s.iqm)} [{_fmt(s.ci_low)}, {_fmt(s.ci_high)}] (n={s.n})"
+def _cell(s: dict[str, Any]) -> str:
+    if s["n"] == 1:
+        return f"{_fmt(s['mean'])} (n=1)"
+    return (
+        f"{_fmt(s['mean'])} ± {_fmt(s['std'])}; IQM {_fmt(s['iqm'])} [{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] "
+        f"(n={s['n']})"
+    )
 
 
-def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
-    """leaderboard.md: protocol, the MSE table, the other metrics, skipped jobs, figures."""
-    meta, rows = data["meta"], data["rows"]
+def render_page(docs: Path) -> str:
+    """docs/leaderboard.md, from docs/leaderboard/leaderboard.json alone."""
+    return render_markdown(json.loads((docs / "leaderboard" / "leaderboard.json").read_text()), "leaderboard")
+
+
+def render_markdown(data: dict, fig_prefix: str) -> str:
+    """leaderboard.md from the leaderboard.json data (``fig_prefix``: the figures' dir, relative to the
+    page): protocol, the MSE table (its stored aggregates), the other metrics, skipped jobs, figures."""
+    meta, rows, figs = data["meta"], data["rows"], data["figures"]
     cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
         cells[(r["agent"], r["task"])].append(r)
+    summary = {(c["agent"], c["task"]): c for c in data["cells"] if c["metric"] == "mse"}
     tasks = [t for t in meta["tasks"]]
     agents = [a for a in meta["agents"] if any((a, t) in cells for t in tasks)]
     lines = [
@@ -739,7 +759,7 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         "both coordinates, step 0 excluded); RMSE and max error of the Euclidean error in mm; controller time per step "
         "(median, ms) of `agent.act`; training steps and wall time of the policy.",
         "- A cell is mean ± sample std over training seeds, then the interquartile mean (IQM) with its 95% percentile-bootstrap "
-        "interval (2000 resamples, as rliable recommends), and n, the seeds behind it. Non-learning agents are "
+        f"interval ({N_BOOT} resamples; both from `rliable`), and n, the seeds behind it. Non-learning agents are "
         "deterministic and so run once (n=1). `sac` etc. are trained at this budget on CDRA-Track-v0 random references; "
         "`sac:shipped` is the checkpoint in `agents/rl/checkpoints/` (a single run, its own training budget shown "
         "below); `sac:task` is trained on the evaluated paper task itself (the second, labelled setting); `sac:rand` "
@@ -763,9 +783,7 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
             if not any(cells[(a, t)] for t in cols):
                 continue
             lines.append(
-                f"| {a} | "
-                + " | ".join(_cell([r["mse"] for r in cells[(a, t)]]) if cells[(a, t)] else "-" for t in cols)
-                + " |"
+                f"| {a} | " + " | ".join(_cell(summary[(a, t)]) if cells[(a, t)] else "-" for t in cols) + " |"
             )
     lines += [
         "",
@@ -838,8 +856,8 @@ def render_markdown(data: dict, figs: dict, fig_prefix: str) -> str:
         lines += [f"Every agent on {task}:", "", f"![{task}]({fig_prefix}/{name})", ""]
     if figs["episodes"]:
         lines += ["Per agent (the paper's Figs. 9-14: trajectory, x/y error, pulley inputs):", ""]
-        for (agent, task), name in sorted(figs["episodes"].items()):
-            lines.append(f"- [{agent} on {task}]({fig_prefix}/{name})")
+        for e in sorted(figs["episodes"], key=lambda e: (e["agent"], e["task"])):
+            lines.append(f"- [{e['agent']} on {e['task']}]({fig_prefix}/{e['file']})")
     return "\n".join(lines) + "\n"
 
 
@@ -999,10 +1017,9 @@ def publish(out: Path, docs: Path = REPO / "docs") -> None:
     for name in names:
         shutil.copy2(out / "figures" / name, target / name)
     write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
-    md = (out / "leaderboard.md").read_text().replace("](figures/", "](leaderboard/")
-    (docs / "leaderboard.md").write_text(md)
     write_json_atomic(target / "leaderboard.json", data)
-    write_reproduction(docs, data)
+    (docs / "leaderboard.md").write_text(render_page(docs))
+    write_reproduction(docs)
 
 
 if __name__ == "__main__":

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from benchmarks.mpc_speed import DOC, write_section
+from cdra_gym.paper import TASKS as PAPER_TASKS
+from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 
 START, END = "<!-- mpc_report:start -->", "<!-- mpc_report:end -->"
 FIG_DIR = DOC.parent / "mpc"
-PAPER_MSE = {"rhombus": 1e-4, "circle": 4.99e-5}
-"""The paper's section 3 (its "10e-5" for the rhombus read as 1e-4), obtained on the surrogate."""
 TARGET_MSE = {"rhombus": 1e-5, "circle": 5e-6}
 """Issue targets on the physics plant, default preset."""
 ROBUSTNESS = {
@@ -91,7 +91,6 @@ def _ik_pi(task: str, params: dict[str, Any]) -> dict[str, Any]:
 
     from agents.classical import IKPIAgent
     from agents.evaluate import run_episode
-    from benchmarks.jobs import PAPER_TASKS
 
     ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0)
     m = ep.metrics()
@@ -189,7 +188,7 @@ do not edit by hand. One closed loop: `python -m agents.nn_mpc --task {rhombus,c
    `accel_limit` at least the QP's 20 rad/s^2 bound: the change of pulley speed). A failed
    solve repeats the last applied move (the shifted previous plan after it) and is counted (`solver_failures`).
 
-## What the physics plant asked for beyond Table 3 (default preset, all measured here)
+## What the physics plant asked for beyond Table 3 (default preset)
 
 Table 3 was tuned on the network as the plant. On the physics plant a cable acts only at the edges of its pi/3
 deadband, with stiff dampers, and the tasks touch the joint stops; the default preset therefore adds:
@@ -204,8 +203,6 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
   at most {cap} (`MPCConfig.estimator_gain`; on a randomised env, the slowest corner of its box). The
   estimator closes a loop around a surrogate that has no cable dynamics, so it must stay slower than
   the slowest cable mode settles; the robustness sweep below shows the former fixed {old_gain} diverging.
-  Earlier, with the nominal kinematics as the model, gains of 0.5 and 1 made the loop unstable on 2 or 3
-  of 3 random references where 0.1 tracked all of them (the links lag their cables and lift off them).
 - **The surrogate shifted to the plant's ArmParams** (`params_shift`): where the env's (nominal)
   ArmParams differ from those the surrogate was fitted on, the model is evaluated at u minus
   `holding_offset`, the change of the pulley angles that hold the measured pose (the backlash taken up
@@ -214,11 +211,9 @@ deadband, with stiff dampers, and the tasks touch the joint stops; the default p
 - **Safeguard** (`fallback_error`, {fallback} m): past that measured error the ik-pi law takes the arm from
   the measured pose for the rest of the episode, its moves held to the same rate, input and
   acceleration bounds. It is a net for plants the surrogate does not fit at all, not a tracking law.
-- **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): a
-  pulley-speed jump of 2.7 rad/s in one step (the rhombus' first moves) gave a 75 N tension spike and
-  then threw the arm off all three cables. Bounding the whole plan's move changes instead distorted
-  the first move (random references: MSE 3e-4 with the bound on the plan, 5e-9 to 5e-7 with it on the
-  applied move).
+- **Pulley acceleration bound, 20 rad/s^2, on the applied move** (|du_1 - du_0| <= 20 dt^2): without
+  it, the pulley-speed jump of the rhombus' first moves spiked the cable tensions and threw the arm off
+  its cables; bounding the whole plan's move changes instead distorted the first move.
 - **Joint bounds**: the joints (differences of neighbouring pulley angles while the cables are loaded)
   within +-joint_limit, so that the pulleys do not wind past a link held by its stop; both paper
   tasks need a joint at its stop.
@@ -229,7 +224,8 @@ that the two presets differ by the bound alone.
 
 
 def _design_values() -> dict[str, Any]:
-    """The controller settings the prose names, read from their one home (agents.nn_mpc)."""
+    """The controller settings the prose names, read from their one home (agents.nn_mpc) when the
+    results are measured, and stored with them."""
     from agents.nn_mpc.controller import ESTIMATOR_MARGIN, MPCConfig
 
     cfg = MPCConfig()
@@ -241,17 +237,69 @@ def _design_values() -> dict[str, Any]:
     }
 
 
+STEP_BUDGET_MS = 1.0
+"""The controller's time budget per step (median), ms."""
+
+
+def _meets(rows: dict[tuple, dict[str, Any]], surrogate: str) -> bool | None:
+    """Whether the runs with this surrogate on the physics plant (default preset) meet TARGET_MSE on
+    every paper task (None if one is missing)."""
+    runs = [rows.get((task, "physics", "default", surrogate)) for task in TARGET_MSE]
+    if not all(runs):
+        return None
+    return all(m["mse"] <= TARGET_MSE[task] for task, m in zip(TARGET_MSE, runs, strict=True))
+
+
+def _static_vs_dynamic(rows: dict[tuple, dict[str, Any]]) -> str:
+    """The comparison of the two surrogates, each verdict read from the runs."""
+    st, dy = _meets(rows, "static"), _meets(rows, "dynamic")
+    if st is None or dy is None:
+        return ""
+    verdict = {True: "meets", False: "misses"}
+    dyn_ms = max(m["step_ms_median"] for k, m in rows.items() if k[1:] == ("physics", "default", "dynamic"))
+    over = "more" if dyn_ms > STEP_BUDGET_MS else "less"
+    both = (
+        f"both {'meet' if st else 'miss'} the tracking targets"
+        if st == dy
+        else (f"the static surrogate {verdict[st]} the tracking targets, the dynamic one {verdict[dy]} them")
+    )
+    return (
+        f" The default agent uses the static one: {both}, and the dynamic model's linearisation (NARX Jacobians "
+        f"and its free response over 60 steps) costs {over} than the {STEP_BUDGET_MS:g} ms budget (up to "
+        f"{dyn_ms:.2f} ms/step median here)."
+    )
+
+
+def _online_update(robust: dict[tuple, dict[str, Any]], paper: dict[tuple, dict[str, Any]]) -> str:
+    """What the runs say of the online update, and what the default runs used."""
+    none = {n: m for (n, u), m in robust.items() if u == "none"}
+    if not none:
+        return ""
+    worst_name, worst = max(none.items(), key=lambda kv: kv[1]["mse"])
+    target = TARGET_MSE["circle"]
+    within = "within" if worst["mse"] <= target else "beyond"
+    defaults = {m["config"]["online_update"] for m in paper.values() if m.get("config", {}).get("preset") == "default"}
+    default = f" The default runs above used `online_update={defaults.pop()!r}`." if len(defaults) == 1 else ""
+    return (
+        f"Without the update the worst of these plants ({worst_name}) tracks at {_fmt(worst['mse'])} m^2, {within} "
+        f"the circle's target {_fmt(target)} (the largest disturbance estimate in these runs was "
+        f"{max(m['max_disturbance_m'] for m in none.values()) * 1e3:.0f} mm: a changed backlash moves every link "
+        f"against its pulley).{default}"
+    )
+
+
 def render(res: dict[str, Any]) -> str:
+    """The mpc_report section of docs/mpc.md, from the results alone (docs/mpc/results.json)."""
     design = DESIGN
-    for key, value in _design_values().items():  # not str.format: the prose has {a,b} choices in it
+    for key, value in res["design"].items():  # not str.format: the prose has {a,b} choices in it
         design = design.replace("{" + key + "}", str(value))
     L = [START, design, "## Results (`python -m benchmarks.mpc_report`)", ""]
     L += [
         "Every row is one deterministic closed loop (env seed 0, the shipped surrogates "
         "`agents/models/static` and `agents/models/dynamic`), 4000 steps for the paper tasks. MSE is the "
         "paper's Eq. 3 in m^2, averaged over both coordinates; errors in mm are Euclidean. ms/step is "
-        "the controller's `act` time in that run (noisy: the machine's 2 cores were shared; "
-        "see the speed section for the side-by-side benchmark).",
+        "the controller's `act` time in that run (a single run, so noisy; see the speed section for the "
+        "side-by-side benchmark).",
         "",
         "### Paper tasks",
         "",
@@ -289,9 +337,10 @@ def render(res: dict[str, Any]) -> str:
             )
     L += [
         "",
-        "Static against dynamic surrogate on the physics plant (default preset): " + "; ".join(cmp) + ". The "
-        "default agent uses the static one: both meet the tracking targets and the dynamic model's linearisation "
-        "(NARX Jacobians and its free response over 60 steps) costs more than the 1 ms budget.",
+        "Static against dynamic surrogate on the physics plant (default preset): "
+        + "; ".join(cmp)
+        + "."
+        + _static_vs_dynamic(res["paper"]),
     ]
     L += ["", "Figures (trajectory as the paper's Figs. 9/12, x/y error as Figs. 10/13, pulleys as Figs. 11/14):", ""]
     for key, m in res["paper"].items():
@@ -312,11 +361,16 @@ def render(res: dict[str, Any]) -> str:
             f"| {task} | {r['max_abs_u']:.3f} (pi/3 = {math.pi / 3:.3f}) | {100 * r['share_beyond_pi_3']:.0f} % "
             f"of {r['points']} | {r['ik_missed']} |"
         )
+    beyond = any(r["share_beyond_pi_3"] > 0 for r in res["reach"].values())
     L += [
         "",
-        "So the paper's bound cannot hold these poses on our plant; the paper preset's rows above show what "
-        "the loop does when the bound is imposed (share of steps with a pulley on the bound), and the default "
-        "preset uses the pulleys' real range, +-pulley_range = +-pi.",
+        (
+            "So the paper's bound cannot hold these poses on our plant"
+            if beyond
+            else "The paper's bound holds these poses"
+        )
+        + "; the paper preset's rows above show what the loop does when the bound is imposed (share of steps with a "
+        "pulley on the bound), and the default preset uses the pulleys' real range, +-pulley_range = +-pi.",
         "",
         "### Robustness: plants the surrogate was not fitted on (circle, default preset)",
         "",
@@ -332,11 +386,9 @@ def render(res: dict[str, Any]) -> str:
         "`none` is the output-disturbance feedback alone; `rls` adds recursive least squares on an affine "
         "correction beside the surrogate (bias and Jacobian, forgetting 0.998). "
         f"The update lowered the MSE for: {', '.join(better) or 'none'}; it raised it for: {', '.join(worse) or 'none'}. "
-        "The disturbance feedback alone already absorbs these changes (its largest estimate in these runs was "
-        f"{max(m['max_disturbance_m'] for (n, u), m in res['robust'].items() if u == 'none') * 1e3:.0f} mm: "
-        "a changed backlash moves every link against its pulley), so the default keeps the online update off.",
+        + _online_update(res["robust"], res["paper"]),
         "",
-        *_render_sweep(res.get("sweep", {})),
+        *_render_sweep(res.get("sweep", {}), res["design"]),
         "### Random references (CDRA-Track-v0, 10 s each, default preset, static surrogate)",
         "",
         "| seed | MSE (m^2) | max error (mm) | solver failures |",
@@ -348,7 +400,7 @@ def render(res: dict[str, Any]) -> str:
     return "\n".join(L) + "\n"
 
 
-def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
+def _render_sweep(sweep: dict[tuple, dict[str, Any]], design: dict[str, Any]) -> list[str]:
     if not sweep:
         return []
     L = [
@@ -393,7 +445,7 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
             "map does not predict, the estimator feeds back, and the QP cancels it with the pulleys. On a soft "
             "cable the arm rings in a lightly damped mode; an estimator faster than that mode settles "
             "(`ArmParams.slow_cable_rate`) feeds the ringing back in phase and the oscillation grows. The same loop "
-            f"with the former fixed gain {OLD_LOOP['disturbance_gain']} and no safeguard:",
+            f"with the former fixed gain {design['old_gain']} and no safeguard:",
             "",
             "| plant change | task | MSE (m^2) | max error (mm) |",
             "|---|---|---|---|",
@@ -405,12 +457,28 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]]) -> list[str]:
             "On the stiff, heavily damped cable the former gain failed otherwise: at the rhombus vertex (1.2, 0), "
             "where every joint sits on its stop, the fast estimator wound the pulleys against the stopped links "
             "and the arm fell off its cables (the rhombus row above; the circle has no such vertex). "
-            f"The default gain is therefore {_design_values()['margin']} of twice that rate per step, capped at "
-            f"{_design_values()['cap']} (`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law "
-            f"if the error still passes {_design_values()['fallback']} m.",
+            f"The default gain is therefore {design['margin']} of twice that rate per step, capped at "
+            f"{design['cap']} (`MPCConfig.estimator_gain`), and a safeguard hands the arm to the ik-pi law "
+            f"if the error still passes {design['fallback']} m.",
             "",
         ]
     return L
+
+
+def load_results(path: Path) -> dict[str, Any]:
+    """docs/mpc/results.json with its "a|b|c" keys back as tuples."""
+    raw = json.loads(path.read_text())
+    return {g: {tuple(k.split("|")) if "|" in k else k: v for k, v in rows.items()} for g, rows in raw.items()}
+
+
+def render_page(docs: Path) -> str:
+    """docs/mpc.md whole: this section from docs/mpc/results.json, then the speed section from
+    docs/mpc/speed.json."""
+    from benchmarks import mpc_speed
+
+    report = render(load_results(docs / "mpc" / "results.json"))
+    speed = mpc_speed.render(json.loads((docs / "mpc" / mpc_speed.DATA_NAME).read_text()))
+    return report.rstrip("\n") + "\n\n" + speed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -423,9 +491,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     if args.render_only:
-        raw = json.loads((FIG_DIR / "results.json").read_text())
-        res = {g: {tuple(k.split("|")) if "|" in k else k: v for k, v in rows.items()} for g, rows in raw.items()}
-        write_section(render(res), args.doc, START, END)
+        write_section(render(load_results(FIG_DIR / "results.json")), args.doc, START, END)
         return 0
     import torch
 
@@ -434,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
 
     static = load_surrogate(None, kind="static")
     dynamic = load_surrogate(None, kind="dynamic")
-    res: dict[str, Any] = {"paper": {}, "reach": {}, "robust": {}, "track": {}}
+    res: dict[str, Any] = {"design": _design_values(), "paper": {}, "reach": {}, "robust": {}, "track": {}}
     for task in ("rhombus", "circle"):
         res["reach"][task] = reach_needed(task)
         for plant in ("physics", "surrogate"):

@@ -3,13 +3,16 @@
 ``python -m benchmarks.mpc_speed`` runs both agents in lockstep on two copies of the same task (each
 step, first the fast agent acts on its env, then the cvxpy agent on its own), so both see the same
 machine load; it also times the surrogate's Jacobian analytically and with torch autograd, and
-solves the same recorded QPs with both paths to check the first move. It writes its table into
-docs/mpc.md between the ``mpc_speed`` markers.
+solves the same recorded QPs with both paths to check the first move. It stores what it measured in
+docs/mpc/speed.json and writes its table, rendered from that file alone, into docs/mpc.md between the
+``mpc_speed`` markers (``--render-only``: from the stored file, without measuring).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -21,6 +24,8 @@ from agents.nn_mpc.predictors import torch_function
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
 START, END = "<!-- mpc_speed:start -->", "<!-- mpc_speed:end -->"
+DATA_NAME = "speed.json"
+"""What the benchmark measured, stored in docs/mpc/ beside the page's other data."""
 
 
 def _timeit(fn, n: int) -> np.ndarray:
@@ -59,10 +64,10 @@ def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
 
     import cdra_gym  # noqa: F401
     from agents.nn_mpc import make_default
+    from cdra_gym.paper import TASKS as PAPER_TASKS
 
-    env_id = {"rhombus": "CDRA-Rhombus-v0", "circle": "CDRA-Circle-v0"}[task]
     agents = {"daqp": make_default(surrogate=surrogate), "cvxpy": make_default(surrogate=surrogate, backend="cvxpy")}
-    envs = {k: gym.make(env_id) for k in agents}
+    envs = {k: gym.make(PAPER_TASKS[task]) for k in agents}
     state = {}
     for k, env in envs.items():
         obs, info = env.reset(seed=0)
@@ -100,16 +105,36 @@ def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
     return out
 
 
-def render(results: dict[str, Any], jac: dict[str, float], steps: int) -> str:
+def measure(tasks: list[str], steps: int) -> dict[str, Any]:
+    """Every figure of the section, with the machine it was measured on."""
+    import torch
+
+    torch.set_num_threads(1)
+    from agents.surrogates import load_surrogate
+
+    surrogate = load_surrogate(None, kind="static")
+    machine = {"python": platform.python_version(), "cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]}
+    jac = jacobian_timings(surrogate)
+    return {
+        "steps": steps,
+        "machine": machine,
+        "jacobian": jac,
+        "results": {t: lockstep(t, steps, surrogate) for t in tasks},
+    }
+
+
+def render(data: dict[str, Any]) -> str:
+    """The section, from the stored measurement alone."""
+    results, jac, steps, machine = data["results"], data["jacobian"], data["steps"], data["machine"]
     lines = [
         START,
         "## Controller time per step (`python -m benchmarks.mpc_speed`)",
         "",
         f"Both agents (static shipped surrogate, default preset) run in lockstep on two copies of each task "
         f"for {steps} steps, alternating step by step, so both see the same load. Controller time = "
-        "linearisation + input target + QP + bookkeeping (the `act` call). This machine has 2 cores shared "
-        f"with other jobs, so the figures are noisy: medians are the figures to compare. Python "
-        f"{platform.python_version()}.",
+        "linearisation + input target + QP + bookkeeping (the `act` call). Measured on "
+        f"{machine['cpus']} CPUs with a load average of {machine['load_1min']:.1f} at the start, Python "
+        f"{machine['python']}: single runs are noisy, medians are the figures to compare.",
         "",
         "| task | path | median ms | p99 ms | max ms | solver failures | QP only, median ms |",
         "|---|---|---|---|---|---|---|",
@@ -160,16 +185,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent)")
     ap.add_argument("--tasks", nargs="+", default=["rhombus", "circle"], choices=["rhombus", "circle"])
     ap.add_argument("--doc", type=Path, default=DOC, help="Markdown file to write the section into")
+    ap.add_argument(
+        "--render-only", action="store_true", help=f"rewrite the section from docs/mpc/{DATA_NAME} without measuring"
+    )
     args = ap.parse_args(argv)
-    import torch
-
-    torch.set_num_threads(1)
-    from agents.surrogates import load_surrogate
-
-    surrogate = load_surrogate(None, kind="static")
-    jac = jacobian_timings(surrogate)
-    results = {t: lockstep(t, args.steps, surrogate) for t in args.tasks}
-    text = render(results, jac, args.steps)
+    path = DOC.parent / "mpc" / DATA_NAME
+    if args.render_only:
+        data = json.loads(path.read_text())
+    else:
+        data = measure(args.tasks, args.steps)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    text = render(data)
     write_section(text, args.doc)
     print(text)
     return 0

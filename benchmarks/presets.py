@@ -19,9 +19,9 @@ import numpy as np
 import agents
 import cdra_gym
 from agents.evaluate import run_episode
-from agents.rl.common import git_revision
 from cdra_gym.envs.presets import WORLDS, env_id
 from cdra_gym.physics import ArmParams
+from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[1]
 MOVE_STEPS = 500  # ik-pi along the rhombus's first side for 2.5 s, at 89 mm/s ...
@@ -209,6 +209,11 @@ def render(data: dict) -> str:
             f"{c['pymunk_steps']} | {c['steps_per_s']:,.0f} |"
         )
     return "\n".join(out) + "\n"
+
+
+def render_page(docs: Path) -> str:
+    """docs/presets.md from docs/presets.json alone."""
+    return render(json.loads((docs / "presets.json").read_text()))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,11 +1,10 @@
 """docs/reproduction.md: the paper's numbers beside ours (generated, never hand-edited).
 
-Reads what the other benchmarks wrote, if present:
+Reads what the other benchmarks stored in docs/, if present (a pure render: nothing is measured):
 
-* system identification (the paper's Table 2): ``docs/sysid/**/*.json``, then the shipped
-  surrogate's metadata ``agents/models/static.json``, holding a split (``train``/``training``,
-  ``validation``, ``test``/``testing``) with ``mse`` and ``r`` entries, at the top level or under
-  ``table2``, ``splits`` or ``metrics``;
+* system identification (the paper's Table 2): ``docs/sysid/metrics.json``, the ``metrics.json``
+  that ``python -m agents.sysid`` writes, read at the experiment the paper's MPC used
+  (``cdra_gym.paper.TABLE2_MPC_NETWORK``: its ``train``, ``validation`` and ``test`` parts);
 * the NN-MPC closed loops: ``docs/mpc/**/metrics.json`` (``mse`` in m^2), the task, the plant
   (``surrogate``/``physics``) and the preset (``default``/``paper``) read from its ``task``,
   ``plant`` and ``config.preset`` fields or else from the file's path;
@@ -24,17 +23,15 @@ from typing import Any
 
 import numpy as np
 
+from cdra_gym.paper import TABLE2, TABLE2_MPC_NETWORK
+from cdra_gym.paper import TRACKING_MSE as PAPER_TRACKING
+
 REPO = Path(__file__).resolve().parents[1]
 NOT_YET = "not yet measured"
-
-# The paper's Table 2 (experiment 3, the network it used: 20 neurons, 70/15/15 split).
-PAPER_TABLE2 = {
-    "training": (2.59517e-4, 0.999840),
-    "validation": (2.49828e-4, 0.999848),
-    "testing": (3.00858e-4, 0.999810),
-}
-PAPER_TRACKING = {"rhombus": 1e-4, "circle": 4.99e-5}
-_SPLITS = {"training": ("train", "training"), "validation": ("validation", "val"), "testing": ("test", "testing")}
+SYSID_METRICS = Path("sysid") / "metrics.json"
+"""Where docs/ stores the metrics.json of the sysid run behind the shipped surrogates."""
+_PARTS = {"train": "training", "validation": "validation", "test": "testing"}
+"""The parts of a sysid experiment, by the names the paper's Table 2 gives them."""
 
 
 def _read_json(path: Path) -> Any:
@@ -45,23 +42,20 @@ def _read_json(path: Path) -> Any:
 
 
 def sysid_table(docs: Path) -> tuple[dict[str, tuple[float, float]], Path | None]:
-    """Our Table 2 (split -> (mse, r)) from the first sysid JSON that has it, and its path."""
-    candidates = [*sorted((docs / "sysid").glob("**/*.json")), docs.parent / "agents" / "models" / "static.json"]
-    for path in candidates:
-        data = _read_json(path)
-        if not isinstance(data, dict):
-            continue
-        for root in (data.get("table2"), data.get("splits"), data.get("metrics"), data):
-            if not isinstance(root, dict):
-                continue
-            found = {}
-            for split, keys in _SPLITS.items():
-                entry = next((root[k] for k in keys if isinstance(root.get(k), dict)), None)
-                if entry is not None and "mse" in entry:
-                    found[split] = (float(entry["mse"]), float(entry.get("r", entry.get("R", np.nan))))
-            if found:
-                return found, path
-    return {}, None
+    """Our Table 2 (part -> (mse, r), the parts named train, validation, test) from
+    docs/sysid/metrics.json at the paper's MPC experiment, and that file's path ({} and None
+    when the file or the experiment is absent)."""
+    path = docs / SYSID_METRICS
+    data = _read_json(path)
+    experiment = data.get(TABLE2_MPC_NETWORK) if isinstance(data, dict) else None
+    if not isinstance(experiment, dict):
+        return {}, None
+    found = {
+        part: (float(experiment[part]["mse"]), float(experiment[part]["r"]))
+        for part in _PARTS
+        if isinstance(experiment.get(part), dict)
+    }
+    return found, (path if found else None)
 
 
 def mpc_results(docs: Path) -> dict[tuple[str, str, str], tuple[float, Path]]:
@@ -83,6 +77,15 @@ def mpc_results(docs: Path) -> dict[tuple[str, str, str], tuple[float, Path]]:
 
 def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = None) -> Path:
     """Write docs/reproduction.md from what docs/ holds; returns its path."""
+    path = docs / "reproduction.md"
+    docs.mkdir(parents=True, exist_ok=True)
+    path.write_text(render_page(docs, leaderboard))
+    return path
+
+
+def render_page(docs: Path, leaderboard: dict | None = None) -> str:
+    """docs/reproduction.md from what docs/ holds (``leaderboard``: the leaderboard.json data, default
+    docs/leaderboard/leaderboard.json)."""
     if leaderboard is None:
         leaderboard = _read_json(docs / "leaderboard" / "leaderboard.json")
     table2, t2_path = sysid_table(docs)
@@ -97,20 +100,20 @@ def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = No
         "",
         "## Table 2: the neural surrogate fit",
         "",
-        "The paper's experiment 3 (20 neurons, 70/15/15 division), the network its MPC used.",
+        f"The paper's experiment 3 (`{TABLE2_MPC_NETWORK}`: 20 neurons, 70/15/15 division), the network its MPC used.",
         "",
         "| split | paper MSE | paper R | ours MSE | ours R |",
         "|---|---|---|---|---|",
     ]
-    for split, (mse, r) in PAPER_TABLE2.items():
-        ours = table2.get(split)
+    for part, (mse, _, r, _) in TABLE2[TABLE2_MPC_NETWORK].items():
+        ours = table2.get(part)
         o = f"{ours[0]:.4g} | {ours[1]:.8f}" if ours else f"{NOT_YET} | {NOT_YET}"
-        lines.append(f"| {split} | {mse:.6g} | {r:.6f} | {o} |")
+        lines.append(f"| {_PARTS[part]} | {mse:.6g} | {r:.6f} | {o} |")
     lines += [
         "",
         f"Source: `{t2_path.relative_to(docs.parent)}`."
         if t2_path
-        else f"Source: none yet under `docs/sysid/` ({NOT_YET}).",
+        else f"Source: no `docs/{SYSID_METRICS}` yet ({NOT_YET}).",
         "",
     ]
     lines += [
@@ -141,10 +144,7 @@ def write_reproduction(docs: Path = REPO / "docs", leaderboard: dict | None = No
         lines.append(f"Leaderboard: `docs/leaderboard.md` ({m['budget']} budget, `{m.get('command')}`).")
     else:
         lines.append(f"Leaderboard: {NOT_YET}.")
-    path = docs / "reproduction.md"
-    docs.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return "\n".join(lines) + "\n"
 
 
 def _best(leaderboard: dict | None, task: str) -> str:

@@ -169,12 +169,17 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
     docs = tmp_path / "docs"
     text = write_reproduction(docs, leaderboard=None).read_text()
     assert text.count(NOT_YET) >= 8 and "2.59517e-4" not in text and "0.000259517" in text
-    write_json_atomic(docs / "sysid" / "static" / "metrics.json", {"table2": {"train": {"mse": 1.5e-6, "r": 0.99999}}})
+    # the metrics.json of a tiny `python -m agents.sysid` run, as that command writes it
+    sysid = json.loads((Path(__file__).parent / "data" / "sysid_metrics.json").read_text())
+    (docs / "sysid").mkdir(parents=True)
+    (docs / "sysid" / "metrics.json").write_text(json.dumps(sysid))
     write_json_atomic(docs / "mpc" / "rhombus-surrogate" / "metrics.json", {"mse": 2.5e-7})
     write_json_atomic(docs / "mpc" / "circle" / "metrics.json", {"mse": 3.5e-6, "plant": "physics"})
     board = {"rows": [{"agent": "ik-pi", "task": "circle", "mse": 4e-7}], "meta": {"budget": "smoke", "command": "x"}}
     text = write_reproduction(docs, leaderboard=board).read_text()
-    assert "1.5e-06" in text and "0.999990" in text
+    test = sysid["static-h20-70/15/15"]["test"]
+    assert f"| testing | 0.000300858 | 0.999810 | {test['mse']:.4g} | {test['r']:.8f} |" in text
+    assert "Source: `docs/sysid/metrics.json`." in text
     assert "| rhombus | 0.0001 | 2.5e-07 | not yet measured | not yet measured |" in text
     assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | not yet measured | 4e-07 (`ik-pi`, n=1) |" in text
 

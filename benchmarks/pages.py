@@ -1,0 +1,81 @@
+"""Every generated page of docs/ with the stored data it is rendered from and its pure render.
+
+A page is measured once, stored as JSON committed beside it, and rendered from that JSON alone (no
+clock, no git, no measurement), so that ``python -m benchmarks.pages`` rebuilds every page without
+rerunning anything and ``tests/test_pages.py`` fails when a page and its data disagree. Figures are
+not re-rendered here. Adding a page is one ``Page`` line in ``PAGES``.
+
+    python -m benchmarks.pages            # rewrite every page from its data
+    python -m benchmarks.pages --check    # exit 1 listing the pages that differ
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
+
+
+@dataclass(frozen=True)
+class Page:
+    """One generated page: its path and its data's, relative to docs/, and its render."""
+
+    page: str
+    data: tuple[str, ...]
+    """The stored JSON files the page is rendered from."""
+    render: str
+    """``module:function`` taking the docs dir and returning the page's text."""
+    command: str
+    """The command that measures the data and writes the page."""
+
+    def render_text(self, docs: Path = DOCS) -> str:
+        module, _, name = self.render.partition(":")
+        fn: Callable[[Path], str] = getattr(importlib.import_module(module), name)
+        return fn(docs)
+
+
+PAGES: tuple[Page, ...] = (
+    Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard:render_page",
+         "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
+    Page("reproduction.md", ("sysid/metrics.json", "mpc/results.json", "leaderboard/leaderboard.json"),
+         "benchmarks.reproduction:render_page", "python -m benchmarks.reproduction"),
+    Page("mpc.md", ("mpc/results.json", "mpc/speed.json"), "benchmarks.mpc_report:render_page",
+         "python -m benchmarks.mpc_report; python -m benchmarks.mpc_speed"),
+    Page("presets.md", ("presets.json",), "benchmarks.presets:render_page", "python -m benchmarks.presets"),
+)  # fmt: skip
+"""The generated pages (reproduction.md also reads docs/mpc/*/metrics.json, and says "not yet
+measured" for what is absent)."""
+
+
+def stale(docs: Path = DOCS) -> list[str]:
+    """The pages whose file differs from what their data renders to."""
+    out = []
+    for page in PAGES:
+        path = docs / page.page
+        if not path.exists() or path.read_text() != page.render_text(docs):
+            out.append(page.page)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.pages", description=__doc__.split("\n")[0])
+    ap.add_argument("--check", action="store_true", help="write nothing; exit 1 listing the pages that differ")
+    args = ap.parse_args(argv)
+    if args.check:
+        bad = stale()
+        for name in bad:
+            print(f"docs/{name} differs from its data: rerender with `python -m benchmarks.pages`")
+        return 1 if bad else 0
+    for page in PAGES:
+        (DOCS / page.page).write_text(page.render_text())
+        print(f"docs/{page.page}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
