@@ -194,8 +194,8 @@ def render(data: dict) -> str:
         "",
         "## Cost of the Randomized world",
         "",
-        f"CDRA-Track-v0 with random actions, {pr['speed_steps']} steps per run, one run each (the machine's other load "
-        f"shows in single runs). Default params: {sp['default_steps_per_s']:,.0f} steps/s. pymunk steps per control "
+        f"CDRA-Track-v0 with random actions, {pr['speed_steps']} steps per run, one run each (single runs, so noisy)"
+        f". Default params: {sp['default_steps_per_s']:,.0f} steps/s. pymunk steps per control "
         f"step over {pr['draws']} resets of CDRA-Track-Randomized-v0: mean {d['mean']:.1f}, median {d['median']:g}, 90th percentile "
         f"{d['p90']:g}, max {d['max']}. At the corners of the box:",
         "",
