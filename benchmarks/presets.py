@@ -19,9 +19,9 @@ import numpy as np
 import agents
 import cdra_gym
 from agents.evaluate import run_episode
-from agents.rl.common import git_revision
 from cdra_gym.envs.presets import WORLDS, env_id
 from cdra_gym.physics import ArmParams
+from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[1]
 MOVE_STEPS = 500  # ik-pi along the rhombus's first side for 2.5 s, at 89 mm/s ...
@@ -194,8 +194,8 @@ def render(data: dict) -> str:
         "",
         "## Cost of the Randomized world",
         "",
-        f"CDRA-Track-v0 with random actions, {pr['speed_steps']} steps per run, one run each (the machine's other load "
-        f"shows in single runs). Default params: {sp['default_steps_per_s']:,.0f} steps/s. pymunk steps per control "
+        f"CDRA-Track-v0 with random actions, {pr['speed_steps']} steps per run, one run each (single runs, so noisy)"
+        f". Default params: {sp['default_steps_per_s']:,.0f} steps/s. pymunk steps per control "
         f"step over {pr['draws']} resets of CDRA-Track-Randomized-v0: mean {d['mean']:.1f}, median {d['median']:g}, 90th percentile "
         f"{d['p90']:g}, max {d['max']}. At the corners of the box:",
         "",
@@ -209,6 +209,11 @@ def render(data: dict) -> str:
             f"{c['pymunk_steps']} | {c['steps_per_s']:,.0f} |"
         )
     return "\n".join(out) + "\n"
+
+
+def render_page(docs: Path) -> str:
+    """docs/presets.md from docs/presets.json alone."""
+    return render(json.loads((docs / "presets.json").read_text()))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import benchmarks.leaderboard as lb
-from benchmarks.aggregate import bootstrap_ci, iqm, summarize
+from benchmarks.aggregate import iqm, iqm_interval, summarize
 from benchmarks.jobs import job_id, write_json_atomic
 
 
@@ -35,15 +36,24 @@ def test_summarize_hand_made_numbers():
 
 
 def test_bootstrap_interval_is_seeded_and_degenerate_for_constants():
-    assert bootstrap_ci([3.0] * 6) == (3.0, 3.0)
+    assert iqm_interval([3.0] * 6) == (3.0, 3.0)
     x = np.random.default_rng(0).normal(size=10)
-    assert bootstrap_ci(x, seed=1) == bootstrap_ci(x, seed=1)
-    lo, hi = bootstrap_ci(x)
+    assert iqm_interval(x, seed=1) == iqm_interval(x, seed=1)
+    lo, hi = iqm_interval(x)
     assert lo < iqm(x) < hi
-    wide = bootstrap_ci(x * 10)
+    wide = iqm_interval(x * 10)
     assert wide[1] - wide[0] == pytest.approx(10 * (hi - lo))
     with pytest.raises(ValueError):
-        bootstrap_ci(x, confidence=1.5)
+        iqm_interval(x, confidence=1.5)
+
+
+def test_rliable_interval_matches_a_percentile_bootstrap_by_hand():
+    from scipy.stats import trim_mean
+
+    x = np.random.default_rng(3).lognormal(size=7)
+    idx = np.random.default_rng(4).integers(0, x.size, size=(20_000, x.size))
+    by_hand = np.percentile([trim_mean(x[i], 0.25) for i in idx], [2.5, 97.5])
+    assert iqm_interval(x, n_boot=20_000) == pytest.approx(tuple(by_hand), rel=0.03)
 
 
 def test_write_json_atomic_leaves_no_temporary_files(tmp_path):
@@ -159,12 +169,17 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
     docs = tmp_path / "docs"
     text = write_reproduction(docs, leaderboard=None).read_text()
     assert text.count(NOT_YET) >= 8 and "2.59517e-4" not in text and "0.000259517" in text
-    write_json_atomic(docs / "sysid" / "static" / "metrics.json", {"table2": {"train": {"mse": 1.5e-6, "r": 0.99999}}})
+    # the metrics.json of a tiny `python -m agents.sysid` run, as that command writes it
+    sysid = json.loads((Path(__file__).parent / "data" / "sysid_metrics.json").read_text())
+    (docs / "sysid").mkdir(parents=True)
+    (docs / "sysid" / "metrics.json").write_text(json.dumps(sysid))
     write_json_atomic(docs / "mpc" / "rhombus-surrogate" / "metrics.json", {"mse": 2.5e-7})
     write_json_atomic(docs / "mpc" / "circle" / "metrics.json", {"mse": 3.5e-6, "plant": "physics"})
     board = {"rows": [{"agent": "ik-pi", "task": "circle", "mse": 4e-7}], "meta": {"budget": "smoke", "command": "x"}}
     text = write_reproduction(docs, leaderboard=board).read_text()
-    assert "1.5e-06" in text and "0.999990" in text
+    test = sysid["static-h20-70/15/15"]["test"]
+    assert f"| testing | 0.000300858 | 0.999810 | {test['mse']:.4g} | {test['r']:.8f} |" in text
+    assert "Source: `docs/sysid/metrics.json`." in text
     assert "| rhombus | 0.0001 | 2.5e-07 | not yet measured | not yet measured |" in text
     assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | not yet measured | 4e-07 (`ik-pi`, n=1) |" in text
 
