@@ -262,8 +262,11 @@ class BacklashAgent:
         if self._side is None:
             self._side = np.where(u - phi >= 0, 1.0, -1.0)
         s = self._side
+        # the pulley-minus-link angle never leaves +-backlash/2 (plus the stretch), and reaches it on
+        # the side that pulls: a deflection past the estimate raises it, a pulling cable sets it
+        deflection = s * (u - phi)
         pulling = (np.sign(tension) == s) & (tension != 0)
-        self._half = np.where(pulling, np.maximum(s * (u - phi), 0.0), self._half)
+        self._half = np.where(pulling, np.maximum(deflection, 0.0), np.maximum(self._half, deflection))
         phi_ref = self._path_at(t + 1)
         w_ref = (self._path_at(t + 2) - self._path_at(t)) / (2 * dt)
         w_des = w_ref + self.gain * (phi_ref - phi)

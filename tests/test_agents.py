@@ -11,13 +11,14 @@ import yaml
 
 import agents
 import cdra_gym  # noqa: F401  (registers the envs)
-from agents.classical import HoldAgent, IKPIAgent
+from agents.classical import BacklashAgent, HoldAgent, IKPIAgent
 from agents.evaluate import run_episode
 from agents.rl.common import HYPERPARAMS, PolicyTransform, TransformWrapper, load_config
 from agents.rl.policy import make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
 from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.physics import ArmParams
 
 
 def slow_circle(steps: int = 600, radius: float = 0.04) -> np.ndarray:
@@ -37,6 +38,7 @@ def test_make_unknown_agent_lists_valid_names():
 def test_make_returns_classical_agents():
     assert isinstance(agents.make("ik-pi"), IKPIAgent)
     assert isinstance(agents.make("hold"), HoldAgent)
+    assert isinstance(agents.make("ik-bc"), BacklashAgent)
 
 
 # ---------------------------------------------------------------------------- classical
@@ -63,6 +65,47 @@ def test_ikpi_rejects_bad_gains():
         IKPIAgent(max_rate=0)
     with pytest.raises(RuntimeError, match="reset"):
         IKPIAgent().act(np.zeros(41), {})
+
+
+def test_ikbc_tracks_where_no_load_takes_up_the_backlash():
+    # gravity 0: the links float inside their deadbands; ik-pi, which holds the pulleys where the
+    # backlash would be taken up against gravity, loses the arm, the inverse deadband does not
+    def run(agent):
+        env = gym.make("CDRA-Circle-Horizontal-v0", max_episode_steps=1000)
+        return run_episode(env, agent, seed=0).metrics()
+
+    bc, pi = run(BacklashAgent()), run(IKPIAgent())
+    assert bc["mse"] < 1e-4, bc
+    assert pi["mse"] > 100 * bc["mse"], (pi["mse"], bc["mse"])
+    assert bc["max_error_mm"] < 30.0, bc
+
+
+def test_ikbc_measures_the_backlash_it_is_not_told():
+    # the agent's nominal model says pi/3; the plant's cables have 1.4 rad of play
+    env = gym.make("CDRA-Rhombus-Horizontal-v0", params={"backlash": 1.4}, max_episode_steps=1000)
+    agent = BacklashAgent(params=ArmParams(gravity=0.0))
+    assert run_episode(env, agent, seed=0).metrics()["mse"] < 1e-4
+
+
+def test_ikbc_holds_the_loaded_side_under_gravity():
+    env = gym.make("CDRA-Circle-v0", max_episode_steps=1000)
+    assert run_episode(env, BacklashAgent(), seed=0).metrics()["mse"] < 1e-6
+
+
+def test_ikbc_rejects_bad_settings_and_unmeasured_links():
+    with pytest.raises(ValueError, match="landing"):
+        BacklashAgent(landing=1.0)
+    with pytest.raises(ValueError, match="gain"):
+        BacklashAgent(gain=float("nan"))
+    with pytest.raises(RuntimeError, match="reset"):
+        BacklashAgent().act(np.zeros(41), {})
+    env = gym.make("CDRA-Circle-Horizontal-v0")
+    _, info = env.reset(seed=0)
+    agent = BacklashAgent()
+    agent.reset(env)
+    info = {**info, "link_angles": np.full(3, np.nan)}
+    with pytest.raises(ValueError, match="link angles"):
+        agent.act(np.zeros(1), info)
 
 
 @pytest.mark.parametrize("mode", ["rate", "position", "acceleration"])
