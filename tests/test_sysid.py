@@ -319,7 +319,7 @@ def test_cli_tiny_budget(tmp_path, capsys):
     metrics = main(
         ["--out", str(out), "--records", "4", "--heldout", "1", "--duration", "1.5", "--max-epochs", "15",
          "--adam-epochs", "20", "--adam-time", "2", "--dyn-iters", "3", "--window", "10", "--replay-steps", "15",
-         "--diagnostics", "0", "--no-progress", "--docs", str(tmp_path / "docs")]
+         "--diagnostics", "0", "--db-iters", "2", "--db-window", "20", "--no-progress", "--docs", str(tmp_path / "docs")]
     )  # fmt: skip
     saved = json.loads((out / "metrics.json").read_text())
     names = ["static-h10-70/15/15", "static-h20-80/10/10", "static-h20-70/15/15", "dynamic-narx-residual"]

@@ -11,7 +11,10 @@ scaling of inputs and outputs inside. ``DynamicSurrogate`` is a NARX model built
 net, y_{k+1} = s(u_{k+1}) + g(r_k, ..., r_{k-na+1}, u_{k+1}, du_{k+1}, ..., du_{k-nb+3}), with
 r_j = y_j - s(u_j) the static net's residual and du_j = u_j - u_{j-1}; ``u_hist[-1]`` is the pulley
 angle at the same instant as the predicted output (the command of the step being predicted).
-docs/sysid.md explains the choice and gives the measured errors.
+``DeadbandSurrogate`` is a state-space model of the links inside their deadbands (absolute link
+angles and speeds, the play operator of the backlash and a tanh net for the free links), for worlds
+where the end effector is no function of the pulley angles. docs/sysid.md explains the choices and
+gives the measured errors.
 
 Models are stored as a torch ``state_dict`` (``.pt``) plus JSON metadata beside it (``.json``:
 architecture, scalings, the ArmParams they were fitted on, signal definitions, metrics and the
@@ -32,12 +35,17 @@ from typing import Any
 
 import numpy as np
 
-from cdra_gym.physics import ArmParams
+from cdra_gym.physics import COUPLING, ArmParams
 
 FORMAT = "cdra-gym surrogate v1"
 MODELS_DIR = Path(__file__).resolve().parent / "models"
-DEFAULT_FILES = {"static": MODELS_DIR / "static.pt", "dynamic": MODELS_DIR / "dynamic.pt"}
-"""The shipped default surrogates, reproduced by ``python -m agents.sysid``."""
+DEFAULT_FILES = {
+    "static": MODELS_DIR / "static.pt",
+    "dynamic": MODELS_DIR / "dynamic.pt",
+    "deadband": MODELS_DIR / "dynamic-horizontal.pt",
+}
+"""The shipped default surrogates, reproduced by ``python -m agents.sysid`` (static and dynamic in
+the paper's world, deadband in the horizontal one, ``--params '{"gravity": 0}'``)."""
 
 SIGNALS = {
     "u": "pulley angles C, B, A (rad) after the control step: the commanded angles after the plant's "
@@ -378,9 +386,185 @@ class DynamicSurrogate:
         return cls(static, residual, na, nb, metadata)
 
 
-Surrogate = StaticSurrogate | DynamicSurrogate
-"""A surrogate of either kind, as ``load_surrogate`` returns it and the NN-MPC's predictors use it."""
-_CLASSES: dict[str, type] = {"static": StaticSurrogate, "dynamic": DynamicSurrogate}
+# ---------------------------------------------------------------------------------------- deadband
+class DeadbandSurrogate:
+    """A state-space model of the links behind their deadbands, for worlds where the end effector
+    is no function of the pulley angles (the horizontal arm, gravity 0).
+
+    State ``x`` (6,): the absolute link angles phi (rad) and their speeds omega (rad/s), C, B, A.
+    One control step with the pulley angles ``u`` (3,) after it:
+
+    1. omega_f = omega + g(q, omega, u - phi): a tanh net g for what moves a free link (joint
+       friction, the reaction of the other links along the chain; and gravity where there is some),
+       q = the relative joint angles of phi;
+    2. phi_f = phi + dt omega_f, the links coasting;
+    3. the play operator: phi_p = clip(phi_f, u - backlash/2, u + backlash/2), each cable holding
+       its link inside its deadband (the cables are stiff and overdamped, so an engaged link moves
+       with its pulley);
+    4. the joint stops: the relative angles of phi_p clipped to +-joint_limit, giving phi';
+    5. omega' = (phi' - phi) / dt.
+
+    The output is the end effector of the new state, y = forward_kinematics(q'). Every piece but
+    g is the plant's known geometry (``arch``: backlash, joint_limit, link_length, dt, from the
+    ArmParams the model was fitted on).
+
+    Args:
+        net: g, a ``TanhNet`` 9 -> H -> 3 (rad/s per step).
+        arch: backlash, joint_limit, link_length and dt of the world (floats).
+        metadata: the JSON metadata, kept as ``self.metadata``.
+    """
+
+    kind = "deadband"
+    n_state = 6
+    CONSTANTS = ("backlash", "joint_limit", "link_length", "dt")
+    """The ArmParams-derived constants of the model (``dt`` is ``control_dt``)."""
+
+    def __init__(self, net: TanhNet, arch: Mapping[str, float], metadata: dict[str, Any] | None = None) -> None:
+        if (net.n_in, net.n_out) != (9, 3):
+            raise ValueError(f"the deadband net maps 9 -> 3, got {net.n_in} -> {net.n_out}")
+        missing = [k for k in self.CONSTANTS if k not in arch]
+        if missing:
+            raise ValueError(f"deadband architecture lacks {missing}")
+        self.net = net
+        self.backlash, self.joint_limit, self.link_length, self.dt = (float(arch[k]) for k in self.CONSTANTS)
+        self.metadata = dict(metadata or {})
+        w1, k1, b1, w2, b2, y0 = net._folded
+        self._w1, self._c1, self._w2, self._c2 = w1, b1 - k1, w2, b2 + y0
+
+    @classmethod
+    def for_params(cls, net: TanhNet, params: ArmParams, metadata: dict[str, Any] | None = None) -> DeadbandSurrogate:
+        """The model for the world of ``params``."""
+        arch = {"backlash": params.backlash, "joint_limit": params.joint_limit}
+        arch.update(link_length=params.link_length, dt=params.control_dt)
+        return cls(net, arch, metadata)
+
+    @staticmethod
+    def initial_state(link_angles: np.ndarray, link_speeds: np.ndarray | None = None) -> np.ndarray:
+        """x (6,) from measured absolute link angles (rad) and speeds (rad/s, default at rest)."""
+        phi = np.asarray(link_angles, dtype=float).reshape(3)
+        w = np.zeros(3) if link_speeds is None else np.asarray(link_speeds, dtype=float).reshape(3)
+        return np.concatenate([phi, w])
+
+    # -------------------------------------------------------------------- one step
+    def _step(self, x: np.ndarray, u: np.ndarray, jac: bool) -> tuple[np.ndarray, Any, Any]:
+        phi, w = x[:3], x[3:]
+        q = np.diff(phi, prepend=0.0)
+        z = np.concatenate([q, w, u - phi])
+        a = np.tanh(self._w1 @ z + self._c1)
+        w_f = w + self._w2 @ a + self._c2
+        phi_f = phi + self.dt * w_f
+        half = self.backlash / 2
+        lo, hi = u - half, u + half
+        phi_p = np.minimum(np.maximum(phi_f, lo), hi)
+        q_p = np.diff(phi_p, prepend=0.0)
+        lim = self.joint_limit
+        q_s = np.minimum(np.maximum(q_p, -lim), lim)
+        phi_n = np.cumsum(q_s)
+        x_n = np.concatenate([phi_n, (phi_n - phi) / self.dt])
+        if not jac:
+            return x_n, None, None
+        dz = (self._w2 * (1.0 - a * a)) @ self._w1  # d g / d z, (3, 9)
+        # z = [D phi, w, u - phi]: d g / d phi, d w, d u
+        g_phi = dz[:, :3] @ _DIFF - dz[:, 6:]
+        g_w, g_u = dz[:, 3:6], dz[:, 6:]
+        free = ((phi_f > lo) & (phi_f < hi)).astype(float)
+        inside = (np.abs(q_p) < lim).astype(float)
+        stops = COUPLING @ (inside[:, None] * _DIFF)  # d phi' / d phi_p
+        # d phi_f / d (phi, w, u)
+        f_x = np.hstack([np.eye(3) + self.dt * g_phi, self.dt * (np.eye(3) + g_w)])
+        f_u = self.dt * g_u
+        p_x = free[:, None] * f_x
+        p_u = free[:, None] * f_u + np.diag(1.0 - free)
+        n_x, n_u = stops @ p_x, stops @ p_u
+        a_mat = np.vstack([n_x, (n_x - np.hstack([np.eye(3), np.zeros((3, 3))])) / self.dt])
+        b_mat = np.vstack([n_u, n_u / self.dt])
+        return x_n, a_mat, b_mat
+
+    def _check(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x must be a finite state of shape (6,) (phi, omega), got {x.shape}")
+        return x, _as_inputs(u, 3, "u")[0].reshape(3)
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state (6,) after one control step from x (6,) with pulley angles u (3,) after it."""
+        return self._step(*self._check(x, u), jac=False)[0]
+
+    def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d x' / d x (6, 6) and d x' / d u (6, 3) of ``step(x, u)`` (analytic; the clips
+        contribute their active branch, as everywhere but on a deadband edge or a stop)."""
+        _, a_mat, b_mat = self._step(*self._check(x, u), jac=True)
+        return a_mat, b_mat
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """End effector (m), (2,) for x (6,) or (N, 2) for states (N, 6)."""
+        phi = np.asarray(x, dtype=float)[..., :3]
+        ll = self.link_length
+        return np.stack([ll + ll * np.cos(phi).sum(axis=-1), ll * np.sin(phi).sum(axis=-1)], axis=-1)
+
+    def output_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d y / d x (2, 6) at x (6,)."""
+        phi = np.asarray(x, dtype=float)[:3]
+        ll = self.link_length
+        return np.hstack([np.vstack([-ll * np.sin(phi), ll * np.cos(phi)]), np.zeros((2, 3))])
+
+    # -------------------------------------------------------------------- horizons
+    def simulate(self, x0: np.ndarray, u_seq: np.ndarray, states: bool = False) -> np.ndarray:
+        """Free run from x0 (6,) with pulley angles u_1..u_N (N, 3): outputs y_1..y_N (N, 2) in m,
+        or the states x_1..x_N (N, 6) with ``states``."""
+        x = self._check(x0, np.zeros(3))[0]
+        u_seq = np.atleast_2d(_as_inputs(u_seq, 3, "u_seq")[0])
+        xs = np.empty((len(u_seq), 6))
+        for k, u in enumerate(u_seq):
+            x = self._step(x, u, jac=False)[0]
+            xs[k] = x
+        return xs if states else self.output(xs)
+
+    def linearise(self, x0: np.ndarray, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Free run from x0 along u_1..u_N (N, 3) and its sensitivity: y_1..y_N (N, 2) and
+        d y_k / d u_j (N, 2, N, 3), zero for j > k, as an MPC linearises along its horizon."""
+        x = self._check(x0, np.zeros(3))[0]
+        u_seq = np.atleast_2d(_as_inputs(u_seq, 3, "u_seq")[0])
+        n = len(u_seq)
+        ys = np.empty((n, 2))
+        jac = np.zeros((n, 2, n, 3))
+        sens = np.zeros((6, 3 * n))  # d x_k / d (u_1..u_N)
+        ll = self.link_length
+        for k, u in enumerate(u_seq):
+            x, a_mat, b_mat = self._step(x, u, jac=True)
+            sens[:, : 3 * k] = a_mat @ sens[:, : 3 * k]
+            sens[:, 3 * k : 3 * k + 3] = b_mat
+            phi = x[:3]
+            c_mat = np.vstack([-ll * np.sin(phi), ll * np.cos(phi)])
+            ys[k] = ll + ll * np.cos(phi).sum(), ll * np.sin(phi).sum()
+            jac[k, :, : k + 1] = (c_mat @ sens[:3, : 3 * k + 3]).reshape(2, k + 1, 3)
+        return ys, jac
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return self.net.state_dict("net.")
+
+    def architecture(self) -> dict[str, Any]:
+        return {
+            "type": "deadband state space: x = (phi, omega); omega += g(q, omega, u - phi); "
+            "phi = stops(clip(phi + dt omega, u - backlash/2, u + backlash/2)); y = FK(phi)",
+            "n_state": 6,
+            "hidden": self.net.hidden,
+            **{k: getattr(self, k) for k in self.CONSTANTS},
+        }
+
+    @classmethod
+    def from_state_dict(cls, sd: Mapping[str, np.ndarray], metadata: dict[str, Any]) -> DeadbandSurrogate:
+        arch = metadata["architecture"]
+        return cls(TanhNet.from_state_dict(sd, "net.", (9, int(arch["hidden"]), 3)), arch, metadata)
+
+
+_DIFF = np.eye(3) - np.eye(3, k=-1)
+"""q = _DIFF @ phi: relative joint angles from absolute link angles."""
+
+
+Surrogate = StaticSurrogate | DynamicSurrogate | DeadbandSurrogate
+"""A surrogate of any kind, as ``load_surrogate`` returns it and the NN-MPC's predictors use it."""
+_CLASSES: dict[str, type] = {"static": StaticSurrogate, "dynamic": DynamicSurrogate, "deadband": DeadbandSurrogate}
 
 
 # ---------------------------------------------------------------------------------------- files
@@ -404,8 +588,8 @@ def save_surrogate(model: Surrogate, path: str | Path, metadata: dict[str, Any])
     """
     import torch
 
-    if not isinstance(model, (StaticSurrogate, DynamicSurrogate)):
-        raise ValueError(f"model must be a StaticSurrogate or DynamicSurrogate, got {type(model).__name__}")
+    if not isinstance(model, tuple(_CLASSES.values())):
+        raise ValueError(f"model must be one of {sorted(_CLASSES)} surrogates, got {type(model).__name__}")
     if "arm_params" not in metadata:
         raise ValueError("metadata must hold 'arm_params' (the ArmParams dict the model was fitted on)")
     ArmParams.from_any(metadata["arm_params"])  # validates the field names and values
@@ -446,7 +630,7 @@ def load_surrogate(
     fitted on, warns (``UserWarning``) naming the differing fields.
     """
     if kind is not None and kind not in _CLASSES:
-        raise ValueError(f"kind must be 'static', 'dynamic' or None, got {kind!r}")
+        raise ValueError(f"kind must be one of {sorted(_CLASSES)} or None, got {kind!r}")
     pt, js = _paths(DEFAULT_FILES[kind or "static"] if path is None else path)
     for f in (js, pt):
         if not f.is_file():

@@ -23,9 +23,10 @@ from tqdm.auto import tqdm
 
 from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
+from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, state_records
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
 from agents.sysid.replay import REFERENCES, replay
-from agents.sysid.report import figures, markdown
+from agents.sysid.report import figures, markdown, world_section
 from agents.sysid.static import divide_random, fit_static
 from cdra_gym.physics import ArmParams, forward_kinematics
 
@@ -44,7 +45,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         description=__doc__,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    ap.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    ap.add_argument("--out", type=Path, default=None, help="output directory (created); required unless --render-only")
     ap.add_argument("--seed", type=int, default=0, help="seed of the data, the splits and the weights")
     g = ap.add_argument_group("data (chirp excitation)")
     g.add_argument("--records", type=int, default=d.n_records, help="number of chirp records, each from rest")
@@ -83,7 +84,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="range of the band's fast edge, Hz",
     )
     g.add_argument(
-        "--params", type=str, default=None, help="ArmParams overrides as JSON, e.g. '{\"payload_mass\": 0.05}'"
+        "--params",
+        type=str,
+        default=None,
+        help="the world: ArmParams overrides as a JSON object, e.g. '{\"gravity\": 0}' (default: the paper's)",
+    )
+    g.add_argument(
+        "--world",
+        type=str,
+        default=None,
+        help="name of the world in file names and the page: models <kind>-WORLD.pt, DOCS/sysid/WORLD/ "
+        "(default: 'paper' for the paper's ArmParams, which keeps the plain names, else 'custom')",
     )
     g = ap.add_argument_group("static nets (Levenberg-Marquardt)")
     g.add_argument(
@@ -102,6 +113,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     g.add_argument(
         "--window", type=int, default=60, help="free-run training window, steps (Table 3's prediction horizon)"
     )
+    g = ap.add_argument_group("deadband state-space model (agents.surrogates.DeadbandSurrogate)")
+    g.add_argument("--db-hidden", type=int, default=16, help="hidden neurons of its free-link net")
+    g.add_argument("--db-iters", type=int, default=300, help="Adam iterations of free-run training (0 skips it)")
+    g.add_argument("--db-window", type=int, default=200, help="free-run training window, steps")
     g = ap.add_argument_group("outputs")
     g.add_argument(
         "--replay-steps",
@@ -124,12 +139,82 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     g.add_argument(
         "--docs", type=Path, default=None, help="also write the report as DOCS/sysid.md with figures in DOCS/sysid/"
     )
+    g.add_argument(
+        "--render-only",
+        action="store_true",
+        help="only rewrite DOCS/sysid.md from the metrics stored under DOCS/sysid/ (no run; --out unused)",
+    )
     g.add_argument("--threads", type=int, default=1, help="torch threads")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     args = ap.parse_args(argv)
+    if args.render_only:
+        if args.docs is None:
+            ap.error("--render-only needs --docs")
+        return args
+    if args.out is None:
+        ap.error("--out is required (unless --render-only)")
+    try:
+        args.arm_params = parse_params(args.params)
+    except ValueError as e:
+        ap.error(f"--params: {e}")
+    if args.world is None:
+        args.world = "paper" if args.arm_params == ArmParams() else "custom"
+    if not args.world.replace("-", "").replace("_", "").isalnum():
+        ap.error(f"--world must be a plain name (letters, digits, - and _), got {args.world!r}")
     if args.heldout < 1 or args.records < args.heldout + 2:
         ap.error(f"need --heldout >= 1 and --records >= heldout + 2 (got {args.records}, {args.heldout})")
     return args
+
+
+def parse_params(text: str | None) -> ArmParams:
+    """The ArmParams of ``--params``: a JSON object of field overrides (None: the paper's world).
+    Raises ValueError naming the problem (bad JSON, not an object, unknown field, bad value)."""
+    if text is None:
+        return ArmParams()
+    try:
+        overrides = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"not valid JSON ({e}): {text!r}") from e
+    if not isinstance(overrides, dict):
+        raise ValueError(f"must be a JSON object of ArmParams fields, got {type(overrides).__name__}: {text!r}")
+    return ArmParams.from_any(overrides)
+
+
+def docs_dir(docs: Path, world: str) -> Path:
+    """Where a world's metrics.json and figures are stored under DOCS: sysid/ for the paper's world,
+    sysid/WORLD/ for another."""
+    return docs / "sysid" if world == "paper" else docs / "sysid" / world
+
+
+def render_page(docs: Path) -> Path:
+    """Write DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world
+    stored under DOCS/sysid/*/metrics.json (by name)."""
+    main_json = docs / "sysid" / "metrics.json"
+    worlds = sorted((docs / "sysid").glob("*/metrics.json"))
+    if not main_json.is_file() and not worlds:
+        raise FileNotFoundError(f"no metrics stored under {docs / 'sysid'}: run python -m agents.sysid --docs {docs}")
+    if main_json.is_file():
+        text = markdown(json.loads(main_json.read_text()), "sysid")
+    else:
+        text = "# System identification: chirp data and neural surrogates\n"
+    for js in worlds:
+        text += "\n" + world_section(json.loads(js.read_text()), f"sysid/{js.parent.name}")
+    page = docs / "sysid.md"
+    page.write_text(text)
+    return page
+
+
+def model_file(kind: str, world: str) -> str:
+    """File name of a surrogate of ``kind`` fitted in ``world`` (the paper's world keeps the plain name)."""
+    return f"{kind}.pt" if world == "paper" else f"{kind}-{world}.pt"
+
+
+def edge_fractions(ds: sysid_data.Dataset) -> dict[str, list[float]]:
+    """Per cable C, B, A, the fraction of samples engaged on each edge of its deadband: "minus"
+    (link angle = pulley angle - backlash/2, the cable pulling the link counter-clockwise, tension
+    > 0) and "plus" (link angle = pulley angle + backlash/2, tension < 0)."""
+    t = ds.extra["cable_tension"]
+    return {"minus": np.mean(t > 1e-6, axis=0).tolist(), "plus": np.mean(t < -1e-6, axis=0).tolist()}
 
 
 def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
@@ -147,11 +232,13 @@ def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
         "stop_fraction": float(np.mean(np.any(np.abs(ds.extra["joint_angles"]) > params.joint_limit - 1e-3, axis=1))),
         "physics_static_mse": float(np.mean(err)),
         "physics_static_mse_per_record": [float(np.mean(err[ds.record == r])) for r in range(ds.n_records)],
+        "edge_fraction": edge_fractions(ds),
     }
 
 
-def surrogate_timing(static, dynamic, calls: int = 1000) -> dict:
-    """Microseconds per call of the surrogates' evaluation and Jacobians (best of 5 repeats)."""
+def surrogate_timing(static, dynamic, deadband=None, calls: int = 1000, horizon: int = 60) -> dict:
+    """Microseconds per call of the surrogates' evaluation and Jacobians (best of 5 repeats); for
+    the deadband model also a free run with its sensitivities along a ``horizon``-step horizon."""
     u = np.array([0.6, 0.5, 0.4])
     y_hist = np.tile([1.5, 0.1], (dynamic.na, 1))
     u_hist = np.tile(u, (dynamic.nb, 1))
@@ -161,20 +248,36 @@ def surrogate_timing(static, dynamic, calls: int = 1000) -> dict:
         "dynamic_step_us": lambda: dynamic.step(y_hist, u_hist),
         "dynamic_jacobians_us": lambda: dynamic.jacobians(y_hist, u_hist),
     }
+    if deadband is not None:
+        x = deadband.initial_state(u - deadband.backlash / 2)
+        u_seq = u + 0.05 * np.sin(np.arange(horizon) / 7.0)[:, None]
+        cases["deadband_step_us"] = lambda: deadband.step(x, u)
+        cases["deadband_jacobians_us"] = lambda: deadband.jacobians(x, u)
     out: dict = {"calls": calls}
     for name, fn in cases.items():
         out[name] = min(timeit.repeat(fn, number=calls, repeat=5)) / calls * 1e6
+    if deadband is not None:
+        n = max(1, calls // horizon)
+        out["horizon"] = horizon
+        out["deadband_horizon_linearise_us"] = (
+            min(timeit.repeat(lambda: deadband.linearise(x, u_seq), number=n, repeat=5)) / n * 1e6
+        )
     return out
 
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
+    if args.render_only:
+        page = render_page(args.docs)
+        if not args.no_progress:
+            print(f"wrote {page}")
+        return {}
     t_start = time.perf_counter()
     torch.set_num_threads(args.threads)
     show = not args.no_progress
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    params = ArmParams.from_any(json.loads(args.params) if args.params else None)
+    params = args.arm_params
     config = sysid_data.ChirpConfig(
         mode=args.mode,
         n_records=args.records,
@@ -186,7 +289,7 @@ def main(argv: list[str] | None = None) -> dict:
         f_end_min=args.f_end[0],
         f_end_max=args.f_end[1],
     )
-    n_stages = 4 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
+    n_stages = 5 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
     stages = tqdm(total=n_stages, desc="sysid", unit="stage", disable=not show)
 
     # ---------------------------------------------------------------- data
@@ -198,7 +301,16 @@ def main(argv: list[str] | None = None) -> dict:
     ident = ds.record < n_id
     u_id, y_id = ds.u[ident], ds.y[ident]
     heldout = records[n_id:]
-    metrics: dict = {"data": {**data_stats(ds, params), "excitation": asdict(config), "dt": params.control_dt}}
+    metrics: dict = {
+        "world": args.world,
+        "arm_params": params.to_dict(),
+        "data": {
+            **data_stats(ds, params),
+            "excitation": asdict(config),
+            "hold": sysid_data.hold_side(config, params),
+            "dt": params.control_dt,
+        },
+    }
     diagnostics = {}
     if args.diagnostics > 0:
         base = {"n_records": args.diagnostics, "record_duration": args.duration}
@@ -333,6 +445,7 @@ def main(argv: list[str] | None = None) -> dict:
         "window": args.window,
         "val_curve": dres.val_curve,
     }
+    dm["static_on_test_records"] = {k: dm["test_static"][k] for k in ("mse", "r")}
     metrics[dyn_name] = dm
     u_te, y_te = heldout[0]
     trace = {
@@ -341,6 +454,41 @@ def main(argv: list[str] | None = None) -> dict:
         "trace_dynamic": dyn.simulate(y_te[k0 - dyn.na + 1 : k0 + 1], u_te[k0 + 1 :], u0_hist=u_te[1 : k0 + 1]),
     }
     stages.update(1)
+
+    # ---------------------------------------------------------------- deadband state-space model
+    deadband = None
+    if args.db_iters > 0:
+        stages.set_postfix_str("deadband")
+        srecs = state_records(ds)
+        db_train, db_val, db_test = srecs[: n_id - n_val], srecs[n_id - n_val : n_id], srecs[n_id:]
+        deadband, db_res, physics_only = fit_deadband(
+            params,
+            db_train,
+            db_val,
+            hidden=args.db_hidden,
+            iterations=args.db_iters,
+            window=args.db_window,
+            seed=args.seed,
+        )
+        db: dict = {"architecture": deadband.architecture()}
+        for part, recs in (("train", db_train), ("validation", db_val), ("test", db_test)):
+            db[part] = deadband_metrics(deadband, recs)
+            db[part + "_static"] = static_on_records(best_model, [r[:2] for r in recs], 0)
+        db["static_on_test_records"] = {k: db["test_static"][k] for k in ("mse", "r")}
+        db["test_physics_only"] = deadband_metrics(physics_only, db_test)
+        db["training"] = {
+            "method": "adam, free run",
+            "iterations": db_res.iterations,
+            "best_iteration": db_res.best_iteration,
+            "seconds": db_res.seconds,
+            "window": args.db_window,
+            "val_curve": db_res.val_curve,
+        }
+        metrics["dynamic-deadband"] = db
+        trace["deadband_plant"] = y_te[1:]
+        trace["deadband_static"] = best_model.predict(u_te[1:])
+        trace["deadband"] = free_run(deadband, db_test[0])
+        trace["deadband_physics_only"] = free_run(physics_only, db_test[0])
 
     # ---------------------------------------------------------------- replays
     replays = {}
@@ -371,7 +519,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     save_surrogate(
         best_model,
-        models_dir / "static.pt",
+        models_dir / model_file("static", args.world),
         {
             **common,
             "experiment": best,
@@ -380,18 +528,31 @@ def main(argv: list[str] | None = None) -> dict:
     )
     save_surrogate(
         dyn,
-        models_dir / "dynamic.pt",
+        models_dir / model_file("dynamic", args.world),
         {
             **common,
             "experiment": dyn_name,
             "metrics": {k: dm[k] for k in ("train", "validation", "test", "test_one_step")},
         },
     )
-    metrics["timing"] = surrogate_timing(best_model, dyn)
+    if deadband is not None:
+        save_surrogate(
+            deadband,
+            models_dir / model_file("deadband", args.world),
+            {
+                **common,
+                "experiment": "dynamic-deadband",
+                "metrics": {k: db[k] for k in ("train", "validation", "test", "static_on_test_records")},
+            },
+        )
+    metrics["timing"] = surrogate_timing(best_model, dyn, deadband)
     best_test = metrics[best]["test"]
     dyn_test = dm["test"]["mse"]
     dyn_static_same = dm["test_static"]["mse"]
     elapsed = time.perf_counter() - t_start
+    best_dyn = min((k for k in metrics if k.startswith("dynamic-")), key=lambda k: metrics[k]["validation"]["mse"])
+    metrics["best_dynamic"] = best_dyn
+    bd = metrics[best_dyn]
     metrics["targets"] = [
         {
             "target": "best static 20-neuron test MSE <= 3.0e-4 m^2",
@@ -409,6 +570,12 @@ def main(argv: list[str] | None = None) -> dict:
             "met": dyn_test <= best_test["mse"] / 5,
         },
         {
+            "target": "best dynamic free-run test MSE <= static on the same test records / 5",
+            "measured": f"{bd['test']['mse']:.3e} ({best_dyn}) vs {bd['static_on_test_records']['mse']:.3e} / 5 = "
+            f"{bd['static_on_test_records']['mse'] / 5:.3e}",
+            "met": bd["test"]["mse"] <= bd["static_on_test_records"]["mse"] / 5,
+        },
+        {
             "target": "whole run <= 120 s",
             "measured": f"{elapsed:.1f} s (before the report is written)",
             "met": elapsed <= 120,
@@ -421,21 +588,20 @@ def main(argv: list[str] | None = None) -> dict:
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "cpus": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
-        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "arm_params"},
     }
-    fig_names = []
     view = SimpleNamespace(u=ds.u, y=ds.y, record=ds.record, metadata=ds.metadata, u_ident=u_id, y_ident=y_id)
-    targets = [(out / "figures", "figures", out / "report.md")]
+    metrics["figures"] = figures(out / "figures", view, best, best_model, best_split, trace, replays)
+    metrics["command"] = common["command"]
+    report = markdown if args.world == "paper" else world_section
+    (out / "report.md").write_text(report(metrics, "figures"))
     if args.docs is not None:
-        targets.append((args.docs / "sysid", "sysid", args.docs / "sysid.md"))
-    fig_names = figures(out / "figures", view, best, best_model, best_split, trace, replays)
-    for fig_dir, rel, md_path in targets:
-        if fig_dir != out / "figures":
-            fig_dir.mkdir(parents=True, exist_ok=True)
-            for name in fig_names:
-                shutil.copyfile(out / "figures" / name, fig_dir / name)
-        md_path.parent.mkdir(parents=True, exist_ok=True)
-        md_path.write_text(markdown(metrics, rel, fig_names, common["command"]))
+        stored = docs_dir(args.docs, args.world)
+        stored.mkdir(parents=True, exist_ok=True)
+        for name in metrics["figures"]:
+            shutil.copyfile(out / "figures" / name, stored / name)
+        (stored / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
+        render_page(args.docs)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
     stages.update(stages.total - stages.n)
     stages.close()

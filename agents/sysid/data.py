@@ -12,17 +12,21 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from cdra_gym.physics import ArmParams, ArmSim, holding_pulley_angles
+from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles
 
 STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "link_angles", "cable_tension")
 """ArmState fields recorded per sample (arrays keyed by these names in a Dataset)."""
+
+
+HOLDS = ("auto", "load", "acceleration")
+"""The values of ``ChirpConfig.hold``."""
 
 
 @dataclass(frozen=True)
@@ -31,7 +35,7 @@ class ChirpConfig:
 
     The defaults sweep each joint over its range (chirp amplitudes 0.6-1.0 joint_limit, softly held
     0.06 rad inside the stops) with no link past +-1.15 rad, and send the pulleys the angles that
-    hold that pose with the backlash taken up against gravity (link angle + pi/6). The pulleys then
+    hold that pose with the backlash taken up against gravity (link angle + pi/6; ``hold``). The pulleys then
     span about [-0.6, 1.7] rad: the angles that hold the rhombus and the circle ([-0.55, 1.6]) and
     the part of the MPC's range |u| <= pi/3 that holds the arm in the tasks' workspace. The band
     (0.02-0.1 Hz rising or falling to 0.2-0.4 Hz) keeps the cables loaded; docs/sysid.md gives the
@@ -72,11 +76,29 @@ class ChirpConfig:
     cable for a moment; at 0.6-0.8 Hz many do, see docs/sysid.md)."""
     ramp: float = 1.5
     """Half-cosine fade-in from rest at the start of each record, in s."""
+    hold: str = "auto"
+    """"joint" mode: which edge of its deadband each pulley holds its link on. "load": against the
+    load (``holding_pulley_angles``), the side gravity keeps taken up; "acceleration": the edge that
+    accelerates the link the way its target accelerates (link angle + backlash/2 while the target's
+    speed rises, - backlash/2 while it falls), so every extreme of a link's speed sends its pulley
+    across the deadband and each cable engages both edges (following the target's direction of
+    motion instead lets the links coast into their stops far more often); "auto": "load" under
+    gravity, "acceleration" without it (where "load" would leave every link on one edge of a
+    deadband it floats in)."""
+    reversal_hysteresis: float = 0.05
+    """"acceleration" hold: a link target's speed must move this far (rad/s) back from its last
+    extreme before its pulley changes edge, so that a target at constant speed does not flip the
+    pulley back and forth."""
+    flip_time: float = 0.3
+    """"acceleration" hold: a pulley crosses the deadband along a raised-cosine S-curve lasting
+    flip_time (s), so that it meets the link on the other edge with no speed of its own relative to
+    it; a pulley crossing at its rate limit would strike the link hard enough to make its cable slip
+    (cable_max_tension)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name == "mode":
+            if f.name in ("mode", "hold"):
                 continue
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ValueError(f"ChirpConfig.{f.name} must be a finite number, got {v!r}")
@@ -88,6 +110,8 @@ class ChirpConfig:
             raise ValueError(f"need 0 < amplitude_min <= amplitude_max, got {self.amplitude_min}, {self.amplitude_max}")
         if not 0 < self.f_start_min <= self.f_start_max or not 0 < self.f_end_min <= self.f_end_max:
             raise ValueError("chirp bands need 0 < f_*_min <= f_*_max")
+        if self.hold not in HOLDS:
+            raise ValueError(f"ChirpConfig.hold must be one of {HOLDS}, got {self.hold!r}")
         if self.mode not in ("joint", "pulley"):
             raise ValueError(f"ChirpConfig.mode must be 'joint' or 'pulley', got {self.mode!r}")
         if self.joint_margin < 0 or self.link_angle_max <= 0:
@@ -143,7 +167,44 @@ def chirp_inputs(config: ChirpConfig, params: ArmParams, rng: np.random.Generato
         phi = soft_clip(phi_prev + soft_clip(sig[:, i], lim), phi_max)
         q[:, i] = phi - phi_prev
         phi_prev = phi
-    return np.array([holding_pulley_angles(qk, params) for qk in q]), drawn
+    if hold_side(config, params) == "load":
+        return np.array([holding_pulley_angles(qk, params) for qk in q]), drawn
+    phi = absolute_angles(q)
+    speed = np.gradient(phi, dt, axis=0)
+    sides = edge_sides(speed, config.reversal_hysteresis)
+    return phi + smooth_steps(sides, max(1, round(config.flip_time / dt))) * params.backlash / 2, drawn
+
+
+def hold_side(config: ChirpConfig, params: ArmParams) -> str:
+    """``config.hold`` resolved: "load" or "acceleration" ("auto" follows whether there is gravity)."""
+    if config.hold != "auto":
+        return config.hold
+    return "load" if params.gravity > 0 else "acceleration"
+
+
+def smooth_steps(signal: np.ndarray, n: int) -> np.ndarray:
+    """Each column of ``signal`` (m, c) filtered causally by a raised-cosine window of n samples:
+    a step becomes an S-curve of n samples with zero slope at both ends; before the first sample
+    the signal is taken as its first value."""
+    w = np.hanning(n + 2)[1:-1]
+    w /= w.sum()
+    padded = np.vstack([np.repeat(signal[:1], n - 1, axis=0), signal])
+    return np.stack([np.convolve(padded[:, i], w, mode="valid") for i in range(signal.shape[1])], axis=1)
+
+
+def edge_sides(signal: np.ndarray, hysteresis: float) -> np.ndarray:
+    """+1 while each column of ``signal`` (n, m) rises, -1 while it falls, changing once it has moved
+    ``hysteresis`` back from its last extreme; +1 to begin with (the edge the home pose is held on)."""
+    out = np.empty_like(signal, dtype=float)
+    for i in range(signal.shape[1]):
+        side, extreme = 1.0, signal[0, i]
+        for k, a in enumerate(signal[:, i]):
+            if side * (a - extreme) > 0:
+                extreme = a
+            elif abs(a - extreme) > hysteresis:
+                side, extreme = -side, a
+            out[k, i] = side
+    return out
 
 
 @dataclass
@@ -162,6 +223,9 @@ class Dataset:
     y0: np.ndarray
     extra: dict[str, np.ndarray]
     metadata: dict[str, Any]
+    state0: dict[str, np.ndarray] = field(default_factory=dict)
+    """Each record's rest state before its first step, per ``STATE_FIELDS`` name (n_records, dim);
+    empty for datasets saved before it was recorded."""
 
     @property
     def n_records(self) -> int:
@@ -180,6 +244,7 @@ class Dataset:
         path = Path(path)
         arrays = {"u": self.u, "y": self.y, "record": self.record, "u0": self.u0, "y0": self.y0}
         arrays.update({f"state_{k}": v for k, v in self.extra.items()})
+        arrays.update({f"state0_{k}": v for k, v in self.state0.items()})
         np.savez_compressed(path, metadata=np.array(json.dumps(self.metadata)), **arrays)
         return path
 
@@ -196,8 +261,9 @@ class Dataset:
             base = {k: data.pop(k) for k in ("u", "y", "record", "u0", "y0")}
         except (OSError, ValueError, KeyError) as e:
             raise ValueError(f"dataset {path} is not a cdra-gym sysid dataset: {e}") from e
-        extra = {k.removeprefix("state_"): v for k, v in data.items()}
-        return cls(**base, extra=extra, metadata=metadata)
+        state0 = {k.removeprefix("state0_"): v for k, v in data.items() if k.startswith("state0_")}
+        extra = {k.removeprefix("state_"): v for k, v in data.items() if k.startswith("state_")}
+        return cls(**base, extra=extra, metadata=metadata, state0=state0)
 
 
 def git_revision(cwd: str | Path | None = None) -> str | None:
@@ -233,6 +299,7 @@ def generate(
     n_steps = int(round(config.record_duration / params.control_dt))
     cols: dict[str, list[np.ndarray]] = {k: [] for k in STATE_FIELDS}
     u0, y0, drawn_all = [], [], []
+    rest: dict[str, list[np.ndarray]] = {k: [] for k in STATE_FIELDS}
     bar = tqdm(total=n_rec * n_steps, desc="chirp data", unit="step", disable=not progress, leave=False)
     for r in range(n_rec):
         rng = np.random.default_rng([seed, r])
@@ -242,6 +309,8 @@ def generate(
         s = sim.state()
         u0.append(s.pulley_angles)
         y0.append(s.ee_pos)
+        for name in STATE_FIELDS:
+            rest[name].append(getattr(s, name))
         rows: dict[str, np.ndarray] = {k: np.empty((n_steps, 2 if k == "ee_pos" else 3)) for k in STATE_FIELDS}
         for k, cmd in enumerate(commands):
             s = sim.step(cmd)
@@ -273,4 +342,5 @@ def generate(
         y0=np.array(y0),
         extra=stacked,
         metadata=metadata,
+        state0={k: np.array(v) for k, v in rest.items() if k not in ("ee_pos", "pulley_angles")},
     )
