@@ -158,53 +158,50 @@ def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarra
     return q
 
 
-class BacklashAgent:
-    """Inverse kinematics behind an inverse deadband: each pulley puts one edge of its cable's deadband
-    against its link and moves that edge so the link follows the reference's joint path.
+class InverseDeadband:
+    """The inverse of the cables' deadband: pulley angles that put one edge of each deadband against
+    its link and move that edge so the link follows a path of absolute link angles.
 
     A cable only pulls: with its deadband of width ``backlash`` it can push link i up (its lower
     edge, pulley angle u_i = phi_i + backlash/2: side s_i = +1) or down (upper edge, s_i = -1), never
     both. Under gravity the load keeps a link on one edge (``holding_pulley_angles``); with no load
     (``gravity=0``) a link coasts on inside the deadband as soon as its edge slows down, so the side
-    has to follow the motion. Every step, with phi and w the measured absolute link angles and
-    speeds (from ``info``: a plant that measures them, not a surrogate), phi_ref the path of
-    ``follow_ik`` along the reference and w_ref its central difference:
+    has to follow the motion. Each call, with phi and w the measured absolute link angles and speeds
+    and phi_ref, w_ref the path's next angles and speeds:
 
         w_des = w_ref + gain (phi_ref - phi)                              (rad/s, per link)
         side  = the load's side where |gravity torque| > load_threshold, else flipped when
                 s (w - w_des) > speed_tolerance (the link runs ahead of where its edge can hold
                 it back); a side changes only while the edge is in contact
-        gap   = s (phi - edge),  edge = u - s backlash/2                   (rad, >= 0 off contact)
+        gap   = s (phi - edge),  edge = u - s h                            (rad, >= 0 off contact)
         edge' = phi + w dt - s landing gap   while gap > 2 contact_gap (closing in on the link),
                 phi + w_des dt                otherwise (in contact: the link moves with its edge)
-        u'    = edge' + s backlash/2, through ``env.action_for`` (the rate limit)
+        u'    = edge' + s h
 
     An engaged stiff cable makes the link move with its edge, so the edge's speed on contact is the
     link's speed after it: the edge closes in by a fraction ``landing`` of the gap left each step,
-    rather than striking the link at the pulley's rate limit. The half backlash of each cable is
-    taken from ``params`` and re-measured while the cable pulls (u - phi on the pulling side), so a
-    plant whose backlash differs from the nominal one is followed.
+    rather than striking the link at the pulley's rate limit. h, each cable's half backlash, starts at
+    ``params.backlash / 2`` and is re-measured from the deflection u - phi, which never leaves +-h
+    (plus the cable's stretch) and reaches it on the side that pulls: a deflection past the estimate
+    raises it, a pulling cable sets it. So a plant with more or less play than ``params`` is followed.
 
     Args:
+        params: the nominal plant (backlash, gravity torques, control_dt).
         gain: link-angle feedback on the edge speed, in 1/s.
         speed_tolerance: link speed past the desired one (rad/s) that makes a cable change sides.
         landing: fraction in [0, 1) of the gap to the link left after each step of an approach.
         contact_gap: gap (rad) within which an edge counts as in contact.
         load_threshold: gravity torque on a link (N m) above which its side is the load's.
-        params: the geometry to invert (default: the env's configured ``ArmParams``, without any
-            per-reset randomisation: the nominal model).
     """
-
-    name = "ik-bc"
 
     def __init__(
         self,
+        params: ArmParams,
         gain: float = 10.0,
         speed_tolerance: float = 0.1,
         landing: float = 0.1,
         contact_gap: float = 0.001,
         load_threshold: float = 0.01,
-        params: ArmParams | None = None,
     ) -> None:
         for label, value in (
             ("gain", gain),
@@ -216,11 +213,81 @@ class BacklashAgent:
                 raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
         if not (0 <= landing < 1):
             raise ValueError(f"landing must be in [0, 1), got {landing!r}")
+        self.params = params
         self.gain = float(gain)
         self.speed_tolerance = float(speed_tolerance)
         self.landing = float(landing)
         self.contact_gap = float(contact_gap)
         self.load_threshold = float(load_threshold)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the sides and the measured backlash (a new episode)."""
+        self.side: np.ndarray | None = None
+        self.half = np.full(3, self.params.backlash / 2)
+
+    def command(
+        self,
+        joint_angles: np.ndarray,
+        joint_velocities: np.ndarray,
+        pulley_angles: np.ndarray,
+        cable_tension: np.ndarray,
+        phi_ref: np.ndarray,
+        w_ref: np.ndarray,
+    ) -> np.ndarray:
+        """The pulley angles (rad) to move to this step, from the measured state (relative joint
+        angles and speeds, pulley angles, signed cable tensions: ``ArmState``'s fields) and the
+        path's next absolute link angles phi_ref (rad) and speeds w_ref (rad/s)."""
+        q = np.asarray(joint_angles, dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(joint_velocities))):
+            raise ValueError(
+                "the inverse deadband needs measured link angles and speeds; this plant does not model them"
+            )
+        p = self.params
+        phi = absolute_angles(q)
+        w = np.cumsum(np.asarray(joint_velocities, dtype=float))  # absolute link speeds
+        u = np.asarray(pulley_angles, dtype=float)
+        tension = np.asarray(cable_tension, dtype=float)
+        if self.side is None:
+            self.side = np.where(u - phi >= 0, 1.0, -1.0)
+        s = self.side
+        deflection = s * (u - phi)
+        pulling = (np.sign(tension) == s) & (tension != 0)
+        self.half = np.where(pulling, np.maximum(deflection, 0.0), np.maximum(self.half, deflection))
+        w_des = np.asarray(w_ref, dtype=float) + self.gain * (np.asarray(phi_ref, dtype=float) - phi)
+
+        new = np.where(s * (w - w_des) > self.speed_tolerance, -s, s)
+        load = gravity_torques(q, p)
+        new = np.where(np.abs(load) > self.load_threshold, np.where(load > 0, -1.0, 1.0), new)
+        # a cable changes sides only once its edge is in contact (an approach runs to its end)
+        in_contact = s * (phi - (u - s * self.half)) <= 2 * self.contact_gap
+        self.side = s = np.where(in_contact, new, s)
+
+        gap = s * (phi - (u - s * self.half))
+        approach = phi + w * p.control_dt - s * self.landing * gap
+        edge = np.where(gap > 2 * self.contact_gap, approach, phi + w_des * p.control_dt)
+        return edge + s * self.half
+
+
+class BacklashAgent:
+    """Inverse kinematics behind an inverse deadband (``InverseDeadband``): the joint path of
+    ``follow_ik`` along the reference, phi_ref, with its central difference as w_ref, realised by
+    pulleys that put one edge of each cable's deadband against its link, from the measured link
+    angles and speeds (``info``: a plant that measures them, not a surrogate). The pulley angles reach
+    the env through ``env.action_for`` (the rate limit, every action mode). The law that tracks where
+    no load keeps the cables taken up (``gravity=0``); the keyword arguments are
+    ``InverseDeadband``'s.
+
+    Args:
+        params: the geometry to invert (default: the env's configured ``ArmParams``, without any
+            per-reset randomisation: the nominal model).
+    """
+
+    name = "ik-bc"
+
+    def __init__(self, params: ArmParams | None = None, **law: float) -> None:
+        InverseDeadband(params or ArmParams(), **law)  # the settings are checked here, at construction
+        self._law_settings = law
         self._fixed_params = params
         self._env = None
 
@@ -229,11 +296,10 @@ class BacklashAgent:
         base = _unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
+        self.law = InverseDeadband(self.params, **self._law_settings)
         q = inverse_kinematics(base.reference[0], self.params)
         self._path = [absolute_angles(q)]
         self._q = q
-        self._side: np.ndarray | None = None
-        self._half = np.full(3, self.params.backlash / 2)
 
     def _path_at(self, k: int) -> np.ndarray:
         """phi_ref at reference index k (clipped to the reference), extending the path as needed."""
@@ -245,43 +311,21 @@ class BacklashAgent:
         return self._path[k]
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """The pulley action (env units) for this step; needs info's link_angles, joint_velocities,
-        joint_angles, pulley_angles, cable_tension and step."""
+        """The pulley action (env units) for this step; needs info's joint_angles, joint_velocities,
+        pulley_angles, cable_tension and step."""
         if self._env is None:
             raise RuntimeError("call reset(env) before act()")
-        p = self.params
-        phi = np.asarray(info["link_angles"], dtype=float)
-        q = np.asarray(info["joint_angles"], dtype=float)
-        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(info["joint_velocities"]))):
-            raise ValueError("ik-bc needs measured link angles and speeds; this plant does not model them")
-        w = np.cumsum(np.asarray(info["joint_velocities"], dtype=float))  # absolute link speeds
-        u = np.asarray(info["pulley_angles"], dtype=float)
-        tension = np.asarray(info["cable_tension"], dtype=float)
         t = int(info["step"])
-        dt = p.control_dt
-        if self._side is None:
-            self._side = np.where(u - phi >= 0, 1.0, -1.0)
-        s = self._side
-        # the pulley-minus-link angle never leaves +-backlash/2 (plus the stretch), and reaches it on
-        # the side that pulls: a deflection past the estimate raises it, a pulling cable sets it
-        deflection = s * (u - phi)
-        pulling = (np.sign(tension) == s) & (tension != 0)
-        self._half = np.where(pulling, np.maximum(deflection, 0.0), np.maximum(self._half, deflection))
-        phi_ref = self._path_at(t + 1)
-        w_ref = (self._path_at(t + 2) - self._path_at(t)) / (2 * dt)
-        w_des = w_ref + self.gain * (phi_ref - phi)
-
-        new = np.where(s * (w - w_des) > self.speed_tolerance, -s, s)
-        load = gravity_torques(q, p)
-        new = np.where(np.abs(load) > self.load_threshold, np.where(load > 0, -1.0, 1.0), new)
-        # a cable changes sides only once its edge is in contact (an approach runs to its end)
-        in_contact = s * (phi - (u - s * self._half)) <= 2 * self.contact_gap
-        self._side = s = np.where(in_contact, new, s)
-
-        gap = s * (phi - (u - s * self._half))
-        approach = phi + w * dt - s * self.landing * gap
-        edge = np.where(gap > 2 * self.contact_gap, approach, phi + w_des * dt)
-        return self._env.action_for(edge + s * self._half)
+        w_ref = (self._path_at(t + 2) - self._path_at(t)) / (2 * self.params.control_dt)
+        u = self.law.command(
+            info["joint_angles"],
+            info["joint_velocities"],
+            info["pulley_angles"],
+            info["cable_tension"],
+            self._path_at(t + 1),
+            w_ref,
+        )
+        return self._env.action_for(u)
 
 
 class HoldAgent:

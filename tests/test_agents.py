@@ -103,7 +103,7 @@ def test_ikbc_rejects_bad_settings_and_unmeasured_links():
     _, info = env.reset(seed=0)
     agent = BacklashAgent()
     agent.reset(env)
-    info = {**info, "link_angles": np.full(3, np.nan)}
+    info = {**info, "joint_angles": np.full(3, np.nan)}
     with pytest.raises(ValueError, match="link angles"):
         agent.act(np.zeros(1), info)
 
