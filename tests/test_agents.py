@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
+import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -13,8 +16,16 @@ import agents
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import BacklashAgent, HoldAgent, IKPIAgent
 from agents.evaluate import run_episode
-from agents.rl.common import HYPERPARAMS, PolicyTransform, TransformWrapper, load_config
-from agents.rl.policy import make_sac
+from agents.rl.common import (
+    ALGOS,
+    HYPERPARAMS,
+    PolicyTransform,
+    TrainConfig,
+    TransformWrapper,
+    load_config,
+    load_recipe,
+)
+from agents.rl.policy import CHECKPOINTS, make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
 from cdra_gym.envs.cdra_env import observation_layout
@@ -130,12 +141,48 @@ def test_ikpi_moves_the_pulleys_as_in_rate_mode():
 
 
 # ---------------------------------------------------------------------------- RL config
-def test_shipped_yaml_loads_for_every_env_and_algo():
+def test_shipped_yaml_holds_a_complete_recipe_for_every_env_and_algo():
     for env_id in cdra_gym.ENV_IDS:
-        for algo in ("ppo", "sac", "td3"):
-            cfg = load_config(algo, env_id)
+        for algo in ALGOS:
+            recipe = load_recipe(algo, env_id)  # raises without n_timesteps or seed
+            cfg = recipe.config
             assert cfg.algo == algo and cfg.n_envs >= 1
             assert "action_mode" in cfg.env_kwargs
+            assert recipe.n_timesteps >= 1 and "seed" not in cfg.hyperparams
+            assert cfg == load_config(algo, env_id)
+    with pytest.raises(ValueError, match="no n_timesteps"):
+        load_recipe("sac", "CDRA-Track-v0", path=Path(__file__).parents[1] / "agents/rl/sweep_base.yaml")
+
+
+def _steps_trained(cfg: TrainConfig, n_timesteps: int) -> int:
+    """The num_timesteps SB3 ends at when asked for n_timesteps: PPO collects n_steps per env
+    between updates, the off-policy algorithms train_freq steps per env."""
+    chunk = cfg.n_envs * int(cfg.hyperparams.get("n_steps" if cfg.algo == "ppo" else "train_freq", 1))
+    return math.ceil(n_timesteps / chunk) * chunk
+
+
+def test_every_shipped_checkpoint_was_trained_with_its_recipe():
+    """The recorded config, seed and training length of each checkpoint in agents/rl/checkpoints
+    (its .json and the model zip's own record) are what load_recipe gives for its env and algo; a
+    checkpoint selected from within a run (the .json says how) is one of that run's checkpoints."""
+    found = sorted(CHECKPOINTS.glob("*.json"))
+    assert sorted(p.name.split("-", 1)[0] for p in found) == sorted(ALGOS)
+    for path in found:
+        meta = json.loads(path.read_text())
+        recorded = TrainConfig.from_dict(meta["config"])  # fills fields added since with their defaults
+        recipe = load_recipe(recorded.algo, recorded.env_id)
+        assert path.stem == f"{recorded.algo}-{recorded.env_id}"
+        assert recorded.to_dict() == recipe.config.to_dict(), path.name
+        with zipfile.ZipFile(path.with_suffix(".zip")) as z:
+            model = json.loads(z.read("data"))
+        assert meta["seed"] == model["seed"] == recipe.seed, path.name
+        assert meta["timesteps"] == model["_total_timesteps"] == recipe.n_timesteps, path.name
+        steps = _steps_trained(recipe.config, recipe.n_timesteps)
+        if "selection" in meta:  # a checkpoint of the run, saved between two rollouts
+            assert meta["num_timesteps"] == model["num_timesteps"] < steps, path.name
+            assert model["num_timesteps"] % _steps_trained(recipe.config, 1) == 0, path.name
+        else:
+            assert meta["num_timesteps"] == model["num_timesteps"] == steps, path.name
 
 
 def test_yaml_errors_name_the_problem(tmp_path):

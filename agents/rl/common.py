@@ -190,14 +190,46 @@ def algo_class(algo: str) -> type:
     return classes[algo]
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """A complete training recipe (rl-baselines3-zoo's hyperparameter entries): the config, the
+    number of env steps to train for and the seed."""
+
+    config: TrainConfig
+    n_timesteps: int
+    seed: int
+
+
 def load_config(
     algo: str, env_id: str, path: Path | str = HYPERPARAMS, overrides: dict[str, Any] | None = None
 ) -> TrainConfig:
     """The training configuration of ``algo`` on ``env_id`` from the YAML file (safe_load only).
 
     ``overrides`` replaces top-level SB3 keywords (e.g. ``{"learning_starts": 100}`` in tests).
-    Unknown env ids, algorithms or keywords raise ValueError naming them.
+    Unknown env ids, algorithms or keywords raise ValueError naming them. The entry's
+    ``n_timesteps`` and ``seed`` are not part of the config (see ``load_recipe``).
     """
+    return _load_entry(algo, env_id, path, overrides)[0]
+
+
+def load_recipe(
+    algo: str, env_id: str, path: Path | str = HYPERPARAMS, overrides: dict[str, Any] | None = None
+) -> Recipe:
+    """The complete recipe of ``algo`` on ``env_id``: ``load_config`` plus the entry's
+    ``n_timesteps`` and ``seed`` (ValueError when the entry lacks either)."""
+    cfg, n_timesteps, seed = _load_entry(algo, env_id, path, overrides)
+    missing = [k for k, v in (("n_timesteps", n_timesteps), ("seed", seed)) if v is None]
+    if missing:
+        raise ValueError(f"{path}: {env_id}.{algo} has no {' or '.join(missing)}: not a complete recipe")
+    if n_timesteps < 1:
+        raise ValueError(f"{path}: {env_id}.{algo}.n_timesteps must be >= 1, got {n_timesteps}")
+    return Recipe(cfg, n_timesteps, seed)
+
+
+def _load_entry(
+    algo: str, env_id: str, path: Path | str, overrides: dict[str, Any] | None
+) -> tuple[TrainConfig, int | None, int | None]:
+    """(config, n_timesteps or None, seed or None) of one entry of the YAML file."""
     import yaml
 
     with open(path) as f:
@@ -217,6 +249,9 @@ def load_config(
     # An algorithm's own env_kwargs / transform entries override the env section's, key by key.
     algo_env_kwargs = hp.pop("env_kwargs", None) or {}
     algo_transform = hp.pop("transform", None) or {}
+    n_timesteps, seed = hp.pop("n_timesteps", None), hp.pop("seed", None)
+    n_timesteps = None if n_timesteps is None else int(n_timesteps)
+    seed = None if seed is None else int(seed)
     n_envs = int(hp.pop("n_envs", 1))
     if n_envs < 1:
         raise ValueError(f"{path}: {env_id}.{algo}.n_envs must be >= 1, got {n_envs}")
@@ -232,7 +267,7 @@ def load_config(
     env_kwargs = {**(section.get("env_kwargs") or {}), **algo_env_kwargs}
     tf = {**(section.get("transform") or {}), **algo_transform}
     transform = PolicyTransform(**tf, preview_length=int(env_kwargs.get("preview_length", 10)))
-    return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp)
+    return TrainConfig(algo, env_id, env_kwargs, transform, n_envs, hp), n_timesteps, seed
 
 
 def sb3_kwargs(cfg: TrainConfig, n_actions: int = 3) -> dict[str, Any]:

@@ -13,32 +13,27 @@
 #               exploration noise of that standard deviation. An algorithm's own "env_kwargs" or
 #               "transform" mapping overrides the env section's, key by key.
 #
-# Why the shared settings below (the first ones measured; each algorithm's own section then
-# overrides them, see "Where this stands"): in action_mode "rate" the policy must integrate pulley
-# increments and learn a feedback law on millimetre errors; SAC trained so for 60k steps tracked the
-# paper tasks no better than holding still (RMSE ~200-260 mm). In action_mode "position" the action
-# at step t sets the pulley angles, and so almost directly the end effector at t + 1 (stiff cables,
-# the backlash held by gravity): the policy learns a smooth static map from the reference (in the
-# observation, metres) to pulley angles, with a nearly immediate reward, hence gamma 0.9. The full
-# pulley range is needed (holding angles reach ~2.4 rad), so action_scale is 1. error_gain 20 maps
-# 5 cm of tracking error to 1. Short (5 s) training episodes give more starting poses per step.
-
-# Where this stands (docs/leaderboard.md, docs/rl_tuning.md, docs/rl_tuning_accel.md): in position
-# and rate mode the policies' pulley commands chatter (bang-bang from step to step), which shakes
-# the links out of their cables; 18 variants of observation, action mode, reward and networks
-# (agents/rl/sweep.yaml) all landed between ~4e-3 and ~4e-2 m^2 on the paper tasks. TD3 and PPO
-# keep the best of those, rate mode over the whole joint range (their sections below). SAC moved
-# to the acceleration action mode (agents/rl/sweep_accel.yaml), where no action can jerk a pulley:
-# the shipped SAC (seed 1, 300k steps) reaches 1.5e-4 on the rhombus, 1.1e-4 on the circle and
-# 1.2e-4 on the held-out references, under the 1e-3 target. Runs differ widely: of four
-# checkpoints in this setting two meet the target and two do not (docs/rl_tuning_accel.md), and
-# SAC trained for the quick budget's 40k steps does not. TD3 and PPO did worse in acceleration mode.
+# Why the shared settings: in action_mode "position" the action at step t sets the pulley angles, and
+# so almost directly the end effector at t + 1 (stiff cables, the backlash held by gravity): the
+# policy learns a smooth static map from the reference (in the observation, metres) to pulley angles,
+# with a nearly immediate reward, hence gamma 0.9. The full pulley range is needed (holding angles
+# reach ~2.4 rad), so action_scale is 1. error_gain 20 maps 5 cm of tracking error to 1. Short (5 s)
+# training episodes give more starting poses per step. What each setting measured is in
+# docs/rl_tuning.md, docs/rl_tuning_accel.md and docs/leaderboard.md.
+#
+# n_timesteps (env steps of 5 ms) and seed make each entry a complete recipe:
+#   python -m agents.rl.train --algo ALGO --env ENV_ID --out DIR
+# trains it (--timesteps and --seed override them; the leaderboard's budgets set their own length).
+# The CDRA-Track-v0 entries are the shipped checkpoints' (agents/rl/checkpoints/*.json, checked by
+# tests/test_agents.py); the other envs were never tuned and take the same lengths.
 
 _transform: &transform
   error_gain: 20.0
   action_scale: 1.0
 
 _sac: &sac
+  n_timesteps: 300000
+  seed: 0
   n_envs: 1
   learning_rate: 0.0007
   buffer_size: 300000
@@ -57,6 +52,8 @@ _sac: &sac
     activation_fn: relu
 
 _td3: &td3
+  n_timesteps: 200000
+  seed: 0
   n_envs: 1
   learning_rate: 0.001
   buffer_size: 300000
@@ -73,6 +70,8 @@ _td3: &td3
     activation_fn: relu
 
 _ppo: &ppo
+  n_timesteps: 1500000
+  seed: 0
   n_envs: 4
   n_steps: 512
   batch_size: 256
@@ -95,8 +94,7 @@ CDRA-Track-v0: &track
     duration: 5.0
     action_mode: position
   transform: *transform
-  # PPO in rate mode over the whole joint range (sweep variant ppo-rate, the shipped PPO
-  # checkpoint: 1.5M steps, rhombus 8.7e-3, circle 5.6e-3).
+  # PPO in rate mode over the whole joint range (sweep variant ppo-rate).
   ppo:
     <<: *ppo
     env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
@@ -105,23 +103,20 @@ CDRA-Track-v0: &track
       net_arch: [64, 64]
       activation_fn: tanh
       log_std_init: -2.0  # std 0.14 of the rate limit
-  # SAC in acceleration mode over the whole joint range (sweep variants accel-sac-amp1 and -s1 in
-  # agents/rl/sweep_accel.yaml, docs/rl_tuning_accel.md): a bounded pulley acceleration keeps the
-  # links on their cables whatever the policy or its exploration does, so the commands no longer
-  # chatter; SB3's default target entropy, as exploration noise is harmless there.
+  # SAC in acceleration mode over the whole joint range (sweep variant accel-sac-amp1 in
+  # agents/rl/sweep_accel.yaml): a bounded pulley acceleration keeps the links on their cables
+  # whatever the policy or its exploration does; SB3's default target entropy, as exploration noise
+  # is harmless there. The shipped model is this run's checkpoint at 275k steps
+  # (checkpoints/rl_model_275000_steps.zip, chosen as the "selection" of its .json says).
   sac:
     <<: *sac
+    seed: 1
     env_kwargs: {action_mode: acceleration, amplitude: 1.0, smooth_weight: 0.0}
     gamma: 0.95
     target_entropy: auto
-  # TD3 in rate mode over the whole joint range: over three seeds of 100k steps (sweep variants
-  # rate, rate-s1, rate-s2 against base, base-s1, base-s2) rhombus 5.3e-3 and circle 5.4e-3 on
-  # average, against 8.7e-3 and 6.3e-3 in position mode. The shipped TD3 checkpoint predates this
-  # (position mode, 200k steps).
-  td3:
-    <<: *td3
-    env_kwargs: {action_mode: rate, amplitude: 1.0, smooth_weight: 0.01}
-    transform: {prev_action: true}
+  # TD3 in position mode, the env section's settings (rate mode, sweep variants rate-*, is not
+  # what the shipped TD3 was trained with).
+  td3: *td3
 
 # The second, labelled setting: training on the paper task itself. SAC as on CDRA-Track-v0, in
 # acceleration mode (sweep variants task-rhombus-accel and task-circle-accel); PPO and TD3 in

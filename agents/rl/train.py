@@ -1,6 +1,9 @@
 """Train a stable-baselines3 baseline on a CDRA env.
 
-    python -m agents.rl.train --algo sac --env CDRA-Track-v0 --timesteps 200000 --seed 0 --out runs/sac
+    python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac
+
+trains the recipe of ``hyperparams.yaml`` (its ``n_timesteps`` and ``seed``; ``--timesteps`` and
+``--seed`` override them).
 
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
 git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
@@ -29,6 +32,7 @@ from agents.rl.common import (
     HYPERPARAMS,
     algo_class,
     load_config,
+    load_recipe,
     make_train_env,
     sb3_kwargs,
 )
@@ -182,8 +186,8 @@ def _load_checkpoint(cls, env, out: Path, skipped: list[str]):
 def train(
     algo: str,
     env_id: str,
-    timesteps: int,
-    seed: int,
+    timesteps: int | None,
+    seed: int | None,
     out: Path | str,
     resume: bool = False,
     progress_bar: bool = True,
@@ -193,7 +197,8 @@ def train(
     verbose: int = 0,
     extra_callbacks: list | None = None,
 ) -> dict[str, Any]:
-    """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``.
+    """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``;
+    ``timesteps`` or ``seed`` None take the recipe's (``n_timesteps``, ``seed`` of the YAML entry).
 
     With ``resume``, continue from the newest checkpoint in ``out`` (model and replay buffer) up to
     the same total; a checkpoint that does not load (e.g. truncated) is skipped for the one before
@@ -206,6 +211,10 @@ def train(
     from stable_baselines3.common.logger import configure
 
     torch.set_num_threads(1)  # 2 shared cores: one thread per process
+    if timesteps is None or seed is None:
+        recipe = load_recipe(algo, env_id, hyperparams, overrides)
+        timesteps = recipe.n_timesteps if timesteps is None else timesteps
+        seed = recipe.seed if seed is None else seed
     if timesteps < 1:
         raise ValueError(f"timesteps must be >= 1, got {timesteps}")
     out = Path(out)
@@ -326,8 +335,10 @@ def main(argv: list[str] | None = None) -> int:
         default="CDRA-Track-v0",
         help="env id to train on (default CDRA-Track-v0, random references; a paper task id is the second setting)",
     )
-    ap.add_argument("--timesteps", type=int, required=True, help="total env steps to train for (5 ms each)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
+    ap.add_argument(
+        "--timesteps", type=int, help="total env steps to train for (5 ms each; default: the recipe's n_timesteps)"
+    )
+    ap.add_argument("--seed", type=int, help="seed of the model and the training envs (default: the recipe's)")
     ap.add_argument("--out", type=Path, required=True, help="output directory (model.zip, config.json, logs)")
     ap.add_argument(
         "--resume",
@@ -355,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileExistsError) as exc:
         ap.error(str(exc))
     print(
-        f"trained {args.algo} on {args.env}: {meta['num_timesteps']} steps in {meta['wall_time_s']:.0f} s -> {args.out}/model.zip"
+        f"trained {args.algo} on {args.env} (seed {meta['seed']}): {meta['num_timesteps']} steps in {meta['wall_time_s']:.0f} s -> {args.out}/model.zip"
     )
     return 0
 
