@@ -18,6 +18,8 @@ from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.predictors import DynamicPredictor
 from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
+from benchmarks.mpc_report import FIG_DIR, TARGET_MSE
+from cdra_gym import paper
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.physics import ArmParams, forward_kinematics, gravity_torques, holding_pulley_angles
 from cdra_gym.physics.kinematics import COUPLING
@@ -95,11 +97,24 @@ def _random_step(rng: np.random.Generator, s: QPSettings, na: int = 0, nb: int =
 # ----------------------------------------------------------------------------- the QP
 
 
-@pytest.mark.parametrize(("na", "nb"), [(0, 1), (2, 3)])
-def test_cvxpy_problem_is_dpp(na, nb):
-    qp = CvxpyMPC(QPSettings(), na=na, nb=nb)
-    assert qp.problem.is_dpp()
-    assert qp.v_du.shape == (10, 3)  # Table 3: Nc = 10 moves of 3 pulleys
+@pytest.mark.parametrize(("na", "nb", "extra"), [(0, 1, False), (2, 3, True)])
+def test_cvxpy_problem_built_once_solves_every_step_as_a_fresh_one(na, nb, extra):
+    """Each step only sets the Parameters of the one problem: a sequence of steps solved with it
+    gives the moves that a problem built for each step gives (no Parameter keeps an earlier step's
+    value; extra: the joint and acceleration bounds' Parameters too)."""
+    s = QPSettings(u_min=-math.pi, u_max=math.pi, joint_bound=0.4, ddu_max=0.05) if extra else QPSettings()
+    rng = np.random.default_rng(4)
+    opts = _cvxpy_options("CLARABEL")  # interior point: no warm start to tell the two apart
+    reused = CvxpyMPC(s, na=na, nb=nb, solver="CLARABEL", solver_options=opts)
+    for _ in range(4):
+        d = _random_step(rng, s, na, nb, far=0.6)
+        if extra:
+            d.u_rest = d.u_prev + rng.uniform(-0.3, 0.3, 3)
+            d.du_prev = rng.uniform(-0.1, 0.1, 3)
+        a = reused.solve(d)
+        b = CvxpyMPC(s, na=na, nb=nb, solver="CLARABEL", solver_options=opts).solve(d)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.moves, b.moves, atol=1e-4)  # ~solver accuracy; a stale value: ~0.1
 
 
 @pytest.mark.parametrize(("na", "nb", "extra"), [(0, 1, False), (1, 2, False), (0, 1, True)])
@@ -295,6 +310,41 @@ def test_forced_solver_failure_is_survived_and_counted(monkeypatch):
     assert agent.stats()["solver_failures"] == 20
     assert agent.failure_steps[:2] == [6, 13]
     assert max(errors) < 5e-3  # the repeated move and the shifted plan carried the loop through
+
+
+@pytest.mark.parametrize("task", list(paper.TASKS))
+def test_shipped_nn_mpc_meets_its_tracking_target_on_the_paper_tasks(task):
+    """The default agent with the shipped static surrogate, on the physics plant, over the first 4 s
+    of each paper task (800 of 4000 steps, the start from the stretched home pose included): MSE
+    within the target set for the whole 20 s episode (TARGET_MSE; measured 5.6e-7 on the rhombus,
+    1.1e-10 on the circle), without a solver failure or a hand-over to ik-pi."""
+    agent = make_default()
+    ep = run_episode(gym.make(paper.TASKS[task]), agent, seed=0, max_steps=800)
+    assert len(ep.ee_pos) == 801
+    assert ep.metrics()["mse"] <= TARGET_MSE[task]
+    stats = agent.stats()
+    assert stats["solver_failures"] == 0 and stats["fallback_step"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surrogate", ["static", "dynamic"])
+@pytest.mark.parametrize("task", list(paper.TASKS))
+def test_shipped_nn_mpc_full_episodes_give_the_figures_docs_mpc_reports(task, surrogate):
+    """The whole 20 s episode on the physics plant (default preset) with each shipped surrogate:
+    the MSE, the largest error and the step count stored in docs/mpc/results.json (the figures of
+    docs/mpc.md) come out again, and they meet the target."""
+    from agents.nn_mpc.run import RunSpec, run
+    from agents.surrogates import load_surrogate
+
+    stored = json.loads((FIG_DIR / "results.json").read_text())["paper"][f"{task}|physics|default|{surrogate}"]
+    m, _ = run(
+        RunSpec(task=task), surrogate=load_surrogate(None, kind=surrogate), static_surrogate=load_surrogate(None)
+    )
+    assert m["steps"] == stored["steps"] == 4000
+    assert m["mse"] == pytest.approx(stored["mse"], rel=1e-3)
+    assert m["max_error_mm"] == pytest.approx(stored["max_error_mm"], rel=1e-3)
+    assert m["mse"] <= TARGET_MSE[task]
+    assert m["solver_failures"] == stored["solver_failures"] == 0
 
 
 def test_physics_plant_short_circle_in_every_action_mode():

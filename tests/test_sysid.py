@@ -328,9 +328,18 @@ def test_cli_tiny_budget(tmp_path, capsys):
             assert set(saved[name][part]) >= {"mse", "mse_std", "r", "r2"}
     assert "test_one_step" in saved["dynamic-narx-residual"]
     assert saved["static-h10-70/15/15"]["sizes"]["validation"] == round(0.15 * 3 * 300)
-    assert saved["lm_vs_adam"]["winner"] in ("LM", "Adam")
     assert set(saved["replay"]) == {"rhombus", "circle"}
-    assert metrics["best_static"].startswith("static-h20")
+    # the paper's 20-neuron net with the lower validation MSE is the one compared with Adam
+    best = min((n for n in names if n.startswith("static-h20")), key=lambda n: saved[n]["validation"]["mse"])
+    assert metrics["best_static"] == saved["best_static"] == best
+    for name in names[:3]:  # 15 LM epochs on 4 chirps fit the static map (measured 8e-8 to 3e-7 m^2)
+        assert np.isfinite(saved[name]["test"]["mse"]) and saved[name]["test"]["mse"] < 1e-5, name
+    duel = saved["lm_vs_adam"]
+    assert duel["lm"]["test"] == saved[best]["test"]
+    lm, adam = duel["lm"]["test"]["mse"], duel["adam"]["test"]["mse"]
+    assert duel["test_mse_ratio"] == pytest.approx(max(lm, adam) / min(lm, adam))
+    # LM's 15 epochs beat Adam's 20 by orders of magnitude (measured 3e5x): the winner is LM
+    assert duel["winner"] == "LM" and lm * 100 < adam
     for f in ("report.md", "dataset.npz", "figures/regression.png", "models/static.pt", "models/dynamic.json"):
         assert (out / f).is_file(), f
     assert "Table 2" in (tmp_path / "docs" / "sysid.md").read_text()
