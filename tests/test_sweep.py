@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import yaml
 
 from agents.rl.common import load_config
-from agents.rl.sweep import SWEEP, load_sweep, run_variant, variant_hyperparams, write_docs
+from agents.rl.sweep import SWEEP, load_sweep, main, run_variant, variant_hyperparams, write_docs
 
 
 def test_shipped_sweep_variants_all_resolve(tmp_path):
@@ -53,16 +54,27 @@ def test_a_variant_trains_evaluates_resumes_and_refuses_another_config(tmp_path)
     with pytest.raises(ValueError, match="another configuration"):
         run_variant("tiny", changed, out)
     docs = tmp_path / "docs" / "rl_tuning.md"
+    record = tmp_path / "docs" / "rl_tuning" / "sweep.json"
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({"notes": "- read by hand"}))
     write_docs([result], out, docs, "python -m agents.rl.sweep")
-    assert "| tiny | td3 | 300 | 0 |" in docs.read_text()
+    page = docs.read_text()
+    assert "| tiny | td3 | 300 | 0 |" in page and "- read by hand" in page  # the record's notes are kept
+    assert json.loads(record.read_text())["results"] == [result]
     assert (tmp_path / "docs" / "rl_tuning" / "learning_curves.png").exists()
+    # the page is a pure render of its record: without the runs it comes out the same
+    shutil.rmtree(out)
+    docs.write_text("")
+    assert main(["--render-only", "--docs", str(docs)]) == 0
+    assert docs.read_text() == page
 
 
-def test_cli_lists_variants_and_names_unknown_ones(capsys):
-    from agents.rl.sweep import main
-
+def test_cli_lists_variants_and_names_unknown_ones(capsys, tmp_path):
     assert main(["--list"]) == 0
     assert "base: td3 100,000 steps" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["--only", "no-such-variant"])
     assert "no-such-variant" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--render-only", "--docs", str(tmp_path / "page.md")])
+    assert "sweep.json" in capsys.readouterr().err

@@ -3,41 +3,13 @@
 # (env_kwargs, transform, and "hyperparams" for the algorithm's keywords; each section merged key by
 # key, a key's value replaced whole). Read with yaml.safe_load by agents.rl.sweep; nothing here is
 # executed. Run: python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md
+# The results and their reading (notes) are stored in docs/rl_tuning/sweep.json, the page's record.
 defaults:
   base: sweep_base.yaml
   algo: td3
   env_id: CDRA-Track-v0
   timesteps: 100000
   seed: 0
-
-notes: |
-  - Most rows are one training seed, and one seed says little. Three seeds of `base` (TD3 in
-    position mode, seeds 0-2) give 5.6e-3 to 1.1e-2 on the rhombus; three of `rate` give 3.7e-3
-    to 6.8e-3 (means: base 8.7e-3 rhombus, 6.3e-3 circle; rate 5.3e-3 and 5.4e-3). Rate mode
-    is the one change measured better over several seeds. No variant comes near the 1e-3
-    target: on its worse task each single run lands between 5.1e-3 and 4.4e-2 m^2.
-  - The commands chatter. In position mode an action sets the pulley target, but a pulley moves
-    at most pi/16 rad in a step, so every command farther away than that has the same effect;
-    the critic is flat there, and the deterministic actors' commands do sit far outside one
-    step's reach and flip from side to side like a relay (chatter 0.8 for `base`: the command
-    moves by 0.8 pi rad per step on average). A larger
-    action-change weight with the previous action in the input cuts the chatter to 0.2
-    (`d-smooth1`) without lowering the error.
-  - Rate mode (`rate`: the action is the pulley speed) has no flat region and gives similar
-    errors. Scaling the rate down bounds the relay's amplitude; at a quarter of the rate limit
-    (`rate-scale025`) the chatter falls to 0.15 at a similar error, at a tenth (`rate-scale01`)
-    the policy learned far less in the same number of steps.
-  - A feedforward policy that sees only the reference point (`ff`) learned a constant action;
-    the arm is redundant (three joints for a point in the plane) and the effect of an action
-    depends on where the pulleys are, which it does not see. Adding the pulley angles
-    (`ff-pulleys`) helps, but it stays among the worst rows.
-  - What the paper tasks add: both start at the stretched home pose (all joints 0, the end of
-    the reach, a singular pose), and the rhombus's left vertex needs every joint at its stop.
-    On the leaderboard's held-out random references, which stay within 0.6 of the joint range,
-    the same policies do several times better (docs/leaderboard.md).
-  - Not tried here: several seeds per variant, runs of 1M steps or more for TD3 and SAC (the
-    full budget), and residual policies on top of a model-based controller, which would make
-    a different kind of baseline.
 
 # The settings most variants build on: references over the whole joint range, the previous action
 # in the policy input (the action-change reward term depends on it) and a 10x larger action-change
