@@ -58,6 +58,24 @@ def test_energy_comes_only_from_the_pulleys(kind, gravity, payload):
     assert fastest < 200.0, f"a joint reached {fastest:.1f} rad/s"
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["bang", "random", "stops"])
+@pytest.mark.parametrize("world", ["", "-Horizontal", "-SoftCable", "-Randomized"])
+def test_energy_comes_only_from_the_pulleys_over_whole_episodes_in_every_world(world, kind):
+    """The balance above over the whole 20 s rhombus (4000 steps) in each world, on three draws of
+    the randomised one."""
+    env = gym.make(f"CDRA-Rhombus{world}-v0").unwrapped
+    for seed in range(3 if world == "-Randomized" else 1):
+        env.reset(seed=seed)
+        sim = env.sim
+        e0 = sim.mechanical_energy()
+        for a in _actions(kind, 4000, seed=seed):
+            _, _, _, _, info = env.step(a)
+            excess = sim.mechanical_energy() - e0 - sim.pulley_work
+            assert excess <= 1e-6, f"{env.params}: {excess:.3e} J above start + pulley work at t={info['time']:.3f} s"
+        assert info["time"] == pytest.approx(20.0)
+
+
 def test_soft_cable_energy_balance_with_payload():
     """The same balance on a soft, lightly damped cable (k = 50, damping ratio 0.1) with 0.5 kg."""
     p = ArmParams(payload_mass=0.5, cable_stiffness=50.0)

@@ -9,6 +9,7 @@ the arm ringing on a soft cable: frequency and decay rate within 5% of the linea
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -16,6 +17,7 @@ import pytest
 from reference_model import PiecewiseLinearPulleys, ReferenceArm
 from scipy.optimize import curve_fit
 
+from cdra_gym.envs.presets import WORLDS
 from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles
 
 DURATION = 4.0  # s
@@ -85,9 +87,34 @@ def _run_both(p: ArmParams) -> tuple[np.ndarray, np.ndarray, dict]:
     return np.array(ee), ref["ee"], ref
 
 
+def _box_corners(world: str) -> dict[str, ArmParams]:
+    """ArmParams at every corner of a world's randomised box, by a readable name."""
+    box = WORLDS[world].randomize
+    corners = {}
+    for values in itertools.product(*[(r[0], r[1]) for r in box.values()]):
+        fields = dict(zip(box, values, strict=True))
+        corners[",".join(f"{k}={v:g}" for k, v in fields.items())] = ArmParams(**fields)
+    return corners
+
+
+RANDOMISED_CORNERS = _box_corners("Randomized")
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_plant_matches_the_reference_model(name):
-    p = CASES[name]
+    _check_against_reference(name, CASES[name])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(RANDOMISED_CORNERS))
+def test_plant_matches_the_reference_model_at_the_randomised_worlds_corners(name):
+    """The same target at the 16 corners of CDRA-*-Randomized-v0's box (payload, cable stiffness
+    and damping, backlash), where the cables run from damping ratio 0.05 to 216 (measured: at most
+    0.16 mm RMS and 1.5 mm max)."""
+    _check_against_reference(name, RANDOMISED_CORNERS[name])
+
+
+def _check_against_reference(name: str, p: ArmParams) -> None:
     ee, ref_ee, _ = _run_both(p)
     travel = np.linalg.norm(ee - ee[0], axis=1).max()
     assert travel >= 0.1, f"the excitation moved the end effector by only {travel * 1e3:.0f} mm"
