@@ -47,6 +47,10 @@ PAGES: tuple[Page, ...] = (
     Page("mpc.md", ("mpc/results.json", "mpc/speed.json"), "benchmarks.mpc_report:render_page",
          "python -m benchmarks.mpc_report; python -m benchmarks.mpc_speed"),
     Page("presets.md", ("presets.json",), "benchmarks.presets:render_page", "python -m benchmarks.presets"),
+    Page("rl_tuning.md", ("rl_tuning/sweep.json",), "agents.rl.sweep:render_tuning_page",
+         "python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md"),
+    Page("rl_tuning_accel.md", ("rl_tuning_accel/sweep.json",), "agents.rl.sweep:render_tuning_accel_page",
+         "python -m agents.rl.sweep --variants agents/rl/sweep_accel.yaml --out runs/sweep --docs docs/rl_tuning_accel.md"),
 )  # fmt: skip
 """The generated pages (reproduction.md also reads docs/mpc/*/metrics.json, and says "not yet
 measured" for what is absent)."""

@@ -197,6 +197,16 @@ def render(record: dict[str, Any], docs: Path) -> str:
     return "\n".join(lines)
 
 
+def render_tuning_page(docs: Path) -> str:
+    """docs/rl_tuning.md (the first sweep) rendered from its record (for benchmarks.pages)."""
+    return render(load_record(docs / "rl_tuning.md"), docs / "rl_tuning.md")
+
+
+def render_tuning_accel_page(docs: Path) -> str:
+    """docs/rl_tuning_accel.md (the acceleration-mode sweep) rendered from its record."""
+    return render(load_record(docs / "rl_tuning_accel.md"), docs / "rl_tuning_accel.md")
+
+
 def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: str) -> None:
     """Store the finished variants in the page's record (keeping its notes), draw their learning
     curves from the runs in ``out`` and render the page."""
