@@ -158,6 +158,34 @@ def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarra
     return q
 
 
+class JointPath:
+    """The absolute link angles along a reference, from ``follow_ik`` (started at
+    ``inverse_kinematics`` of its first point), computed as far as they are asked for.
+
+    Args:
+        reference: (N, 2) end-effector points, m.
+        params: the geometry to invert.
+    """
+
+    def __init__(self, reference: np.ndarray, params: ArmParams) -> None:
+        self.reference = np.asarray(reference, dtype=float)
+        self.params = params
+        self._q = inverse_kinematics(self.reference[0], params)
+        self._phi = [absolute_angles(self._q)]
+
+    def angles(self, k: int) -> np.ndarray:
+        """phi at reference index k (clipped to the reference), rad."""
+        k = min(max(int(k), 0), len(self.reference) - 1)
+        while len(self._phi) <= k:
+            self._q = follow_ik(self._q, self.reference[len(self._phi)], self.params)
+            self._phi.append(absolute_angles(self._q))
+        return self._phi[k]
+
+    def speeds(self, k: int) -> np.ndarray:
+        """The central difference of the angles at k, rad/s."""
+        return (self.angles(k + 1) - self.angles(k - 1)) / (2 * self.params.control_dt)
+
+
 class InverseDeadband:
     """The inverse of the cables' deadband: pulley angles that put one edge of each deadband against
     its link and move that edge so the link follows a path of absolute link angles.
@@ -297,33 +325,21 @@ class BacklashAgent:
         self._env = base
         self.params = self._fixed_params or base.base_params
         self.law = InverseDeadband(self.params, **self._law_settings)
-        q = inverse_kinematics(base.reference[0], self.params)
-        self._path = [absolute_angles(q)]
-        self._q = q
-
-    def _path_at(self, k: int) -> np.ndarray:
-        """phi_ref at reference index k (clipped to the reference), extending the path as needed."""
-        ref = self._env.reference
-        k = min(k, len(ref) - 1)
-        while len(self._path) <= k:
-            self._q = follow_ik(self._q, ref[len(self._path)], self.params)
-            self._path.append(absolute_angles(self._q))
-        return self._path[k]
+        self.path = JointPath(base.reference, self.params)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The pulley action (env units) for this step; needs info's joint_angles, joint_velocities,
         pulley_angles, cable_tension and step."""
         if self._env is None:
             raise RuntimeError("call reset(env) before act()")
-        t = int(info["step"])
-        w_ref = (self._path_at(t + 2) - self._path_at(t)) / (2 * self.params.control_dt)
+        k = int(info["step"]) + 1
         u = self.law.command(
             info["joint_angles"],
             info["joint_velocities"],
             info["pulley_angles"],
             info["cable_tension"],
-            self._path_at(t + 1),
-            w_ref,
+            self.path.angles(k),
+            self.path.speeds(k),
         )
         return self._env.action_for(u)
 

@@ -33,7 +33,7 @@ def test_params_parsing_and_errors(capsys):
 
 def test_hold_side_follows_gravity_and_edges_switch_with_hysteresis():
     assert hold_side(ChirpConfig(), ArmParams()) == "load"
-    assert hold_side(ChirpConfig(), HORIZONTAL) == "acceleration"
+    assert hold_side(ChirpConfig(), HORIZONTAL) == "feedback"
     with pytest.raises(ValueError, match="hold"):
         ChirpConfig(hold="sideways")
     sig = np.concatenate([np.linspace(0, 1, 50), np.linspace(1, 0.99, 5), np.linspace(0.99, -1, 50)])[:, None]

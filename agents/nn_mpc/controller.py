@@ -20,6 +20,7 @@ import numpy as np
 
 from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
 from agents.nn_mpc.qp import TABLE3, CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
+from agents.surrogates import fitted_params
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")
@@ -229,7 +230,7 @@ class NNMPCAgent:
         self._nominal = getattr(base, "base_params", base.params)  # a randomised env's draw stays unknown
         self._fitted = None
         if self.config.params_shift and getattr(self.surrogate, "kind", None) == "static":
-            fitted = _fitted_params(self.surrogate)
+            fitted = fitted_params(self.surrogate)
             self._fitted = None if fitted == self._nominal else fitted  # no shift to compute
         self._fallback = None
         if self.config.fallback_error is not None:
@@ -440,14 +441,6 @@ def holding_offset(q: np.ndarray, plant: ArmParams, fitted: ArmParams) -> np.nda
     side_fitted = np.where(tau_fitted > 0, -1.0, 1.0)
     side = np.where(tau_plant > 0, -1.0, np.where(tau_plant < 0, 1.0, side_fitted))
     return needed(plant, side) - needed(fitted, side_fitted)
-
-
-def _fitted_params(surrogate: Any) -> ArmParams | None:
-    """The ArmParams a surrogate was fitted on (its metadata), or None when it does not say."""
-    meta = getattr(surrogate, "metadata", None)
-    if not isinstance(meta, dict) or "arm_params" not in meta:
-        return None
-    return ArmParams.from_any(meta["arm_params"])
 
 
 def _plants(env: Any) -> list[ArmParams]:

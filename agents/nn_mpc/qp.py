@@ -133,6 +133,9 @@ class StepData:
         u_nominal: (3,) or (Np, 3) the input target of the input weight for u_{t+1..t+Np}, rad.
         u_rest: (3,) pulley angles of the rest pose (all joints 0), for the joint bound, rad.
         du_prev: (3,) the move applied at the last step, for the acceleration bound, rad.
+        G: (2 Np, 3 Nc) the outputs' response to the moves, Y = y_free + G dU, when the model is
+            linearised along the horizon (a different Jacobian at every step); None: built from A
+            and B (one linearisation for the whole horizon). Only the condensed (DAQP) QP takes it.
     """
 
     y_free: np.ndarray
@@ -143,6 +146,7 @@ class StepData:
     u_nominal: np.ndarray
     u_rest: np.ndarray | None = None
     du_prev: np.ndarray | None = None
+    G: np.ndarray | None = None
 
     def check(self, s: QPSettings) -> None:
         """Raise ValueError naming the first field with a wrong shape or a non-finite value."""
@@ -169,6 +173,12 @@ class StepData:
             raise ValueError(f"StepData.u_rest must have shape ({s.n_u},) when QPSettings.joint_bound is set")
         if s.ddu_max is not None and (self.du_prev is None or np.asarray(self.du_prev).shape != (s.n_u,)):
             raise ValueError(f"StepData.du_prev must have shape ({s.n_u},) when QPSettings.ddu_max is set")
+        if self.G is not None and np.asarray(self.G).shape != (s.prediction_horizon * s.n_y, s.n_moves):
+            raise ValueError(
+                f"StepData.G must have shape ({s.prediction_horizon * s.n_y}, {s.n_moves}), got {np.asarray(self.G).shape}"
+            )
+        if self.G is not None and not np.all(np.isfinite(self.G)):
+            raise ValueError("StepData.G must be finite")
         for name in ("y_free", "A", "B", "reference", "u_prev", "u_nominal"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise ValueError(f"StepData.{name} must be finite")
@@ -270,7 +280,11 @@ class CondensedMPC:
         """H, f, A, upper, lower, sense of DAQP's form: min 0.5 z'Hz + f'z, lower <= [z; A z] <= upper."""
         s = self.settings
         npred, nc, ny, nu = s.prediction_horizon, s.control_horizon, s.n_y, s.n_u
-        g = forced_response(s, np.asarray(d.A, float), np.asarray(d.B, float))
+        g = (
+            forced_response(s, np.asarray(d.A, float), np.asarray(d.B, float))
+            if d.G is None
+            else np.asarray(d.G, float)
+        )
         err = (np.asarray(d.y_free, float) - np.asarray(d.reference, float)).ravel()
         n, m_u, m_y = self._n, nc * nu, npred * ny
         h = self._h_template.copy()
@@ -432,6 +446,8 @@ class CvxpyMPC:
         """Copy one step's data into the Parameters."""
         s = self.settings
         d.check(s)
+        if d.G is not None:
+            raise ValueError("CvxpyMPC takes the model as A and B; a horizon-varying StepData.G needs backend='daqp'")
         if len(d.A) != self.na or len(d.B) != self.nb:
             raise ValueError(f"this CvxpyMPC was built for na={self.na}, nb={self.nb}; got {len(d.A)}, {len(d.B)}")
         self.p_y_free.value = np.asarray(d.y_free, float)

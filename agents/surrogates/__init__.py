@@ -42,7 +42,7 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 DEFAULT_FILES = {
     "static": MODELS_DIR / "static.pt",
     "dynamic": MODELS_DIR / "dynamic.pt",
-    "deadband": MODELS_DIR / "dynamic-horizontal.pt",
+    "deadband": MODELS_DIR / "deadband-horizontal.pt",
 }
 """The shipped default surrogates, reproduced by ``python -m agents.sysid`` (static and dynamic in
 the paper's world, deadband in the horizontal one, ``--params '{"gravity": 0}'``)."""
@@ -447,37 +447,47 @@ class DeadbandSurrogate:
 
     # -------------------------------------------------------------------- one step
     def _step(self, x: np.ndarray, u: np.ndarray, jac: bool) -> tuple[np.ndarray, Any, Any]:
+        # written for speed (the NN-MPC runs it Np times a step): preallocated blocks, no stacking
         phi, w = x[:3], x[3:]
-        q = np.diff(phi, prepend=0.0)
-        z = np.concatenate([q, w, u - phi])
+        z = np.empty(9)
+        z[:3] = _DIFF @ phi
+        z[3:6] = w
+        z[6:] = u - phi
         a = np.tanh(self._w1 @ z + self._c1)
         w_f = w + self._w2 @ a + self._c2
         phi_f = phi + self.dt * w_f
         half = self.backlash / 2
         lo, hi = u - half, u + half
         phi_p = np.minimum(np.maximum(phi_f, lo), hi)
-        q_p = np.diff(phi_p, prepend=0.0)
+        q_p = _DIFF @ phi_p
         lim = self.joint_limit
-        q_s = np.minimum(np.maximum(q_p, -lim), lim)
-        phi_n = np.cumsum(q_s)
-        x_n = np.concatenate([phi_n, (phi_n - phi) / self.dt])
+        phi_n = np.cumsum(np.minimum(np.maximum(q_p, -lim), lim))
+        x_n = np.empty(6)
+        x_n[:3] = phi_n
+        x_n[3:] = (phi_n - phi) / self.dt
         if not jac:
             return x_n, None, None
+        dt = self.dt
         dz = (self._w2 * (1.0 - a * a)) @ self._w1  # d g / d z, (3, 9)
         # z = [D phi, w, u - phi]: d g / d phi, d w, d u
-        g_phi = dz[:, :3] @ _DIFF - dz[:, 6:]
-        g_w, g_u = dz[:, 3:6], dz[:, 6:]
         free = ((phi_f > lo) & (phi_f < hi)).astype(float)
         inside = (np.abs(q_p) < lim).astype(float)
         stops = COUPLING @ (inside[:, None] * _DIFF)  # d phi' / d phi_p
-        # d phi_f / d (phi, w, u)
-        f_x = np.hstack([np.eye(3) + self.dt * g_phi, self.dt * (np.eye(3) + g_w)])
-        f_u = self.dt * g_u
-        p_x = free[:, None] * f_x
-        p_u = free[:, None] * f_u + np.diag(1.0 - free)
-        n_x, n_u = stops @ p_x, stops @ p_u
-        a_mat = np.vstack([n_x, (n_x - np.hstack([np.eye(3), np.zeros((3, 3))])) / self.dt])
-        b_mat = np.vstack([n_u, n_u / self.dt])
+        # d phi_f / d (phi, w), d u; then the clips
+        f_x = np.empty((3, 6))
+        f_x[:, :3] = _EYE3 + dt * (dz[:, :3] @ _DIFF - dz[:, 6:])
+        f_x[:, 3:] = dt * (_EYE3 + dz[:, 3:6])
+        p_u = (free * dt)[:, None] * dz[:, 6:]
+        p_u[_DIAG3] += 1.0 - free
+        n_x = stops @ (free[:, None] * f_x)
+        n_u = stops @ p_u
+        a_mat = np.empty((6, 6))
+        a_mat[:3] = n_x
+        a_mat[3:] = n_x / dt
+        a_mat[3:, :3] -= _EYE3 / dt
+        b_mat = np.empty((6, 3))
+        b_mat[:3] = n_u
+        b_mat[3:] = n_u / dt
         return x_n, a_mat, b_mat
 
     def _check(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -489,6 +499,10 @@ class DeadbandSurrogate:
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The state (6,) after one control step from x (6,) with pulley angles u (3,) after it."""
         return self._step(*self._check(x, u), jac=False)[0]
+
+    def step_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``step(x, u)`` with ``jacobians(x, u)`` in one pass: (x' (6,), d x'/d x (6, 6), d x'/d u (6, 3))."""
+        return self._step(*self._check(x, u), jac=True)
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """d x' / d x (6, 6) and d x' / d u (6, 3) of ``step(x, u)`` (analytic; the clips
@@ -560,6 +574,8 @@ class DeadbandSurrogate:
 
 _DIFF = np.eye(3) - np.eye(3, k=-1)
 """q = _DIFF @ phi: relative joint angles from absolute link angles."""
+_EYE3 = np.eye(3)
+_DIAG3 = np.diag_indices(3)
 
 
 Surrogate = StaticSurrogate | DynamicSurrogate | DeadbandSurrogate
@@ -671,6 +687,14 @@ def load_surrogate(
     if params is not None:
         check_params(fitted, ArmParams.from_any(params), str(js))
     return model
+
+
+def fitted_params(surrogate: Any) -> ArmParams | None:
+    """The ArmParams a surrogate was fitted on (its metadata), or None when it does not say."""
+    meta = getattr(surrogate, "metadata", None)
+    if not isinstance(meta, dict) or "arm_params" not in meta:
+        return None
+    return ArmParams.from_any(meta["arm_params"])
 
 
 def check_params(fitted: ArmParams, used: ArmParams, where: str) -> list[str]:

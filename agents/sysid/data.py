@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from agents.classical import InverseDeadband
 from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles
 from cdra_gym.provenance import git_revision
 
@@ -25,7 +26,7 @@ STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "
 """ArmState fields recorded per sample (arrays keyed by these names in a Dataset)."""
 
 
-HOLDS = ("auto", "load", "acceleration")
+HOLDS = ("auto", "load", "acceleration", "feedback")
 """The values of ``ChirpConfig.hold``."""
 
 
@@ -82,9 +83,11 @@ class ChirpConfig:
     accelerates the link the way its target accelerates (link angle + backlash/2 while the target's
     speed rises, - backlash/2 while it falls), so every extreme of a link's speed sends its pulley
     across the deadband and each cable engages both edges (following the target's direction of
-    motion instead lets the links coast into their stops far more often); "auto": "load" under
-    gravity, "acceleration" without it (where "load" would leave every link on one edge of a
-    deadband it floats in)."""
+    motion instead lets the links coast into their stops far more often; "load" would leave every
+    link on one edge of a deadband it floats in); "feedback": the pulleys follow the inverse deadband
+    (``agents.classical.InverseDeadband``) from the measured link angles, which keeps each link on the
+    edge that drives it and changes edges as the motion asks, the way the tasks are tracked; "auto":
+    "load" under gravity, "feedback" without it."""
     reversal_hysteresis: float = 0.05
     """"acceleration" hold: a link target's speed must move this far (rad/s) back from its last
     extreme before its pulley changes edge, so that a target at constant speed does not flip the
@@ -139,7 +142,8 @@ def soft_clip(x: np.ndarray, limit: float, knee: float = 0.7) -> np.ndarray:
 
 
 def chirp_inputs(config: ChirpConfig, params: ArmParams, rng: np.random.Generator) -> tuple[np.ndarray, list[dict]]:
-    """Pulley commands (rad) for one record, shape (n_steps, 3), and the drawn settings per pulley."""
+    """Pulley commands (rad) for one record, shape (n_steps, 3), and the drawn settings per pulley;
+    with the "feedback" hold, the absolute link angles and speeds to follow instead, (n_steps, 2, 3)."""
     dt = params.control_dt
     n = int(round(config.record_duration / dt))
     t = np.arange(1, n + 1) * dt
@@ -167,10 +171,13 @@ def chirp_inputs(config: ChirpConfig, params: ArmParams, rng: np.random.Generato
         phi = soft_clip(phi_prev + soft_clip(sig[:, i], lim), phi_max)
         q[:, i] = phi - phi_prev
         phi_prev = phi
-    if hold_side(config, params) == "load":
+    hold = hold_side(config, params)
+    if hold == "load":
         return np.array([holding_pulley_angles(qk, params) for qk in q]), drawn
     phi = absolute_angles(q)
     speed = np.gradient(phi, dt, axis=0)
+    if hold == "feedback":  # the link path and its speed; generate() closes the loop
+        return np.stack([phi, speed], axis=1), drawn
     sides = edge_sides(speed, config.reversal_hysteresis)
     return phi + smooth_steps(sides, max(1, round(config.flip_time / dt))) * params.backlash / 2, drawn
 
@@ -179,7 +186,7 @@ def hold_side(config: ChirpConfig, params: ArmParams) -> str:
     """``config.hold`` resolved: "load" or "acceleration" ("auto" follows whether there is gravity)."""
     if config.hold != "auto":
         return config.hold
-    return "load" if params.gravity > 0 else "acceleration"
+    return "load" if params.gravity > 0 else "feedback"
 
 
 def smooth_steps(signal: np.ndarray, n: int) -> np.ndarray:
@@ -296,7 +303,10 @@ def generate(
         for name in STATE_FIELDS:
             rest[name].append(getattr(s, name))
         rows: dict[str, np.ndarray] = {k: np.empty((n_steps, 2 if k == "ee_pos" else 3)) for k in STATE_FIELDS}
+        law = InverseDeadband(params) if commands.ndim == 3 else None
         for k, cmd in enumerate(commands):
+            if law is not None:
+                cmd = law.command(s.joint_angles, s.joint_velocities, s.pulley_angles, s.cable_tension, *cmd)
             s = sim.step(cmd)
             for name in STATE_FIELDS:
                 rows[name][k] = getattr(s, name)

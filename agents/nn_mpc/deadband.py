@@ -1,0 +1,203 @@
+"""NN-MPC on the deadband surrogate: the controller for worlds where no load takes up the backlash.
+
+Where gravity keeps every cable loaded the end effector is a static function of the pulley angles
+and ``NNMPCAgent`` plans on that map. With ``gravity=0`` it is not: a link floats anywhere inside its
+deadband, and which edge of the deadband touches it decides what a pulley move does. This agent plans
+on the state-space surrogate ``agents.surrogates.DeadbandSurrogate`` (the links' angles and speeds,
+the play of each cable, a tanh net for what moves a free link), from the measured state, each step:
+
+1. **Nominal plan.** The inverse deadband (``agents.classical.InverseDeadband``: the edge of each
+   deadband that drives its link, brought onto it gently) is run on the surrogate along the
+   reference's joint path (``JointPath``) for Np steps: pulley angles U_nom (rate limited as the
+   plant limits them) and the predicted end effector Y_nom. The first step acts on the measured
+   state (and updates the law's sides and measured backlash); the later ones on predicted states,
+   on a copy of the law.
+2. **Linearisation along the horizon.** The surrogate's Jacobians along that plan give
+   dY/dU, a different linear model at every step of the horizon (the clips contribute their active
+   branch: an engaged link moves with its pulley, a free one does not).
+3. **QP.** The condensed QP of ``agents.nn_mpc.qp`` (DAQP) plans the deviation D from the nominal,
+   U = U_nom + D with D changing over the first Nc steps and held after: min w_y |Y - R|^2 +
+   w_u |D|^2 + w_du |dD|^2 with Y = Y_nom + (dY/dU) D, |D| <= ``deviation`` (the trust region of the
+   linearisation), |dD| <= the rate limit, soft output bounds.
+4. U_nom_1 + D_1 goes to the env through ``env.action_for`` (the rate limit). A failed solve
+   applies the nominal step (counted in ``stats()["solver_failures"]``).
+
+The surrogate is picked by world: ``load_surrogate(kind="deadband")`` gives the shipped one, fitted
+at ``gravity=0`` (its ArmParams are in its metadata).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.classical import InverseDeadband, JointPath, _unwrapped_cdra
+from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData
+from agents.surrogates import DeadbandSurrogate, check_params, fitted_params, load_surrogate
+from cdra_gym.physics import ArmParams
+from cdra_gym.physics.actuation import realised_pulley_angles
+
+_DIFF = np.eye(3) - np.eye(3, k=-1)
+
+
+class DeadbandMPCAgent:
+    """NN-MPC on the deadband surrogate (see the module docstring).
+
+    Args:
+        surrogate: a ``DeadbandSurrogate``, a path to one, or None for the shipped model.
+        prediction_horizon: Np, steps of predicted output.
+        control_horizon: Nc, free moves (the inputs follow the nominal's offsets after it).
+        output_weight: w_y, per m^2.
+        input_weight: w_u, per rad^2, towards the nominal plan.
+        rate_weight: w_du, per rad^2, on the changes of the deviation from step to step.
+        deviation: the largest deviation from the nominal plan (rad per pulley): the trust region of
+            the linearisation.
+        params: the nominal plant (default: the env's configured ``ArmParams``).
+        law: keyword settings of the ``InverseDeadband`` that makes the nominal plan.
+    """
+
+    name = "nn-mpc"
+
+    def __init__(
+        self,
+        surrogate: DeadbandSurrogate | str | None = None,
+        prediction_horizon: int = 20,
+        control_horizon: int = 5,
+        output_weight: float = 1.0,
+        input_weight: float = 1e-3,
+        rate_weight: float = 0.0,
+        deviation: float = 0.1,
+        params: ArmParams | None = None,
+        law: dict[str, float] | None = None,
+    ) -> None:
+        if isinstance(surrogate, DeadbandSurrogate):
+            self.surrogate = surrogate
+        else:
+            self.surrogate = load_surrogate(surrogate, kind=None if surrogate is not None else "deadband")
+        if not isinstance(self.surrogate, DeadbandSurrogate):
+            raise ValueError(f"DeadbandMPCAgent needs a deadband surrogate, got kind {self.surrogate.kind!r}")
+        for label, value in (("prediction_horizon", prediction_horizon), ("control_horizon", control_horizon)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{label} must be a positive integer, got {value!r}")
+        if control_horizon > prediction_horizon:
+            raise ValueError(
+                f"control_horizon ({control_horizon}) must not exceed prediction_horizon ({prediction_horizon})"
+            )
+        for label, value in (
+            ("output_weight", output_weight),
+            ("input_weight", input_weight),
+            ("rate_weight", rate_weight),
+        ):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
+        self.np_, self.nc = int(prediction_horizon), int(control_horizon)
+        self.weights = (float(output_weight), float(input_weight), float(rate_weight))
+        if not (math.isfinite(deviation) and deviation > 0):
+            raise ValueError(f"deviation must be finite and > 0, got {deviation!r}")
+        self.deviation = float(deviation)
+        self._fixed_params = params
+        self._law_settings = dict(law or {})
+        InverseDeadband(params or ArmParams(), **self._law_settings)  # settings checked at construction
+        tri = np.tril(np.ones((self.np_, self.nc)))
+        self._sel = np.kron(tri, np.eye(3))  # (3 Np, 3 Nc): u_{t+j} - u_t from the moves
+        self._env = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, env: gym.Env) -> None:
+        """Read the reference and nominal params of the (unwrapped) env; build the QP."""
+        base = _unwrapped_cdra(env)
+        self._env = base
+        p = self.params = self._fixed_params or base.base_params
+        fitted = fitted_params(self.surrogate)
+        self.mismatch = check_params(fitted, p, "the deadband surrogate") if fitted is not None else []
+        self.law = InverseDeadband(p, **self._law_settings)
+        self.path = JointPath(base.reference, p)
+        w_y, w_u, w_du = self.weights
+        self.settings = QPSettings(
+            prediction_horizon=self.np_,
+            control_horizon=self.nc,
+            u_min=-self.deviation,
+            u_max=self.deviation,
+            du_max=p.pulley_rate_limit,
+            output_weight=max(w_y, 1e-12),
+            input_weight=w_u,
+            rate_weight=w_du,
+        )
+        self.qp = CondensedMPC(self.settings)
+        self._step_ms: list[float] = []
+        self._failures = 0
+        self.last_step_data: StepData | None = None
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The pulley action (env units) for this step; needs info's joint_angles, joint_velocities,
+        pulley_angles, cable_tension and step."""
+        if self._env is None:
+            raise RuntimeError("call reset(env) before act()")
+        t0 = time.perf_counter()
+        u_nom, y_nom, jac = self._nominal(info)
+        n = self.np_
+        # the QP plans the deviation d from the nominal plan: u_{t+j} = U_nom_j + d_j, d_0 = 0 and
+        # d held after Nc; so its "inputs" start at 0, its input target is 0 and Y = Y_nom + G dD
+        data = StepData(
+            y_free=y_nom,
+            A=np.zeros((0, 2, 2)),
+            B=np.zeros((1, 2, 3)),
+            reference=self._env.reference_window(n, start=int(info["step"]) + 1),
+            u_prev=np.zeros(3),
+            u_nominal=np.zeros(3),
+            G=jac.reshape(2 * n, 3 * n) @ self._sel,
+        )
+        self.last_step_data = data
+        res = self.qp.solve(data)
+        if res.ok:
+            u = u_nom[0] + res.moves[0]
+        else:
+            self._failures += 1
+            u = u_nom[0]
+        action = self._env.action_for(u)
+        self._step_ms.append((time.perf_counter() - t0) * 1e3)
+        return action
+
+    def _nominal(self, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """U_nom (Np, 3), Y_nom (Np, 2) and dY_k/dU_j (Np, 2, Np, 3) along the inverse deadband's
+        plan on the surrogate, from the measured state."""
+        p, m, n = self.params, self.surrogate, self.np_
+        k0 = int(info["step"]) + 1
+        q = np.asarray(info["joint_angles"], dtype=float)
+        dq = np.asarray(info["joint_velocities"], dtype=float)
+        u = np.asarray(info["pulley_angles"], dtype=float)
+        cmd = self.law.command(q, dq, u, info["cable_tension"], self.path.angles(k0), self.path.speeds(k0))
+        law = copy.copy(self.law)  # the later steps plan on a copy: sides and backlash are measured
+        x = m.initial_state(np.cumsum(q), np.cumsum(dq))
+        u_nom, xs = np.empty((n, 3)), np.empty((n, 6))
+        sens = np.zeros((6, 3 * n))
+        jac = np.zeros((n, 2, n, 3))
+        no_tension = np.zeros(3)
+        for j in range(n):
+            if j:
+                phi, w = x[:3], x[3:]
+                k = k0 + j
+                cmd = law.command(_DIFF @ phi, _DIFF @ w, u, no_tension, self.path.angles(k), self.path.speeds(k))
+            u = realised_pulley_angles(cmd, u, p)
+            u_nom[j] = u
+            x, a_mat, b_mat = m.step_and_jacobians(x, u)
+            xs[j] = x
+            sens[:, : 3 * j] = a_mat @ sens[:, : 3 * j]
+            sens[:, 3 * j : 3 * j + 3] = b_mat
+            jac[j, :, : j + 1] = (m.output_jacobian(x)[:, :3] @ sens[:3, : 3 * j + 3]).reshape(2, j + 1, 3)
+        return u_nom, m.output(xs), jac
+
+    def stats(self) -> dict[str, Any]:
+        """Per-episode figures: controller time per step (median, p99, ms) and solver failures."""
+        ms = np.asarray(self._step_ms or [np.nan])
+        return {
+            "step_ms_median": float(np.median(ms)),
+            "step_ms_p99": float(np.percentile(ms, 99)),
+            "solver_failures": int(self._failures),
+            "params_mismatch": list(self.mismatch),
+        }
