@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib.util
+import json
 import pstats
 import statistics
 import subprocess
@@ -228,6 +229,11 @@ def render(data: dict) -> str:
     for row in pr["rows"]:
         lines.append(f"| `{row['function']}` | {row['calls_per_step']:.1f} | {100 * row['share']:.0f}% |")
     return "\n".join(lines) + "\n"
+
+
+def render_page(docs: Path) -> str:
+    """docs/benchmarks.md from docs/benchmarks.json alone (for ``benchmarks.pages``)."""
+    return render(json.loads((docs / "benchmarks.json").read_text()))
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -62,7 +62,7 @@ REPO = Path(__file__).resolve().parents[1]
 TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
-CLASSICAL = ("hold", "ik-pi", "nn-mpc", "nn-mpc-paper")
+CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper")
 DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
 MSE_TARGET = RL_MSE_TARGET
 LOCK_NAME = ".leaderboard.lock"
@@ -771,7 +771,9 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         "ring), `-randomized` (payload, cable stiffness and damping, backlash drawn on every reset: env seed "
         f"{EVAL_SEED} for the paper tasks, {EVAL_SEED} + i for the i-th held-out reference, the same draws for every "
         "agent). The classical agents read the env's ArmParams (nn-mpc: its bounds and estimator gain; on a "
-        "randomised env the box, not the draw); ik-pi inverts the nominal model.",
+        "randomised env the box, not the draw); ik-pi inverts the nominal model; ik-bc adds the inverse deadband "
+        "from the measured link angles. In the horizontal world `nn-mpc` plans on the deadband surrogate "
+        "(`agents.nn_mpc.DeadbandMPCAgent`, the world its shipped surrogate was fitted in), elsewhere on the static one.",
     ]
     if meta.get("max_steps"):
         lines.append(f"- Episodes truncated to {meta['max_steps']} steps (test budget): not comparable with the paper.")

@@ -51,6 +51,12 @@ PAGES: tuple[Page, ...] = (
          "python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md"),
     Page("rl_tuning_accel.md", ("rl_tuning_accel/sweep.json",), "agents.rl.sweep:render_tuning_accel_page",
          "python -m agents.rl.sweep --variants agents/rl/sweep_accel.yaml --out runs/sweep --docs docs/rl_tuning_accel.md"),
+    Page("physics_measurements.md", ("physics_measurements.json",), "benchmarks.physics_checks:render_page",
+         "python -m benchmarks.physics_checks"),
+    Page("benchmarks.md", ("benchmarks.json",), "benchmarks.env_speed:render_page", "python -m benchmarks.env_speed"),
+    Page("sysid.md", ("sysid/metrics.json", "sysid/horizontal/metrics.json"), "agents.sysid.__main__:page_text",
+         "python -m agents.sysid --out DIR --docs docs; python -m agents.sysid --params '{\"gravity\": 0}' "
+         "--world horizontal --out DIR --docs docs"),
 )  # fmt: skip
 """The generated pages (reproduction.md also reads docs/mpc/*/metrics.json, and says "not yet
 measured" for what is absent)."""

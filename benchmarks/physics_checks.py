@@ -9,7 +9,9 @@ renders docs/physics_measurements.md from it (``--render-only``: from the JSON a
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -273,6 +275,11 @@ def render(data: dict) -> str:
     for r in data["bang_bang"]:
         lines.append(f"| {r['payload']:g} | {r['largest_joint_speed']:.1f} | {r['largest_excess_j']:.2e} |")
     return "\n".join(lines) + "\n"
+
+
+def render_page(docs: Path) -> str:
+    """docs/physics_measurements.md from docs/physics_measurements.json alone (for ``benchmarks.pages``)."""
+    return render(json.loads((docs / "physics_measurements.json").read_text()))
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -44,6 +44,10 @@ from cdra_gym.physics.actuation import realised_pulley_angles
 
 _DIFF = np.eye(3) - np.eye(3, k=-1)
 
+DEFAULT_HORIZON = 20
+"""Np of the deadband NN-MPC: 0.1 s at the 5 ms step, the span over which ``python -m agents.sysid``
+also scores the deadband surrogate's predictions from the measured state."""
+
 
 class DeadbandMPCAgent:
     """NN-MPC on the deadband surrogate (see the module docstring).
@@ -66,12 +70,12 @@ class DeadbandMPCAgent:
     def __init__(
         self,
         surrogate: DeadbandSurrogate | str | None = None,
-        prediction_horizon: int = 20,
+        prediction_horizon: int = DEFAULT_HORIZON,
         control_horizon: int = 5,
         output_weight: float = 1.0,
-        input_weight: float = 1e-3,
-        rate_weight: float = 0.0,
-        deviation: float = 0.1,
+        input_weight: float = 0.1,
+        rate_weight: float = 1.0,
+        deviation: float = 0.02,
         params: ArmParams | None = None,
         law: dict[str, float] | None = None,
     ) -> None:

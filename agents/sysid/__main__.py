@@ -21,9 +21,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from agents.nn_mpc.deadband import DEFAULT_HORIZON
 from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
-from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, state_records
+from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
 from agents.sysid.replay import REFERENCES, replay
 from agents.sysid.report import figures, markdown, world_section
@@ -187,8 +188,15 @@ def docs_dir(docs: Path, world: str) -> Path:
 
 
 def render_page(docs: Path) -> Path:
-    """Write DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world
-    stored under DOCS/sysid/*/metrics.json (by name)."""
+    """Write DOCS/sysid.md from the stored metrics alone (``page_text``)."""
+    page = docs / "sysid.md"
+    page.write_text(page_text(docs))
+    return page
+
+
+def page_text(docs: Path) -> str:
+    """DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world stored
+    under DOCS/sysid/*/metrics.json (by name)."""
     main_json = docs / "sysid" / "metrics.json"
     worlds = sorted((docs / "sysid").glob("*/metrics.json"))
     if not main_json.is_file() and not worlds:
@@ -199,9 +207,7 @@ def render_page(docs: Path) -> Path:
         text = "# System identification: chirp data and neural surrogates\n"
     for js in worlds:
         text += "\n" + world_section(json.loads(js.read_text()), f"sysid/{js.parent.name}")
-    page = docs / "sysid.md"
-    page.write_text(text)
-    return page
+    return text
 
 
 def model_file(kind: str, world: str) -> str:
@@ -476,6 +482,7 @@ def main(argv: list[str] | None = None) -> dict:
             db[part + "_static"] = static_on_records(best_model, [r[:2] for r in recs], 0)
         db["static_on_test_records"] = {k: db["test_static"][k] for k in ("mse", "r")}
         db["test_physics_only"] = deadband_metrics(physics_only, db_test)
+        db["test_horizon"] = horizon_metrics(deadband, best_model, db_test, DEFAULT_HORIZON)
         db["training"] = {
             "method": "adam, free run",
             "iterations": db_res.iterations,

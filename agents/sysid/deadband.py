@@ -61,6 +61,30 @@ def deadband_metrics(model: DeadbandSurrogate, records: list[StateRecord]) -> di
     return fit_metrics(np.vstack([free_run(model, r) for r in records]), np.vstack([r[1][1:] for r in records]))
 
 
+def horizon_metrics(
+    model: DeadbandSurrogate, static: Any, records: list[StateRecord], horizon: int, stride: int = 10
+) -> dict[str, Any]:
+    """Predictions ``horizon`` steps ahead from the measured state, as the NN-MPC makes them: from every
+    ``stride``-th sample k of each record, the model runs from x_k along u_{k+1..k+horizon}; scored
+    (MSE, R) against the end effector there, beside the static net on the very same samples."""
+    pred, stat, meas = [], [], []
+    for u, y, x in records:
+        for k in range(0, len(u) - horizon - 1, stride):
+            pred.append(model.simulate(x[k], u[k + 1 : k + horizon + 1]))
+            stat.append(static.predict(u[k + 1 : k + horizon + 1]))
+            meas.append(y[k + 1 : k + horizon + 1])
+    if not meas:
+        raise ValueError(f"records must be longer than horizon + 1 = {horizon + 1} samples")
+    y = np.vstack(meas)
+    return {
+        "horizon": int(horizon),
+        "stride": int(stride),
+        "windows": len(meas),
+        "model": fit_metrics(np.vstack(pred), y),
+        "static": fit_metrics(np.vstack(stat), y),
+    }
+
+
 def fit_deadband(
     params: ArmParams,
     train: list[StateRecord],

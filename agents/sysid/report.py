@@ -428,6 +428,23 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             "static net can only return an average over the data; the deadband model remembers where each link "
             "is, moves it only when an edge of its deadband reaches it, and lets it coast in between.",
         ]
+    hz = db.get("test_horizon") if db else None
+    if hz:
+        span = f" ({hz['horizon'] * metrics['data']['dt'] * 1e3:.0f} ms)"
+        lines += [
+            "",
+            f"Predictions from the measured state, as the NN-MPC makes them: from every {hz['stride']}th sample of "
+            f"the held-out records ({hz['windows']} windows), `dynamic-deadband` runs {hz['horizon']} steps"
+            f"{span} ahead from the measured link angles and speeds; the static net maps the same inputs.",
+            "",
+            "| model | MSE | R |",
+            "|---|---|---|",
+            f"| `dynamic-deadband`, {hz['horizon']} steps from the measured state | {_fmt(hz['model']['mse'])} | "
+            f"{hz['model']['r']:.5f} |",
+            f"| static net on the same samples | {_fmt(hz['static']['mse'])} | {hz['static']['r']:.5f} |",
+            "",
+            f"Static / dynamic: {hz['static']['mse'] / max(hz['model']['mse'], 1e-300):.1f}x.",
+        ]
     lines += ["", f"![free run, deadband model]({fig_dir}/free_run_deadband.png)", ""]
     tm = metrics.get("timing", {})
     if "deadband_step_us" in tm:
