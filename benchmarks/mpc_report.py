@@ -24,6 +24,29 @@ from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 START, END = "<!-- mpc_report:start -->", "<!-- mpc_report:end -->"
 FIG_DIR = DOC.parent / "mpc"
 TARGET_MSE = {"rhombus": 1e-5, "circle": 5e-6}
+
+HORIZONTAL_TARGET = 1e-4
+"""The horizontal world's target per paper task, m^2: the paper's figure, now where the backlash is exposed."""
+HORIZONTAL_STRETCH = 1e-5
+"""Its stretch goal, m^2."""
+HORIZONTAL_STEP_MS = (5.0, 10.0)
+"""Controller time per step in the horizontal world: median and p99 budget, ms (the 5 ms sample time)."""
+HORIZONTAL_AGENTS = {
+    "nn-mpc": "DeadbandMPCAgent, the default there",
+    "ik-bc": "ik-pi's inverse kinematics behind the inverse deadband",
+    "ik-pi": "inverse kinematics, backlash taken up as under gravity",
+    "nn-mpc (static)": "NNMPCAgent on the static surrogate, the default before",
+}
+"""The controllers compared in the horizontal world, with what each is."""
+HORIZONTAL_CHANGES = {
+    "none": {},
+    "payload 0.5 kg": {"payload_mass": 0.5},
+    "backlash 0.5 rad": {"backlash": 0.5},
+    "backlash 1.4 rad": {"backlash": 1.4},
+    "cable k 1e3, c 10": {"cable_stiffness": 1e3, "cable_damping": 10.0},
+    "joint damping x10": {"joint_damping": 0.02},
+}
+"""Horizontal-world plants the deadband surrogate was not fitted on (the nominal's fields changed)."""
 """Issue targets on the physics plant, default preset."""
 ROBUSTNESS = {
     "payload 0.05 kg": {"payload_mass": 0.05},
@@ -423,6 +446,7 @@ def render(res: dict[str, Any]) -> str:
         + _online_update(res["robust"], res["paper"]),
         "",
         *_render_sweep(res.get("sweep", {}), res["design"]),
+        *_render_horizontal(res.get("horizontal", {})),
         "### Random references (CDRA-Track-v0, 10 s each, default preset, static surrogate)",
         "",
         "| seed | MSE (m^2) | max error (mm) | solver failures |",
@@ -499,6 +523,118 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]], design: dict[str, Any]) ->
     return L
 
 
+def _horizontal_agent(name: str, params: dict[str, Any]) -> Any:
+    import agents
+    from agents.nn_mpc import NNMPCAgent
+
+    if name == "nn-mpc (static)":
+        return NNMPCAgent(preset="default", name="nn-mpc")
+    return agents.make(name)
+
+
+def measure_horizontal() -> dict[str, Any]:
+    """Closed loops in the horizontal world (gravity 0, 20 s, env seed 0): every HORIZONTAL_AGENTS on
+    both paper tasks with the nominal plant (the three-panel figures of nn-mpc and ik-bc), then nn-mpc
+    and ik-bc on every HORIZONTAL_CHANGES plant; rows keyed (change, task, agent)."""
+    import warnings
+
+    import gymnasium as gym
+
+    from agents.evaluate import run_episode
+    from agents.figures import episode_figures
+    from cdra_gym.envs.presets import env_id
+
+    rows: dict[tuple, dict[str, Any]] = {}
+    for change, params in HORIZONTAL_CHANGES.items():
+        names = list(HORIZONTAL_AGENTS) if change == "none" else ["nn-mpc", "ik-bc"]
+        for task in ("rhombus", "circle"):
+            for name in names:
+                env = gym.make(env_id(task.capitalize(), "Horizontal"), params=params)
+                agent = _horizontal_agent(name, params)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # the surrogate fitted on other ArmParams: the point here
+                    ep = run_episode(env, agent, seed=0)
+                m = ep.metrics()
+                row = {k: m[k] for k in ("mse", "rmse_mm", "max_error_mm", "ms_per_step", "ms_per_step_p99", "steps")}
+                stats = getattr(agent, "stats", None)
+                row["solver_failures"] = int(stats().get("solver_failures", 0)) if stats else 0
+                if change == "none" and name in ("nn-mpc", "ik-bc"):
+                    fig = f"{task}_horizontal_{name}"
+                    episode_figures(ep, FIG_DIR / fig, title=f"{task}, horizontal, {name}")
+                    row["figures"] = f"mpc/{fig}"
+                rows[(change, task, name)] = row
+                print(f"horizontal {change:18s} {task:8s} {name:16s} mse {m['mse']:.3g}", flush=True)
+    return rows
+
+
+def _render_horizontal(rows: dict[tuple, dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    target, stretch = _fmt(HORIZONTAL_TARGET), _fmt(HORIZONTAL_STRETCH)
+    med_ms, p99_ms = HORIZONTAL_STEP_MS
+    L = [
+        "### The horizontal world (gravity 0): NN-MPC on the deadband surrogate",
+        "",
+        "`CDRA-Rhombus-Horizontal-v0` and `CDRA-Circle-Horizontal-v0`, 20 s on the physics plant, env seed 0. "
+        'With no load the links float inside their deadbands, so `agents.make("nn-mpc")` runs '
+        "`DeadbandMPCAgent` here (the shipped `deadband-horizontal` surrogate, fitted at gravity 0; see "
+        "docs/sysid.md): the inverse deadband's plan on the surrogate, linearised along the horizon, and a QP "
+        f"on the deviation from it (see `agents/nn_mpc/deadband.py`). Target {target} m^2 per task (stretch "
+        f"{stretch}), median time per step <= {med_ms:g} ms and p99 <= {p99_ms:g} ms (`act`, as the leaderboard "
+        "times it). The agents:",
+        "",
+    ]
+    L += [f"- `{name}`: {what}" for name, what in HORIZONTAL_AGENTS.items()]
+    L += [
+        "",
+        "| task | agent | MSE (m^2) | RMS error (mm) | max error (mm) | ms/step median | p99 | solver failures |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (change, task, name), m in rows.items():
+        if change != "none":
+            continue
+        mark = ""
+        if name == "nn-mpc":
+            mark = " (met)" if m["mse"] <= HORIZONTAL_TARGET else " (**missed**)"
+        L.append(
+            f"| {task} | {name} | {_fmt(m['mse'])}{mark} | {m['rmse_mm']:.2f} | {m['max_error_mm']:.1f} | "
+            f"{m['ms_per_step']:.2f} | {m['ms_per_step_p99']:.2f} | {m['solver_failures']} |"
+        )
+    mpc = [m for (c, _, n), m in rows.items() if c == "none" and n == "nn-mpc"]
+    bc = {t: m for (c, t, n), m in rows.items() if c == "none" and n == "ik-bc"}
+    if mpc:
+        meets = all(m["mse"] <= HORIZONTAL_TARGET for m in mpc)
+        fast = all(m["ms_per_step"] <= med_ms and m["ms_per_step_p99"] <= p99_ms for m in mpc)
+        cmp = ", ".join(
+            f"{t} {_fmt(m['mse'])} against ik-bc's {_fmt(bc[t]['mse'])}"
+            for (c, t, n), m in rows.items()
+            if c == "none" and n == "nn-mpc" and t in bc
+        )
+        L += [
+            "",
+            f"nn-mpc {'meets' if meets else 'misses'} the {target} target on both tasks and "
+            f"{'keeps within' if fast else 'exceeds'} the time budget; against the compensating baseline: {cmp}.",
+        ]
+    L += ["", "Plants the surrogate was not fitted on (the nominal horizontal world with one field changed):", ""]
+    L += ["| plant change | task | nn-mpc MSE | ik-bc MSE | nn-mpc max error (mm) | ik-bc max error (mm) |"]
+    L += ["|---|---|---|---|---|---|"]
+    for change in dict.fromkeys(c for c, _, _ in rows):
+        for task in ("rhombus", "circle"):
+            a, b = rows.get((change, task, "nn-mpc")), rows.get((change, task, "ik-bc"))
+            if a and b:
+                L.append(
+                    f"| {change} | {task} | {_fmt(a['mse'])} | {_fmt(b['mse'])} | {a['max_error_mm']:.1f} | "
+                    f"{b['max_error_mm']:.1f} |"
+                )
+    L += ["", "Figures (trajectory, x/y error, pulleys, as the paper's Figs. 9-14):", ""]
+    for (_, task, name), m in rows.items():
+        if "figures" in m:
+            d = m["figures"]
+            L.append(f"- {task}, {name}: ![]({d}/trajectory.png) ![]({d}/error.png) ![]({d}/pulleys.png)")
+    L.append("")
+    return L
+
+
 def load_results(path: Path) -> dict[str, Any]:
     """docs/mpc/results.json with its "a|b|c" keys back as tuples."""
     raw = json.loads(path.read_text())
@@ -521,6 +657,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tracks", type=int, default=5, help="number of random references")
     ap.add_argument("--skip-robustness", action="store_true")
     ap.add_argument(
+        "--only-horizontal",
+        action="store_true",
+        help="measure only the horizontal-world section and store it into docs/mpc/results.json beside the rest",
+    )
+    ap.add_argument(
         "--render-only", action="store_true", help="rewrite the section from docs/mpc/results.json without running"
     )
     args = ap.parse_args(argv)
@@ -530,6 +671,12 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    if args.only_horizontal:
+        res = load_results(FIG_DIR / "results.json")
+        res["horizontal"] = measure_horizontal()
+        (FIG_DIR / "results.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
+        write_section(render(res), args.doc, START, END)
+        return 0
     from agents.surrogates import load_surrogate
 
     static = load_surrogate(None, kind="static")
@@ -559,6 +706,7 @@ def main(argv: list[str] | None = None) -> int:
                     )
     for seed in range(args.tracks):
         res["track"][seed] = _run("track", "physics", static, static, seed=seed)
+    res["horizontal"] = measure_horizontal()
     FIG_DIR.mkdir(parents=True, exist_ok=True)
     (FIG_DIR / "results.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
     text = render(res)

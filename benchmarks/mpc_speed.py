@@ -103,6 +103,40 @@ def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
     return out
 
 
+def horizontal_lockstep(task: str, steps: int) -> dict[str, Any]:
+    """The horizontal world's default nn-mpc (``DeadbandMPCAgent``) and its compensating baseline
+    (ik-bc) in lockstep on two copies of the task: per-step ms of ``act``."""
+    import warnings
+
+    import gymnasium as gym
+
+    import agents
+    from cdra_gym.envs.presets import env_id
+
+    names = ("nn-mpc", "ik-bc")
+    envs = [gym.make(env_id(task.capitalize(), "Horizontal")) for _ in names]
+    ags = [agents.make(n) for n in names]
+    ms: dict[str, list[float]] = {n: [] for n in names}
+    state = []
+    for env, agent in zip(envs, ags, strict=True):
+        obs, info = env.reset(seed=0)
+        agent.reset(env)
+        state.append([obs, info])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(steps):
+            for name, env, agent, st in zip(names, envs, ags, state, strict=True):
+                t0 = time.perf_counter()
+                action = agent.act(*st)
+                ms[name].append((time.perf_counter() - t0) * 1e3)
+                obs, _, term, trunc, info = env.step(action)
+                st[:] = [obs, info]
+    return {
+        n: {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+        for n, v in ms.items()
+    }
+
+
 def measure(tasks: list[str], steps: int) -> dict[str, Any]:
     """Every figure of the section, with the machine it was measured on."""
     import torch
@@ -118,6 +152,7 @@ def measure(tasks: list[str], steps: int) -> dict[str, Any]:
         "machine": machine,
         "jacobian": jac,
         "results": {t: lockstep(t, steps, surrogate) for t in tasks},
+        "horizontal": {t: horizontal_lockstep(t, steps) for t in tasks},
     }
 
 
@@ -161,7 +196,22 @@ def render(data: dict[str, Any]) -> str:
         if k.startswith("max"):
             continue
         lines.append(f"| {k} | {v:.4f} |")
-    lines += ["", f"The analytic Jacobian is used (agreement with torch: {jac['max |analytic - torch|']:.1e}).", END]
+    lines += ["", f"The analytic Jacobian is used (agreement with torch: {jac['max |analytic - torch|']:.1e})."]
+    if data.get("horizontal"):
+        lines += [
+            "",
+            "The horizontal world (gravity 0): the default `nn-mpc` there (`DeadbandMPCAgent`: the inverse "
+            "deadband's plan rolled out on the deadband surrogate, its Jacobians along the horizon, the QP) beside "
+            f"ik-bc, in lockstep on two copies of each horizontal task for {steps} steps:",
+            "",
+            "| task | agent | median ms | p99 ms | max ms |",
+            "|---|---|---|---|---|",
+        ]
+        for task, r in data["horizontal"].items():
+            for name, t in r.items():
+                lines.append(f"| {task} | {name} | {t['median']:.3f} | {t['p99']:.3f} | {t['max']:.2f} |")
+        lines += ["", "Targets for nn-mpc there: median <= 5 ms (the sample time) and p99 <= 10 ms."]
+    lines.append(END)
     return "\n".join(lines) + "\n"
 
 

@@ -22,6 +22,11 @@ the play of each cable, a tanh net for what moves a free link), from the measure
 4. U_nom_1 + D_1 goes to the env through ``env.action_for`` (the rate limit). A failed solve
    applies the nominal step (counted in ``stats()["solver_failures"]``).
 
+The trust region follows the model's own one-step error, measured every step (the state it predicted
+for now against the measured one): on a plant it was not fitted on (a payload, other cables) the QP
+may deviate less from the nominal plan, and not at all once the error passes ten times
+``model_tolerance`` (``stats()["nominal_steps"]``).
+
 The surrogate is picked by world: ``load_surrogate(kind="deadband")`` gives the shipped one, fitted
 at ``gravity=0`` (its ArmParams are in its metadata).
 """
@@ -31,6 +36,8 @@ from __future__ import annotations
 import copy
 import math
 import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -43,6 +50,9 @@ from cdra_gym.physics import ArmParams
 from cdra_gym.physics.actuation import realised_pulley_angles
 
 _DIFF = np.eye(3) - np.eye(3, k=-1)
+
+TRUST_LEVELS = (1.0, 0.5, 0.25, 0.1)
+"""Fractions of ``deviation`` the QP may use, one prebuilt QP each."""
 
 DEFAULT_HORIZON = 20
 """Np of the deadband NN-MPC: 0.1 s at the 5 ms step, the span over which ``python -m agents.sysid``
@@ -61,6 +71,11 @@ class DeadbandMPCAgent:
         rate_weight: w_du, per rad^2, on the changes of the deviation from step to step.
         deviation: the largest deviation from the nominal plan (rad per pulley): the trust region of
             the linearisation.
+        model_tolerance: the model's one-step error (rad, largest over the links, averaged over
+            ``error_window`` steps) up to which the whole trust region is used; past it the region
+            shrinks in proportion (through ``TRUST_LEVELS``), and below the smallest level the nominal
+            plan is applied alone.
+        error_window: steps of the running mean of the model's one-step error.
         params: the nominal plant (default: the env's configured ``ArmParams``).
         law: keyword settings of the ``InverseDeadband`` that makes the nominal plan.
     """
@@ -69,22 +84,25 @@ class DeadbandMPCAgent:
 
     def __init__(
         self,
-        surrogate: DeadbandSurrogate | str | None = None,
+        surrogate: DeadbandSurrogate | str | Path | None = None,
         prediction_horizon: int = DEFAULT_HORIZON,
         control_horizon: int = 5,
         output_weight: float = 1.0,
         input_weight: float = 0.1,
         rate_weight: float = 1.0,
         deviation: float = 0.02,
+        model_tolerance: float = 2.5e-4,
+        error_window: int = 20,
         params: ArmParams | None = None,
         law: dict[str, float] | None = None,
     ) -> None:
-        if isinstance(surrogate, DeadbandSurrogate):
-            self.surrogate = surrogate
-        else:
-            self.surrogate = load_surrogate(surrogate, kind=None if surrogate is not None else "deadband")
-        if not isinstance(self.surrogate, DeadbandSurrogate):
-            raise ValueError(f"DeadbandMPCAgent needs a deadband surrogate, got kind {self.surrogate.kind!r}")
+        if surrogate is None or isinstance(surrogate, (str, Path)):
+            surrogate = load_surrogate(surrogate, kind=None if surrogate is not None else "deadband")
+        if not isinstance(surrogate, DeadbandSurrogate):
+            raise ValueError(
+                f"DeadbandMPCAgent needs a deadband surrogate, got kind {getattr(surrogate, 'kind', type(surrogate).__name__)!r}"
+            )
+        self.surrogate = surrogate
         for label, value in (("prediction_horizon", prediction_horizon), ("control_horizon", control_horizon)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{label} must be a positive integer, got {value!r}")
@@ -104,6 +122,12 @@ class DeadbandMPCAgent:
         if not (math.isfinite(deviation) and deviation > 0):
             raise ValueError(f"deviation must be finite and > 0, got {deviation!r}")
         self.deviation = float(deviation)
+        if not (math.isfinite(model_tolerance) and model_tolerance > 0):
+            raise ValueError(f"model_tolerance must be finite and > 0, got {model_tolerance!r}")
+        if isinstance(error_window, bool) or not isinstance(error_window, int) or error_window < 1:
+            raise ValueError(f"error_window must be a positive integer, got {error_window!r}")
+        self.model_tolerance = float(model_tolerance)
+        self.error_window = int(error_window)
         self._fixed_params = params
         self._law_settings = dict(law or {})
         InverseDeadband(params or ArmParams(), **self._law_settings)  # settings checked at construction
@@ -133,8 +157,16 @@ class DeadbandMPCAgent:
             rate_weight=w_du,
         )
         self.qp = CondensedMPC(self.settings)
+        # one QP per trust level: the deviation bound scaled down where the model predicts badly
+        self._qps = {
+            level: CondensedMPC(replace(self.settings, u_min=-level * self.deviation, u_max=level * self.deviation))
+            for level in TRUST_LEVELS
+        }
+        self._x_pred: np.ndarray | None = None
+        self.model_error = 0.0
         self._step_ms: list[float] = []
         self._failures = 0
+        self._nominal_steps = 0
         self.last_step_data: StepData | None = None
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
@@ -143,6 +175,10 @@ class DeadbandMPCAgent:
         if self._env is None:
             raise RuntimeError("call reset(env) before act()")
         t0 = time.perf_counter()
+        x_now = self.surrogate.initial_state(np.cumsum(info["joint_angles"]), np.cumsum(info["joint_velocities"]))
+        if self._x_pred is not None:  # how well did the model predict this step?
+            err = float(np.abs(x_now[:3] - self._x_pred[:3]).max())
+            self.model_error += (err - self.model_error) / self.error_window
         u_nom, y_nom, jac = self._nominal(info)
         n = self.np_
         # the QP plans the deviation d from the nominal plan: u_{t+j} = U_nom_j + d_j, d_0 = 0 and
@@ -157,12 +193,20 @@ class DeadbandMPCAgent:
             G=jac.reshape(2 * n, 3 * n) @ self._sel,
         )
         self.last_step_data = data
-        res = self.qp.solve(data)
-        if res.ok:
-            u = u_nom[0] + res.moves[0]
-        else:
-            self._failures += 1
+        trust = 1.0 if self.model_error <= self.model_tolerance else self.model_tolerance / self.model_error
+        level = max((lv for lv in TRUST_LEVELS if lv <= trust), default=None)
+        if level is None:  # the model does not fit this plant: the nominal plan alone
+            self._nominal_steps += 1
             u = u_nom[0]
+        else:
+            res = self._qps[level].solve(data)
+            if res.ok:
+                u = u_nom[0] + res.moves[0]
+            else:
+                self._failures += 1
+                u = u_nom[0]
+        u_now = np.asarray(info["pulley_angles"], dtype=float)
+        self._x_pred = self.surrogate.step(x_now, realised_pulley_angles(u, u_now, self.params))
         action = self._env.action_for(u)
         self._step_ms.append((time.perf_counter() - t0) * 1e3)
         return action
@@ -203,5 +247,7 @@ class DeadbandMPCAgent:
             "step_ms_median": float(np.median(ms)),
             "step_ms_p99": float(np.percentile(ms, 99)),
             "solver_failures": int(self._failures),
+            "nominal_steps": int(self._nominal_steps),
+            "model_error_rad": float(self.model_error),
             "params_mismatch": list(self.mismatch),
         }
