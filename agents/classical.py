@@ -29,7 +29,8 @@ from cdra_gym.physics import (
 )
 
 
-def _unwrapped_cdra(env: gym.Env):
+def unwrapped_cdra(env: gym.Env) -> Any:
+    """The CDRA env under any wrappers; TypeError naming the missing attribute for another env."""
     base = env.unwrapped
     for attr in ("reference", "action_mode", "base_params", "action_for"):
         if not hasattr(base, attr):
@@ -98,7 +99,7 @@ class IKPIAgent:
 
     def reset(self, env: gym.Env) -> None:
         """Read the reference, action mode and nominal params of the (unwrapped) env."""
-        base = _unwrapped_cdra(env)
+        base = unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
         self._integral = np.zeros(2)
@@ -321,7 +322,7 @@ class BacklashAgent:
 
     def reset(self, env: gym.Env) -> None:
         """Read the reference, action mode and nominal params of the (unwrapped) env."""
-        base = _unwrapped_cdra(env)
+        base = unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
         self.law = InverseDeadband(self.params, **self._law_settings)
@@ -357,7 +358,7 @@ class HoldAgent:
         self._env = None
 
     def reset(self, env: gym.Env) -> None:
-        self._env = _unwrapped_cdra(env)
+        self._env = unwrapped_cdra(env)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         if self._env is None:

@@ -43,7 +43,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.classical import InverseDeadband, JointPath, _unwrapped_cdra
+from agents.classical import InverseDeadband, JointPath, unwrapped_cdra
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData
 from agents.surrogates import DeadbandSurrogate, check_params, fitted_params, load_surrogate
 from cdra_gym.physics import ArmParams
@@ -138,7 +138,7 @@ class DeadbandMPCAgent:
     # ------------------------------------------------------------------ episode
     def reset(self, env: gym.Env) -> None:
         """Read the reference and nominal params of the (unwrapped) env; build the QP."""
-        base = _unwrapped_cdra(env)
+        base = unwrapped_cdra(env)
         self._env = base
         p = self.params = self._fixed_params or base.base_params
         fitted = fitted_params(self.surrogate)
