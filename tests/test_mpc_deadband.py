@@ -91,3 +91,13 @@ def test_step_data_checks_g_and_cvxpy_refuses_it():
     with pytest.raises(ValueError, match="daqp"):
         make_qp(s, backend="cvxpy").set_parameters(d)
     assert TABLE3.prediction_horizon == 60  # the paper's QP is untouched by the horizontal one
+
+
+def test_deadband_mpc_falls_back_to_its_nominal_where_its_model_errs():
+    # a tolerance no model meets: after the first step (no error measured yet) the QP never runs
+    env = gym.make("CDRA-Circle-Horizontal-v0", max_episode_steps=50)
+    agent = DeadbandMPCAgent(model_tolerance=1e-12)
+    ep = run_episode(env, agent, seed=0)
+    stats = agent.stats()
+    assert stats["nominal_steps"] == len(ep.actions) - 1
+    assert stats["model_error_rad"] > 0
