@@ -206,7 +206,7 @@ _DOC_HISTORY = """
       plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
       notice); a fixed reference is checked point by point at reset; a step after truncation raises
       ``RuntimeError``.
-    * v0, unreleased: the ids register no ``max_episode_steps``; the reference alone sets the
+    * v0, cdra-gym 0.3.0: the ids register no ``max_episode_steps``; the reference alone sets the
       episode length, so a paper task at another control_dt lasts its full 20 s (before, a
       ``TimeLimit`` of 4000 steps stopped it after 10 s at control_dt 0.0025).
 """
