@@ -141,6 +141,8 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     assert db["static_on_test_records"]["mse"] == db["test_static"]["mse"]
     assert db["test"]["n"] == db["test_static"]["n"]  # the same samples
     assert set(saved["data"]["edge_fraction"]) == {"minus", "plus"}
+    hz = db["test_horizon"]  # from the measured state, the model knows which edge holds each link
+    assert hz["windows"] > 0 and hz["model"]["mse"] < hz["static"]["mse"] / 5, hz
     load_surrogate(out / "models" / "deadband-horizontal.pt", kind="deadband", params=HORIZONTAL)
     assert (docs / "sysid" / "horizontal" / "metrics.json").is_file()
     page = (docs / "sysid.md").read_text()
