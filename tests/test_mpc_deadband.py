@@ -101,3 +101,24 @@ def test_deadband_mpc_falls_back_to_its_nominal_where_its_model_errs():
     stats = agent.stats()
     assert stats["nominal_steps"] == len(ep.actions) - 1
     assert stats["model_error_rad"] > 0
+
+
+def test_the_nn_mpc_command_refuses_a_deadband_surrogate_with_a_clear_error(tmp_path, capsys):
+    from agents.nn_mpc.__main__ import main
+    from agents.surrogates import DEFAULT_FILES
+
+    with pytest.raises(SystemExit) as exit_:
+        main(
+            [
+                "--task",
+                "circle",
+                "--steps",
+                "2",
+                "--surrogate",
+                str(DEFAULT_FILES["deadband"]),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+    assert exit_.value.code == 2
+    assert "DeadbandMPCAgent" in capsys.readouterr().err

@@ -105,6 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         surrogate = load_surrogate(args.surrogate, kind=kind, params=plant_params)
     except (FileNotFoundError, ValueError) as exc:
         ap.error(str(exc))
+    if surrogate.kind not in ("static", "dynamic"):
+        ap.error(
+            f"--surrogate {args.surrogate} is a {surrogate.kind!r} model: this command runs NNMPCAgent, on static "
+            "and dynamic surrogates; the deadband one runs in agents.nn_mpc.DeadbandMPCAgent "
+            "(agents.make('nn-mpc') in the horizontal world, python -m benchmarks.mpc_report --only-horizontal)"
+        )
     config = MPCConfig(preset=args.preset, backend=args.backend, online_update=args.online_update)
     spec = RunSpec(
         task=args.task,
