@@ -274,7 +274,7 @@ class InverseDeadband:
             )
         p = self.params
         phi = absolute_angles(q)
-        w = np.cumsum(np.asarray(joint_velocities, dtype=float))  # absolute link speeds
+        w = absolute_angles(joint_velocities)  # absolute link speeds: the same linear map
         u = np.asarray(pulley_angles, dtype=float)
         tension = np.asarray(cable_tension, dtype=float)
         if self.side is None:

@@ -523,7 +523,7 @@ def _render_sweep(sweep: dict[tuple, dict[str, Any]], design: dict[str, Any]) ->
     return L
 
 
-def _horizontal_agent(name: str, params: dict[str, Any]) -> Any:
+def _horizontal_agent(name: str) -> Any:
     import agents
     from agents.nn_mpc import NNMPCAgent
 
@@ -550,7 +550,7 @@ def measure_horizontal() -> dict[str, Any]:
         for task in ("rhombus", "circle"):
             for name in names:
                 env = gym.make(env_id(task.capitalize(), "Horizontal"), params=params)
-                agent = _horizontal_agent(name, params)
+                agent = _horizontal_agent(name)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # the surrogate fitted on other ArmParams: the point here
                     ep = run_episode(env, agent, seed=0)

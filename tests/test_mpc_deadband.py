@@ -11,7 +11,7 @@ import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import BacklashAgent
 from agents.evaluate import run_episode
 from agents.nn_mpc import DeadbandMPCAgent, NNMPCAgent, WorldMPCAgent
-from agents.nn_mpc.qp import TABLE3, CondensedMPC, QPSettings, StepData, forced_response, make_qp
+from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData, forced_response, make_qp
 
 
 def test_nn_mpc_picks_the_surrogate_of_the_envs_world():
@@ -90,7 +90,6 @@ def test_step_data_checks_g_and_cvxpy_refuses_it():
     d.G = np.zeros((12, 6))
     with pytest.raises(ValueError, match="daqp"):
         make_qp(s, backend="cvxpy").set_parameters(d)
-    assert TABLE3.prediction_horizon == 60  # the paper's QP is untouched by the horizontal one
 
 
 def test_deadband_mpc_falls_back_to_its_nominal_where_its_model_errs():

@@ -46,10 +46,8 @@ import numpy as np
 from agents.classical import InverseDeadband, JointPath, unwrapped_cdra
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData
 from agents.surrogates import DeadbandSurrogate, check_params, fitted_params, load_surrogate
-from cdra_gym.physics import ArmParams
+from cdra_gym.physics import JOINTS, ArmParams
 from cdra_gym.physics.actuation import realised_pulley_angles
-
-_DIFF = np.eye(3) - np.eye(3, k=-1)
 
 TRUST_LEVELS = (1.0, 0.5, 0.25, 0.1)
 """Fractions of ``deviation`` the QP may use, one prebuilt QP each."""
@@ -110,11 +108,9 @@ class DeadbandMPCAgent:
             raise ValueError(
                 f"control_horizon ({control_horizon}) must not exceed prediction_horizon ({prediction_horizon})"
             )
-        for label, value in (
-            ("output_weight", output_weight),
-            ("input_weight", input_weight),
-            ("rate_weight", rate_weight),
-        ):
+        if not (math.isfinite(output_weight) and output_weight > 0):
+            raise ValueError(f"output_weight must be finite and > 0, got {output_weight!r}")
+        for label, value in (("input_weight", input_weight), ("rate_weight", rate_weight)):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
         self.np_, self.nc = int(prediction_horizon), int(control_horizon)
@@ -152,16 +148,16 @@ class DeadbandMPCAgent:
             u_min=-self.deviation,
             u_max=self.deviation,
             du_max=p.pulley_rate_limit,
-            output_weight=max(w_y, 1e-12),
+            output_weight=w_y,
             input_weight=w_u,
             rate_weight=w_du,
         )
-        self.qp = CondensedMPC(self.settings)
         # one QP per trust level: the deviation bound scaled down where the model predicts badly
         self._qps = {
             level: CondensedMPC(replace(self.settings, u_min=-level * self.deviation, u_max=level * self.deviation))
             for level in TRUST_LEVELS
         }
+        self.qp = self._qps[TRUST_LEVELS[0]]  # the whole trust region
         self._x_pred: np.ndarray | None = None
         self.model_error = 0.0
         self._step_ms: list[float] = []
@@ -230,7 +226,7 @@ class DeadbandMPCAgent:
             if j:
                 phi, w = x[:3], x[3:]
                 k = k0 + j
-                cmd = law.command(_DIFF @ phi, _DIFF @ w, u, no_tension, self.path.angles(k), self.path.speeds(k))
+                cmd = law.command(JOINTS @ phi, JOINTS @ w, u, no_tension, self.path.angles(k), self.path.speeds(k))
             u = realised_pulley_angles(cmd, u, p)
             u_nom[j] = u
             x, a_mat, b_mat = m.step_and_jacobians(x, u)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdra_gym.physics import ArmParams
-from cdra_gym.physics.kinematics import COUPLING
+from cdra_gym.physics.kinematics import JOINTS
 
 # ----------------------------------------------------------------------------- problem data
 
@@ -499,7 +499,7 @@ class CvxpyMPC:
         return str(self.problem.status)
 
 
-JOINT_MATRIX = np.linalg.inv(COUPLING)
+JOINT_MATRIX = JOINTS
 """q = JOINT_MATRIX @ (u - u_rest): joint angles from pulley angles when the cables are loaded alike."""
 
 

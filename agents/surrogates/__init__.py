@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cdra_gym.physics import COUPLING, ArmParams
+from cdra_gym.physics import COUPLING, JOINTS, ArmParams
 
 FORMAT = "cdra-gym surrogate v1"
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -572,8 +572,7 @@ class DeadbandSurrogate:
         return cls(TanhNet.from_state_dict(sd, "net.", (9, int(arch["hidden"]), 3)), arch, metadata)
 
 
-_DIFF = np.eye(3) - np.eye(3, k=-1)
-"""q = _DIFF @ phi: relative joint angles from absolute link angles."""
+_DIFF = JOINTS
 _EYE3 = np.eye(3)
 _DIAG3 = np.diag_indices(3)
 

@@ -11,6 +11,7 @@ from cdra_gym.physics.actuation import (
 )
 from cdra_gym.physics.kinematics import (
     COUPLING,
+    JOINTS,
     absolute_angles,
     forward_kinematics,
     gravity_torques,
@@ -29,6 +30,7 @@ from cdra_gym.physics.sim import ArmSim, ArmState
 __all__ = [
     "ACTION_MODES",
     "COUPLING",
+    "JOINTS",
     "DEFAULT_ACCEL_LIMIT",
     "ArmParams",
     "ArmSim",

@@ -18,6 +18,9 @@ from cdra_gym.physics.params import ArmParams
 COUPLING = np.tril(np.ones((3, 3)))
 """phi = COUPLING @ q: the cable coupling matrix (cable C, B, A against joints C, B, A)."""
 
+JOINTS = np.eye(3) - np.eye(3, k=-1)
+"""q = JOINTS @ phi: the inverse of COUPLING, relative joint angles from absolute link angles."""
+
 
 def absolute_angles(q: np.ndarray) -> np.ndarray:
     """Absolute link angles phi (rad) from relative joint angles q (rad); works on (..., 3)."""
