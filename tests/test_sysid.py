@@ -365,5 +365,7 @@ def test_cli_help_documents_every_option(capsys):
         "--replay-steps",
         "--models-dir",
         "--docs",
+        "--hold",
+        "--no-predictability",
     ):
         assert opt in text

@@ -144,9 +144,16 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     hz = db["test_horizon"]  # from the measured state, the model knows which edge holds each link
     assert hz["windows"] > 0 and hz["model"]["mse"] < hz["static"]["mse"] / 5, hz
     load_surrogate(out / "models" / "deadband-horizontal.pt", kind="deadband", params=HORIZONTAL)
+    pred = saved["predictability"]  # the plant's own replays and the model's free run by horizon
+    assert [lv["eps"] for lv in pred["levels"]] == [0.0, 1e-6, 1e-4, 1e-3]
+    assert pred["levels"][0]["test"]["mse"] == 0.0  # no noise: the replay is the record
+    assert pred["static_on_test_records"]["n"] == db["test"]["n"]
+    assert [c["horizon"] for c in pred["horizon_curve"]] == [20, 50, 100, 200]  # 300-sample records
+    assert "predictability.png" in saved["figures"] and (docs / "sysid" / "horizontal" / "predictability.png").is_file()
     assert (docs / "sysid" / "horizontal" / "metrics.json").is_file()
     page = (docs / "sysid.md").read_text()
     assert "`horizontal` world" in page and "static on the same samples" in page
+    assert "How far ahead the plant can be predicted" in page and "`feedback`" in page
     (docs / "sysid.md").unlink()
     main(["--render-only", "--docs", str(docs), "--no-progress"])
     assert (docs / "sysid.md").read_text() == page

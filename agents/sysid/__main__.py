@@ -26,8 +26,9 @@ from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
 from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
+from agents.sysid.predictability import horizon_curve, plant_sensitivity
 from agents.sysid.replay import REFERENCES, replay
-from agents.sysid.report import figures, markdown, world_section
+from agents.sysid.report import figures, markdown, predictability_figure, world_section
 from agents.sysid.static import divide_random, fit_static
 from cdra_gym.physics import ArmParams, forward_kinematics
 
@@ -83,6 +84,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=(d.f_end_min, d.f_end_max),
         metavar=("MIN", "MAX"),
         help="range of the band's fast edge, Hz",
+    )
+    g.add_argument(
+        "--hold",
+        choices=sysid_data.HOLDS,
+        default=d.hold,
+        help="joint mode: which deadband edge each pulley holds its link on (ChirpConfig.hold; "
+        "'auto': 'load' under gravity, 'feedback' without it)",
     )
     g.add_argument(
         "--params",
@@ -144,6 +152,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--render-only",
         action="store_true",
         help="only rewrite DOCS/sysid.md from the metrics stored under DOCS/sysid/ (no run; --out unused)",
+    )
+    g.add_argument(
+        "--no-predictability",
+        action="store_true",
+        help="skip the plant's own replays with input noise (agents.sysid.predictability) and the "
+        "deadband model's free run over growing horizons",
     )
     g.add_argument("--threads", type=int, default=1, help="torch threads")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -294,8 +308,9 @@ def main(argv: list[str] | None = None) -> dict:
         f_start_max=args.f_start[1],
         f_end_min=args.f_end[0],
         f_end_max=args.f_end[1],
+        hold=args.hold,
     )
-    n_stages = 5 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
+    n_stages = 6 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
     stages = tqdm(total=n_stages, desc="sysid", unit="stage", disable=not show)
 
     # ---------------------------------------------------------------- data
@@ -497,6 +512,16 @@ def main(argv: list[str] | None = None) -> dict:
         trace["deadband"] = free_run(deadband, db_test[0])
         trace["deadband_physics_only"] = free_run(physics_only, db_test[0])
 
+    # ---------------------------------------------------------------- predictability
+    if not args.no_predictability:
+        stages.set_postfix_str("predictability")
+        pred = plant_sensitivity(params, records, range(n_id, args.records), seed=args.seed)
+        pred["static_on_test_records"] = static_on_records(best_model, heldout, 0)
+        if deadband is not None:
+            pred["horizon_curve"] = horizon_curve(deadband, best_model, db_test)
+        metrics["predictability"] = pred
+    stages.update(1)
+
     # ---------------------------------------------------------------- replays
     replays = {}
     if args.replay_steps != 0:
@@ -599,6 +624,8 @@ def main(argv: list[str] | None = None) -> dict:
     }
     view = SimpleNamespace(u=ds.u, y=ds.y, record=ds.record, metadata=ds.metadata, u_ident=u_id, y_ident=y_id)
     metrics["figures"] = figures(out / "figures", view, best, best_model, best_split, trace, replays)
+    if "predictability" in metrics:
+        metrics["figures"].append(predictability_figure(out / "figures", metrics["predictability"], params.control_dt))
     metrics["command"] = common["command"]
     report = markdown if args.world == "paper" else world_section
     (out / "report.md").write_text(report(metrics, "figures"))

@@ -104,6 +104,39 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
     return names
 
 
+def predictability_figure(out: Path, pred: dict, dt: float) -> str:
+    """predictability.png from a run's ``metrics["predictability"]``: left, the plant's own replays
+    with input noise, their mean departure from the records over time; right, the dynamic model's
+    free run from the measured state against the static map, by horizon."""
+    out.mkdir(parents=True, exist_ok=True)
+    has_curve = bool(pred.get("horizon_curve"))
+    fig, axes = plt.subplots(1, 2 if has_curve else 1, figsize=(11 if has_curve else 6, 4), squeeze=False)
+    ax = axes[0, 0]
+    static_rms = float(np.sqrt(pred["static_on_test_records"]["mse"]))
+    for level in pred["levels"]:
+        if level["eps"] > 0:
+            d = np.asarray(level["mean_departure_m"])
+            ax.semilogy(
+                np.arange(1, len(d) + 1) * dt, np.maximum(d, 1e-9), lw=1, label=f"input noise {level['eps']:g} rad"
+            )
+    ax.axhline(static_rms, color="k", ls="--", lw=1, label="static map's RMS error (held-out records)")
+    ax.set(
+        xlabel="time from rest (s)", ylabel="mean |replay - record| (m)", title="The plant replayed with noisy inputs"
+    )
+    ax.legend(fontsize=8)
+    if has_curve:
+        ax = axes[0, 1]
+        hz = np.array([c["horizon"] for c in pred["horizon_curve"]]) * dt
+        model = [c["model"]["mse"] for c in pred["horizon_curve"]]
+        static = np.array([c["static"]["mse"] for c in pred["horizon_curve"]])
+        ax.loglog(hz, model, "o-", label="deadband model, free run from the measured state")
+        ax.loglog(hz, static, "s-", label="static map, same samples")
+        ax.loglog(hz, static / 5, "k:", lw=1, label="static / 5")
+        ax.set(xlabel="horizon (s)", ylabel="MSE (m^2)", title="Free run by horizon (held-out records)")
+        ax.legend(fontsize=8)
+    return _save(fig, out / "predictability.png")
+
+
 def _save(fig: plt.Figure, path: Path) -> str:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -301,6 +334,7 @@ def markdown(metrics: dict, fig_dir: str) -> str:
         f"![free run]({fig_dir}/free_run.png)",
         "",
     ]
+    lines += predictability_section(metrics, fig_dir, "##")
     if metrics.get("replay"):
         lines += [
             "## Open-loop replay of the paper's references",
@@ -358,6 +392,27 @@ def _vec(xs: list[float], fmt: str = "{:.1%}") -> str:
     return "/".join(fmt.format(x) for x in xs)
 
 
+def _hold_text(hold: str, exc: dict, backlash_deg: float) -> str:
+    """How the pulleys held the links in a run's data (``ChirpConfig.hold``, resolved)."""
+    if hold == "feedback":
+        return (
+            "the pulleys follow the inverse deadband from the measured link angles and speeds (`ChirpConfig.hold` "
+            "= `feedback`, `agents.classical.InverseDeadband`, the law of `ik-bc`): each pulley keeps the edge of "
+            f"its {backlash_deg:.0f} degree deadband that drives its link against it and changes edges when the "
+            "link runs ahead of its target, the way the tasks are tracked"
+        )
+    if hold == "acceleration":
+        return (
+            f"the pulleys hold each link on the edge of its {backlash_deg:.0f} degree deadband that accelerates it "
+            f"the way its target accelerates (`ChirpConfig.hold` = `acceleration`), crossing the deadband along a "
+            f"{exc['flip_time']} s S-curve at every extreme of the link's target speed"
+        )
+    return (
+        f"the pulleys hold each link on the edge of its {backlash_deg:.0f} degree deadband that its load takes up "
+        "(`ChirpConfig.hold` = `load`)"
+    )
+
+
 def world_section(metrics: dict, fig_dir: str) -> str:
     """The section of a world other than the paper's, every figure from ``metrics`` (a stored
     metrics.json of ``python -m agents.sysid --params ...``)."""
@@ -378,9 +433,8 @@ def world_section(metrics: dict, fig_dir: str) -> str:
         "### Data",
         "",
         f"{exc['n_records']} records of {exc['record_duration']} s from rest, {d['n_samples']} samples. The joint "
-        f"chirps are those of the paper's world; the pulleys hold each link on the `{d['hold']}` edge of its "
-        f"{backlash_deg:.0f} degree deadband (`ChirpConfig.hold`), crossing it along a {exc['flip_time']} s "
-        "S-curve at every extreme of the link's target speed. Fraction of samples with each cable C/B/A engaged "
+        f"chirps are those of the paper's world; {_hold_text(d['hold'], exc, backlash_deg)}. Fraction of "
+        "samples with each cable C/B/A engaged "
         f"on the edge below the pulley (link = pulley - backlash/2): {_vec(d['edge_fraction']['minus'])}; "
         f"above it: {_vec(d['edge_fraction']['plus'])}; no cable engaged (slack) on {d['slack_fraction']:.1%} "
         f"of samples; a joint at its stop on {d['stop_fraction']:.1%}. The static map from physics alone, "
@@ -451,6 +505,7 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             f"Static / dynamic: {hz['static']['mse'] / max(hz['model']['mse'], 1e-300):.1f}x.",
         ]
     lines += ["", f"![free run, deadband model]({fig_dir}/free_run_deadband.png)", ""]
+    lines += predictability_section(metrics, fig_dir, "###")
     tm = metrics.get("timing", {})
     if "deadband_step_us" in tm:
         lines += [
@@ -464,3 +519,69 @@ def world_section(metrics: dict, fig_dir: str) -> str:
         lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
     lines.append("")
     return "\n".join(lines)
+
+
+def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[str]:
+    """Markdown lines on how far ahead the plant itself can be predicted (``metrics["predictability"]``,
+    written by ``agents.sysid.predictability``); none if the run skipped it."""
+    pred = metrics.get("predictability")
+    if not pred:
+        return []
+    st = pred["static_on_test_records"]
+    lines = [
+        f"{heading} How far ahead the plant can be predicted",
+        "",
+        "A free run predicts a whole record from its initial state and its inputs alone, so it can be no "
+        "better than the plant's own replay of the record with inputs known to within a small error. Each "
+        "record's recorded pulley angles were replayed on a fresh plant from the same rest state with "
+        "Gaussian noise added to every input (`agents.sysid.predictability`):",
+        "",
+        "| input noise (rad) | held-out records, replay MSE (m^2) | R | median time to depart by 1 mm / 1 cm / 10 cm (s), all records |",
+        "|---|---|---|---|",
+    ]
+    for level in pred["levels"]:
+        t = level["median_time_to_departure_s"]
+        te = level.get("test")
+        times = " / ".join("never" if not np.isfinite(v) else f"{v:.2f}" for v in t.values())
+        mse = f"{_fmt(te['mse'])} | {te['r']:.5f}" if te else "- | -"
+        lines.append(f"| {level['eps']:g} | {mse} | {times} |")
+    lines += [
+        f"| static map (`{metrics['best_static']}`), same samples | {_fmt(st['mse'])} | {st['r']:.5f} | |",
+        "",
+    ]
+    noisy = [lv for lv in pred["levels"] if lv["eps"] > 0 and lv.get("test")]
+    finest = min(noisy, key=lambda lv: lv["eps"]) if noisy else None
+    if finest is not None:
+        ratio = st["mse"] / max(finest["test"]["mse"], 1e-300)
+        lines += [
+            f"With inputs off by {finest['eps']:g} rad the plant's own replay of the held-out records has MSE "
+            f"{_fmt(finest['test']['mse'])} m^2; static / replay = {ratio:.2f}, where the free-run target asks "
+            "any model for static / model >= 5. "
+            + (
+                "The plant's trajectory is not determined by its inputs to the precision a fitted model can "
+                "reach: no model, the plant's own equations included, can meet that target on these records, "
+                "and a free run over whole records measures the plant's sensitivity, not the model."
+                if ratio < 5
+                else "Over these records the plant is determined by its inputs finely enough for a free run "
+                "to measure the model."
+            ),
+            "",
+        ]
+    curve = pred.get("horizon_curve")
+    if curve:
+        dt = metrics["data"]["dt"]
+        lines += [
+            "The deadband model's free run from the measured state over growing horizons (every "
+            f"{curve[0]['stride']}th sample of the held-out records), beside the static map on the same samples:",
+            "",
+            "| horizon | windows | deadband model MSE | static MSE | static / model |",
+            "|---|---|---|---|---|",
+        ]
+        for c in curve:
+            lines.append(
+                f"| {c['horizon']} steps ({c['horizon'] * dt:.2f} s) | {c['windows']} | {_fmt(c['model']['mse'])} | "
+                f"{_fmt(c['static']['mse'])} | {c['static']['mse'] / max(c['model']['mse'], 1e-300):.1f}x |"
+            )
+        lines.append("")
+    lines += [f"![predictability]({fig_dir}/predictability.png)", ""]
+    return lines
