@@ -33,7 +33,7 @@ def test_replay_without_noise_is_the_record_and_noise_moves_the_floating_arm(wor
         # the plant is deterministic: its replay from the same rest state with the same inputs is the record
         assert exact["test"]["mse"] == 0.0
         assert all(t == float("inf") for ts in exact["time_to_departure_s"].values() for t in ts)
-        assert len(exact["mean_departure_m"]) == round(SHORT.record_duration / params.control_dt)
+        assert len(exact["mean_departure_m"]) == round(SHORT.record_duration / params.control_dt) // 10
         level[name] = noisy
     # 1 mrad of input noise: gravity keeps the arm within 10 cm of its record on every record, while
     # the floating arm departs by 10 cm within the 2 s records (measured 0.2 s median on 8 s records)

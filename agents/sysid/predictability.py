@@ -28,6 +28,9 @@ NOISE_LEVELS = (0.0, 1e-6, 1e-4, 1e-3)
 DEPARTURES = (1e-3, 1e-2, 1e-1)
 """End-effector departures (m) whose first crossing times are reported."""
 
+CURVE_EVERY = 10
+"""The mean departure along the records is stored every this many steps."""
+
 HORIZONS = (20, 50, 100, 200, 400)
 """Free-run horizons (steps from the measured state) of ``horizon_curve``."""
 
@@ -55,14 +58,14 @@ def plant_sensitivity(
     For each eps: the free-run metrics of the replays of the records ``test`` (the held-out ones,
     scored as a surrogate's free run is), and over all records the time (s) at which the replay
     first departs from the record by each of ``DEPARTURES`` (inf where it never does), per record
-    and the median, and the mean departure along the records (m, per step).
+    and the median, and the mean departure along the records (m) at steps CURVE_EVERY, 2 CURVE_EVERY, ...
     """
     if not records:
         raise ValueError("plant_sensitivity needs at least one record")
     if any(not 0 <= r < len(records) for r in test):
         raise ValueError(f"test records must index the {len(records)} records, got {list(test)}")
     dt = params.control_dt
-    out: dict[str, Any] = {"departures_m": list(DEPARTURES), "levels": []}
+    out: dict[str, Any] = {"departures_m": list(DEPARTURES), "curve_every": CURVE_EVERY, "levels": []}
     for i, eps in enumerate(noise):
         if not (np.isfinite(eps) and eps >= 0):
             raise ValueError(f"noise levels must be finite and >= 0, got {eps!r}")
@@ -78,7 +81,9 @@ def plant_sensitivity(
             "eps": float(eps),
             "time_to_departure_s": times,
             "median_time_to_departure_s": {d: float(np.median(t)) for d, t in times.items()},
-            "mean_departure_m": np.mean(np.vstack([e[:shortest] for e in dist]), axis=0).tolist(),
+            "mean_departure_m": np.mean(np.vstack([e[:shortest] for e in dist]), axis=0)[
+                CURVE_EVERY - 1 :: CURVE_EVERY
+            ].tolist(),
         }
         if test:
             level["test"] = fit_metrics(np.vstack([pos[r] for r in test]), np.vstack([records[r][1][1:] for r in test]))

@@ -117,7 +117,10 @@ def predictability_figure(out: Path, pred: dict, dt: float) -> str:
         if level["eps"] > 0:
             d = np.asarray(level["mean_departure_m"])
             ax.semilogy(
-                np.arange(1, len(d) + 1) * dt, np.maximum(d, 1e-9), lw=1, label=f"input noise {level['eps']:g} rad"
+                np.arange(1, len(d) + 1) * pred["curve_every"] * dt,
+                np.maximum(d, 1e-9),
+                lw=1,
+                label=f"input noise {level['eps']:g} rad",
             )
     ax.axhline(static_rms, color="k", ls="--", lw=1, label="static map's RMS error (held-out records)")
     ax.set(
