@@ -33,7 +33,8 @@ def test_params_parsing_and_errors(capsys):
 
 def test_hold_side_follows_gravity_and_edges_switch_with_hysteresis():
     assert hold_side(ChirpConfig(), ArmParams()) == "load"
-    assert hold_side(ChirpConfig(), HORIZONTAL) == "feedback"
+    assert hold_side(ChirpConfig(), HORIZONTAL) == "acceleration"
+    assert hold_side(ChirpConfig(hold="feedback"), ArmParams()) == "feedback"
     with pytest.raises(ValueError, match="hold"):
         ChirpConfig(hold="sideways")
     sig = np.concatenate([np.linspace(0, 1, 50), np.linspace(1, 0.99, 5), np.linspace(0.99, -1, 50)])[:, None]
@@ -133,7 +134,7 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     for name in ("static-h10-70/15/15", "static-h20-80/10/10", "static-h20-70/15/15"):
         for part in ("train", "validation", "test"):
             assert set(saved[name][part]) >= {"mse", "mse_std", "r", "r2"}
-    for name in ("dynamic-narx-residual", "dynamic-deadband"):
+    for name in ("dynamic-narx-residual", "dynamic-deadband", "dynamic-chain"):
         for part in ("train", "validation", "test"):
             assert set(saved[name][part]) >= {"mse", "mse_std", "r", "r2"}
         assert set(saved[name]["static_on_test_records"]) == {"mse", "r"}
@@ -144,6 +145,10 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     hz = db["test_horizon"]  # from the measured state, the model knows which edge holds each link
     assert hz["windows"] > 0 and hz["model"]["mse"] < hz["static"]["mse"] / 5, hz
     load_surrogate(out / "models" / "deadband-horizontal.pt", kind="deadband", params=HORIZONTAL)
+    chain = saved["dynamic-chain"]  # the rigid chain, identified by least squares on the free samples
+    assert chain["identification"]["fitted"]["inertia"] == pytest.approx(0.0852, rel=0.2)
+    assert chain["test"]["mse"] < chain["static_on_test_records"]["mse"] / 5, chain["test"]
+    load_surrogate(out / "models" / "chain-horizontal.pt", kind="chain", params=HORIZONTAL)
     pred = saved["predictability"]  # the plant's own replays and the model's free run by horizon
     assert [lv["eps"] for lv in pred["levels"]] == [0.0, 1e-6, 1e-4, 1e-3]
     assert pred["levels"][0]["test"]["mse"] == 0.0  # no noise: the replay is the record
@@ -153,7 +158,7 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     assert (docs / "sysid" / "horizontal" / "metrics.json").is_file()
     page = (docs / "sysid.md").read_text()
     assert "`horizontal` world" in page and "static on the same samples" in page
-    assert "How far ahead the plant can be predicted" in page and "`feedback`" in page
+    assert "How far ahead the plant can be predicted" in page and "`acceleration`" in page
     (docs / "sysid.md").unlink()
     main(["--render-only", "--docs", str(docs), "--no-progress"])
     assert (docs / "sysid.md").read_text() == page

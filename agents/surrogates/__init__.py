@@ -13,8 +13,9 @@ r_j = y_j - s(u_j) the static net's residual and du_j = u_j - u_{j-1}; ``u_hist[
 angle at the same instant as the predicted output (the command of the step being predicted).
 ``DeadbandSurrogate`` is a state-space model of the links inside their deadbands (absolute link
 angles and speeds, the play operator of the backlash and a tanh net for the free links), for worlds
-where the end effector is no function of the pulley angles. docs/sysid.md explains the choices and
-gives the measured errors.
+where the end effector is no function of the pulley angles; ``ChainSurrogate`` (``chain.py``) is
+the arm's rigid-chain equations of motion behind the same deadbands, with identified inertia,
+payload and friction ratios. docs/sysid.md explains the choices and gives the measured errors.
 
 Models are stored as a torch ``state_dict`` (``.pt``) plus JSON metadata beside it (``.json``:
 architecture, scalings, the ArmParams they were fitted on, signal definitions, metrics and the
@@ -43,9 +44,10 @@ DEFAULT_FILES = {
     "static": MODELS_DIR / "static.pt",
     "dynamic": MODELS_DIR / "dynamic.pt",
     "deadband": MODELS_DIR / "deadband-horizontal.pt",
+    "chain": MODELS_DIR / "chain-horizontal.pt",
 }
 """The shipped default surrogates, reproduced by ``python -m agents.sysid`` (static and dynamic in
-the paper's world, deadband in the horizontal one, ``--params '{"gravity": 0}'``)."""
+the paper's world, deadband and chain in the horizontal one, ``--params '{"gravity": 0}'``)."""
 
 SIGNALS = {
     "u": "pulley angles C, B, A (rad) after the control step: the commanded angles after the plant's "
@@ -577,9 +579,16 @@ _EYE3 = np.eye(3)
 _DIAG3 = np.diag_indices(3)
 
 
-Surrogate = StaticSurrogate | DynamicSurrogate | DeadbandSurrogate
-"""A surrogate of any kind, as ``load_surrogate`` returns it and the NN-MPC's predictors use it."""
-_CLASSES: dict[str, type] = {"static": StaticSurrogate, "dynamic": DynamicSurrogate, "deadband": DeadbandSurrogate}
+from agents.surrogates.chain import ChainSurrogate  # noqa: E402  (it needs nothing of this module)
+
+Surrogate = StaticSurrogate | DynamicSurrogate | DeadbandSurrogate | ChainSurrogate
+"""A surrogate of any kind, as ``load_surrogate`` returns it."""
+_CLASSES: dict[str, type] = {
+    "static": StaticSurrogate,
+    "dynamic": DynamicSurrogate,
+    "deadband": DeadbandSurrogate,
+    "chain": ChainSurrogate,
+}
 
 
 # ---------------------------------------------------------------------------------------- files

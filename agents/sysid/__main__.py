@@ -24,8 +24,10 @@ from tqdm.auto import tqdm
 from agents.nn_mpc.deadband import DEFAULT_HORIZON
 from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
+from agents.sysid.chain import chain_free_run, fit_chain
 from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
+from agents.sysid.metrics import fit_metrics
 from agents.sysid.predictability import horizon_curve, plant_sensitivity
 from agents.sysid.replay import REFERENCES, replay
 from agents.sysid.report import figures, markdown, predictability_figure, world_section
@@ -90,7 +92,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=sysid_data.HOLDS,
         default=d.hold,
         help="joint mode: which deadband edge each pulley holds its link on (ChirpConfig.hold; "
-        "'auto': 'load' under gravity, 'feedback' without it)",
+        "'auto': 'load' under gravity, 'acceleration' without it)",
+    )
+    g.add_argument(
+        "--flip-time",
+        type=float,
+        default=d.flip_time,
+        help="'acceleration' hold: time a pulley takes to cross its deadband (S-curve), s",
     )
     g.add_argument(
         "--params",
@@ -152,6 +160,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--render-only",
         action="store_true",
         help="only rewrite DOCS/sysid.md from the metrics stored under DOCS/sysid/ (no run; --out unused)",
+    )
+    g.add_argument(
+        "--no-chain",
+        action="store_true",
+        help="skip the rigid-chain model (agents.surrogates.ChainSurrogate; skipped anyway where no link ever moves "
+        "free, as under gravity)",
     )
     g.add_argument(
         "--no-predictability",
@@ -256,7 +270,7 @@ def data_stats(ds: sysid_data.Dataset, params: ArmParams) -> dict:
     }
 
 
-def surrogate_timing(static, dynamic, deadband=None, calls: int = 1000, horizon: int = 60) -> dict:
+def surrogate_timing(static, dynamic, deadband=None, chain=None, calls: int = 1000, horizon: int = 60) -> dict:
     """Microseconds per call of the surrogates' evaluation and Jacobians (best of 5 repeats); for
     the deadband model also a free run with its sensitivities along a ``horizon``-step horizon."""
     u = np.array([0.6, 0.5, 0.4])
@@ -273,6 +287,9 @@ def surrogate_timing(static, dynamic, deadband=None, calls: int = 1000, horizon:
         u_seq = u + 0.05 * np.sin(np.arange(horizon) / 7.0)[:, None]
         cases["deadband_step_us"] = lambda: deadband.step(x, u)
         cases["deadband_jacobians_us"] = lambda: deadband.jacobians(x, u)
+    if chain is not None:
+        xc = np.concatenate([u - chain.backlash / 2, np.zeros(3)])
+        cases["chain_step_us"] = lambda: chain.step(xc, u)
     out: dict = {"calls": calls}
     for name, fn in cases.items():
         out[name] = min(timeit.repeat(fn, number=calls, repeat=5)) / calls * 1e6
@@ -309,8 +326,9 @@ def main(argv: list[str] | None = None) -> dict:
         f_end_min=args.f_end[0],
         f_end_max=args.f_end[1],
         hold=args.hold,
+        flip_time=args.flip_time,
     )
-    n_stages = 6 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
+    n_stages = 7 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
     stages = tqdm(total=n_stages, desc="sysid", unit="stage", disable=not show)
 
     # ---------------------------------------------------------------- data
@@ -478,10 +496,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     # ---------------------------------------------------------------- deadband state-space model
     deadband = None
+    srecs = state_records(ds)
+    db_train, db_val, db_test = srecs[: n_id - n_val], srecs[n_id - n_val : n_id], srecs[n_id:]
     if args.db_iters > 0:
         stages.set_postfix_str("deadband")
-        srecs = state_records(ds)
-        db_train, db_val, db_test = srecs[: n_id - n_val], srecs[n_id - n_val : n_id], srecs[n_id:]
         deadband, db_res, physics_only = fit_deadband(
             params,
             db_train,
@@ -512,6 +530,28 @@ def main(argv: list[str] | None = None) -> dict:
         trace["deadband"] = free_run(deadband, db_test[0])
         trace["deadband_physics_only"] = free_run(physics_only, db_test[0])
 
+    # ---------------------------------------------------------------- rigid-chain model
+    chain = None
+    if not args.no_chain:
+        stages.set_postfix_str("chain")
+        t_chain = time.perf_counter()
+        try:
+            chain, chain_info = fit_chain(params, db_train)
+        except ValueError as e:  # a world whose links never move free (gravity holds them on their edges)
+            metrics["chain_skipped"] = str(e)
+    if chain is not None:
+        chain_info["seconds"] = time.perf_counter() - t_chain
+        ch: dict = {"architecture": chain.architecture(), "identification": chain_info}
+        y_of = {}
+        for part, recs in (("train", db_train), ("validation", db_val), ("test", db_test)):
+            y_of[part] = chain_free_run(chain, recs)
+            ch[part] = fit_metrics(y_of[part], np.vstack([r[1][1:] for r in recs]))
+            ch[part + "_static"] = static_on_records(best_model, [r[:2] for r in recs], 0)
+        ch["static_on_test_records"] = {k: ch["test_static"][k] for k in ("mse", "r")}
+        ch["test_horizon"] = horizon_metrics(chain, best_model, db_test, DEFAULT_HORIZON)
+        metrics["dynamic-chain"] = ch
+        trace["chain"] = y_of["test"][: len(db_test[0][0]) - 1]
+
     # ---------------------------------------------------------------- predictability
     if not args.no_predictability:
         stages.set_postfix_str("predictability")
@@ -519,6 +559,8 @@ def main(argv: list[str] | None = None) -> dict:
         pred["static_on_test_records"] = static_on_records(best_model, heldout, 0)
         if deadband is not None:
             pred["horizon_curve"] = horizon_curve(deadband, best_model, db_test)
+        if chain is not None:
+            pred["horizon_curve_chain"] = horizon_curve(chain, best_model, db_test)
         metrics["predictability"] = pred
     stages.update(1)
 
@@ -577,7 +619,17 @@ def main(argv: list[str] | None = None) -> dict:
                 "metrics": {k: db[k] for k in ("train", "validation", "test", "static_on_test_records")},
             },
         )
-    metrics["timing"] = surrogate_timing(best_model, dyn, deadband)
+    if chain is not None:
+        save_surrogate(
+            chain,
+            models_dir / model_file("chain", args.world),
+            {
+                **common,
+                "experiment": "dynamic-chain",
+                "metrics": {k: ch[k] for k in ("train", "validation", "test", "static_on_test_records")},
+            },
+        )
+    metrics["timing"] = surrogate_timing(best_model, dyn, deadband, chain)
     best_test = metrics[best]["test"]
     dyn_test = dm["test"]["mse"]
     dyn_static_same = dm["test_static"]["mse"]

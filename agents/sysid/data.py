@@ -86,17 +86,21 @@ class ChirpConfig:
     motion instead lets the links coast into their stops far more often; "load" would leave every
     link on one edge of a deadband it floats in); "feedback": the pulleys follow the inverse deadband
     (``agents.classical.InverseDeadband``) from the measured link angles, which keeps each link on the
-    edge that drives it and changes edges as the motion asks, the way the tasks are tracked; "auto":
-    "load" under gravity, "feedback" without it."""
+    edge that drives it and changes edges as the motion asks, the way the tasks are tracked (but the
+    links then coast along their edges, and a replay of such data with inputs off by 1e-6 rad leaves
+    the record by 10 cm within seconds: no free run can follow it, ``agents.sysid.predictability``);
+    "auto": "load" under gravity, "acceleration" without it (each link then lands on the edge that
+    takes it along its target, so its replay stays within mm at 1e-4 rad: docs/sysid.md)."""
     reversal_hysteresis: float = 0.05
     """"acceleration" hold: a link target's speed must move this far (rad/s) back from its last
     extreme before its pulley changes edge, so that a target at constant speed does not flip the
     pulley back and forth."""
-    flip_time: float = 0.3
+    flip_time: float = 1.0
     """"acceleration" hold: a pulley crosses the deadband along a raised-cosine S-curve lasting
-    flip_time (s), so that it meets the link on the other edge with no speed of its own relative to
-    it; a pulley crossing at its rate limit would strike the link hard enough to make its cable slip
-    (cable_max_tension)."""
+    flip_time (s), so that it meets the link on the other edge with little speed of its own relative
+    to it; a pulley crossing at its rate limit would strike the link hard enough to make its cable
+    slip (cable_max_tension). Measured with the plant's replays at 1e-4 rad of input noise (10
+    records of 8 s): flip_time 0.3 s gives a replay MSE of 2.3e-2 m^2, 0.6 s 1.4e-3, 1.0 s 6e-4."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -186,7 +190,7 @@ def hold_side(config: ChirpConfig, params: ArmParams) -> str:
     """``config.hold`` resolved: "load" or "acceleration" ("auto" follows whether there is gravity)."""
     if config.hold != "auto":
         return config.hold
-    return "load" if params.gravity > 0 else "feedback"
+    return "load" if params.gravity > 0 else "acceleration"
 
 
 def smooth_steps(signal: np.ndarray, n: int) -> np.ndarray:

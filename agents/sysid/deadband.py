@@ -67,14 +67,18 @@ def horizon_metrics(
     """Predictions ``horizon`` steps ahead from the measured state, as the NN-MPC makes them: from every
     ``stride``-th sample k of each record, the model runs from x_k along u_{k+1..k+horizon}; scored
     (MSE, R) against the end effector there, beside the static net on the very same samples."""
-    pred, stat, meas = [], [], []
+    starts, pred, stat, meas = [], [], [], []
     for u, y, x in records:
         for k in range(0, len(u) - horizon - 1, stride):
-            pred.append(model.simulate(x[k], u[k + 1 : k + horizon + 1]))
+            starts.append((x[k], u[k + 1 : k + horizon + 1]))
             stat.append(static.predict(u[k + 1 : k + horizon + 1]))
             meas.append(y[k + 1 : k + horizon + 1])
     if not meas:
         raise ValueError(f"records must be longer than horizon + 1 = {horizon + 1} samples")
+    if getattr(model, "batched", False):  # all windows in one free run
+        pred = list(model.simulate(np.array([s[0] for s in starts]), np.array([s[1] for s in starts])))
+    else:
+        pred = [model.simulate(x0, us) for x0, us in starts]
     y = np.vstack(meas)
     return {
         "horizon": int(horizon),

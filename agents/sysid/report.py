@@ -96,10 +96,12 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
             axes[i].plot(tr, dynamic["deadband_plant"][:, i], "k", lw=1.2, label="plant")
             axes[i].plot(tr, dynamic["deadband_static"][:, i], lw=1, label="static")
             axes[i].plot(tr, dynamic["deadband"][:, i], "--", lw=1, label="deadband model, free run")
+            if "chain" in dynamic:
+                axes[i].plot(tr, dynamic["chain"][:, i], ":", lw=1.5, label="chain model, free run")
             axes[i].set_ylabel(f"{c} (m)")
         axes[0].legend(fontsize=8)
         axes[1].set_xlabel("time (s)")
-        axes[0].set_title("Held-out record from rest: plant, static map and deadband model")
+        axes[0].set_title("Held-out record from rest: plant, static map and the state-space models")
         names.append(_save(fig, out / "free_run_deadband.png"))
     return names
 
@@ -133,6 +135,9 @@ def predictability_figure(out: Path, pred: dict, dt: float) -> str:
         model = [c["model"]["mse"] for c in pred["horizon_curve"]]
         static = np.array([c["static"]["mse"] for c in pred["horizon_curve"]])
         ax.loglog(hz, model, "o-", label="deadband model, free run from the measured state")
+        if pred.get("horizon_curve_chain"):
+            hc = np.array([c["horizon"] for c in pred["horizon_curve_chain"]]) * dt
+            ax.loglog(hc, [c["model"]["mse"] for c in pred["horizon_curve_chain"]], "^-", label="chain model, same")
         ax.loglog(hz, static, "s-", label="static map, same samples")
         ax.loglog(hz, static / 5, "k:", lw=1, label="static / 5")
         ax.set(xlabel="horizon (s)", ylabel="MSE (m^2)", title="Free run by horizon (held-out records)")
@@ -490,6 +495,32 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             "static net can only return an average over the data; the deadband model remembers where each link "
             "is, moves it only when an edge of its deadband reaches it, and lets it coast in between.",
         ]
+    ch = metrics.get("dynamic-chain")
+    if ch:
+        ident, arch = ch["identification"], ch["architecture"]
+        fitted, built = ident["fitted"], ident["by_construction"]
+        lines += [
+            "",
+            "`dynamic-chain` (`agents.surrogates.ChainSurrogate`) has the same state and deadbands, but moves the "
+            "links by the equations of motion of a planar chain of three bars on a fixed base: the mass matrix "
+            "couples the links, so a cable that pushes one link moves the others as the arm does, and each cable "
+            "edge and joint stop is an inelastic one-sided contact met by impulses through the chain's inverse "
+            f"mass matrix ({arch['iterations']} sweeps of sequential impulses). Its three ratios were identified "
+            f"by least squares on the {ident['free_samples']} identification samples where every link is free "
+            "(the chain's equations are linear in them); the plant has by construction:",
+            "",
+            "| ratio | identified | the plant by construction |",
+            "|---|---|---|",
+            f"| inertia, I / (m L^2) | {fitted['inertia']:.4f} | {built['inertia']:.4f} |",
+            f"| payload, m_p / m | {fitted['payload']:.4f} | {built['payload']:.4f} |",
+            f"| joint damping, c / (m L^2) (1/s) | {fitted['damping']:.4f} | {built['damping']:.4f} |",
+            "",
+            "What it learns that the static map cannot: where each link is inside its deadband and how the "
+            "chain carries it there, from the identified inertia and friction. What it adds to the deadband "
+            "model: the reaction of the other links when one is pushed or caught, which the deadband model's "
+            "independent clips leave out; over a whole record that decides where each link is when its next "
+            "edge arrives.",
+        ]
     hz = db.get("test_horizon") if db else None
     if hz:
         span = f" ({hz['horizon'] * metrics['data']['dt'] * 1e3:.0f} ms)"
@@ -503,9 +534,17 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             "|---|---|---|",
             f"| `dynamic-deadband`, {hz['horizon']} steps from the measured state | {_fmt(hz['model']['mse'])} | "
             f"{hz['model']['r']:.5f} |",
+            *(
+                [
+                    f"| `dynamic-chain`, the same windows | {_fmt(ch['test_horizon']['model']['mse'])} | "
+                    f"{ch['test_horizon']['model']['r']:.5f} |"
+                ]
+                if ch and "test_horizon" in ch
+                else []
+            ),
             f"| static net on the same samples | {_fmt(hz['static']['mse'])} | {hz['static']['r']:.5f} |",
             "",
-            f"Static / dynamic: {hz['static']['mse'] / max(hz['model']['mse'], 1e-300):.1f}x.",
+            f"Static / deadband model: {hz['static']['mse'] / max(hz['model']['mse'], 1e-300):.1f}x.",
         ]
     lines += ["", f"![free run, deadband model]({fig_dir}/free_run_deadband.png)", ""]
     lines += predictability_section(metrics, fig_dir, "###")
@@ -514,7 +553,8 @@ def world_section(metrics: dict, fig_dir: str) -> str:
         lines += [
             f"Evaluation cost (numpy, best of 5 in this run): `step` {tm['deadband_step_us']:.0f} us, "
             f"`jacobians` {tm['deadband_jacobians_us']:.0f} us, a {tm['horizon']}-step free run with its "
-            f"sensitivities (`linearise`) {tm['deadband_horizon_linearise_us'] / 1e3:.2f} ms.",
+            f"sensitivities (`linearise`) {tm['deadband_horizon_linearise_us'] / 1e3:.2f} ms"
+            + (f"; the chain model's `step` {tm['chain_step_us']:.0f} us." if "chain_step_us" in tm else "."),
             "",
         ]
     lines += ["### Targets", "", "| target | measured | met |", "|---|---|---|"]
@@ -558,7 +598,7 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
         ratio = st["mse"] / max(finest["test"]["mse"], 1e-300)
         lines += [
             f"With inputs off by {finest['eps']:g} rad the plant's own replay of the held-out records has MSE "
-            f"{_fmt(finest['test']['mse'])} m^2; static / replay = {ratio:.2f}, where the free-run target asks "
+            f"{_fmt(finest['test']['mse'])} m^2; static / replay = {ratio:.3g}, where the free-run target asks "
             "any model for static / model >= 5. "
             + (
                 "The plant's trajectory is not determined by its inputs to the precision a fitted model can "
@@ -573,17 +613,23 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
     curve = pred.get("horizon_curve")
     if curve:
         dt = metrics["data"]["dt"]
+        chain = {c["horizon"]: c for c in pred.get("horizon_curve_chain", [])}
         lines += [
-            "The deadband model's free run from the measured state over growing horizons (every "
+            "The state-space models' free run from the measured state over growing horizons (every "
             f"{curve[0]['stride']}th sample of the held-out records), beside the static map on the same samples:",
             "",
-            "| horizon | windows | deadband model MSE | static MSE | static / model |",
-            "|---|---|---|---|---|",
+            "| horizon | windows | deadband model MSE | chain model MSE | static MSE | static / deadband | static / chain |",
+            "|---|---|---|---|---|---|---|",
         ]
         for c in curve:
+            cc = chain.get(c["horizon"])
+            st_mse = c["static"]["mse"]
             lines.append(
                 f"| {c['horizon']} steps ({c['horizon'] * dt:.2f} s) | {c['windows']} | {_fmt(c['model']['mse'])} | "
-                f"{_fmt(c['static']['mse'])} | {c['static']['mse'] / max(c['model']['mse'], 1e-300):.1f}x |"
+                + (_fmt(cc["model"]["mse"]) if cc else "-")
+                + f" | {_fmt(st_mse)} | {st_mse / max(c['model']['mse'], 1e-300):.1f}x | "
+                + (f"{st_mse / max(cc['model']['mse'], 1e-300):.1f}x" if cc else "-")
+                + " |"
             )
         lines.append("")
     lines += [f"![predictability]({fig_dir}/predictability.png)", ""]
