@@ -89,7 +89,7 @@ class DeadbandMPCAgent:
         input_weight: float = 0.1,
         rate_weight: float = 1.0,
         deviation: float = 0.02,
-        model_tolerance: float = 2.5e-4,
+        model_tolerance: float = 2e-4,
         error_window: int = 20,
         params: ArmParams | None = None,
         law: dict[str, float] | None = None,
