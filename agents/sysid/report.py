@@ -488,7 +488,14 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             f"angles. Trained by Adam through time on windows of {tr['window']} steps ({tr['iterations']} "
             f"iterations, best validation free run at {tr['best_iteration']}, {tr['seconds']:.1f} s); with the "
             f"net at zero (play operator and coasting only) its free-run test MSE is "
-            f"{_fmt(db['test_physics_only']['mse'])} m^2.",
+            f"{_fmt(db['test_physics_only']['mse'])} m^2."
+            + (
+                " No iteration improved the validation free run on the start, so the shipped net is its "
+                "start (output weights at 0.01 of a random draw): in effect the play operator and coasting "
+                "alone, which is what the NN-MPC plans on in this world."
+                if tr["best_iteration"] == 0
+                else ""
+            ),
             "",
             "What it learns that the static map cannot: at one pulley angle a link can sit anywhere within its "
             f"{backlash_deg:.0f} degree deadband, so the end effector is no function of the pulley angles and the "
