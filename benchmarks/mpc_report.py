@@ -36,6 +36,7 @@ HORIZONTAL_AGENTS = {
     "ik-bc": "ik-pi's inverse kinematics behind the inverse deadband",
     "ik-pi": "inverse kinematics, backlash taken up as under gravity",
     "nn-mpc (static)": "NNMPCAgent on the static surrogate, the default before",
+    "mpc (chain)": "DeadbandMPCAgent on the rigid-chain surrogate, the best free run of docs/sysid.md",
 }
 """The controllers compared in the horizontal world, with what each is."""
 HORIZONTAL_CHANGES = {
@@ -529,6 +530,11 @@ def _horizontal_agent(name: str) -> Any:
 
     if name == "nn-mpc (static)":
         return NNMPCAgent(preset="default", name="nn-mpc")
+    if name == "mpc (chain)":
+        from agents.nn_mpc import DeadbandMPCAgent
+        from agents.surrogates import load_surrogate
+
+        return DeadbandMPCAgent(surrogate=load_surrogate(kind="chain"))
     return agents.make(name)
 
 
@@ -614,6 +620,31 @@ def _render_horizontal(rows: dict[tuple, dict[str, Any]]) -> list[str]:
             "",
             f"nn-mpc {'meets' if meets else 'misses'} the {target} target on both tasks and "
             f"{'keeps within' if fast else 'exceeds'} the time budget; against the compensating baseline: {cmp}.",
+        ]
+    chain = {t: m for (c, t, n), m in rows.items() if c == "none" and n == "mpc (chain)"}
+    own = {t: m for (c, t, n), m in rows.items() if c == "none" and n == "nn-mpc"}
+    if chain and own:
+        slow = any(m["ms_per_step"] > med_ms for m in chain.values())
+        better = all(chain[t]["mse"] < own[t]["mse"] for t in chain if t in own)
+        verdict = (
+            f"its step exceeds the {med_ms:g} ms budget (its Jacobians take a batch of 19 chain steps at every step "
+            "of the horizon), so the default stays on the deadband surrogate"
+            if slow
+            else "it tracks no better, so the default stays on the deadband surrogate"
+            if not better
+            else "it tracks better within the budget"
+        )
+        L += [
+            "",
+            "`mpc (chain)` is the same controller on the rigid-chain surrogate, whose free run is the best of "
+            "docs/sysid.md: "
+            + ", ".join(
+                f"{t} {_fmt(m['mse'])} at {m['ms_per_step']:.2f} ms per step (median) against nn-mpc's "
+                f"{_fmt(own[t]['mse'])} at {own[t]['ms_per_step']:.2f} ms"
+                for t, m in chain.items()
+                if t in own
+            )
+            + f"; {verdict}.",
         ]
     L += ["", "Plants the surrogate was not fitted on (the nominal horizontal world with one field changed):", ""]
     L += ["| plant change | task | nn-mpc MSE | ik-bc MSE | nn-mpc max error (mm) | ik-bc max error (mm) |"]

@@ -34,6 +34,22 @@ def test_deadband_mpc_tracks_where_the_links_float():
     assert agent.stats()["solver_failures"] == 0
 
 
+def test_the_same_mpc_runs_on_the_rigid_chain_surrogate():
+    chain = agents.surrogates.load_surrogate(kind="chain")
+    x, u = np.array([0.1, -0.2, 0.3, 0.5, 0.0, -0.5]), np.array([0.6, 0.3, 0.8])
+    x_n, a_mat, b_mat = chain.step_and_jacobians(x, u)
+    np.testing.assert_allclose(x_n, chain.step(x, u))
+    h = 1e-5
+    fa = np.array([(chain.step(x + h * e, u) - chain.step(x - h * e, u)) / (2 * h) for e in np.eye(6)]).T
+    fb = np.array([(chain.step(x, u + h * e) - chain.step(x, u - h * e)) / (2 * h) for e in np.eye(3)]).T
+    np.testing.assert_allclose(a_mat, fa, atol=1e-5)
+    np.testing.assert_allclose(b_mat, fb, atol=1e-5)
+    env = gym.make("CDRA-Circle-Horizontal-v0", max_episode_steps=300)
+    agent = DeadbandMPCAgent(surrogate=chain)
+    m = run_episode(env, agent, seed=0).metrics()
+    assert m["mse"] < 1e-4 and agent.stats()["solver_failures"] == 0, m
+
+
 def test_deadband_mpc_held_to_its_nominal_is_the_inverse_deadband():
     # with the deviation priced out the QP returns the nominal plan, whose first step is the ik-bc law
     def actions(agent):
@@ -50,7 +66,7 @@ def test_deadband_mpc_rejects_bad_settings():
         DeadbandMPCAgent(prediction_horizon=5, control_horizon=6)
     with pytest.raises(ValueError, match="deviation"):
         DeadbandMPCAgent(deviation=0.0)
-    with pytest.raises(ValueError, match="deadband surrogate"):
+    with pytest.raises(ValueError, match="state-space surrogate"):
         DeadbandMPCAgent(surrogate=agents.surrogates.load_surrogate(kind="static"))
     with pytest.raises(RuntimeError, match="reset"):
         DeadbandMPCAgent().act(np.zeros(1), {})

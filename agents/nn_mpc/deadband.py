@@ -45,7 +45,7 @@ import numpy as np
 
 from agents.classical import InverseDeadband, JointPath, unwrapped_cdra
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData
-from agents.surrogates import DeadbandSurrogate, check_params, fitted_params, load_surrogate
+from agents.surrogates import ChainSurrogate, DeadbandSurrogate, check_params, fitted_params, load_surrogate
 from cdra_gym.physics import JOINTS, ArmParams
 from cdra_gym.physics.actuation import realised_pulley_angles
 
@@ -61,7 +61,8 @@ class DeadbandMPCAgent:
     """NN-MPC on the deadband surrogate (see the module docstring).
 
     Args:
-        surrogate: a ``DeadbandSurrogate``, a path to one, or None for the shipped model.
+        surrogate: a ``DeadbandSurrogate`` (or a ``ChainSurrogate``, the rigid chain: docs/mpc.md
+            measures both), a path to one, or None for the shipped deadband model.
         prediction_horizon: Np, steps of predicted output.
         control_horizon: Nc, free moves (the inputs follow the nominal's offsets after it).
         output_weight: w_y, per m^2.
@@ -82,7 +83,7 @@ class DeadbandMPCAgent:
 
     def __init__(
         self,
-        surrogate: DeadbandSurrogate | str | Path | None = None,
+        surrogate: DeadbandSurrogate | ChainSurrogate | str | Path | None = None,
         prediction_horizon: int = DEFAULT_HORIZON,
         control_horizon: int = 5,
         output_weight: float = 1.0,
@@ -96,9 +97,10 @@ class DeadbandMPCAgent:
     ) -> None:
         if surrogate is None or isinstance(surrogate, (str, Path)):
             surrogate = load_surrogate(surrogate, kind=None if surrogate is not None else "deadband")
-        if not isinstance(surrogate, DeadbandSurrogate):
+        if not isinstance(surrogate, (DeadbandSurrogate, ChainSurrogate)):
             raise ValueError(
-                f"DeadbandMPCAgent needs a deadband surrogate, got kind {getattr(surrogate, 'kind', type(surrogate).__name__)!r}"
+                "DeadbandMPCAgent needs a state-space surrogate (deadband or chain), got kind "
+                f"{getattr(surrogate, 'kind', type(surrogate).__name__)!r}"
             )
         self.surrogate = surrogate
         for label, value in (("prediction_horizon", prediction_horizon), ("control_horizon", control_horizon)):

@@ -67,6 +67,8 @@ class ChainSurrogate:
     n_state = 6
     batched = True
     """``simulate`` takes a batch of initial states and input sequences."""
+    jacobian_step = 1e-6
+    """Step of the central differences of ``step_and_jacobians`` (rad, rad/s)."""
     CONSTANTS = ("backlash", "joint_limit", "link_length", "gravity", "dt")
     PARAMETERS = ("inertia", "payload", "damping")
 
@@ -152,6 +154,32 @@ class ChainSurrogate:
             if not moved:
                 break
         return phi + dt * w, w
+
+    def step_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``step(x, u)`` with its Jacobians: (x' (6,), d x'/d x (6, 6), d x'/d u (6, 3)), by central
+        differences of the whole step (``jacobian_step`` apart), all in one batch of 19 steps."""
+        x = self._check(x).reshape(6)
+        u = _inputs(u)
+        h = self.jacobian_step
+        pert = np.vstack([np.zeros((1, 9)), h * np.eye(9), -h * np.eye(9)])  # (19, 9): x then u
+        xs = x[None] + pert[:, :6]
+        phi_n, w_n = self.step_batch(xs[:, :3], xs[:, 3:], u[None] + pert[:, 6:])
+        out = np.hstack([phi_n, w_n])
+        jac = (out[1:10] - out[10:]).T / (2 * h)  # (6, 9)
+        return out[0], jac[:, :6], jac[:, 6:]
+
+    @staticmethod
+    def initial_state(link_angles: np.ndarray, link_speeds: np.ndarray | None = None) -> np.ndarray:
+        """x (6,) from measured absolute link angles (rad) and speeds (rad/s, default at rest)."""
+        phi = np.asarray(link_angles, dtype=float).reshape(3)
+        w = np.zeros(3) if link_speeds is None else np.asarray(link_speeds, dtype=float).reshape(3)
+        return np.concatenate([phi, w])
+
+    def output_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d y / d x (2, 6) at x (6,)."""
+        phi = np.asarray(x, dtype=float)[:3]
+        ll = self.link_length
+        return np.hstack([np.vstack([-ll * np.sin(phi), ll * np.cos(phi)]), np.zeros((2, 3))])
 
     def _check(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
