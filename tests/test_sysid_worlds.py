@@ -154,6 +154,7 @@ def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
     assert pred["levels"][0]["test"]["mse"] == 0.0  # no noise: the replay is the record
     assert pred["static_on_test_records"]["n"] == db["test"]["n"]
     assert [c["horizon"] for c in pred["horizon_curve"]] == [20, 50, 100, 200]  # 300-sample records
+    assert [lv["eps"] for lv in pred["feedback_hold"]["levels"]] == [1e-6, 1e-4]
     assert "predictability.png" in saved["figures"] and (docs / "sysid" / "horizontal" / "predictability.png").is_file()
     assert (docs / "sysid" / "horizontal" / "metrics.json").is_file()
     page = (docs / "sysid.md").read_text()

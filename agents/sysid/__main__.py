@@ -561,6 +561,19 @@ def main(argv: list[str] | None = None) -> dict:
             pred["horizon_curve"] = horizon_curve(deadband, best_model, db_test)
         if chain is not None:
             pred["horizon_curve_chain"] = horizon_curve(chain, best_model, db_test)
+        if params.gravity == 0 and config.mode == "joint" and sysid_data.hold_side(config, params) != "feedback":
+            # the same replays of data taken the way the tasks are tracked: why that is not the default
+            alt_config = sysid_data.ChirpConfig(**{**asdict(config), "hold": "feedback", "n_records": 4})
+            alt = sysid_data.generate(alt_config, params, seed=args.seed + 1000, progress=False)
+            alt_sens = plant_sensitivity(
+                params, alt.records(), range(alt.n_records), noise=(1e-6, 1e-4), seed=args.seed
+            )
+            pred["feedback_hold"] = {
+                "n_records": alt.n_records,
+                "levels": [
+                    {k: lv[k] for k in ("eps", "test", "median_time_to_departure_s")} for lv in alt_sens["levels"]
+                ],
+            }
         metrics["predictability"] = pred
     stages.update(1)
 

@@ -571,6 +571,10 @@ def world_section(metrics: dict, fig_dir: str) -> str:
     return "\n".join(lines)
 
 
+def _seconds(v: float, unit: str = " s") -> str:
+    return "never" if not np.isfinite(v) else f"{v:.2f}{unit}"
+
+
 def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[str]:
     """Markdown lines on how far ahead the plant itself can be predicted (``metrics["predictability"]``,
     written by ``agents.sysid.predictability``); none if the run skipped it."""
@@ -592,7 +596,7 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
     for level in pred["levels"]:
         t = level["median_time_to_departure_s"]
         te = level.get("test")
-        times = " / ".join("never" if not np.isfinite(v) else f"{v:.2f}" for v in t.values())
+        times = " / ".join(_seconds(v, unit="") for v in t.values())
         mse = f"{_fmt(te['mse'])} | {te['r']:.5f}" if te else "- | -"
         lines.append(f"| {level['eps']:g} | {mse} | {times} |")
     lines += [
@@ -615,6 +619,21 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
                 else "Over these records the plant is determined by its inputs finely enough for a free run "
                 "to measure the model."
             ),
+            "",
+        ]
+    fb = pred.get("feedback_hold")
+    if fb:
+        lines += [
+            f"The same replays of {fb['n_records']} records taken with the `feedback` hold instead (the pulleys "
+            "following the inverse deadband from the measured link angles, the way the tasks are tracked: the "
+            "links then coast along their edges): "
+            + ", ".join(
+                f"input noise {lv['eps']:g} rad, replay MSE {_fmt(lv['test']['mse'])} m^2, median time to depart by "
+                f"10 cm {_seconds(lv['median_time_to_departure_s']['0.1'])}"
+                for lv in fb["levels"]
+            )
+            + ". No model can free-run such records, which is why the excitation of a world without gravity is "
+            "the `acceleration` hold (`ChirpConfig.hold`).",
             "",
         ]
     curve = pred.get("horizon_curve")
