@@ -622,26 +622,18 @@ def main(argv: list[str] | None = None) -> dict:
             "metrics": {k: dm[k] for k in ("train", "validation", "test", "test_one_step")},
         },
     )
-    if deadband is not None:
-        save_surrogate(
-            deadband,
-            models_dir / model_file("deadband", args.world),
-            {
-                **common,
-                "experiment": "dynamic-deadband",
-                "metrics": {k: db[k] for k in ("train", "validation", "test", "static_on_test_records")},
-            },
-        )
-    if chain is not None:
-        save_surrogate(
-            chain,
-            models_dir / model_file("chain", args.world),
-            {
-                **common,
-                "experiment": "dynamic-chain",
-                "metrics": {k: ch[k] for k in ("train", "validation", "test", "static_on_test_records")},
-            },
-        )
+    for kind, model in (("deadband", deadband), ("chain", chain)):
+        if model is not None:  # the state-space models, scored as free runs beside the static map
+            scored = metrics[f"dynamic-{kind}"]
+            save_surrogate(
+                model,
+                models_dir / model_file(kind, args.world),
+                {
+                    **common,
+                    "experiment": f"dynamic-{kind}",
+                    "metrics": {k: scored[k] for k in ("train", "validation", "test", "static_on_test_records")},
+                },
+            )
     metrics["timing"] = surrogate_timing(best_model, dyn, deadband, chain)
     best_test = metrics[best]["test"]
     dyn_test = dm["test"]["mse"]
