@@ -585,8 +585,9 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
     lines = [
         f"{heading} How far ahead the plant can be predicted",
         "",
-        "A free run predicts a whole record from its initial state and its inputs alone, so it can be no "
-        "better than the plant's own replay of the record with inputs known to within a small error. Each "
+        "A free run predicts a whole record from its initial state and its inputs alone: where the plant "
+        "itself, replayed with inputs off by a small error, leaves the record, a model whose own errors act as "
+        "much does too, however right its structure. Each "
         "record's recorded pulley angles were replayed on a fresh plant from the same rest state with "
         "Gaussian noise added to every input (`agents.sysid.predictability`):",
         "",
