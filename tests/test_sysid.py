@@ -366,6 +366,8 @@ def test_cli_help_documents_every_option(capsys):
         "--models-dir",
         "--docs",
         "--hold",
+        "--flip-time",
+        "--no-chain",
         "--no-predictability",
     ):
         assert opt in text
