@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.surrogates.link_state import LinkState
 from cdra_gym.physics import COUPLING, JOINTS, ArmParams
 
 FORMAT = "cdra-gym surrogate v1"
@@ -389,7 +390,7 @@ class DynamicSurrogate:
 
 
 # ---------------------------------------------------------------------------------------- deadband
-class DeadbandSurrogate:
+class DeadbandSurrogate(LinkState):
     """A state-space model of the links behind their deadbands, for worlds where the end effector
     is no function of the pulley angles (the horizontal arm, gravity 0).
 
@@ -439,13 +440,6 @@ class DeadbandSurrogate:
         arch = {"backlash": params.backlash, "joint_limit": params.joint_limit}
         arch.update(link_length=params.link_length, dt=params.control_dt)
         return cls(net, arch, metadata)
-
-    @staticmethod
-    def initial_state(link_angles: np.ndarray, link_speeds: np.ndarray | None = None) -> np.ndarray:
-        """x (6,) from measured absolute link angles (rad) and speeds (rad/s, default at rest)."""
-        phi = np.asarray(link_angles, dtype=float).reshape(3)
-        w = np.zeros(3) if link_speeds is None else np.asarray(link_speeds, dtype=float).reshape(3)
-        return np.concatenate([phi, w])
 
     # -------------------------------------------------------------------- one step
     def _step(self, x: np.ndarray, u: np.ndarray, jac: bool) -> tuple[np.ndarray, Any, Any]:
@@ -511,18 +505,6 @@ class DeadbandSurrogate:
         contribute their active branch, as everywhere but on a deadband edge or a stop)."""
         _, a_mat, b_mat = self._step(*self._check(x, u), jac=True)
         return a_mat, b_mat
-
-    def output(self, x: np.ndarray) -> np.ndarray:
-        """End effector (m), (2,) for x (6,) or (N, 2) for states (N, 6)."""
-        phi = np.asarray(x, dtype=float)[..., :3]
-        ll = self.link_length
-        return np.stack([ll + ll * np.cos(phi).sum(axis=-1), ll * np.sin(phi).sum(axis=-1)], axis=-1)
-
-    def output_jacobian(self, x: np.ndarray) -> np.ndarray:
-        """d y / d x (2, 6) at x (6,)."""
-        phi = np.asarray(x, dtype=float)[:3]
-        ll = self.link_length
-        return np.hstack([np.vstack([-ll * np.sin(phi), ll * np.cos(phi)]), np.zeros((2, 3))])
 
     # -------------------------------------------------------------------- horizons
     def simulate(self, x0: np.ndarray, u_seq: np.ndarray, states: bool = False) -> np.ndarray:

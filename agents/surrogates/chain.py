@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.surrogates.link_state import LinkState
 from cdra_gym.physics import JOINTS, ArmParams
 
 _ROWS = np.vstack([np.eye(3), JOINTS])
@@ -43,7 +44,7 @@ def lever_matrix(payload: float) -> tuple[np.ndarray, np.ndarray]:
     return k, s
 
 
-class ChainSurrogate:
+class ChainSurrogate(LinkState):
     """The arm as a rigid chain behind its deadbands, for worlds where the end effector is no
     function of the pulley angles (``gravity=0``).
 
@@ -168,19 +169,6 @@ class ChainSurrogate:
         jac = (out[1:10] - out[10:]).T / (2 * h)  # (6, 9)
         return out[0], jac[:, :6], jac[:, 6:]
 
-    @staticmethod
-    def initial_state(link_angles: np.ndarray, link_speeds: np.ndarray | None = None) -> np.ndarray:
-        """x (6,) from measured absolute link angles (rad) and speeds (rad/s, default at rest)."""
-        phi = np.asarray(link_angles, dtype=float).reshape(3)
-        w = np.zeros(3) if link_speeds is None else np.asarray(link_speeds, dtype=float).reshape(3)
-        return np.concatenate([phi, w])
-
-    def output_jacobian(self, x: np.ndarray) -> np.ndarray:
-        """d y / d x (2, 6) at x (6,)."""
-        phi = np.asarray(x, dtype=float)[:3]
-        ll = self.link_length
-        return np.hstack([np.vstack([-ll * np.sin(phi), ll * np.cos(phi)]), np.zeros((2, 3))])
-
     def _check(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if x.shape[-1:] != (6,) or x.ndim not in (1, 2) or not np.all(np.isfinite(x)):
@@ -193,12 +181,6 @@ class ChainSurrogate:
         u = _inputs(u).reshape(1, 3)
         phi, w = self.step_batch(x[:, :3], x[:, 3:], u)
         return np.concatenate([phi[0], w[0]])
-
-    def output(self, x: np.ndarray) -> np.ndarray:
-        """End effector (m), (2,) for x (6,) or (..., 2) for states (..., 6)."""
-        phi = np.asarray(x, dtype=float)[..., :3]
-        ll = self.link_length
-        return np.stack([ll + ll * np.cos(phi).sum(axis=-1), ll * np.sin(phi).sum(axis=-1)], axis=-1)
 
     def simulate(self, x0: np.ndarray, u_seq: np.ndarray, states: bool = False) -> np.ndarray:
         """Free run from x0 (6,) with pulley angles u_1..u_N (N, 3): outputs y_1..y_N (N, 2), or the

@@ -389,10 +389,7 @@ def markdown(metrics: dict, fig_dir: str) -> str:
             f"`jacobians` {tm['dynamic_jacobians_us']:.0f} us.",
             "",
         ]
-    lines += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
-    for t in metrics["targets"]:
-        lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
-    lines.append("")
+    lines += _targets(metrics, "##")
     return "\n".join(lines)
 
 
@@ -564,11 +561,16 @@ def world_section(metrics: dict, fig_dir: str) -> str:
             + (f"; the chain model's `step` {tm['chain_step_us']:.0f} us." if "chain_step_us" in tm else "."),
             "",
         ]
-    lines += ["### Targets", "", "| target | measured | met |", "|---|---|---|"]
+    lines += _targets(metrics, "###")
+    return "\n".join(lines)
+
+
+def _targets(metrics: dict, heading: str) -> list[str]:
+    """The run's targets as a table under a heading of level ``heading``."""
+    lines = [f"{heading} Targets", "", "| target | measured | met |", "|---|---|---|"]
     for t in metrics["targets"]:
         lines.append(f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else '**no**'} |")
-    lines.append("")
-    return "\n".join(lines)
+    return [*lines, ""]
 
 
 def _seconds(v: float, unit: str = " s") -> str:
