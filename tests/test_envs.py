@@ -431,3 +431,19 @@ def test_presets_page_is_rendered_from_its_json(tmp_path):
     shutil.copy(docs / "presets.json", tmp_path / "presets.json")
     presets.main(["--out", str(tmp_path), "--render-only"])
     assert (tmp_path / "presets.md").read_text() == (docs / "presets.md").read_text()
+
+
+@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
+def test_every_reset_starts_whole_on_the_references_first_point(env_id):
+    """Over many seeds (randomised payloads at inclined poses included): the end effector on the
+    reference's first point and the chain whole, at every reset."""
+    env = gym.make(env_id)
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        sim = env.unwrapped.sim
+        ends = sim.pivot_positions()
+        assert np.abs(ends[1:, 0] - ends[:-1, 1]).max() < 1e-9, f"{env_id} seed {seed}: the chain starts torn"
+        first = env.unwrapped.reference[0]
+        assert np.linalg.norm(info["ee_pos"] - first) < 1e-6, (
+            f"{env_id} seed {seed}: starts {np.linalg.norm(info['ee_pos'] - first) * 1e3:.3f} mm off the reference"
+        )

@@ -18,7 +18,7 @@ from reference_model import PiecewiseLinearPulleys, ReferenceArm
 from scipy.optimize import curve_fit
 
 from cdra_gym.envs.presets import WORLDS
-from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles
+from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, forward_kinematics, holding_pulley_angles
 
 DURATION = 4.0  # s
 
@@ -50,12 +50,12 @@ CASES = {
 }
 
 
-def _excitation(p: ArmParams, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _excitation(p: ArmParams, steps: int, q0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Start pose and pulley targets: the pulleys swing with different periods, by 0.15 rad where
     gravity keeps the links on their cables and by that much beyond the deadband's half width where
     it does not (in the horizontal world the links float across the deadband at each reversal, so a
     narrower backlash, 0.3 rad, keeps them clear of the joint stops)."""
-    q0 = np.array([0.0, -0.1, 0.1])
+    q0 = np.array([0.0, -0.1, 0.1]) if q0 is None else q0
     u0 = holding_pulley_angles(q0, p)
     t = np.arange(1, steps + 1) * p.control_dt
     swing = 0.15 if p.gravity > 0 else p.backlash / 2 + 0.1
@@ -69,9 +69,9 @@ def _excitation(p: ArmParams, steps: int) -> tuple[np.ndarray, np.ndarray]:
     return q0, targets
 
 
-def _run_both(p: ArmParams) -> tuple[np.ndarray, np.ndarray, dict]:
+def _run_both(p: ArmParams, q0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     steps = int(round(DURATION / p.control_dt))
-    q0, targets = _excitation(p, steps)
+    q0, targets = _excitation(p, steps, q0)
     sim = ArmSim(p, joint_angles=q0)
     start = sim.state()
     ee, pulleys = [start.ee_pos], [start.pulley_angles]
@@ -114,8 +114,35 @@ def test_plant_matches_the_reference_model_at_the_randomised_worlds_corners(name
     _check_against_reference(name, RANDOMISED_CORNERS[name])
 
 
-def _check_against_reference(name: str, p: ArmParams) -> None:
-    ee, ref_ee, _ = _run_both(p)
+# Inclined, loaded starts: link A (and the others) far from level, where a payload's offset centre
+# of gravity once put link A 74 mm off its joint at reset (every case above starts with link A level).
+INCLINED = {
+    "paper-payload-inclined": (ArmParams(payload_mass=0.3), [0.5, -0.2, 0.4]),
+    "paper-payload-down": (ArmParams(payload_mass=0.5, backlash=0.3), [-0.6, 0.3, -0.5]),
+    "soft50-payload-inclined": (_case(50.0, 0.3, payload_mass=0.2), [0.3, 0.4, -0.6]),
+    "critical-horizontal-payload-inclined": (
+        _case(50.0, 1.0, gravity=0.0, backlash=0.0, payload_mass=0.3),
+        [0.7, -0.5, 0.3],
+    ),
+    "paper-randomized-corner-inclined": (
+        ArmParams(payload_mass=0.5, cable_stiffness=1e3, cable_damping=10.0, backlash=math.pi / 2),
+        [0.4, 0.2, 0.3],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(INCLINED))
+def test_plant_matches_the_reference_model_from_inclined_loaded_starts(name):
+    p, q0 = INCLINED[name]
+    sim = ArmSim(p, joint_angles=q0)
+    ends = sim.pivot_positions()
+    assert np.abs(ends[1:, 0] - ends[:-1, 1]).max() < 1e-12, f"{name}: the chain starts torn"
+    assert np.allclose(sim.state().ee_pos, forward_kinematics(np.array(q0), p), atol=1e-12, rtol=0)
+    _check_against_reference(name, p, np.array(q0))
+
+
+def _check_against_reference(name: str, p: ArmParams, q0: np.ndarray | None = None) -> None:
+    ee, ref_ee, _ = _run_both(p, q0)
     travel = np.linalg.norm(ee - ee[0], axis=1).max()
     assert travel >= 0.1, f"the excitation moved the end effector by only {travel * 1e3:.0f} mm"
     err = np.linalg.norm(ee - ref_ee, axis=1)

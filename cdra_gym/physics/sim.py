@@ -498,8 +498,10 @@ class ArmSim:
             direction = np.array([math.cos(phi[i]), math.sin(phi[i])])
             normal = np.array([-direction[1], direction[0]])
             centre = pivot + half * direction
-            body.position = (float(centre[0]), float(centre[1]))
+            # the angle first: pymunk keeps the centre of gravity where it is when the angle is
+            # set, so with a payload's offset centre of gravity the other order moves the link
             body.angle = float(phi[i])
+            body.position = (float(centre[0]), float(centre[1]))
             # velocity of the body origin (link centre) from the pivot's velocity and the spin
             centre_vel = pivot_vel + omega[i] * half * normal
             cog_world = np.array(body.local_to_world(cog)) - centre
