@@ -4,8 +4,11 @@ The plant is chaotic (an error of 1e-14 rad at the joints grows to 2e-3 rad in t
 second implementation is compared with the first by equality of every bit, never "close". Each case
 drives an ``ArmSim`` with pulley targets, or a registered env with actions, that reach the joint
 stops, cable slip, slack cables and pulley stops; every control step's whole record (the state, or
-the observation, reward, flags and info) is reduced to a SHA-256 digest, stored with the end
-effector's path for diagnosis in ``tests/data/trajectories/<case>.npz``.
+the observation, flags and info) is reduced to a SHA-256 digest, stored with the end effector's
+path for diagnosis in ``tests/data/trajectories/<case>.npz``. The reward's terms and the tracking
+error, which never feed back into the plant, are stored as numbers and compared to 1e-12: they
+are norms whose last bit depends on the hypot and dot-product routines (CPython's math.hypot,
+numpy's dot and the C library's hypot round differently).
 
     python -m tests.trajectories   # re-records every case (only when the physics is meant to change)
 """
@@ -87,43 +90,51 @@ def _state_digest(s: ArmState) -> bytes:
     )
 
 
+NORMS = ("reward_track", "reward_smooth", "tracking_error")
+"""The info entries compared as numbers, not bits (with the reward)."""
+
+
 def _info_digest(info: dict) -> list:
-    return [(k, info[k]) for k in sorted(info)]
+    return [(k, info[k]) for k in sorted(info) if k not in NORMS]
 
 
-def run_sim_case(name: str) -> Iterator[tuple[bytes, np.ndarray]]:
-    """(digest, ee_pos) of every control step of a plant-level case, its start first."""
+def _norms(reward: float, info: dict) -> np.ndarray:
+    return np.array([reward, *(info[k] for k in NORMS)])
+
+
+def run_sim_case(name: str) -> Iterator[tuple[bytes, np.ndarray, np.ndarray]]:
+    """(digest, ee_pos, no norms) of every control step of a plant-level case, its start first."""
     p = ArmParams().replace(**SIM_CASES[name])
     sim = ArmSim(p, joint_angles=np.array([0.4, -0.5, 0.6]))
     s = sim.state()
-    yield _state_digest(s), s.ee_pos
+    yield _state_digest(s), s.ee_pos, np.zeros(4)
     speed = np.zeros(3)
     for a in actions(sum(map(ord, name))):
         before = s.pulley_angles
         s = sim.step(pulley_targets(a, "rate", before, speed, p))
         speed = (s.pulley_angles - before) / p.control_dt
-        yield _state_digest(s), s.ee_pos
+        yield _state_digest(s), s.ee_pos, np.zeros(4)
 
 
-def run_env_case(name: str, make=gym.make) -> Iterator[tuple[bytes, np.ndarray]]:
-    """(digest, ee_pos) of the reset and every step of an env-level case (resetting at the end
-    of an episode with the next seed)."""
+def run_env_case(name: str, make=gym.make) -> Iterator[tuple[bytes, np.ndarray, np.ndarray]]:
+    """(digest, ee_pos, norms) of the reset and every step of an env-level case (resetting at
+    the end of an episode with the next seed)."""
     case = dict(ENV_CASES[name])
     kwargs = {"duration": 1.5} if case["id"].startswith("CDRA-Track") else {}
     env = make(case.pop("id"), **kwargs, **case)
     seed = 7
     obs, info = env.reset(seed=seed)
-    yield _digest(obs, *_info_digest(info)), info["ee_pos"]
+    yield _digest(obs, *_info_digest(info)), info["ee_pos"], _norms(0.0, info)
     for a in actions(sum(map(ord, name))).astype(np.float32):
         obs, reward, terminated, truncated, info = env.step(a)
-        yield _digest(obs, reward, terminated, truncated, *_info_digest(info)), info["ee_pos"]
+        yield _digest(obs, terminated, truncated, *_info_digest(info)), info["ee_pos"], _norms(reward, info)
         if terminated or truncated:
             seed += 1
             obs, info = env.reset(seed=seed)
-            yield _digest(obs, *_info_digest(info)), info["ee_pos"]
+            yield _digest(obs, *_info_digest(info)), info["ee_pos"], _norms(0.0, info)
 
 
-def run_case(name: str) -> Iterator[tuple[bytes, np.ndarray]]:
+def run_case(name: str) -> Iterator[tuple[bytes, np.ndarray, np.ndarray]]:
     return run_sim_case(name) if name in SIM_CASES else run_env_case(name)
 
 
@@ -131,11 +142,12 @@ def record() -> None:
     DATA.mkdir(parents=True, exist_ok=True)
     revision = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     for name in [*SIM_CASES, *ENV_CASES]:
-        digests, ee = zip(*run_case(name), strict=True)
+        digests, ee, norms = zip(*run_case(name), strict=True)
         np.savez_compressed(
             DATA / f"{name}.npz",
             digests=np.frombuffer(b"".join(digests), dtype=np.uint8).reshape(-1, 32),
             ee_pos=np.array(ee),
+            norms=np.array(norms),
             revision=np.array(revision),
         )
         print(f"{name}: {len(digests)} records")

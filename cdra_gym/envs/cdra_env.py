@@ -17,6 +17,41 @@ import numpy as np
 from gymnasium import spaces
 
 from cdra_gym.envs import references as refs
+from cdra_gym.envs._kernels import (
+    I_EE,
+    I_ERR,
+    I_JOINT,
+    I_JVEL,
+    I_LEN,
+    I_LINK,
+    I_MODE,
+    I_ON_STOP,
+    I_PULLEY,
+    I_REF,
+    I_SLACK,
+    I_SLIP,
+    I_T,
+    I_TENSION,
+    MODE_CODES,
+    N_INFO,
+    N_TF,
+    N_TI,
+    NOT_FINITE,
+    R_REWARD,
+    R_SMOOTH,
+    R_TRACK,
+    T_ACCEL,
+    T_PREV,
+    T_RADIUS,
+    T_SMOOTH_W,
+    T_SPEED,
+    T_TARGET,
+    T_TRACK_W,
+    env_step,
+    info_row,
+    observe,
+    reward_terms,
+)
 from cdra_gym.envs.rendering import Frame, Renderer
 from cdra_gym.physics import (
     ACTION_MODES,
@@ -32,6 +67,8 @@ from cdra_gym.physics import (
     pulley_targets,
     reach_residuals,
 )
+from cdra_gym.physics.kernels import N_CONSTS, N_STATE, S_EE, S_OMEGA, S_PHI, S_PULLEY, S_PULLEY_VEL, S_TIME
+from cdra_gym.physics.sim import FUNCTIONS
 
 __all__ = [
     "ACTION_MODES",
@@ -44,6 +81,8 @@ __all__ = [
     "TrackEnv",
     "observation_layout",
 ]
+
+_ACTIVE = np.ones(1, dtype=np.bool_)
 
 RANDOMIZE_SCALES = ("uniform", "log")
 """How a ``randomize`` range is drawn: (low, high) or (low, high, "uniform") uniformly, and
@@ -284,45 +323,98 @@ class CDRAEnv(gym.Env):
 
         self.sim: Plant | None = None
         self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
-        self.t = 0
-        self._state: ArmState | None = None
-        self._prev_action = np.zeros(3)
-        self._pulley_speed = np.zeros(3)
+        self._mode_code = MODE_CODES[action_mode]
+        self._offsets = self._preview_offsets.astype(np.int64)
+        size = len(high)
+        # the rows the compiled step reads and writes (cdra_gym.envs._kernels): this env's own, or
+        # views of a CDRAVectorEnv's batch arrays (``_bind_rows``)
+        self._bind_rows(
+            (np.zeros((1, 4), dtype=np.int64), np.zeros((1, N_CONSTS)), np.zeros((1, N_STATE))),
+            np.zeros((1, N_TF)),
+            np.zeros((1, N_TI), dtype=np.int64),
+            np.zeros((1, size), dtype=np.float32),
+            np.zeros((1, 3)),
+            np.zeros((1, N_INFO)),
+            np.zeros(1, dtype=np.bool_),
+            np.zeros((1, size)),
+            None,
+        )
+        self._fast = False
+        self._started = False
         self._renderer = None
         self._trace: list[np.ndarray] = []
+
+    def _bind_rows(self, plant, tf, ti, obs, rew, info, trunc, high, refs) -> None:
+        """Keep the env's rows in these (1, n) arrays (see cdra_gym.envs._kernels); ``refs`` is
+        the (1, L, 2) array its reference is copied into at reset, or None to use the reference
+        itself."""
+        self._plant_rows = plant
+        self._tf, self._ti, self._obs, self._rew, self._info, self._trunc = tf, ti, obs, rew, info, trunc
+        self._high = high
+        self._high[0] = self._obs_high
+        self._refs = refs
+        self._ref_rows = refs
 
     def __getstate__(self) -> dict[str, Any]:
         # the renderer holds pygame and its window: a pickled env (a copy, a subprocess) opens its own
         return {**self.__dict__, "_renderer": None}
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if isinstance(self.sim, ArmSim):
+            # the plant came back in rows of its own (it replays its episode): back into the env's
+            for dst, src in zip(self._plant_rows, (self.sim._ptrs, self.sim._consts, self.sim._st), strict=True):
+                dst[...] = src
+            self.sim._bind(*self._plant_rows)
+
     # ------------------------------------------------------------------ Gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self.sim is None or self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=float)
         if a.shape != (3,):
             raise ValueError(f"action must have shape (3,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        if self.t >= len(self.reference) - 1:
+        t = int(self._ti[0, I_T])
+        if t >= len(self.reference) - 1:
             raise RuntimeError(
-                f"the episode was truncated at step {self.t} (the end of the reference); call reset() before step()"
+                f"the episode was truncated at step {t} (the end of the reference); call reset() before step()"
             )
-        a = np.clip(a, -1.0, 1.0)
-        p = self.params
-        before = self._state.pulley_angles
-        target = pulley_targets(a, self.action_mode, before, self._pulley_speed, p, self.accel_limit)
-        self._state = self.sim.step(target)
-        self._pulley_speed = (self._state.pulley_angles - before) / p.control_dt
-        self.t += 1
-        reward, terms = self._get_rew(a)
-        self._prev_action = a
-        truncated = self.t >= len(self.reference) - 1
+        if self._fast:
+            ptrs, consts, states = self._plant_rows
+            diverged = env_step(
+                FUNCTIONS,
+                ptrs,
+                consts,
+                states,
+                self._tf,
+                self._ti,
+                self._refs,
+                self._high,
+                self._offsets,
+                a[None],
+                _ACTIVE,
+                self._obs,
+                self._rew,
+                self._info,
+                self._trunc,
+            )
+            if diverged == NOT_FINITE:
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+            # the targets, for a pickled plant to replay its episode (ArmSim.__setstate__)
+            self.sim._targets.append(self._tf[0, T_TARGET : T_TARGET + 3].copy())
+            if diverged >= 0:
+                self.sim._check_finite()
+        else:
+            if not np.isfinite(a).all():
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+            self._generic_step(a)
+        rew = self._rew[0]
         if self.render_mode is not None:
-            self._trace.append(self._state.ee_pos)
+            self._trace.append(self._info[0, I_EE : I_EE + 2].copy())
             if self.render_mode == "human":
                 self.render()
-        return self._get_obs(), reward, False, truncated, self._get_info(terms)
+        info = self._info_dict(float(rew[R_TRACK]), float(rew[R_SMOOTH]))
+        return self._obs[0].copy(), float(rew[R_REWARD]), False, bool(self._trunc[0]), info
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -338,14 +430,30 @@ class CDRAEnv(gym.Env):
             lim = self.params.joint_limit
             q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
         self.sim = self._make_plant(q, holding_pulley_angles(q, self.params))
-        self._state = self.sim.state()
-        self.t = 0
-        self._prev_action = np.zeros(3)
-        self._pulley_speed = np.zeros(3)
-        self._trace = [self._state.ee_pos]
+        self._fast = isinstance(self.sim, ArmSim) and self.sim._st is self._plant_rows[2]
+        tf, ti = self._tf[0], self._ti[0]
+        tf[:] = 0.0
+        tf[T_TRACK_W], tf[T_SMOOTH_W] = self.tracking_weight, self.smooth_weight
+        tf[T_ACCEL], tf[T_RADIUS] = self.accel_limit, self.params.pulley_radius
+        ti[I_T], ti[I_LEN], ti[I_MODE] = 0, len(self.reference), self._mode_code
+        if self._ref_rows is None:
+            self._refs = self.reference[None]
+        else:
+            if len(self.reference) > self._ref_rows.shape[1]:
+                raise ValueError(
+                    f"the reference has {len(self.reference)} points, more than the batch's {self._ref_rows.shape[1]}"
+                )
+            self._ref_rows[0, : len(self.reference)] = self.reference
+        self._rew[0] = 0.0
+        self._trunc[0] = False
+        if not self._fast:
+            self._state_row_from(self.sim.state())
+        self._observe()
+        self._started = True
+        self._trace = [self._info[0, I_EE : I_EE + 2].copy()]
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), self._get_info({"reward_track": 0.0, "reward_smooth": 0.0})
+        return self._obs[0].copy(), self._info_dict(0.0, 0.0)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -368,12 +476,12 @@ class CDRAEnv(gym.Env):
         """The action (float32, in the action space) that brings the pulleys closest to
         ``pulley_angles`` (rad) on the next step, in this env's action mode, from the current
         pulley angles and speed: the inverse of the Action Space table. Call after reset()."""
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before action_for()")
         a = action_for(
             pulley_angles,
             self.action_mode,
-            self._state.pulley_angles,
+            self._pulley_angles(),
             self._pulley_speed,
             self.params,
             self.accel_limit,
@@ -383,11 +491,25 @@ class CDRAEnv(gym.Env):
     def pulley_targets_for(self, action: np.ndarray) -> np.ndarray:
         """The pulley targets (rad) ``action`` commands on the next step, before the plant's range
         and rate clipping: the Action Space table (``cdra_gym.physics.pulley_targets``)."""
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before pulley_targets_for()")
         return pulley_targets(
-            action, self.action_mode, self._state.pulley_angles, self._pulley_speed, self.params, self.accel_limit
+            action, self.action_mode, self._pulley_angles(), self._pulley_speed, self.params, self.accel_limit
         )
+
+    @property
+    def t(self) -> int:
+        """Control steps since reset."""
+        return int(self._ti[0, I_T])
+
+    @property
+    def _pulley_speed(self) -> np.ndarray:
+        """The pulley speed over the last step (rad/s), (after - before) / control_dt, which the
+        acceleration mode integrates."""
+        return self._tf[0, T_SPEED : T_SPEED + 3].copy()
+
+    def _pulley_angles(self) -> np.ndarray:
+        return self._plant_rows[2][0, S_PULLEY : S_PULLEY + 3].copy()
 
     # ------------------------------------------------------------------ task helpers
     @property
@@ -414,59 +536,78 @@ class CDRAEnv(gym.Env):
 
     def _make_plant(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> Plant:
         """The plant of an episode, built on every reset with ``self.params`` at rest at these
-        angles (rad): the pymunk ArmSim. Override it to drive another Plant (a surrogate)."""
-        return ArmSim(self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)
+        angles (rad): the pymunk ArmSim, in this env's rows. Override it to drive another Plant
+        (a surrogate)."""
+        return ArmSim.in_rows(self._plant_rows, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)
 
-    def _get_rew(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
-        err = self.reference[self.t] - self._state.ee_pos
-        track = -self.tracking_weight * math.hypot(err[0], err[1])
-        da = action - self._prev_action
-        smooth = -self.smooth_weight * float(da @ da)
-        return track + smooth, {"reward_track": track, "reward_smooth": smooth}
+    def _generic_step(self, a: np.ndarray) -> None:
+        """``step`` for a plant other than ArmSim: the same action map, observation, reward and
+        info (the compiled task functions), the plant stepped through its own ``step``."""
+        a = np.clip(a, -1.0, 1.0)
+        before = self._pulley_angles()
+        speed = self._pulley_speed
+        target = pulley_targets(a, self.action_mode, before, speed, self.params, self.accel_limit)
+        s = self.sim.step(target)
+        self._state_row_from(s)
+        tf, ti = self._tf[0], self._ti[0]
+        tf[T_SPEED : T_SPEED + 3] = (s.pulley_angles - before) / self.params.control_dt
+        ti[I_T] += 1
+        reward_terms(self._plant_rows[2][0], tf, ti, self._refs[0], a, self._rew[0])
+        tf[T_PREV : T_PREV + 3] = a
+        self._trunc[0] = ti[I_T] >= ti[I_LEN] - 1
+        self._observe()
 
-    def _get_obs(self) -> np.ndarray:
-        s = self._state
-        ref = self.reference
-        n = len(ref)
-        t = min(self.t, n - 1)
-        r = ref[t]
-        preview = ref[np.minimum(t + self._preview_offsets, n - 1)] - s.ee_pos
-        obs = np.concatenate(
-            [
-                s.ee_pos,
-                r,
-                r - s.ee_pos,
-                preview.ravel(),
-                s.pulley_angles,
-                s.pulley_velocities,
-                s.joint_angles,
-                s.joint_velocities,
-                s.pulley_angles - s.link_angles,
-            ]
-        )
-        obs = np.where(np.isnan(obs), 0.0, obs)  # unmodelled by the plant (see Observation Space)
-        return np.clip(obs, -self._obs_high, self._obs_high).astype(np.float32)
+    def _state_row_from(self, s: ArmState) -> None:
+        """Write a plant's ArmState into the state row the compiled task functions read."""
+        st = self._plant_rows[2][0]
+        st[S_PHI : S_PHI + 3] = s.link_angles
+        st[S_OMEGA : S_OMEGA + 3] = np.cumsum(s.joint_velocities)
+        st[S_PULLEY : S_PULLEY + 3] = s.pulley_angles
+        st[S_PULLEY_VEL : S_PULLEY_VEL + 3] = s.pulley_velocities
+        st[S_EE : S_EE + 2] = s.ee_pos
+        self._generic_state = s
+
+    def _observe(self) -> None:
+        st = self._plant_rows[2][0]
+        observe(st, self._tf[0], self._ti[0], self._refs[0], self._high[0], self._offsets, self._obs[0])
+        if self._fast:
+            info_row(st, self._plant_rows[1][0], self._tf[0], self._ti[0], self._refs[0], self._info[0])
+        else:
+            s, row = self._generic_state, self._info[0]
+            info_row(st, self._plant_rows[1][0], self._tf[0], self._ti[0], self._refs[0], row)
+            # what the plant itself reports (a surrogate models neither cables nor stops)
+            row[I_JOINT : I_JOINT + 3] = s.joint_angles
+            row[I_JVEL : I_JVEL + 3] = s.joint_velocities
+            row[I_TENSION : I_TENSION + 3] = s.cable_tension
+            row[I_ON_STOP : I_ON_STOP + 3] = s.joint_on_stop
+            row[I_SLACK : I_SLACK + 3] = s.cable_slack
+            row[I_SLIP : I_SLIP + 3] = s.cable_at_slip
+
+    def _info_dict(self, track: float, smooth: float) -> dict[str, Any]:
+        # one fresh copy of the info row, cut into the entries: no entry shares memory with the
+        # env's state or with another entry
+        r = self._info[0].copy()
+        flags = r[I_ON_STOP : I_SLIP + 3] != 0.0
+        return {
+            "ee_pos": r[I_EE : I_EE + 2],
+            "ref_pos": r[I_REF : I_REF + 2],
+            "tracking_error": float(r[I_ERR]),
+            "pulley_angles": r[I_PULLEY : I_PULLEY + 3],
+            "joint_angles": r[I_JOINT : I_JOINT + 3],
+            "link_angles": r[I_LINK : I_LINK + 3],
+            "joint_velocities": r[I_JVEL : I_JVEL + 3],
+            "cable_tension": r[I_TENSION : I_TENSION + 3],
+            "joint_on_stop": flags[0:3],
+            "cable_slack": flags[3:6],
+            "cable_at_slip": flags[6:9],
+            "time": float(self._plant_rows[2][0, S_TIME]),
+            "step": int(self._ti[0, I_T]),
+            "reward_track": track,
+            "reward_smooth": smooth,
+        }
 
     def _get_info(self, terms: dict[str, float]) -> dict[str, Any]:
-        s = self._state
-        r = self.ref_pos
-        e = r - s.ee_pos
-        return {
-            "ee_pos": s.ee_pos,
-            "ref_pos": r,
-            "tracking_error": math.hypot(e[0], e[1]),
-            "pulley_angles": s.pulley_angles,
-            "joint_angles": s.joint_angles,
-            "link_angles": s.link_angles,
-            "joint_velocities": s.joint_velocities,
-            "cable_tension": s.cable_tension,
-            "joint_on_stop": s.joint_on_stop,
-            "cable_slack": s.cable_slack,
-            "cable_at_slip": s.cable_at_slip,
-            "time": s.time,
-            "step": self.t,
-            **terms,
-        }
+        return self._info_dict(terms.get("reward_track", 0.0), terms.get("reward_smooth", 0.0))
 
 
 class RhombusEnv(CDRAEnv):

@@ -18,6 +18,7 @@ closest to desired ones.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from cdra_gym.physics.params import ArmParams
@@ -57,6 +58,29 @@ def realised_pulley_angles(pulley_targets: np.ndarray, pulley_angles: np.ndarray
     return current + pulley_move(pulley_targets, current, params)
 
 
+@numba.njit(cache=True)
+def target_of(a: float, mode: int, u: float, w: float, rate: float, rng: float, dt: float, accel: float) -> float:
+    """One pulley's target (rad) for an action entry a already clipped to [-1, 1], in mode
+    ``ACTION_MODES[mode]``, from its angle u and speed w (``pulley_targets`` for one pulley; the
+    compiled envs call it). rate = pulley_rate_limit, rng = pulley_range, dt = control_dt."""
+    if mode == 0:
+        return u + a * rate
+    if mode == 2:
+        vmax = rate / dt
+        speed = w + a * accel * dt
+        speed = -vmax if speed < -vmax else (vmax if speed > vmax else speed)
+        return u + speed * dt
+    return a * rng
+
+
+@numba.njit(cache=True)
+def _targets(a, mode, u, w, rate, rng, dt, accel, out):
+    for i in range(a.shape[0]):
+        x = a[i]
+        x = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+        out[i] = target_of(x, mode, u[i], w[i], rate, rng, dt, accel)
+
+
 def pulley_targets(
     action: np.ndarray,
     mode: str,
@@ -83,15 +107,20 @@ def pulley_targets(
     [0.0005, 0.0005, 0.0005]
     """
     check_action_mode(mode)
-    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-    u = np.asarray(pulley_angles, dtype=float)
-    if mode == "rate":
-        return u + a * params.pulley_rate_limit
-    if mode == "acceleration":
-        dt, vmax = params.control_dt, params.pulley_max_speed
-        speed = np.clip(np.asarray(pulley_speed, dtype=float) + a * accel_limit * dt, -vmax, vmax)
-        return u + speed * dt
-    return a * params.pulley_range
+    a, u, w = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (action, pulley_angles, pulley_speed)))
+    out = np.empty(a.shape)
+    _targets(
+        a.ravel(),
+        ACTION_MODES.index(mode),
+        u.ravel(),
+        w.ravel(),
+        float(params.pulley_rate_limit),
+        float(params.pulley_range),
+        float(params.control_dt),
+        float(accel_limit),
+        out.reshape(-1),
+    )
+    return out
 
 
 def action_for(

@@ -250,7 +250,7 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
     damped cable stable at a step far longer than its microsecond inertial mode: the link then
     moves with its pulley, as the damper makes it.
     """
-    eg, el, tau, jac, x, d, r, mass, lines, kinks, seen, _ = work
+    eg, el, tau, jac, x, d, r, mass, lines, kinks, seen = work[:11]
     p0, p1, p2 = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
     w0, w1, w2 = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
     k0, k1, k2 = cst[C_METRIC], cst[C_METRIC + 1], cst[C_METRIC + 2]
@@ -442,13 +442,18 @@ def new_work():
         np.empty(3 * MAX_ELEMENTS),  # kinks
         np.empty(NEWTON_ITERATIONS + 1, dtype=np.int64),  # seen
         np.empty(3),  # the pulleys' moves
+        np.empty(3),  # the cable solve's torques
+        np.empty(3),  # the cables' torques alone
+        np.empty(MAX_ELEMENTS, dtype=np.int64),  # the elements' owners
     )
 
 
 @numba.njit(cache=True)
-def _step_arm(fn, ptr, cst, st, target, work, tau, cable, owners):
+def step_one(fn, ptr, cst, st, target, work):
     """Move each pulley towards its target (clipped to the range, at most the rate limit) over
-    one control step and integrate the arm: the kernel of ``ArmSim.step``."""
+    one control step and integrate the arm: the kernel of ``ArmSim.step``. Returns True where the
+    state stopped being finite (also flagged in the row's S_DIVERGED)."""
+    tau, cable, owners = work[12], work[13], work[14]
     dt, rng, rate = cst[C_DT], cst[C_RANGE], cst[C_RATE]
     n = int(cst[C_STEPS])
     h = dt / n
@@ -502,6 +507,7 @@ def _step_arm(fn, ptr, cst, st, target, work, tau, cable, owners):
     for i in range(3):
         finite = finite and math.isfinite(st[S_PHI + i]) and math.isfinite(st[S_OMEGA + i])
     st[S_DIVERGED] = 0.0 if finite else 1.0
+    return not finite
 
 
 @numba.njit(cache=True)
@@ -518,9 +524,6 @@ def tip(fn, ptr, cst, st):
 def step_arms(fn, ptrs, consts, states, targets, active):
     """One control step of every active arm: row i of ``targets`` (rad) for arm i."""
     work = new_work()
-    tau = np.empty(3)
-    cable = np.empty(3)
-    owners = np.empty(MAX_ELEMENTS, dtype=np.int64)
     for a in range(ptrs.shape[0]):
         if active[a]:
-            _step_arm(fn, ptrs[a], consts[a], states[a], targets[a], work, tau, cable, owners)
+            step_one(fn, ptrs[a], consts[a], states[a], targets[a], work)

@@ -74,7 +74,8 @@ _MAX_BIAS = 1e-9
 # overshoots exactly on the limit; this only absorbs the rounding of phi_j - phi_{j-1}).
 JOINT_STOP_TOLERANCE = 1e-9
 _chipmunk.self_test()  # ImportError, naming what changed, if a pymunk release moved its internals
-_FUNCTIONS = _chipmunk.function_table()
+FUNCTIONS = _chipmunk.function_table()
+"""The Chipmunk functions' addresses, as every compiled step takes them."""
 _ONE = np.ones(1, dtype=np.bool_)
 
 
@@ -140,6 +141,23 @@ class ArmSim:
         self._bind(np.zeros((1, 4), dtype=np.int64), np.zeros((1, N_CONSTS)), np.zeros((1, N_STATE)))
         self.reset(joint_angles, pulley_angles, joint_velocities)
 
+    @classmethod
+    def in_rows(
+        cls,
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+        params: ArmParams | None = None,
+        joint_angles: np.ndarray | None = None,
+        pulley_angles: np.ndarray | None = None,
+        joint_velocities: np.ndarray | None = None,
+    ) -> ArmSim:
+        """An ArmSim whose rows (addresses, constants, state: (1, n) arrays, ``kernels``'s layout)
+        are the given ones, views of a batch's arrays, so that one compiled call steps the batch."""
+        sim = cls.__new__(cls)
+        sim.params = params or ArmParams()
+        sim._bind(*rows)
+        sim.reset(joint_angles, pulley_angles, joint_velocities)
+        return sim
+
     def _bind(self, ptrs: np.ndarray, consts: np.ndarray, state: np.ndarray) -> None:
         """Keep the arm's rows in these (1, n) arrays: its own, or views of a batch's
         (``cdra_gym.physics.ArmBatch``), which the kernels step all at once."""
@@ -174,7 +192,7 @@ class ArmSim:
         one control step and integrate the arm (``cdra_gym.physics.kernels``). Returns the new state."""
         target = _vec3(pulley_targets, "pulley_targets")
         self._targets.append(target)
-        kernels.step_arms(_FUNCTIONS, self._ptrs, self._consts, self._st, target[None], _ONE)
+        kernels.step_arms(FUNCTIONS, self._ptrs, self._consts, self._st, target[None], _ONE)
         self._check_finite()
         return self.state()
 
@@ -263,6 +281,7 @@ class ArmSim:
 
     def __setstate__(self, state: dict) -> None:
         self.params = state["params"]
+        self._bind(np.zeros((1, 4), dtype=np.int64), np.zeros((1, N_CONSTS)), np.zeros((1, N_STATE)))
         self.reset(**state["initial"])
         for target in state["targets"]:
             self.step(target)
@@ -356,7 +375,7 @@ class ArmSim:
         st[S_PHI : S_PHI + 3] = [float(a) for a in phi]
         st[S_OMEGA : S_OMEGA + 3] = [float(w) for w in omega]
         st[S_PULLEY : S_PULLEY + 3] = u
-        kernels.tip(_FUNCTIONS, self._ptrs[0], cst, st)
+        kernels.tip(FUNCTIONS, self._ptrs[0], cst, st)
 
 
 def _chain_metric(

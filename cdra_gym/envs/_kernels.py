@@ -1,0 +1,163 @@
+"""The tasks' step, compiled: action map, plant step, observation, reward and info of every arm of a
+batch in one call (``env_step``), the one implementation behind ``CDRAEnv.step`` (a batch of one)
+and ``CDRAVectorEnv.step``.
+
+Per arm, besides the plant's rows (``cdra_gym.physics.kernels``): ``tf`` (the previous action,
+the pulley speed the acceleration mode integrates, the reward weights, accel_limit, the pulley
+radius, the last pulley targets: the ``T_*`` columns), ``ti`` (step, reference length, action mode), its reference padded to
+the batch's longest, and its observation bounds. Outputs: the observation (float32), the reward
+and its terms, the info row (``I_*`` columns) and the truncation flag.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from cdra_gym.physics.actuation import ACTION_MODES, target_of
+from cdra_gym.physics.kernels import (
+    C_DT,
+    C_LIM,
+    C_RANGE,
+    C_RATE,
+    S_CABLE,
+    S_EE,
+    S_OMEGA,
+    S_PHI,
+    S_PULLED,
+    S_PULLEY,
+    S_PULLEY_VEL,
+    S_PUSHED,
+    S_SLIPPED,
+    new_work,
+    step_one,
+)
+from cdra_gym.physics.sim import JOINT_STOP_TOLERANCE
+
+MODE_CODES = {mode: i for i, mode in enumerate(ACTION_MODES)}
+T_PREV, T_SPEED, T_TRACK_W, T_SMOOTH_W, T_ACCEL, T_RADIUS, T_TARGET = 0, 3, 6, 7, 8, 9, 10
+N_TF = 13
+I_T, I_LEN, I_MODE = 0, 1, 2
+N_TI = 3
+# info row: end effector, reference, tracking error, pulleys, joint angles, link angles, joint
+# speeds, cable tension, and the safety flags (1.0 or 0.0)
+I_EE, I_REF, I_ERR, I_PULLEY, I_JOINT, I_LINK, I_JVEL, I_TENSION = 0, 2, 4, 5, 8, 11, 14, 17
+I_ON_STOP, I_SLACK, I_SLIP = 20, 23, 26
+N_INFO = 29
+R_REWARD, R_TRACK, R_SMOOTH = 0, 1, 2
+NOT_FINITE = -2
+"""What ``env_step`` returns for an action with a NaN or infinite entry (no arm is stepped)."""
+
+
+@numba.njit(cache=True)
+def observe(st, tf, ti, ref, high, offsets, obs):
+    """The observation of one arm from its state row (the Observation Space table of CDRAEnv):
+    NaN (an entry the plant does not model) becomes 0, then every entry is clipped to its bound."""
+    n = ti[I_LEN]
+    t = min(ti[I_T], n - 1)
+    ex, ey = st[S_EE], st[S_EE + 1]
+    rx, ry = ref[t, 0], ref[t, 1]
+    vals = np.empty(obs.shape[0])
+    vals[0], vals[1], vals[2], vals[3], vals[4], vals[5] = ex, ey, rx, ry, rx - ex, ry - ey
+    k = 6
+    for j in range(offsets.shape[0]):
+        m = min(t + offsets[j], n - 1)
+        vals[k], vals[k + 1] = ref[m, 0] - ex, ref[m, 1] - ey
+        k += 2
+    pa, pb, pc = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
+    wa, wb, wc = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
+    for i in range(3):
+        vals[k + i] = st[S_PULLEY + i]
+        vals[k + 3 + i] = st[S_PULLEY_VEL + i]
+        vals[k + 12 + i] = st[S_PULLEY + i] - st[S_PHI + i]
+    vals[k + 6], vals[k + 7], vals[k + 8] = pa, pb - pa, pc - pb
+    vals[k + 9], vals[k + 10], vals[k + 11] = wa, wb - wa, wc - wb
+    for i in range(obs.shape[0]):
+        v = vals[i]
+        if math.isnan(v):
+            v = 0.0
+        hi = high[i]
+        obs[i] = np.float32(-hi if v < -hi else (hi if v > hi else v))
+
+
+@numba.njit(cache=True)
+def reward_terms(st, tf, ti, ref, a, out):
+    """reward_track = -tracking_weight ||r_t - ee||, reward_smooth = -smooth_weight ||a - a_prev||^2
+    (the Rewards section of CDRAEnv), at the arm's present step; returns the tracking error."""
+    t = ti[I_T]
+    ex, ey = ref[t, 0] - st[S_EE], ref[t, 1] - st[S_EE + 1]
+    err = math.hypot(ex, ey)
+    d0, d1, d2 = a[0] - tf[T_PREV], a[1] - tf[T_PREV + 1], a[2] - tf[T_PREV + 2]
+    track = -tf[T_TRACK_W] * err
+    smooth = -tf[T_SMOOTH_W] * (d0 * d0 + d1 * d1 + d2 * d2)
+    out[R_REWARD], out[R_TRACK], out[R_SMOOTH] = track + smooth, track, smooth
+    return err
+
+
+@numba.njit(cache=True)
+def info_row(st, cst, tf, ti, ref, info):
+    """What ``info`` reports (CDRAEnv's Info section), from the arm's state row."""
+    n = ti[I_LEN]
+    t = min(ti[I_T], n - 1)
+    info[I_EE], info[I_EE + 1] = st[S_EE], st[S_EE + 1]
+    info[I_REF], info[I_REF + 1] = ref[t, 0], ref[t, 1]
+    info[I_ERR] = math.hypot(ref[t, 0] - st[S_EE], ref[t, 1] - st[S_EE + 1])
+    pa, pb, pc = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
+    wa, wb, wc = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
+    info[I_JOINT], info[I_JOINT + 1], info[I_JOINT + 2] = pa, pb - pa, pc - pb
+    info[I_JVEL], info[I_JVEL + 1], info[I_JVEL + 2] = wa, wb - wa, wc - wb
+    lim = cst[C_LIM] - JOINT_STOP_TOLERANCE
+    for i in range(3):
+        info[I_PULLEY + i] = st[S_PULLEY + i]
+        info[I_LINK + i] = st[S_PHI + i]
+        info[I_TENSION + i] = st[S_CABLE + i] / tf[T_RADIUS]
+        q = info[I_JOINT + i]
+        info[I_ON_STOP + i] = 1.0 if st[S_PUSHED + i] != 0.0 or abs(q) >= lim else 0.0
+        info[I_SLACK + i] = 1.0 if st[S_PULLED + i] == 0.0 else 0.0
+        info[I_SLIP + i] = 1.0 if st[S_SLIPPED + i] != 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def env_step(fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, active, obs, rew, info, trunc):
+    """One step of every active arm's task: the action (clipped to [-1, 1]) becomes pulley targets
+    in the arm's action mode (``cdra_gym.physics.actuation.target_of``), the plant takes a control
+    step, and the observation, reward, info row and truncation flag follow. Returns the index of
+    the first arm whose state stopped being finite, -1 if none did, or NOT_FINITE, before stepping
+    any arm, if an active arm's action is not finite."""
+    for k in range(ptrs.shape[0]):
+        if active[k]:
+            for j in range(3):
+                if not math.isfinite(actions[k, j]):
+                    return NOT_FINITE
+    work = new_work()
+    target = np.empty(3)
+    a = np.empty(3)
+    before = np.empty(3)
+    diverged = -1
+    for k in range(ptrs.shape[0]):
+        if not active[k]:
+            continue
+        st, cst, f, i = states[k], consts[k], tf[k], ti[k]
+        mode = i[I_MODE]
+        for j in range(3):
+            x = np.float64(actions[k, j])
+            a[j] = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+            before[j] = st[S_PULLEY + j]
+            target[j] = target_of(
+                a[j], mode, before[j], f[T_SPEED + j], cst[C_RATE], cst[C_RANGE], cst[C_DT], f[T_ACCEL]
+            )
+            f[T_TARGET + j] = target[j]
+        if step_one(fn, ptrs[k], cst, st, target, work) and diverged < 0:
+            diverged = k
+        for j in range(3):
+            f[T_SPEED + j] = (st[S_PULLEY + j] - before[j]) / cst[C_DT]
+        i[I_T] += 1
+        reward_terms(st, f, i, refs[k], a, rew[k])
+        for j in range(3):
+            f[T_PREV + j] = a[j]
+        trunc[k] = i[I_T] >= i[I_LEN] - 1
+        observe(st, f, i, refs[k], high[k], offsets, obs[k])
+        info_row(st, cst, f, i, refs[k], info[k])
+    return diverged
