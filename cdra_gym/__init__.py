@@ -2,7 +2,9 @@
 
 Importing it registers the environments: the paper's tasks CDRA-Rhombus-v0, CDRA-Circle-v0 and
 CDRA-Track-v0, and each of them in the harder worlds of ``cdra_gym.envs.presets``
-(CDRA-<Task>-<World>-v0). ``ENV_IDS`` lists them all.
+(CDRA-<Task>-<World>-v0). ``ENV_IDS`` lists them all. Every id has a native vector env:
+``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` steps N arms in one
+compiled call (``cdra_gym.envs.vector``).
 """
 
 from gymnasium.envs.registration import register
@@ -18,12 +20,14 @@ for _task in TASKS:
     register(
         id=env_id(_task),
         entry_point=f"cdra_gym.envs.cdra_env:{TASKS[_task].__name__}",
+        vector_entry_point=f"cdra_gym.envs.vector:{_task.lower()}",
     )
 for _world in WORLDS:
     for _task in TASKS:
         register(
             id=env_id(_task, _world),
             entry_point="cdra_gym.envs.presets:make",
+            vector_entry_point="cdra_gym.envs.vector:preset",
             kwargs={"task": _task, "world": _world},
         )
 

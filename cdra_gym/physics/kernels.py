@@ -215,7 +215,14 @@ def _line_search(x, d, r, mass, tau, eg, el, n, h, lines, kinks):
                 if t > 0.0:
                     kinks[n_kinks] = t
                     n_kinks += 1
-    kinks[:n_kinks].sort()
+    # insertion sort: a handful of kinks (numba's array sort costs microseconds on so few)
+    for m in range(1, n_kinks):
+        v = kinks[m]
+        j = m - 1
+        while j >= 0 and kinks[j] > v:
+            kinks[j + 1] = kinks[j]
+            j -= 1
+        kinks[j + 1] = v
     t_prev, g_prev = 0.0, _slope_along(0.0, lines, n_lines, g0, curvature, h)[0]
     for m in range(n_kinks):
         t = kinks[m]

@@ -1,0 +1,137 @@
+"""The native vector env (cdra_gym.envs.vector) against single envs, bit for bit, and SB3 on it."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import cdra_gym
+
+N = 3
+
+
+def _kwargs(env_id: str) -> dict:
+    # short random references, so that the run crosses several autoresets
+    return {"duration": 0.25} if "Track" in env_id else {}
+
+
+def _same(single: dict, batch: dict, k: int) -> bool:
+    return set(single) <= set(batch) and all(
+        np.asarray(single[key]).tobytes() == np.asarray(batch[key][k]).tobytes()
+        and np.asarray(single[key]).dtype == np.asarray(batch[key][k]).dtype
+        for key in single
+    )
+
+
+@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
+def test_every_arm_equals_a_single_env_bit_for_bit_through_autoresets(env_id):
+    """Arm i of a batch seeded s_i and a single env seeded s_i: the same observation, reward,
+    flags and info at every step, through Gymnasium's next-step autoresets."""
+    steps = 130 if "Track" in env_id else 60
+    vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point", **_kwargs(env_id))
+    singles = [gym.make(env_id, **_kwargs(env_id)) for _ in range(N)]
+    seeds = [3, 17, 40]
+    obs, info = vec.reset(seed=seeds)
+    for k, env in enumerate(singles):
+        o, i = env.reset(seed=seeds[k])
+        assert o.tobytes() == obs[k].tobytes() and _same(i, info, k)
+    rng = np.random.default_rng(1)
+    ended = [False] * N
+    resets = 0
+    for t in range(steps):
+        actions = rng.uniform(-1.2, 1.2, (N, 3)).astype(np.float32)
+        obs, reward, terminated, truncated, info = vec.step(actions)
+        for k, env in enumerate(singles):
+            if ended[k]:
+                o, i = env.reset()
+                r, term, trunc = 0.0, False, False
+                resets += 1
+            else:
+                o, r, term, trunc, i = env.step(actions[k])
+            ended[k] = term or trunc
+            assert o.tobytes() == obs[k].tobytes(), f"{env_id} arm {k} step {t}: observation"
+            assert r == reward[k] and term == terminated[k] and trunc == truncated[k], f"{env_id} arm {k} step {t}"
+            assert _same(i, info, k), f"{env_id} arm {k} step {t}: info"
+    if "Track" in env_id:
+        assert resets >= N, "the run crossed no autoreset"
+
+
+def test_each_arm_draws_its_own_plant_and_the_same_mode_options():
+    vec = gym.make_vec("CDRA-Circle-Randomized-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    draws = {(e.params.payload_mass, e.params.cable_stiffness) for e in vec.unwrapped.envs}
+    assert len(draws) == 4
+    assert gym.make_vec("CDRA-Circle-v0", num_envs=2).__class__.__name__ == "CDRAVectorEnv"
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+def test_the_other_autoreset_modes(mode):
+    vec = gym.make_vec(
+        "CDRA-Track-v0", num_envs=2, vectorization_mode="vector_entry_point", duration=0.05, autoreset_mode=mode
+    )
+    single = gym.make("CDRA-Track-v0", duration=0.05)
+    vec.reset(seed=[5, 6])
+    single.reset(seed=5)
+    a = np.full((2, 3), 0.3, dtype=np.float32)
+    for _ in range(10):
+        o, r, term, trunc, info = single.step(a[0])
+        if mode is AutoresetMode.DISABLED:
+            vo, vr, vterm, vtrunc, vinfo = vec.step(a)
+            assert vo[0].tobytes() == o.tobytes()
+            if vtrunc.any():
+                with pytest.raises(RuntimeError, match="reset"):
+                    vec.step(a)
+                vo, _ = vec.reset(options={"reset_mask": vtrunc})
+        else:
+            vo, vr, vterm, vtrunc, vinfo = vec.step(a)
+            if trunc:
+                assert vtrunc[0] and vinfo["final_obs"][0].tobytes() == o.tobytes()
+                o, _ = single.reset()
+            assert vo[0].tobytes() == o.tobytes()
+        if trunc and mode is AutoresetMode.DISABLED:
+            o, _ = single.reset()
+            assert vo[0].tobytes() == o.tobytes()
+
+
+def test_bad_actions_are_refused_naming_the_arm():
+    vec = gym.make_vec("CDRA-Rhombus-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        vec.step(np.zeros(3))
+    bad = np.zeros((2, 3))
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="arm 1"):
+        vec.step(bad)
+    obs, *_ = vec.step(np.zeros((2, 3)))  # nothing was stepped by the refused call
+    assert np.all(np.isfinite(obs))
+
+
+def test_render_draws_the_first_arm():
+    vec = gym.make_vec("CDRA-Circle-v0", num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array")
+    vec.reset(seed=0)
+    vec.step(np.zeros((2, 3)))
+    frame = vec.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3
+
+
+def test_sb3_trains_on_the_batch():
+    from stable_baselines3 import PPO
+
+    from cdra_gym.envs.sb3 import CDRAVecEnv
+
+    env = CDRAVecEnv("CDRA-Track-v0", num_envs=4, seed=0, duration=0.1, info_keys=("tracking_error",))
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=64, n_epochs=1, seed=0)
+    model.learn(256)
+    obs = env.reset()
+    obs, reward, dones, infos = env.step(np.zeros((4, 3), dtype=np.float32))
+    assert obs.shape == (4, 41) and reward.shape == (4,) and "tracking_error" in infos[0]
+    for _ in range(25):
+        obs, reward, dones, infos = env.step(np.zeros((4, 3), dtype=np.float32))
+        if dones.any():
+            i = int(np.flatnonzero(dones)[0])
+            assert infos[i]["TimeLimit.truncated"] and infos[i]["terminal_observation"].shape == (41,)
+            break
+    else:
+        pytest.fail("no episode ended")
