@@ -123,20 +123,22 @@ def info_row(st, cst, tf, ti, ref, info):
 def env_step(fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, active, obs, rew, info, trunc):
     """One step of every active arm's task: the action (clipped to [-1, 1]) becomes pulley targets
     in the arm's action mode (``cdra_gym.physics.actuation.target_of``), the plant takes a control
-    step, and the observation, reward, info row and truncation flag follow. Returns the index of
-    the first arm whose state stopped being finite, -1 if none did, or NOT_FINITE, before stepping
-    any arm, if an active arm's action is not finite."""
-    for k in range(ptrs.shape[0]):
+    step (``cdra_gym.physics.kernels.step_one``), and the observation, reward, info row and
+    truncation flag follow. Returns the index of the first arm whose state stopped being finite,
+    -1 if none did, or NOT_FINITE, before stepping any arm, if an active arm's action is not finite."""
+    n_arms = ptrs.shape[0]
+    for k in range(n_arms):
         if active[k]:
             for j in range(3):
                 if not math.isfinite(actions[k, j]):
                     return NOT_FINITE
     work = new_work()
+    sc = work[14]
     target = np.empty(3)
     a = np.empty(3)
     before = np.empty(3)
     diverged = -1
-    for k in range(ptrs.shape[0]):
+    for k in range(n_arms):
         if not active[k]:
             continue
         st, cst, f, i = states[k], consts[k], tf[k], ti[k]
@@ -149,7 +151,7 @@ def env_step(fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, act
                 a[j], mode, before[j], f[T_SPEED + j], cst[C_RATE], cst[C_RANGE], cst[C_DT], f[T_ACCEL]
             )
             f[T_TARGET + j] = target[j]
-        if step_one(fn, ptrs[k], cst, st, target, work) and diverged < 0:
+        if step_one(fn, ptrs[k], cst, st, target, work, sc) and diverged < 0:
             diverged = k
         for j in range(3):
             f[T_SPEED + j] = (st[S_PULLEY + j] - before[j]) / cst[C_DT]

@@ -448,49 +448,77 @@ def new_work():
         np.empty((MAX_ELEMENTS, 8)),  # lines
         np.empty(3 * MAX_ELEMENTS),  # kinks
         np.empty(NEWTON_ITERATIONS + 1, dtype=np.int64),  # seen
-        np.empty(3),  # the pulleys' moves
         np.empty(3),  # the cable solve's torques
         np.empty(3),  # the cables' torques alone
         np.empty(MAX_ELEMENTS, dtype=np.int64),  # the elements' owners
+        np.empty(N_SCRATCH),  # an arm's scratch row
     )
 
 
+# an arm's scratch of a control step, carried across its pymunk steps (``SC_*`` columns):
+# the pulleys' moves, the pulley work, the last solve's regions, element count, cable torques and
+# element owners
+SC_MOVE, SC_POWER, SC_REGIONS, SC_NEL, SC_CABLE, SC_OWNERS = 0, 3, 4, 5, 6, 9
+N_SCRATCH = 9 + MAX_ELEMENTS
+
+
 @numba.njit(cache=True)
-def step_one(fn, ptr, cst, st, target, work):
-    """Move each pulley towards its target (clipped to the range, at most the rate limit) over
-    one control step and integrate the arm: the kernel of ``ArmSim.step``. Returns True where the
-    state stopped being finite (also flagged in the row's S_DIVERGED)."""
-    tau, cable, owners = work[12], work[13], work[14]
+def begin_step(st, cst, target, sc):
+    """Start an arm's control step: each pulley's move towards its target (the single clipping
+    rule of the plant, ``cdra_gym.physics.actuation.pulley_move``: the target clipped to the
+    range, the move to the rate limit) and its constant speed over the step."""
     dt, rng, rate = cst[C_DT], cst[C_RANGE], cst[C_RATE]
-    n = int(cst[C_STEPS])
-    h = dt / n
-    # the single clipping rule of the plant (cdra_gym.physics.actuation.pulley_move)
-    moves = work[11]
     for i in range(3):
         t = target[i]
         t = -rng if t < -rng else (rng if t > rng else t)
         move = t - st[S_PULLEY + i]
-        moves[i] = -rate if move < -rate else (rate if move > rate else move)
-        st[S_PULLEY_VEL + i] = moves[i] / dt
+        sc[SC_MOVE + i] = -rate if move < -rate else (rate if move > rate else move)
+        st[S_PULLEY_VEL + i] = sc[SC_MOVE + i] / dt
+    sc[SC_POWER] = 0.0
+
+
+@numba.njit(cache=True)
+def solve_substep(fn, ptr, cst, st, sc, j, work):
+    """Before pymunk step j of the control step: the cable torques (implicit), applied to the
+    bodies, and the pulleys' work over the step."""
+    tau, cable, owners = work[11], work[12], work[13]
+    n = int(cst[C_STEPS])
+    h = cst[C_DT] / n
     r0, r1, r2 = st[S_PULLEY_VEL], st[S_PULLEY_VEL + 1], st[S_PULLEY_VEL + 2]
-    a0, a1, a2 = st[S_PULLEY], st[S_PULLEY + 1], st[S_PULLEY + 2]
-    space = ptr[P_SPACE]
-    bodies = (ptr[P_BODY], ptr[P_BODY + 1], ptr[P_BODY + 2])
-    power = 0.0
-    regions, n_el = 0, 0
-    for j in range(n):
-        t = j * h  # the pulleys turn at a constant speed over the control step
-        regions, n_el = _cable_torques(cst, st, a0 + t * r0, a1 + t * r1, a2 + t * r2, h, work, tau, cable, owners)
-        call_f(fn[SET_TORQUE], bodies[0], tau[0])
-        call_f(fn[SET_TORQUE], bodies[1], tau[1])
-        call_f(fn[SET_TORQUE], bodies[2], tau[2])
-        power += h * (cable[0] * r0 + cable[1] * r1 + cable[2] * r2)
-        call_f(fn[SPACE_STEP], space, h)
-        _project(fn, ptr, cst, st, h)
+    t = j * h  # the pulleys turn at a constant speed over the control step
+    regions, n_el = _cable_torques(
+        cst,
+        st,
+        st[S_PULLEY] + t * r0,
+        st[S_PULLEY + 1] + t * r1,
+        st[S_PULLEY + 2] + t * r2,
+        h,
+        work,
+        tau,
+        cable,
+        owners,
+    )
+    call_f(fn[SET_TORQUE], ptr[P_BODY], tau[0])
+    call_f(fn[SET_TORQUE], ptr[P_BODY + 1], tau[1])
+    call_f(fn[SET_TORQUE], ptr[P_BODY + 2], tau[2])
+    sc[SC_POWER] += h * (cable[0] * r0 + cable[1] * r1 + cable[2] * r2)
+    sc[SC_REGIONS], sc[SC_NEL] = regions, n_el
+    for i in range(3):
+        sc[SC_CABLE + i] = cable[i]
+    for m in range(n_el):
+        sc[SC_OWNERS + m] = owners[m]
+
+
+@numba.njit(cache=True)
+def end_step(fn, ptr, cst, st, sc):
+    """Finish an arm's control step: the cable torques and flags of its last pymunk step, the
+    pulley work, the pulleys' new angles, the tip and the time. Returns True where the state
+    stopped being finite (also flagged in the row's S_DIVERGED)."""
     # which cables pulled, which pulled with the cap F (region 3, the only way a force reaches F)
     # and which stops pushed, from the regions of the last solve
+    regions, n_el = int(sc[SC_REGIONS]), int(sc[SC_NEL])
     for i in range(3):
-        st[S_CABLE + i] = cable[i]
+        st[S_CABLE + i] = sc[SC_CABLE + i]
         st[S_PULLED + i] = 0.0
         st[S_SLIPPED + i] = 0.0
         st[S_PUSHED + i] = 0.0
@@ -498,23 +526,38 @@ def step_one(fn, ptr, cst, st, target, work):
         region = (regions >> (2 * (n_el - 1 - m))) & 3  # the first element is packed highest
         if not region:
             continue
-        owner = owners[m]
+        owner = int(sc[SC_OWNERS + m])
         if owner < 3:
             st[S_PULLED + owner] = 1.0
             if region == 3:
                 st[S_SLIPPED + owner] = 1.0
         else:
             st[S_PUSHED + owner - 3] = 1.0
-    st[S_WORK] += power
+    st[S_WORK] += sc[SC_POWER]
     for i in range(3):
-        st[S_PULLEY + i] = st[S_PULLEY + i] + moves[i]
+        st[S_PULLEY + i] = st[S_PULLEY + i] + sc[SC_MOVE + i]
     tip(fn, ptr, cst, st)
-    st[S_TIME] += dt
+    st[S_TIME] += cst[C_DT]
     finite = True
     for i in range(3):
         finite = finite and math.isfinite(st[S_PHI + i]) and math.isfinite(st[S_OMEGA + i])
     st[S_DIVERGED] = 0.0 if finite else 1.0
     return not finite
+
+
+@numba.njit(cache=True)
+def step_one(fn, ptr, cst, st, target, work, sc):
+    """Move each pulley towards its target (clipped to the range, at most the rate limit) over
+    one control step and integrate the arm (its pymunk steps: the cable solve, pymunk's step, the
+    projection); ``sc`` is the arm's scratch row. Returns True where the state stopped being finite."""
+    begin_step(st, cst, target, sc)
+    n = int(cst[C_STEPS])
+    h = cst[C_DT] / n
+    for j in range(n):
+        solve_substep(fn, ptr, cst, st, sc, j, work)
+        call_f(fn[SPACE_STEP], ptr[P_SPACE], h)
+        _project(fn, ptr, cst, st, h)
+    return end_step(fn, ptr, cst, st, sc)
 
 
 @numba.njit(cache=True)
@@ -533,4 +576,4 @@ def step_arms(fn, ptrs, consts, states, targets, active):
     work = new_work()
     for a in range(ptrs.shape[0]):
         if active[a]:
-            step_one(fn, ptrs[a], consts[a], states[a], targets[a], work)
+            step_one(fn, ptrs[a], consts[a], states[a], targets[a], work, work[14])
