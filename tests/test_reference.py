@@ -131,7 +131,13 @@ INCLINED = {
 }
 
 
-@pytest.mark.parametrize("name", list(INCLINED))
+# two in the default tier, all in the slow one (the reference model takes ~15 s a case)
+_INCLINED_DEFAULT = ("paper-payload-inclined", "soft50-payload-inclined")
+
+
+@pytest.mark.parametrize(
+    "name", [n if n in _INCLINED_DEFAULT else pytest.param(n, marks=pytest.mark.slow) for n in INCLINED]
+)
 def test_plant_matches_the_reference_model_from_inclined_loaded_starts(name):
     p, q0 = INCLINED[name]
     sim = ArmSim(p, joint_angles=q0)
