@@ -135,3 +135,38 @@ def test_sb3_trains_on_the_batch():
             break
     else:
         pytest.fail("no episode ended")
+
+
+def test_arm_batch_moves_each_arm_as_an_armsim_alone():
+    """cdra_gym.physics.ArmBatch: arm i, with its own parameters and start, bit for bit an ArmSim
+    built alone with the same arguments, through stops and slip."""
+    from cdra_gym.physics import ArmBatch, ArmParams, ArmSim, pulley_targets
+
+    params = [
+        ArmParams(),
+        ArmParams(payload_mass=0.4, cable_stiffness=1e3, cable_damping=10.0),
+        ArmParams(gravity=0.0, backlash=1.0),
+        ArmParams(cable_stiffness=50.0, cable_damping=0.05),
+    ]
+    q0 = np.array([[0.0, 0.0, 0.0], [0.4, -0.3, 0.5], [-0.2, 0.6, 0.1], [0.1, 0.1, -0.4]])
+    batch = ArmBatch(params, joint_angles=q0)
+    alone = [ArmSim(p, joint_angles=q) for p, q in zip(params, q0, strict=True)]
+    rng = np.random.default_rng(4)
+    for t in range(300):
+        a = rng.choice([-1.0, 1.0], (4, 3)) if t % 100 < 50 else rng.uniform(-1, 1, (4, 3))
+        targets = np.array(
+            [pulley_targets(a[i], "rate", s.state().pulley_angles, np.zeros(3), s.params) for i, s in enumerate(alone)]
+        )
+        batch.step(targets)
+        for i, sim in enumerate(alone):
+            s = sim.step(targets[i])
+            b = batch.state(i)
+            assert all(
+                np.asarray(getattr(s, f)).tobytes() == np.asarray(getattr(b, f)).tobytes()
+                for f in s.__dataclass_fields__
+            )
+            assert batch.ee_pos[i].tobytes() == s.ee_pos.tobytes()
+            assert batch.joint_angles[i].tobytes() == s.joint_angles.tobytes()
+            assert batch.cable_tension[i].tobytes() == s.cable_tension.tobytes()
+    with pytest.raises(ValueError, match="shape"):
+        batch.step(np.zeros(3))

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from agents.classical import InverseDeadband
-from cdra_gym.physics import ArmParams, ArmSim, absolute_angles, holding_pulley_angles
+from cdra_gym.physics import ArmBatch, ArmParams, absolute_angles, holding_pulley_angles
 from cdra_gym.provenance import git_revision
 
 STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "link_angles", "cable_tension")
@@ -292,34 +292,30 @@ def generate(
     params = params or ArmParams()
     n_rec = int(config.n_records)
     n_steps = int(round(config.record_duration / params.control_dt))
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in STATE_FIELDS}
-    u0, y0, drawn_all = [], [], []
-    rest: dict[str, list[np.ndarray]] = {k: [] for k in STATE_FIELDS}
+    # every record on its own arm of one batch, stepped together (cdra_gym.physics.ArmBatch)
+    inputs = [chirp_inputs(config, params, np.random.default_rng([seed, r])) for r in range(n_rec)]
+    drawn_all = [drawn for _, drawn in inputs]
+    commands = np.array([c for c, _ in inputs])
+    batch = ArmBatch([params] * n_rec)
+    u0, y0 = batch.pulley_angles, batch.ee_pos
+    rest = {name: getattr(batch, name) for name in STATE_FIELDS}
+    rows = {k: np.empty((n_rec, n_steps, 2 if k == "ee_pos" else 3)) for k in STATE_FIELDS}
+    laws = [InverseDeadband(params) for _ in range(n_rec)] if commands.ndim == 4 else None
     bar = tqdm(total=n_rec * n_steps, desc="chirp data", unit="step", disable=not progress, leave=False)
-    for r in range(n_rec):
-        rng = np.random.default_rng([seed, r])
-        commands, drawn = chirp_inputs(config, params, rng)
-        drawn_all.append(drawn)
-        sim = ArmSim(params)
-        s = sim.state()
-        u0.append(s.pulley_angles)
-        y0.append(s.ee_pos)
+    for k in range(n_steps):
+        if laws is None:
+            cmd = commands[:, k]
+        else:
+            q, qd, u, tension = batch.joint_angles, batch.joint_velocities, batch.pulley_angles, batch.cable_tension
+            cmd = np.array([law.command(q[r], qd[r], u[r], tension[r], *commands[r, k]) for r, law in enumerate(laws)])
+        batch.step(cmd)
         for name in STATE_FIELDS:
-            rest[name].append(getattr(s, name))
-        rows: dict[str, np.ndarray] = {k: np.empty((n_steps, 2 if k == "ee_pos" else 3)) for k in STATE_FIELDS}
-        law = InverseDeadband(params) if commands.ndim == 3 else None
-        for k, cmd in enumerate(commands):
-            if law is not None:
-                cmd = law.command(s.joint_angles, s.joint_velocities, s.pulley_angles, s.cable_tension, *cmd)
-            s = sim.step(cmd)
-            for name in STATE_FIELDS:
-                rows[name][k] = getattr(s, name)
-            if k % 200 == 199:
-                bar.update(200)
-        bar.update(n_steps % 200)
-        for name in STATE_FIELDS:
-            cols[name].append(rows[name])
+            rows[name][:, k] = getattr(batch, name)
+        if k % 200 == 199:
+            bar.update(200 * n_rec)
+    bar.update((n_steps % 200) * n_rec)
     bar.close()
+    cols = {name: list(rows[name]) for name in STATE_FIELDS}
     stacked = {k: np.vstack(v) for k, v in cols.items()}
     metadata = {
         "format": "cdra-gym sysid dataset v1",

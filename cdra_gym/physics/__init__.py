@@ -25,13 +25,16 @@ from cdra_gym.physics.kinematics import (
 )
 from cdra_gym.physics.params import ArmParams
 from cdra_gym.physics.plant import Plant
-from cdra_gym.physics.sim import ArmSim, ArmState
+
+from cdra_gym.physics.sim import ArmSim, ArmState  # isort: skip -- batch imports sim
+from cdra_gym.physics.batch import ArmBatch  # isort: skip
 
 __all__ = [
     "ACTION_MODES",
     "COUPLING",
     "JOINTS",
     "DEFAULT_ACCEL_LIMIT",
+    "ArmBatch",
     "ArmParams",
     "ArmSim",
     "ArmState",
