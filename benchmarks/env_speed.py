@@ -1,19 +1,21 @@
-"""Single-env stepping speed of every CDRA id beside Reacher-v5 (MuJoCo), CartPole-v1, the bare
-pymunk world the CDRA envs wrap and the previous plant (ArmSim before the elastic cables, read from
-git), measured side by side in one run. Writes the timings and the machine they ran on to
-docs/benchmarks.json and renders docs/benchmarks.md from it (``--render-only``: from the JSON alone).
+"""Environment speed: every CDRA id through ``gym.make`` beside Reacher-v5 (MuJoCo) and CartPole-v1,
+the previous revision's envs (the plant before it was compiled, from a git worktree), the slowest
+corner of the Randomized world's box, the batched env (``gym.make_vec(..., "vector_entry_point")``)
+at N = 1 to 1024 arms against Reacher-v5's single steps/s (and envpool's batched Reacher-v5 where it
+installs), where one step's time goes, pymunk's own step (the floor) and the first run's compile
+cost, measured side by side in one run. Writes docs/benchmarks.json and renders docs/benchmarks.md
+from it (``--render-only``: from the JSON alone).
 
-    python -m benchmarks.env_speed [--steps 4000] [--repeats 5] [--baseline REV] [--out docs/benchmarks.md]
-        [--render-only]
+    python -m benchmarks.env_speed [--steps 4000] [--repeats 5] [--baseline REV] [--batch-steps 20000]
+        [--out docs/benchmarks.md] [--render-only]
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
-import importlib.util
+import itertools
 import json
-import pstats
+import os
 import statistics
 import subprocess
 import sys
@@ -27,11 +29,19 @@ import numpy as np
 
 import cdra_gym
 from benchmarks import stored
-from cdra_gym.physics import ArmParams, ArmSim
+from cdra_gym.envs import _kernels
+from cdra_gym.envs.presets import WORLDS
+from cdra_gym.physics import ArmSim, kernels
+from cdra_gym.physics.sim import FUNCTIONS
+from cdra_gym.provenance import git_revision
+
+BATCH_SIZES = (1, 16, 64, 256, 1024)
+GOALS = {"single": 1.5, "single_stretch": 2.0, "corner": 0.5, "batch_256": 8.0, "batch_256_stretch": 10.0}
+"""The targets of issue 20, as ratios to Reacher-v5's single-env steps/s."""
 
 
-def _time_env(env_id: str, steps: int) -> float:
-    env = gym.make(env_id)
+def _time_env(env_id: str, steps: int, **kwargs) -> float:
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(steps)]
@@ -45,189 +55,306 @@ def _time_env(env_id: str, steps: int) -> float:
     return steps / elapsed
 
 
-def _bare_pymunk(steps: int) -> float:
-    """The same pymunk space stepped as ArmSim does (substeps per control step), nothing else."""
-    sim = ArmSim()
-    space, dt, n = sim.space, sim.params.sim_dt, sim.params.pymunk_steps
+def _time_batch(env_id: str, n: int, arm_steps: int) -> float:
+    """Arm-steps/s of the native vector env with n arms (random actions, autoreset on)."""
+    envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    rng = np.random.default_rng(0)
+    steps = max(20, arm_steps // n)
+    actions = rng.uniform(-1, 1, (steps, n, 3)).astype(np.float32)
     t0 = time.perf_counter()
-    for _ in range(steps * n):
-        space.step(dt)
-    return steps / (time.perf_counter() - t0)
+    for a in actions:
+        envs.step(a)
+    elapsed = time.perf_counter() - t0
+    envs.close()
+    return n * steps / elapsed
 
 
-PREVIOUS_PLANT = "e6ca74b"
-"""The last revision whose ArmSim treated an engaged cable as a rigid contact (before the
-spring-damper cables); its own default was 300 solver iterations."""
-
-
-def _previous_plant(rev: str) -> type | None:
-    """ArmSim as it was at ``rev`` (its sim.py from git, run against today's kinematics and
-    parameters), or None where git or the revision is not there."""
+def _time_envpool(n: int, arm_steps: int) -> float | None:
+    """envpool's batched Reacher-v5 (or v4) with n envs, where envpool installs here."""
     try:
-        source = subprocess.run(
-            ["git", "show", f"{rev}:cdra_gym/physics/sim.py"], capture_output=True, text=True, check=True
-        ).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        print(f"skipping the previous plant ({rev}): {exc}")
+        import envpool
+    except ImportError:
         return None
-    path = Path(tempfile.mkdtemp()) / "previous_sim.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("previous_sim", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    spec.loader.exec_module(module)
-    return module.ArmSim
-
-
-def _arm_sim(steps: int, make: Callable[[], object] = ArmSim) -> float:
-    """ArmSim.step: the cable solve, pymunk, the post-stabilisation and the state read-out."""
-    sim = make()
-    rng = np.random.default_rng(0)
-    moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
-    u = sim.state().pulley_angles
+    for task in ("Reacher-v5", "Reacher-v4"):
+        try:
+            env = envpool.make_gymnasium(task, num_envs=n, batch_size=n, num_threads=1)
+            break
+        except Exception:  # noqa: BLE001 -- a task envpool does not register
+            env = None
+    if env is None:
+        return None
+    env.reset()
+    steps = max(20, arm_steps // n)
+    act = np.zeros((n, *env.action_space.shape), dtype=np.float32)
     t0 = time.perf_counter()
-    for m in moves:
-        u = sim.step(u + m).pulley_angles
-    return steps / (time.perf_counter() - t0)
+    for _ in range(steps):
+        env.step(act)
+    return n * steps / (time.perf_counter() - t0)
 
 
-def _profile(steps: int) -> list[dict]:
-    """Where ArmSim.step's time goes: cProfile's own time per function over random actions (the
-    profiler slows Python calls, so read the shares, not the totals), the eight largest."""
-    sim = ArmSim()
-    rng = np.random.default_rng(0)
-    moves = rng.uniform(-1, 1, (steps, 3)) * sim.params.pulley_rate_limit
-    u = sim.state().pulley_angles
-    profiler = cProfile.Profile()
-    profiler.enable()
-    for m in moves:
-        u = sim.step(u + m).pulley_angles
-    profiler.disable()
-    stats = pstats.Stats(profiler).stats
-    total = sum(v[2] for v in stats.values())
-    rows = sorted(stats.items(), key=lambda kv: kv[1][2], reverse=True)[:8]
+def _randomized_corners() -> list[dict]:
+    box = WORLDS["Randomized"].randomize
     return [
-        {
-            "function": f"{Path(path).name if path != '~' else 'built-in'}:{name}",
-            "calls_per_step": ncalls / steps,
-            "share": tottime / total,
-        }
-        for (path, _, name), (_, ncalls, tottime, *_rest) in rows
+        {k: (v, v) for k, v in zip(box, corner, strict=True)}
+        for corner in itertools.product(*((b[0], b[1]) for b in box.values()))
     ]
 
 
-def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS_PLANT) -> dict:
-    """Every entry timed ``repeats`` times, interleaved, with the machine's facts and the profile."""
-    # name -> (what it is, the timing); "what" is the env id for an env, else arm_sim, previous, bare
-    entries: dict[str, tuple[str, Callable[[], float]]] = {
-        f"{i} (gym.make)": (i, lambda i=i: _time_env(i, steps)) for i in cdra_gym.ENV_IDS
-    }
-    entries["ArmSim.step (physics, no env)"] = ("arm_sim", lambda: _arm_sim(steps))
-    previous = _previous_plant(baseline) if baseline else None
-    if previous is not None:
-        old = ArmParams(solver_iterations=300)
-        entries[f"previous ArmSim.step ({baseline}, rigid cable contacts)"] = (
-            "previous",
-            lambda: _arm_sim(steps, lambda: previous(old)),
+def _slowest_corner(steps: int) -> tuple[dict, float]:
+    """The corner of the Randomized box whose env steps slowest (each timed briefly), and its name."""
+    timed = []
+    for pin in _randomized_corners():
+        timed.append((_time_env("CDRA-Rhombus-Randomized-v0", max(200, steps // 10), randomize=pin), pin))
+    speed, pin = min(timed, key=lambda t: t[0])
+    return {k: v[0] for k, v in pin.items()}, speed
+
+
+PREVIOUS = "86ddbde"
+"""The last revision whose plant and env stepped in Python (before the compiled kernels)."""
+
+_PREVIOUS_SCRIPT = """
+import json, sys, time, gymnasium as gym, cdra_gym
+steps = int(sys.argv[1]); out = {}
+for env_id in sys.argv[2:]:
+    env = gym.make(env_id); env.reset(seed=0); env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(steps)]
+    t0 = time.perf_counter()
+    for a in acts:
+        _, _, te, tr, _ = env.step(a)
+        if te or tr: env.reset()
+    out[env_id] = steps / (time.perf_counter() - t0)
+print(json.dumps(out))
+"""
+
+
+class _Previous:
+    """The previous revision's envs, timed in a subprocess from a git worktree of it."""
+
+    def __init__(self, rev: str) -> None:
+        self.rev = rev
+        self.dir = Path(tempfile.mkdtemp()) / "previous"
+        subprocess.run(["git", "worktree", "add", "--detach", str(self.dir), rev], check=True, capture_output=True)
+
+    def time(self, steps: int, ids: list[str]) -> dict[str, float]:
+        env = {**os.environ, "PYTHONPATH": str(self.dir)}
+        res = subprocess.run(
+            [sys.executable, "-c", _PREVIOUS_SCRIPT, str(steps), *ids],
+            cwd=self.dir,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
         )
-    entries["bare pymunk space.step x substeps"] = ("bare", lambda: _bare_pymunk(steps))
+        return json.loads(res.stdout.strip().splitlines()[-1])
+
+    def close(self) -> None:
+        subprocess.run(["git", "worktree", "remove", "--force", str(self.dir)], capture_output=True)
+
+
+def _split(steps: int) -> dict[str, float]:
+    """Where one CDRA-Rhombus-v0 step's time goes, in us per step: the whole step through
+    ``gym.make``, the env's own step, the compiled task step (action map, plant, observation,
+    reward, info row), the compiled plant step, and pymunk's own steps (the floor)."""
+    env = gym.make("CDRA-Rhombus-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    a = np.zeros(3, dtype=np.float32)
+    ptrs, consts, states = u._plant_rows
+    one = np.ones(1, dtype=np.bool_)
+    task_args = (ptrs, consts, states, u._tf, u._ti, u._refs, u._high, u._offsets, a[None].astype(float), one)
+    outs = (u._obs, u._rew, u._info, u._trunc)
+    targets = states[:, kernels.S_PULLEY : kernels.S_PULLEY + 3].copy()
+    sim = ArmSim()
+    space, h, n = sim.space, sim.params.sim_dt, sim.params.pymunk_steps
+
+    def rewind() -> None:
+        u._ti[0, _kernels.I_T] = 1
+
+    def timed(fn: Callable[[], object]) -> float:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        return (time.perf_counter() - t0) / steps * 1e6
+
+    return {
+        "gym.make step": timed(lambda: (env.step(a), rewind())),
+        "env.unwrapped.step": timed(lambda: (u.step(a), rewind())),
+        "compiled task step": timed(lambda: (_kernels.env_step(FUNCTIONS, *task_args, *outs), rewind())),
+        "compiled plant step": timed(lambda: kernels.step_arms(FUNCTIONS, ptrs, consts, states, targets, one)),
+        "pymunk's own steps (x pymunk_steps)": timed(lambda: [space.step(h) for _ in range(n)]),
+    }
+
+
+def _compile_cost() -> dict[str, float]:
+    """Seconds from a fresh interpreter to the first step of CDRA-Rhombus-v0 and of its vector env,
+    with an empty numba cache (the first run on a machine) and with the cache it left."""
+    script = (
+        "import time; t=time.perf_counter(); import numpy as np, gymnasium as gym, cdra_gym; "
+        "e=gym.make('CDRA-Rhombus-v0'); e.reset(seed=0); e.step(np.zeros(3, np.float32)); "
+        "v=gym.make_vec('CDRA-Rhombus-v0', 2, vectorization_mode='vector_entry_point'); v.reset(seed=0); "
+        "v.step(np.zeros((2, 3), np.float32)); print(time.perf_counter()-t)"
+    )
+    cache = tempfile.mkdtemp()
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    out = {}
+    for label in ("first run (empty cache)", "later runs (cached)"):
+        res = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+        out[label] = float(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch_steps: int = 20000) -> dict:
+    """Every entry timed ``repeats`` times, interleaved, with the machine's facts."""
+    singles: dict[str, Callable[[], float]] = {i: (lambda i=i: _time_env(i, steps)) for i in cdra_gym.ENV_IDS}
     for other in ("Reacher-v5", "CartPole-v1"):
         try:
             gym.make(other).close()
         except Exception as exc:  # a missing optional dependency (mujoco) is reported, not fatal
             print(f"skipping {other}: {exc}")
             continue
-        entries[f"{other} (gym.make)"] = (other, lambda other=other: _time_env(other, steps))
-
-    from agents.rl.common import git_revision
-
+        singles[other] = lambda other=other: _time_env(other, steps)
+    previous = _Previous(baseline) if baseline else None
+    world_ids = [cdra_gym.ENV_IDS[0], *(f"CDRA-Rhombus-{w}-v0" for w in WORLDS)]
+    samples: dict[str, list[float]] = {name: [] for name in singles}
+    prev: dict[str, list[float]] = {i: [] for i in world_ids} if previous else {}
+    batch: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
+    pool: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
+    corners: list[tuple[dict, float]] = []
     machine_before = stored.machine()
-    samples: dict[str, list[float]] = {name: [] for name in entries}
-    # interleave the entries so that machine load hits all of them alike
-    for r in range(repeats):
-        for name, (_, fn) in entries.items():
-            samples[name].append(fn())
-        print(f"repeat {r + 1}/{repeats} done", flush=True)
+    try:
+        for r in range(repeats):  # interleaved, so that the machine's load hits every entry alike
+            for name, fn in singles.items():
+                samples[name].append(fn())
+            if previous:
+                for k, v in previous.time(max(200, steps // 4), world_ids).items():
+                    prev[k].append(v)
+            for n in BATCH_SIZES:
+                batch[str(n)].append(_time_batch("CDRA-Rhombus-v0", n, batch_steps))
+                p = _time_envpool(n, batch_steps)
+                if p is not None:
+                    pool[str(n)].append(p)
+            corners.append(_slowest_corner(steps))
+            print(f"repeat {r + 1}/{repeats} done", flush=True)
+    finally:
+        if previous:
+            previous.close()
+    corner_pin, _ = min(corners, key=lambda c: c[1])
     return {
-        "settings": {"steps": steps, "repeats": repeats, "baseline": baseline},
+        "settings": {"steps": steps, "repeats": repeats, "baseline": baseline, "batch_steps": batch_steps},
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
         "machine": {**machine_before, "load_average_1min_after": stored.machine()["load_average_1min"]},
-        "entries": [{"name": name, "what": what, "steps_per_s": samples[name]} for name, (what, _) in entries.items()],
-        "profile": {"steps": steps, "rows": _profile(steps)},
+        "single": samples,
+        "previous": prev,
+        "randomized_slowest_corner": {"params": corner_pin, "steps_per_s": [c[1] for c in corners]},
+        "batch": batch,
+        "envpool": {k: v for k, v in pool.items() if v},
+        "split_us": _split(steps),
+        "compile_s": _compile_cost(),
     }
+
+
+def _verdict(value: float, goal: float) -> str:
+    return "met" if value >= goal else "**missed**"
 
 
 def render(data: dict) -> str:
     """docs/benchmarks.md from the stored timings (no measurement here)."""
     st, mc = data["settings"], data["machine"]
-    samples = {e["what"]: e["steps_per_s"] for e in data["entries"]}
-    med = {what: statistics.median(v) for what, v in samples.items()}
+    med = {k: statistics.median(v) for k, v in data["single"].items()}
+    reacher = med.get("Reacher-v5")
     options = "".join(
-        f" --{k} {st[k]}"
-        for k, default in (("steps", 4000), ("repeats", 5), ("baseline", PREVIOUS_PLANT))
+        f" --{k.replace('_', '-')} {st[k]}"
+        for k, default in (("steps", 4000), ("repeats", 5), ("baseline", PREVIOUS), ("batch_steps", 20000))
         if st[k] != default
     )
     lines = [
         "# Benchmarks: environment speed",
         "",
         f"Generated by `python -m benchmarks.env_speed{options}` into `docs/benchmarks.json` (git "
-        f"{data['git_revision'][:12]}, cdra-gym {data['cdra_gym']}), rendered from it; do not edit by hand.",
-        f"Single env, random actions, median of {st['repeats']} interleaved timings of {st['steps']} steps each, "
-        f"on {mc['processor']} (Python {mc['python']}, {mc['cpus']} CPUs; 1-minute load average "
-        f"{mc['load_average_1min']:.2f} before the timings, {mc['load_average_1min_after']:.2f} after): absolute "
-        "figures move with the machine's other load, ratios measured side by side are the ones to read.",
+        f"{data['git_revision'][:12]}, cdra-gym {data['cdra_gym']}), rendered from it; do not edit by hand. "
+        f"Random actions, median of {st['repeats']} interleaved timings ({st['steps']} steps per single-env timing, "
+        f"{st['batch_steps']} arm-steps per batched one), one process on one core, on {mc['processor']} (Python "
+        f"{mc['python']}, {mc['cpus']} CPUs; 1-minute load average {mc['load_average_1min']:.2f} before, "
+        f"{mc['load_average_1min_after']:.2f} after): absolute figures move with the machine's other load; the "
+        "ratios, measured side by side, are the ones to read.",
         "",
-        "| what | steps/s (median) | min | max |",
-        "|---|---:|---:|---:|",
+        "## Single env through gym.make",
+        "",
+        "| env | steps/s (median) | min | max | / Reacher-v5 | previous revision (steps/s) | / previous |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for e in data["entries"]:
-        v = e["steps_per_s"]
-        lines.append(f"| {e['name']} | {statistics.median(v):,.0f} | {min(v):,.0f} | {max(v):,.0f} |")
-    rhombus, bare, arm = med["CDRA-Rhombus-v0"], med["bare"], med["arm_sim"]
-    lines += ["", "## Targets", ""]
-    if "Reacher-v5" in med:
-        reacher = med["Reacher-v5"]
-        verdict = "met" if rhombus >= reacher else "missed"
-        lines.append(
-            f"- CDRA-Rhombus-v0 at least as fast as Reacher-v5: {rhombus:,.0f} vs {reacher:,.0f} steps/s, "
-            f"ratio {rhombus / reacher:.2f} ({verdict})."
-        )
-    ratio = bare / rhombus
-    verdict = "met" if ratio <= 2 else "missed"
-    lines.append(f"- The env costs at most 2x the bare pymunk stepping it wraps: {ratio:.2f}x ({verdict}).")
-    lines.append(
-        "- The env against the physics step it wraps (ArmSim.step: the cable solve, pymunk, the "
-        f"post-stabilisation): {arm / rhombus:.2f}x."
-    )
-    if "previous" in med:
-        old = med["previous"]
-        floor = "met" if arm >= old else "missed"
-        lines.append(
-            f"- Floor: the plant is not slower than the previous one at the default parameters: ArmSim.step "
-            f"{arm:,.0f} vs {old:,.0f} steps/s, ratio {arm / old:.2f} ({floor})."
-        )
-    # the three are timed in every repeat: the median of the differences within a repeat
-    us = {what: [1e6 / v for v in e] for what, e in samples.items() if what in ("CDRA-Rhombus-v0", "arm_sim", "bare")}
-    sim_us = statistics.median(a - b for a, b in zip(us["arm_sim"], us["bare"], strict=True))
-    env_us = statistics.median(a - b for a, b in zip(us["CDRA-Rhombus-v0"], us["arm_sim"], strict=True))
-    lines.append(
-        f"- Of an env step, bare pymunk takes {1e6 / bare:.0f} us, ArmSim's cable solve, post-stabilisation and "
-        f"read-out {sim_us:.0f} us, the env (observation, reward, info, wrappers) {env_us:.0f} us (medians over "
-        "the repeats of the differences within a repeat)."
-    )
-    pr = data["profile"]
+    prev = {k: statistics.median(v) for k, v in data.get("previous", {}).items()}
+    for name, v in data["single"].items():
+        m = statistics.median(v)
+        ratio = f"{m / reacher:.2f}" if reacher and name.startswith("CDRA") else "-"
+        old = f"{prev[name]:,.0f} | {m / prev[name]:.1f}x" if name in prev else "- | -"
+        lines.append(f"| {name} | {m:,.0f} | {min(v):,.0f} | {max(v):,.0f} | {ratio} | {old} |")
+    corner = data["randomized_slowest_corner"]
+    corner_speed = statistics.median(corner["steps_per_s"])
+    pin = ", ".join(f"{k}={v:g}" for k, v in corner["params"].items())
     lines += [
         "",
-        "## Where ArmSim.step's time goes",
+        f"The Randomized world's slowest corner of its box ({pin}, CDRA-Rhombus-Randomized-v0 pinned there): "
+        f"{corner_speed:,.0f} steps/s (median over the repeats of the slowest of the 16 corners).",
         "",
-        f"cProfile over {pr['steps']} steps of random actions: each function's own time, as a share of the step.",
+        "## Batched: one compiled call steps every arm",
         "",
-        "| function | calls per step | share of the time |",
-        "|---|---:|---:|",
+        "`gym.make_vec('CDRA-Rhombus-v0', num_envs=N, vectorization_mode='vector_entry_point')`, arm-steps/s "
+        "(N x steps/s), against Reacher-v5's single-env steps/s"
+        + (" and envpool's batched Reacher (num_threads=1)." if data["envpool"] else "; envpool did not install here."),
+        "",
+        "| N | arm-steps/s (median) | / Reacher-v5 | envpool Reacher arm-steps/s |",
+        "|---:|---:|---:|---:|",
     ]
-    for row in pr["rows"]:
-        lines.append(f"| `{row['function']}` | {row['calls_per_step']:.1f} | {100 * row['share']:.0f}% |")
+    for n, v in data["batch"].items():
+        m = statistics.median(v)
+        pool = data["envpool"].get(n)
+        pool_s = f"{statistics.median(pool):,.0f}" if pool else "-"
+        lines.append(f"| {n} | {m:,.0f} | {m / reacher:.2f} | {pool_s} |" if reacher else f"| {n} | {m:,.0f} | - | - |")
+    split = data["split_us"]
+    lines += [
+        "",
+        "## Where one step's time goes",
+        "",
+        "CDRA-Rhombus-v0, zero actions, us per step (each layer includes the ones below it):",
+        "",
+        "| layer | us per step |",
+        "|---|---:|",
+        *(f"| {k} | {v:.1f} |" for k, v in split.items()),
+        "",
+        "The floor is pymunk's own steps: the compiled kernels call `cpSpaceStep` once per pymunk step and arm.",
+        "",
+        "First-run cost: the kernels are compiled by numba on first use and cached on disk "
+        "(`__pycache__` beside the modules, or `NUMBA_CACHE_DIR`); from a fresh interpreter to the first step of "
+        "an env and of a vector env: " + ", ".join(f"{k} {v:.1f} s" for k, v in data["compile_s"].items()) + ".",
+    ]
+    if reacher:
+        world_ids = [i for i in data["single"] if i.startswith("CDRA") and "Track" not in i and "Circle" not in i]
+        b256 = statistics.median(data["batch"]["256"]) / reacher
+        lines += ["", "## Targets", ""]
+        for i in world_ids:
+            r = med[i] / reacher
+            lines.append(
+                f"- {i} against Reacher-v5: {r:.2f}x (goal >= {GOALS['single']}: {_verdict(r, GOALS['single'])}; "
+                f"stretch {GOALS['single_stretch']}: {_verdict(r, GOALS['single_stretch'])})."
+            )
+        r = corner_speed / reacher
+        lines.append(
+            f"- The Randomized world's slowest corner: {r:.2f}x (goal >= {GOALS['corner']}: {_verdict(r, GOALS['corner'])})."
+        )
+        lines.append(
+            f"- Batched, N = 256: {b256:.2f}x Reacher-v5 per arm-step (goal >= {GOALS['batch_256']}: "
+            f"{_verdict(b256, GOALS['batch_256'])}; stretch {GOALS['batch_256_stretch']}: "
+            f"{_verdict(b256, GOALS['batch_256_stretch'])})."
+        )
+        if prev:
+            worst = min(med[k] / v for k, v in prev.items())
+            lines.append(
+                f"- Floor, no world slower than the previous revision ({st['baseline']}): the slowest ratio is "
+                f"{worst:.1f}x ({_verdict(worst, 1.0)})."
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -238,18 +365,23 @@ def render_page(docs: Path) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=4000, help="steps per timing (default 4000)")
+    parser.add_argument("--steps", type=int, default=4000, help="steps per single-env timing (default 4000)")
     parser.add_argument("--repeats", type=int, default=5, help="timings per entry; the median is reported (default 5)")
     parser.add_argument(
         "--baseline",
-        default=PREVIOUS_PLANT,
-        help=f"git revision of the previous plant timed beside today's (default {PREVIOUS_PLANT}; '' skips it)",
+        default=PREVIOUS,
+        help=f"git revision whose envs are timed beside today's, from a worktree (default {PREVIOUS}; '' skips it)",
+    )
+    parser.add_argument(
+        "--batch-steps", type=int, default=20000, help="arm-steps per batched timing, at least 20 steps (default 20000)"
     )
     stored.add_arguments(parser, "docs/benchmarks.md")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.repeats < 1:
-        parser.error("--steps and --repeats must be >= 1")
-    return stored.write(args.out, lambda: measure(args.steps, args.repeats, args.baseline), render, args.render_only)
+    if args.steps < 1 or args.repeats < 1 or args.batch_steps < 1:
+        parser.error("--steps, --repeats and --batch-steps must be >= 1")
+    return stored.write(
+        args.out, lambda: measure(args.steps, args.repeats, args.baseline, args.batch_steps), render, args.render_only
+    )
 
 
 if __name__ == "__main__":

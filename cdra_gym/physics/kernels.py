@@ -118,7 +118,7 @@ def _element_forces(x0, x1, x2, eg, el, n, n_cable, h, tau, jac, cable):
     the first ``n_cable`` elements alone (the cables).
 
     Each element (a row of ``eg``, its speed direction g, and of ``el``: s, v_edge, e1, alpha, c,
-    cap) is a deadband side of a cable or a joint stop, acting on the speed v = g . x. Its
+    cap, and the links g weighs +1 and -1 (the same twice for a single link)) is a deadband side of a cable or a joint stop, acting on the speed v = g . x. Its
     penetration beyond the edge goes from e1 to e2 = e1 + h s (v - v_edge) over the step; the
     spring acts on e1, the damper on the change of the positive part of the penetration:
     f = clip(min(k e1+, F) + c (e2+ - e1+) / h, 0, F) = clip(alpha + c e2+ / h, 0, F). This is
@@ -142,11 +142,15 @@ def _element_forces(x0, x1, x2, eg, el, n, n_cable, h, tau, jac, cable):
             continue
         regions |= region
         if region == 1:
-            for a in range(3):
-                for b in range(3):
-                    w = eg[k, a] * eg[k, b]
-                    if w:
-                        jac[3 * a + b] += c * w
+            # c g g^T: the element acts on one link's angle (a cable, joint C's stop) or on the
+            # difference of two (the other stops); the entries are c times g_a g_b = +-1
+            a = int(el[k, 6])
+            jac[4 * a] += c
+            if a != int(el[k, 7]):
+                b = int(el[k, 7])
+                jac[4 * b] += c
+                jac[3 * a + b] -= c
+                jac[3 * b + a] -= c
         sf = s * f
         t0 -= sf * g0
         t1 -= sf * g1
@@ -296,6 +300,7 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
             eg[n, i] = 1.0
             el[n, 0], el[n, 1], el[n, 2] = s, s * udot, e1
             el[n, 3], el[n, 4], el[n, 5] = spring - c * e1p / h, c, cap
+            el[n, 6], el[n, 7] = i, i
             owners[n] = i
             n += 1
     n_cable = n
@@ -313,6 +318,7 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
                 eg[n, j - 1] = -1.0
             el[n, 0], el[n, 1], el[n, 2] = s, 0.0, e1
             el[n, 3], el[n, 4], el[n, 5] = -stop * (e1 if e1 > 0.0 else 0.0) / h, stop, math.inf
+            el[n, 6], el[n, 7] = j, (j - 1 if j else j)
             owners[n] = 3 + j
             n += 1
     mass[0], mass[1], mass[2] = k0, m01, m02
@@ -438,7 +444,7 @@ def new_work():
     """Scratch arrays of the cable solve, allocated once per call of ``step_arms``."""
     return (
         np.empty((MAX_ELEMENTS, 3)),  # eg
-        np.empty((MAX_ELEMENTS, 6)),  # el
+        np.empty((MAX_ELEMENTS, 8)),  # el
         np.empty(3),  # tau
         np.empty(9),  # jac
         np.empty(3),  # x
