@@ -78,7 +78,7 @@ P_SPACE, P_BODY = 0, 1
 
 
 # ---------------------------------------------------------------------- small linear algebra
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _solve3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2):
     """Cramer's rule for a 3x3 system (the mass matrix here is symmetric positive definite)."""
     c0 = a11 * a22 - a12 * a21
@@ -92,7 +92,7 @@ def _solve3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2):
 
 
 # ---------------------------------------------------------------------- the element law
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _pull(e2, alpha, c, cap, h):
     """An element's force for the penetration e2 it ends the step with, and its region: 0 slack,
     1 rising with e2 (spring and damper), 2 leaving the edge within the step (a constant), 3 at
@@ -109,7 +109,7 @@ def _pull(e2, alpha, c, cap, h):
     return (alpha if alpha < cap else cap), 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _element_forces(x0, x1, x2, eg, el, n, n_cable, h, tau, jac, cable):
     """Generalised torques ``tau`` of the n elements on the absolute angles for link speeds x,
     the derivative ``jac`` of minus those torques with respect to x (3x3, row-major, symmetric),
@@ -161,7 +161,7 @@ def _element_forces(x0, x1, x2, eg, el, n, n_cable, h, tau, jac, cable):
     return regions
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _slope_along(t, lines, n_lines, g0, curvature, h):
     """The derivative of the line search's function along d at t, and its rate of change past t."""
     pull, rate = 0.0, 0.0
@@ -183,7 +183,7 @@ def _slope_along(t, lines, n_lines, g0, curvature, h):
     return g0 + t * curvature + h * pull, curvature + h * rate
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _line_search(x, d, r, mass, tau, eg, el, n, h, lines, kinks):
     """x + t d with t minimising, along d, the convex function whose gradient is the residual
     M x - b - h tau(x) (each element's force rises with the speed it acts on, so the residual is
@@ -243,7 +243,7 @@ def _line_search(x, d, r, mass, tau, eg, el, n, h, lines, kinks):
 
 
 # ---------------------------------------------------------------------- the cable solve
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
     """The cable torques of the next pymunk step of length h, solved implicitly; returns the
     regions of the solution and the number of elements (their owners in ``owners``).
@@ -373,7 +373,7 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
 
 
 # ---------------------------------------------------------------------- post-stabilisation
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _project(fn, ptr, cst, st, h):
     """Position-level correction after each pymunk step of length h (post-stabilisation).
 
@@ -468,7 +468,7 @@ SC_MOVE, SC_POWER, SC_REGIONS, SC_NEL, SC_CABLE, SC_OWNERS = 0, 3, 4, 5, 6, 9
 N_SCRATCH = 9 + MAX_ELEMENTS
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def begin_step(st, cst, target, sc):
     """Start an arm's control step: each pulley's move towards its target (the single clipping
     rule of the plant, ``cdra_gym.physics.actuation.pulley_move``: the target clipped to the
@@ -483,7 +483,7 @@ def begin_step(st, cst, target, sc):
     sc[SC_POWER] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def solve_substep(fn, ptr, cst, st, sc, j, work):
     """Before pymunk step j of the control step: the cable torques (implicit), applied to the
     bodies, and the pulleys' work over the step."""
@@ -515,7 +515,7 @@ def solve_substep(fn, ptr, cst, st, sc, j, work):
         sc[SC_OWNERS + m] = owners[m]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def end_step(fn, ptr, cst, st, sc):
     """Finish an arm's control step: the cable torques and flags of its last pymunk step, the
     pulley work, the pulleys' new angles, the tip and the time. Returns True where the state
