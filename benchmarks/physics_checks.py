@@ -126,7 +126,7 @@ def _pymunk_steps_grid() -> list[dict]:
 
 def measure(substeps: list[int]) -> dict:
     """Every measurement of the page, with the protocol that backs it and the machine it ran on."""
-    from agents.rl.common import git_revision
+    from cdra_gym.provenance import git_revision
 
     default = ArmParams()
     data = {
