@@ -51,7 +51,16 @@ NOT_FINITE = -2
 """What ``env_step`` returns for an action with a NaN or infinite entry (no arm is stepped)."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _put(obs, high, i, v):
+    """obs[i] = v, NaN (an entry the plant does not model) as 0, clipped to +-high[i], as float32."""
+    if math.isnan(v):
+        v = 0.0
+    hi = high[i]
+    obs[i] = np.float32(-hi if v < -hi else (hi if v > hi else v))
+
+
+@numba.njit(cache=True, inline="always")
 def observe(st, tf, ti, ref, high, offsets, obs):
     """The observation of one arm from its state row (the Observation Space table of CDRAEnv):
     NaN (an entry the plant does not model) becomes 0, then every entry is clipped to its bound."""
@@ -59,30 +68,33 @@ def observe(st, tf, ti, ref, high, offsets, obs):
     t = min(ti[I_T], n - 1)
     ex, ey = st[S_EE], st[S_EE + 1]
     rx, ry = ref[t, 0], ref[t, 1]
-    vals = np.empty(obs.shape[0])
-    vals[0], vals[1], vals[2], vals[3], vals[4], vals[5] = ex, ey, rx, ry, rx - ex, ry - ey
+    _put(obs, high, 0, ex)
+    _put(obs, high, 1, ey)
+    _put(obs, high, 2, rx)
+    _put(obs, high, 3, ry)
+    _put(obs, high, 4, rx - ex)
+    _put(obs, high, 5, ry - ey)
     k = 6
     for j in range(offsets.shape[0]):
         m = min(t + offsets[j], n - 1)
-        vals[k], vals[k + 1] = ref[m, 0] - ex, ref[m, 1] - ey
+        _put(obs, high, k, ref[m, 0] - ex)
+        _put(obs, high, k + 1, ref[m, 1] - ey)
         k += 2
     pa, pb, pc = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
     wa, wb, wc = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
     for i in range(3):
-        vals[k + i] = st[S_PULLEY + i]
-        vals[k + 3 + i] = st[S_PULLEY_VEL + i]
-        vals[k + 12 + i] = st[S_PULLEY + i] - st[S_PHI + i]
-    vals[k + 6], vals[k + 7], vals[k + 8] = pa, pb - pa, pc - pb
-    vals[k + 9], vals[k + 10], vals[k + 11] = wa, wb - wa, wc - wb
-    for i in range(obs.shape[0]):
-        v = vals[i]
-        if math.isnan(v):
-            v = 0.0
-        hi = high[i]
-        obs[i] = np.float32(-hi if v < -hi else (hi if v > hi else v))
+        _put(obs, high, k + i, st[S_PULLEY + i])
+        _put(obs, high, k + 3 + i, st[S_PULLEY_VEL + i])
+        _put(obs, high, k + 12 + i, st[S_PULLEY + i] - st[S_PHI + i])
+    _put(obs, high, k + 6, pa)
+    _put(obs, high, k + 7, pb - pa)
+    _put(obs, high, k + 8, pc - pb)
+    _put(obs, high, k + 9, wa)
+    _put(obs, high, k + 10, wb - wa)
+    _put(obs, high, k + 11, wc - wb)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def reward_terms(st, tf, ti, ref, a, out):
     """reward_track = -tracking_weight ||r_t - ee||, reward_smooth = -smooth_weight ||a - a_prev||^2
     (the Rewards section of CDRAEnv), at the arm's present step; returns the tracking error."""
@@ -96,7 +108,7 @@ def reward_terms(st, tf, ti, ref, a, out):
     return err
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def info_row(st, cst, tf, ti, ref, info):
     """What ``info`` reports (CDRAEnv's Info section), from the arm's state row."""
     n = ti[I_LEN]
