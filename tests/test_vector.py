@@ -170,3 +170,31 @@ def test_arm_batch_moves_each_arm_as_an_armsim_alone():
             assert batch.cable_tension[i].tobytes() == s.cable_tension.tobytes()
     with pytest.raises(ValueError, match="shape"):
         batch.step(np.zeros(3))
+
+
+@pytest.mark.parametrize("env_id", ["CDRA-Rhombus-v0", "CDRA-Circle-Randomized-v0"])
+def test_arms_reset_one_at_a_time_still_equal_single_envs(env_id):
+    """Arms that share a pymunk space, reset at different steps (the first, then the last, then the
+    middle one): every arm still equals its single env bit for bit (the shared space keeps each
+    arm's constraints in order when another arm leaves it)."""
+    vec = gym.make_vec(
+        env_id, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.DISABLED
+    )
+    singles = [gym.make(env_id) for _ in range(N)]
+    vec.reset(seed=[1, 2, 3])
+    for k, env in enumerate(singles):
+        env.reset(seed=k + 1)
+    rng = np.random.default_rng(7)
+    resets = {15: 0, 30: N - 1, 45: 1}
+    for t in range(60):
+        if t in resets:
+            mask = np.zeros(N, dtype=np.bool_)
+            mask[resets[t]] = True
+            obs, _ = vec.reset(options={"reset_mask": mask})
+            o, _ = singles[resets[t]].reset()
+            assert o.tobytes() == obs[resets[t]].tobytes()
+        actions = rng.uniform(-1, 1, (N, 3)).astype(np.float32)
+        obs, reward, _, _, info = vec.step(actions)
+        for k, env in enumerate(singles):
+            o, r, _, _, i = env.step(actions[k])
+            assert o.tobytes() == obs[k].tobytes() and r == reward[k] and _same(i, info, k), f"arm {k} step {t}"

@@ -22,6 +22,7 @@ from cdra_gym.physics.kernels import (
     C_LIM,
     C_RANGE,
     C_RATE,
+    N_SCRATCH,
     S_CABLE,
     S_EE,
     S_OMEGA,
@@ -31,8 +32,10 @@ from cdra_gym.physics.kernels import (
     S_PULLEY_VEL,
     S_PUSHED,
     S_SLIPPED,
+    begin_step,
+    end_step,
     new_work,
-    step_one,
+    step_grouped,
 )
 from cdra_gym.physics.sim import JOINT_STOP_TOLERANCE
 
@@ -131,13 +134,21 @@ def info_row(st, cst, tf, ti, ref, info):
         info[I_SLIP + i] = 1.0 if st[S_SLIPPED + i] != 0.0 else 0.0
 
 
+SC_ACTION = N_SCRATCH - 6
+SC_BEFORE = N_SCRATCH - 3
+
+
 @numba.njit(cache=True)
-def env_step(fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, active, obs, rew, info, trunc):
+def env_step(
+    fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, active, obs, rew, info, trunc, groups, scratch
+):
     """One step of every active arm's task: the action (clipped to [-1, 1]) becomes pulley targets
     in the arm's action mode (``cdra_gym.physics.actuation.target_of``), the plant takes a control
-    step (``cdra_gym.physics.kernels.step_one``), and the observation, reward, info row and
-    truncation flag follow. Returns the index of the first arm whose state stopped being finite,
-    -1 if none did, or NOT_FINITE, before stepping any arm, if an active arm's action is not finite."""
+    step, and the observation, reward, info row and truncation flag follow. The active arms step
+    in ``groups = (spaces, order, starts)``, arms that share a pymunk space
+    (``cdra_gym.physics.kernels.step_grouped``); ``scratch`` has a row per arm. Returns the index
+    of the first arm whose state stopped being finite, -1 if none did, or NOT_FINITE, before
+    stepping any arm, if an active arm's action is not finite."""
     n_arms = ptrs.shape[0]
     for k in range(n_arms):
         if active[k]:
@@ -145,32 +156,37 @@ def env_step(fn, ptrs, consts, states, tf, ti, refs, high, offsets, actions, act
                 if not math.isfinite(actions[k, j]):
                     return NOT_FINITE
     work = new_work()
-    sc = work[14]
     target = np.empty(3)
-    a = np.empty(3)
-    before = np.empty(3)
+    for k in range(n_arms):
+        if not active[k]:
+            continue
+        st, cst, f, sc = states[k], consts[k], tf[k], scratch[k]
+        mode = ti[k, I_MODE]
+        for j in range(3):
+            x = np.float64(actions[k, j])
+            a = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+            sc[SC_ACTION + j] = a
+            sc[SC_BEFORE + j] = st[S_PULLEY + j]
+            target[j] = target_of(
+                a, mode, st[S_PULLEY + j], f[T_SPEED + j], cst[C_RATE], cst[C_RANGE], cst[C_DT], f[T_ACCEL]
+            )
+            f[T_TARGET + j] = target[j]
+        begin_step(st, cst, target, sc)
+    spaces, order, starts = groups
+    step_grouped(fn, spaces, order, starts, ptrs, consts, states, scratch, work)
     diverged = -1
     for k in range(n_arms):
         if not active[k]:
             continue
-        st, cst, f, i = states[k], consts[k], tf[k], ti[k]
-        mode = i[I_MODE]
-        for j in range(3):
-            x = np.float64(actions[k, j])
-            a[j] = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
-            before[j] = st[S_PULLEY + j]
-            target[j] = target_of(
-                a[j], mode, before[j], f[T_SPEED + j], cst[C_RATE], cst[C_RANGE], cst[C_DT], f[T_ACCEL]
-            )
-            f[T_TARGET + j] = target[j]
-        if step_one(fn, ptrs[k], cst, st, target, work, sc) and diverged < 0:
+        st, cst, f, i, sc = states[k], consts[k], tf[k], ti[k], scratch[k]
+        if end_step(fn, ptrs[k], cst, st, sc) and diverged < 0:
             diverged = k
         for j in range(3):
-            f[T_SPEED + j] = (st[S_PULLEY + j] - before[j]) / cst[C_DT]
+            f[T_SPEED + j] = (st[S_PULLEY + j] - sc[SC_BEFORE + j]) / cst[C_DT]
         i[I_T] += 1
-        reward_terms(st, f, i, refs[k], a, rew[k])
+        reward_terms(st, f, i, refs[k], sc[SC_ACTION : SC_ACTION + 3], rew[k])
         for j in range(3):
-            f[T_PREV + j] = a[j]
+            f[T_PREV + j] = sc[SC_ACTION + j]
         trunc[k] = i[I_T] >= i[I_LEN] - 1
         observe(st, f, i, refs[k], high[k], offsets, obs[k])
         info_row(st, cst, f, i, refs[k], info[k])

@@ -67,7 +67,18 @@ from cdra_gym.physics import (
     pulley_targets,
     reach_residuals,
 )
-from cdra_gym.physics.kernels import N_CONSTS, N_STATE, S_EE, S_OMEGA, S_PHI, S_PULLEY, S_PULLEY_VEL, S_TIME
+from cdra_gym.physics.kernels import (
+    N_CONSTS,
+    N_SCRATCH,
+    N_STATE,
+    P_SPACE,
+    S_EE,
+    S_OMEGA,
+    S_PHI,
+    S_PULLEY,
+    S_PULLEY_VEL,
+    S_TIME,
+)
 from cdra_gym.physics.sim import FUNCTIONS
 
 __all__ = [
@@ -339,15 +350,20 @@ class CDRAEnv(gym.Env):
             np.zeros((1, size)),
             None,
         )
+        # the compiled step's groups of arms sharing a pymunk space: this env's own one
+        self._groups = (np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.array([0, 1], dtype=np.int64))
+        self._scratch = np.zeros((1, N_SCRATCH))
+        self._pool = None
         self._fast = False
         self._started = False
         self._renderer = None
         self._trace: list[np.ndarray] = []
 
-    def _bind_rows(self, plant, tf, ti, obs, rew, info, trunc, high, refs) -> None:
+    def _bind_rows(self, plant, tf, ti, obs, rew, info, trunc, high, refs, pool=None) -> None:
         """Keep the env's rows in these (1, n) arrays (see cdra_gym.envs._kernels); ``refs`` is
         the (1, L, 2) array its reference is copied into at reset, or None to use the reference
-        itself."""
+        itself; ``pool``, the batch's shared pymunk spaces (only the batch then steps the plant)."""
+        self._pool = pool
         self._plant_rows = plant
         self._tf, self._ti, self._obs, self._rew, self._info, self._trunc = tf, ti, obs, rew, info, trunc
         self._high = high
@@ -397,6 +413,8 @@ class CDRAEnv(gym.Env):
                 self._rew,
                 self._info,
                 self._trunc,
+                self._groups,
+                self._scratch,
             )
             if diverged == NOT_FINITE:
                 raise ValueError(f"action must be finite, got {a.tolist()}")
@@ -429,8 +447,12 @@ class CDRAEnv(gym.Env):
         if self.init_noise > 0:
             lim = self.params.joint_limit
             q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
+        if self._pool is not None and isinstance(self.sim, ArmSim):
+            self._pool.release(self.sim)
         self.sim = self._make_plant(q, holding_pulley_angles(q, self.params))
         self._fast = isinstance(self.sim, ArmSim) and self.sim._st is self._plant_rows[2]
+        if self._fast and self._pool is None:
+            self._groups[0][0] = self._plant_rows[0][0, P_SPACE]
         tf, ti = self._tf[0], self._ti[0]
         tf[:] = 0.0
         tf[T_TRACK_W], tf[T_SMOOTH_W] = self.tracking_weight, self.smooth_weight
@@ -538,7 +560,9 @@ class CDRAEnv(gym.Env):
         """The plant of an episode, built on every reset with ``self.params`` at rest at these
         angles (rad): the pymunk ArmSim, in this env's rows. Override it to drive another Plant
         (a surrogate)."""
-        return ArmSim.in_rows(self._plant_rows, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)
+        return ArmSim.in_rows(
+            self._plant_rows, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles, pool=self._pool
+        )
 
     def _generic_step(self, a: np.ndarray) -> None:
         """``step`` for a plant other than ArmSim: the same action map, observation, reward and

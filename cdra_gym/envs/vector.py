@@ -34,8 +34,9 @@ from gymnasium.vector.utils import batch_space
 from cdra_gym.envs import _kernels as K
 from cdra_gym.envs import references as refs
 from cdra_gym.envs.cdra_env import CDRAEnv
-from cdra_gym.physics.kernels import N_CONSTS, N_STATE, S_TIME
-from cdra_gym.physics.sim import FUNCTIONS
+from cdra_gym.physics._chipmunk import address
+from cdra_gym.physics.kernels import N_CONSTS, N_SCRATCH, N_STATE, S_TIME
+from cdra_gym.physics.sim import FUNCTIONS, SpacePool
 
 __all__ = ["CDRAVectorEnv", "make_vector"]
 
@@ -96,6 +97,11 @@ class CDRAVectorEnv(VectorEnv):
         self._trunc = np.zeros(n, dtype=np.bool_)
         self._high = np.zeros((n, size))
         self._refs = np.zeros((n, length, 2))
+        self._scratch = np.zeros((n, N_SCRATCH))
+        # arms with the same pymunk step share a pymunk space: one cpSpaceStep moves them all
+        self._pool = SpacePool()
+        self._groups_version = -1
+        self._groups: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         for i, e in enumerate(self.envs):
             rows = slice(i, i + 1)
             e._bind_rows(
@@ -108,6 +114,7 @@ class CDRAVectorEnv(VectorEnv):
                 self._trunc[rows],
                 self._high[rows],
                 self._refs[rows],
+                pool=self._pool,
             )
         self._offsets = first._offsets
         self._needs_reset = np.zeros(n, dtype=np.bool_)
@@ -159,6 +166,7 @@ class CDRAVectorEnv(VectorEnv):
                 i = int(np.flatnonzero(over)[0])
                 raise RuntimeError(f"arm {i}'s episode was truncated; reset it (reset_mask) before step()")
             active = np.ones(self.num_envs, dtype=np.bool_)
+        self._pool.sync({id(self.envs[i].sim) for i in np.flatnonzero(active)} if self._pool.changing else set())
         diverged = K.env_step(
             FUNCTIONS,
             self._ptrs,
@@ -175,6 +183,8 @@ class CDRAVectorEnv(VectorEnv):
             self._rew,
             self._info,
             self._trunc,
+            self._arm_groups(active),
+            self._scratch,
         )
         if diverged == K.NOT_FINITE:
             bad = int(np.flatnonzero(~np.isfinite(a).all(axis=1) & active)[0])
@@ -219,6 +229,28 @@ class CDRAVectorEnv(VectorEnv):
     def unwrapped_envs(self) -> list[CDRAEnv]:
         """The arms' envs (their ``params``, ``reference``, ``action_for`` ...)."""
         return self.envs
+
+    def _arm_groups(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled step's groups: per shared pymunk space its address and its arms' indices."""
+        if self._groups_version != self._pool.version:
+            index = {id(e.sim): i for i, e in enumerate(self.envs)}
+            spaces, order, starts = [], [], [0]
+            for key, members in self._pool.members.items():
+                if members:
+                    spaces.append(address(self._pool.spaces[key]))
+                    order.extend(index[id(sim)] for sim in members)
+                    starts.append(len(order))
+            self._groups = (
+                np.array(spaces, dtype=np.int64),
+                np.array(order, dtype=np.int64),
+                np.array(starts, dtype=np.int64),
+            )
+            self._groups_version = self._pool.version
+        grouped = np.zeros(self.num_envs, dtype=np.bool_)
+        grouped[self._groups[1]] = True
+        if not np.array_equal(grouped, active):
+            raise RuntimeError("an arm in a shared pymunk space is not stepped, or a stepped arm is in none")
+        return self._groups
 
     def _infos(self, rows: np.ndarray, terms: np.ndarray) -> dict[str, Any]:
         """The batch's info, in Gymnasium's vector layout (a "_key" mask beside every key)."""

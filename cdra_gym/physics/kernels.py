@@ -465,7 +465,8 @@ def new_work():
 # the pulleys' moves, the pulley work, the last solve's regions, element count, cable torques and
 # element owners
 SC_MOVE, SC_POWER, SC_REGIONS, SC_NEL, SC_CABLE, SC_OWNERS = 0, 3, 4, 5, 6, 9
-N_SCRATCH = 9 + MAX_ELEMENTS
+N_SCRATCH = 9 + MAX_ELEMENTS + 6
+"""... and 6 more for the envs' step (``cdra_gym.envs._kernels``): the clipped action, the pulleys before."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -549,6 +550,29 @@ def end_step(fn, ptr, cst, st, sc):
         finite = finite and math.isfinite(st[S_PHI + i]) and math.isfinite(st[S_OMEGA + i])
     st[S_DIVERGED] = 0.0 if finite else 1.0
     return not finite
+
+
+@numba.njit(cache=True)
+def step_grouped(fn, spaces, order, starts, ptrs, consts, states, scratch, work):
+    """The pymunk steps of one control step for groups of arms that share a pymunk space (and so
+    one pymunk step length; ``SpacePool``): group g is the arms ``order[starts[g]:starts[g + 1]]``
+    in ``spaces[g]``. Each pymunk step solves every arm's cables, steps the space once and projects
+    every arm; the arms' steps must have been begun (``begin_step``) and are ended by the caller."""
+    for g in range(spaces.shape[0]):
+        lo, hi = starts[g], starts[g + 1]
+        if hi <= lo:
+            continue
+        first = order[lo]
+        n = int(consts[first, C_STEPS])
+        h = consts[first, C_DT] / n
+        for j in range(n):
+            for m in range(lo, hi):
+                k = order[m]
+                solve_substep(fn, ptrs[k], consts[k], states[k], scratch[k], j, work)
+            call_f(fn[SPACE_STEP], spaces[g], h)
+            for m in range(lo, hi):
+                k = order[m]
+                _project(fn, ptrs[k], consts[k], states[k], h)
 
 
 @numba.njit(cache=True)

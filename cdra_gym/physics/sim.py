@@ -149,11 +149,15 @@ class ArmSim:
         joint_angles: np.ndarray | None = None,
         pulley_angles: np.ndarray | None = None,
         joint_velocities: np.ndarray | None = None,
+        pool: SpacePool | None = None,
     ) -> ArmSim:
         """An ArmSim whose rows (addresses, constants, state: (1, n) arrays, ``kernels``'s layout)
-        are the given ones, views of a batch's arrays, so that one compiled call steps the batch."""
+        are the given ones, views of a batch's arrays, so that one compiled call steps the batch;
+        with a ``pool``, its bodies live in a pymunk space it shares with other arms (stepped only
+        by the batch's grouped step, ``kernels.step_grouped``)."""
         sim = cls.__new__(cls)
         sim.params = params or ArmParams()
+        sim._pool = pool
         sim._bind(*rows)
         sim.reset(joint_angles, pulley_angles, joint_velocities)
         return sim
@@ -290,9 +294,8 @@ class ArmSim:
     def _build(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> None:
         p = self.params
         self._steps = p.pymunk_steps  # raises ValueError for a cable the numerics cannot hold
-        space = pymunk.Space()
-        space.gravity = (0.0, -p.gravity)
-        space.iterations = p.solver_iterations
+        pool = getattr(self, "_pool", None)
+        space = new_space(p) if pool is None else pool.space_for(p)
         length, half = p.link_length, p.link_length / 2
         phi = absolute_angles(q)
         omega = absolute_angles(qd)
@@ -328,7 +331,6 @@ class ArmSim:
             cog_vel = centre_vel + omega[i] * np.array([-cog_world[1], cog_world[0]])
             body.velocity = (float(cog_vel[0]), float(cog_vel[1]))
             body.angular_velocity = float(omega[i])
-            space.add(body)
 
             joint = pymunk.PivotJoint(prev, body, prev_anchor, (-half, 0.0))
             joint.max_bias = _MAX_BIAS
@@ -342,8 +344,12 @@ class ArmSim:
             pivot = pivot + length * direction
             pivot_vel = pivot_vel + omega[i] * length * normal
 
-        # pymunk solves constraints in the order added: the stops and pivots get the last word
-        space.add(*soft, *hard)
+        # pymunk solves constraints in the order added: the pivots get the last word
+        self._parts = (*links, *soft, *hard)
+        if pool is None:
+            space.add(*self._parts)
+        else:
+            pool.enter(self)  # added to the shared space when the batch next steps it
         self._space = space
         self._links = links
         reach = [half + b.center_of_gravity.x for b in links]
@@ -376,6 +382,83 @@ class ArmSim:
         st[S_OMEGA : S_OMEGA + 3] = [float(w) for w in omega]
         st[S_PULLEY : S_PULLEY + 3] = u
         kernels.tip(FUNCTIONS, self._ptrs[0], cst, st)
+
+
+def new_space(p: ArmParams) -> pymunk.Space:
+    """An empty pymunk space for arms with these parameters (gravity, solver iterations)."""
+    space = pymunk.Space()
+    space.gravity = (0.0, -p.gravity)
+    space.iterations = p.solver_iterations
+    return space
+
+
+class SpacePool:
+    """pymunk spaces shared by the arms of a batch that take the same pymunk step, gravity and
+    solver iterations, so that one ``cpSpaceStep`` moves them all (``kernels.step_grouped``).
+
+    Arms in one space never touch: there are no shapes, and the static body they hang from has
+    no mass to move, so each arm moves bit for bit as in a space of its own, provided that its
+    constraints keep their order in the space's constraint list (pymunk's solver runs them in that
+    order). Chipmunk removes a constraint by moving the last one into its place, so ``sync``
+    takes every arm after the first one leaving out of the space, last constraint first, and puts
+    the ones that stay back in their order. A new arm joins when the batch next steps it, never
+    while it is not stepped (its bodies would move without their cables).
+    """
+
+    def __init__(self) -> None:
+        self.spaces: dict[tuple, pymunk.Space] = {}
+        self.members: dict[tuple, list[ArmSim]] = {}
+        self._pending: dict[int, tuple[tuple, ArmSim]] = {}
+        self._leaving: set[int] = set()
+        self.version = 0
+        """Counts the changes of membership (the batch's groups are rebuilt when it moves)."""
+
+    @staticmethod
+    def key(p: ArmParams) -> tuple:
+        return (p.pymunk_steps, p.control_dt, p.gravity, p.solver_iterations)
+
+    def space_for(self, p: ArmParams) -> pymunk.Space:
+        key = self.key(p)
+        if key not in self.spaces:
+            self.spaces[key] = new_space(p)
+            self.members[key] = []
+        return self.spaces[key]
+
+    def enter(self, sim: ArmSim) -> None:
+        self._pending[id(sim)] = (self.key(sim.params), sim)
+
+    def release(self, sim: ArmSim) -> None:
+        """``sim`` leaves its space (its env was reset and built a new plant)."""
+        if self._pending.pop(id(sim), None) is None:
+            self._leaving.add(id(sim))
+
+    def sync(self, active: set[int]) -> None:
+        """Take the leaving arms out and let the pending arms whose id is in ``active`` in."""
+        if not self._leaving and not any(i in active for i in self._pending):
+            return
+        for key, members in self.members.items():
+            space = self.spaces[key]
+            gone = [m for m, sim in enumerate(members) if id(sim) in self._leaving]
+            if gone:
+                first = gone[0]
+                tail = members[first:]
+                for sim in reversed(tail):
+                    space.remove(*reversed(sim._parts))
+                members[first:] = [sim for sim in tail if id(sim) not in self._leaving]
+                for sim in members[first:]:
+                    space.add(*sim._parts)
+        self._leaving.clear()
+        for i, (key, sim) in list(self._pending.items()):
+            if i in active:
+                self.spaces[key].add(*sim._parts)
+                self.members[key].append(sim)
+                del self._pending[i]
+        self.version += 1
+
+    @property
+    def changing(self) -> bool:
+        """Some arm waits to join or to leave."""
+        return bool(self._pending or self._leaving)
 
 
 def _chain_metric(
