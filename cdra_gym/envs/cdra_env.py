@@ -382,6 +382,7 @@ class CDRAEnv(gym.Env):
             for dst, src in zip(self._plant_rows, (self.sim._ptrs, self.sim._consts, self.sim._st), strict=True):
                 dst[...] = src
             self.sim._bind(*self._plant_rows)
+            self._groups[0][0] = self._plant_rows[0][0, P_SPACE]  # the copy's own pymunk space
 
     # ------------------------------------------------------------------ Gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
