@@ -21,6 +21,19 @@ N_PULLEYS = 3
 MAX_PYMUNK_STEPS = 1000
 """Most pymunk steps per control step that ``ArmParams.pymunk_steps`` allows before it refuses the
 parameters (a cable so stiff and so lightly damped would take minutes per simulated second)."""
+MAX_TORQUE_TURN = 1.0
+"""Largest turn, in rad, that the constant torques (a slipping cable's pull, gravity) may give the
+chain's lightest mode in one pymunk step (``ArmParams.step_numbers``). Measured: with cable_max_tension,
+link_mass or gravity changed alone, the least value that diverged is 7.6 (cable_max_tension=2e4)."""
+MAX_INERTIA_CHANGE = 0.5
+"""Largest relative change of the chain's mass matrix over one pymunk step in which the links turn at
+the pulleys' top speed (``ArmParams.step_numbers``). Measured: with payload_mass changed alone the
+plant diverges from 0.88 (5 kg) on and holds at 0.79 (4 kg)."""
+MAX_MASS_SENSITIVITY = 10.0
+"""Largest relative change of the chain's mass matrix per radian of a joint
+(``ArmParams.mass_sensitivity``), whatever the step: a payload that heavy against its links whips
+them faster than the pulleys move them. Measured: 9 (5 kg on the paper's links at 4 pymunk steps)
+holds; in a random sweep, sets from 11 to 80 diverged with the other two numbers inside their bounds."""
 
 
 @dataclass(frozen=True)
@@ -187,7 +200,9 @@ class ArmParams:
         * h <= 2 c / k: then the explicit spring never gains the energy the implicit damper takes
           out, step by step (docs/physics.md, "Energy").
 
-        Raises ValueError past ``MAX_PYMUNK_STEPS``.
+        Raises ValueError past ``MAX_PYMUNK_STEPS``, and where the step is too long for the chain's
+        own numerics (``step_numbers``: a payload too heavy for its links, constant torques too large
+        for their inertia).
         """
         mu = 1.0 / self._mass_eigenvalue_range()[0]
         k, c = self.cable_stiffness, self.cable_damping
@@ -201,7 +216,109 @@ class ArmParams:
                 f"{self.cable_damping!r} N m s/rad needs {n} pymunk steps per control step (at most "
                 f"{MAX_PYMUNK_STEPS}): lower the stiffness, raise the damping or shorten control_dt"
             )
+        self._check_step_numbers(n)
         return n
+
+    def step_numbers(self, steps: int | None = None) -> dict[str, float]:
+        """The three numbers that decide whether the cable solve holds the chain at a pymunk step of
+        control_dt / steps (default: ``pymunk_steps``, which raises where one is past its bound).
+
+        The cable solve (``ArmSim``, ``cdra_gym.physics.kernels``) is linear in the step: it takes the
+        chain's mass matrix M, gravity and the centripetal terms at the start of the step, while the
+        step ends at angles moved by h omega, and it solves the piecewise-linear cable law in at most
+        12 Newton iterations. Its error feeds back through the stiff elements (the joint stops, the
+        cable dampers, which lock a link to its pulley), so once it is of the order of the step's own
+        change the energy it makes grows from step to step and the state diverges (FloatingPointError
+        mid-episode). With h the pymunk step, mu = 1 / (least eigenvalue of M over the joint range),
+        the lightest mode's inverse inertia:
+
+        * ``torque_turn`` = h^2 mu (F_slip + G) <= ``MAX_TORQUE_TURN``: the turn, in rad, that the
+          torques which no damper answers within the step give the lightest mode in one step: a
+          slipping cable pulls with the constant F = cable_max_tension * pulley_radius, and gravity
+          with up to G = gravity * (the chain's weight times its lever about joint C). Past it the
+          links sweep across their stops and deadband edges within one step: the Newton iteration
+          runs out (``link_mass=1e-4``: 189 rad), gravity taken at the start of the step is far off
+          (``gravity=1e6``: 379 rad). F_slip is F for a
+          cable that slips in the ordinary run of the arm: its slip stretch F / k is below the
+          pulley's travel in one control step (pulley_rate_limit), or its slip speed F / c below the
+          pulleys' top speed (pulley_max_speed). A cable that slips only when a link is held far from
+          its pulley counts 0 (tests/test_cables.py's k = 1e6 N m/rad cables with a 1e6 N m cap,
+          which the project uses): that rare slip is not covered, and it can diverge when it comes
+          (tests/test_numerics_sweep.py, the known gap).
+        * ``inertia_change`` = kappa h pulley_max_speed <= ``MAX_INERTIA_CHANGE``: how much the mass
+          matrix changes, relative to itself, over a step in which the links turn at the pulleys'
+          top speed: the error of taking it at the start of the step (``payload_mass=20``: 1.75).
+        * ``mass_sensitivity`` = kappa <= ``MAX_MASS_SENSITIVITY``, whatever the step.
+
+        The first two fall with the step (a larger ``substeps`` lowers them); the third is the
+        chain's own. Measured margins: docs/physics.md ("What the numerics refuse").
+        """
+        n = self.pymunk_steps if steps is None else int(steps)
+        h = self.control_dt / n
+        least = self._mass_eigenvalue_range()[0]
+        kappa = self.mass_sensitivity
+        return {
+            "torque_turn": h * h * (self._slip_torque + self.gravity_torque) / least,
+            "inertia_change": kappa * h * self.pulley_max_speed,
+            "mass_sensitivity": kappa,
+        }
+
+    @property
+    def gravity_torque(self) -> float:
+        """Largest gravity torque on a link's absolute angle, in N m: on link C's, the weight of the
+        links and the payload times their lever about joint C with the arm level."""
+        m, length = self.link_mass, self.link_length
+        return self.gravity * (m * length / 2 + (2 * m + self.payload_mass) * length)
+
+    @property
+    def _slip_torque(self) -> float:
+        """The slip torque F where a cable slips in the ordinary run of the arm, else 0 (see
+        ``step_numbers``)."""
+        cap = self.cable_max_torque
+        slips = cap / self.cable_stiffness < self.pulley_rate_limit or cap / self.cable_damping < self.pulley_max_speed
+        return cap if slips else 0.0
+
+    def _check_step_numbers(self, n: int) -> None:
+        """ValueError naming the fields and the remedy where ``step_numbers`` at n steps exceeds a
+        bound."""
+        numbers = self.step_numbers(n)
+        turn, change, kappa = numbers["torque_turn"], numbers["inertia_change"], numbers["mass_sensitivity"]
+        problems = []
+        load = f"payload_mass={self.payload_mass!r} kg on links of link_mass={self.link_mass!r} kg"
+        if kappa > MAX_MASS_SENSITIVITY:
+            problems.append(
+                f"{load} makes the chain's inertia change by {kappa:.3g} times itself per radian of a joint "
+                f"(at most {MAX_MASS_SENSITIVITY:g}): lower payload_mass or raise link_mass"
+            )
+        needed = n
+        if change > MAX_INERTIA_CHANGE:
+            needed = max(needed, math.ceil(n * change / MAX_INERTIA_CHANGE - 1e-9))
+            problems.append(
+                f"{load} (link_length={self.link_length!r} m) changes the chain's inertia by {change:.3g} of itself "
+                f"in one pymunk step at the pulleys' top speed (at most {MAX_INERTIA_CHANGE:g}): lower payload_mass "
+                f"or raise link_mass"
+            )
+        if turn > MAX_TORQUE_TURN:
+            needed = max(needed, math.ceil(n * math.sqrt(turn / MAX_TORQUE_TURN) - 1e-9))
+            slip = self._slip_torque
+            pull = f"a slipping cable's pull (cable_max_tension={self.cable_max_tension!r} N) and " if slip else ""
+            problems.append(
+                f"{pull}gravity's (gravity={self.gravity!r} m/s^2) turn the chain (link_mass={self.link_mass!r} kg, "
+                f"payload_mass={self.payload_mass!r} kg, link_length={self.link_length!r} m) by {turn:.3g} rad in one "
+                f"pymunk step (at most {MAX_TORQUE_TURN:g}): "
+                + ("lower cable_max_tension or gravity" if slip else "lower gravity")
+                + " or raise link_mass"
+            )
+        if not problems:
+            return
+        remedy = ""
+        if kappa <= MAX_MASS_SENSITIVITY and needed <= MAX_PYMUNK_STEPS:
+            remedy = f"; or raise substeps to {needed} (pymunk steps per control step, now {n})"
+        raise ValueError(
+            f"ArmParams: the cable solve cannot hold this chain at {n} pymunk steps per control step: "
+            + "; ".join(problems)
+            + remedy
+        )
 
     @property
     def slow_cable_rate(self) -> float:
@@ -217,6 +334,27 @@ class ArmParams:
     def _mass_eigenvalue_range(self) -> tuple[float, float]:
         """Least and greatest eigenvalues of the chain's mass matrix in absolute link angles over a
         grid of the joint range (it depends on the joint angles of B and A only)."""
+        least, greatest = math.inf, 0.0
+        for mm, _, _ in self._mass_matrices():
+            eig = np.linalg.eigvalsh(mm)
+            least, greatest = min(least, float(eig[0])), max(greatest, float(eig[-1]))
+        return least, greatest
+
+    @functools.cached_property
+    def mass_sensitivity(self) -> float:
+        """kappa: the largest relative change of the chain's mass matrix M per radian of joint B or A
+        (the largest |eigenvalue| of dM/dq against M, over a grid of the joint range). It grows with
+        the payload against the links (1.65 for the paper's arm, 4.3 with 1 kg, 17.8 with 20 kg)."""
+        kappa = 0.0
+        for mm, d_b, d_a in self._mass_matrices():
+            inv = np.linalg.inv(np.linalg.cholesky(mm))
+            for d in (d_b, d_a):
+                kappa = max(kappa, float(np.abs(np.linalg.eigvalsh(inv @ d @ inv.T)).max()))
+        return kappa
+
+    def _mass_matrices(self):
+        """The chain's mass matrix in absolute link angles and its derivatives along the joint angles
+        of B and A, (M, dM/dq_B, dM/dq_A), on a 9 x 9 grid of the joint range."""
         m, half, length = self.link_mass, self.link_length / 2, self.link_length
         mp = self.payload_mass
         m2 = m + mp
@@ -228,19 +366,14 @@ class ArmParams:
         d1 = masses[1] * reach[1] ** 2 + m2 * length**2 + moments[1]
         d2 = m2 * reach[2] ** 2 + moments[2]
         k01, k02 = (masses[1] * reach[1] + m2 * length) * length, m2 * reach[2] * length
-        least, greatest = math.inf, 0.0
         grid = np.linspace(-self.joint_limit, self.joint_limit, 9)
         for qb, qa in itertools.product(grid, grid):
-            mm = np.array(
-                [
-                    [d0, k01 * math.cos(qb), k02 * math.cos(qb + qa)],
-                    [k01 * math.cos(qb), d1, k02 * math.cos(qa)],
-                    [k02 * math.cos(qb + qa), k02 * math.cos(qa), d2],
-                ]
-            )
-            eig = np.linalg.eigvalsh(mm)
-            least, greatest = min(least, float(eig[0])), max(greatest, float(eig[-1]))
-        return least, greatest
+            c01, c02, c12 = k01 * math.cos(qb), k02 * math.cos(qb + qa), k02 * math.cos(qa)
+            s01, s02, s12 = -k01 * math.sin(qb), -k02 * math.sin(qb + qa), -k02 * math.sin(qa)
+            mm = np.array([[d0, c01, c02], [c01, d1, c12], [c02, c12, d2]])
+            d_b = np.array([[0.0, s01, s02], [s01, 0.0, 0.0], [s02, 0.0, 0.0]])
+            d_a = np.array([[0.0, 0.0, s02], [0.0, 0.0, s12], [s02, s12, 0.0]])
+            yield mm, d_b, d_a
 
     @property
     def cable_max_torque(self) -> float:
