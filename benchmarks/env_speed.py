@@ -163,7 +163,7 @@ def _split(steps: int) -> dict[str, float]:
     ptrs, consts, states = u._plant_rows
     one = np.ones(1, dtype=np.bool_)
     task_args = (ptrs, consts, states, u._tf, u._ti, u._refs, u._high, u._offsets, a[None].astype(float), one)
-    outs = (u._obs, u._rew, u._info, u._trunc)
+    outs = (u._obs, u._rew, u._info, u._trunc, u._groups, u._scratch)
     targets = states[:, kernels.S_PULLEY : kernels.S_PULLEY + 3].copy()
     sim = ArmSim()
     space, h, n = sim.space, sim.params.sim_dt, sim.params.pymunk_steps
