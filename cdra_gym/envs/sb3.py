@@ -92,17 +92,21 @@ class CDRAVecEnv(VecEnv):
         self.vec.close()
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.vec.envs[i], attr_name) for i in self._indices(indices)]
+        if attr_name == "render_mode":  # the batch renders its first arm
+            return [self.vec.render_mode for _ in self._get_indices(indices)]
+        return [getattr(self.vec.envs[i], attr_name) for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        for i in self._indices(indices):
+        for i in self._get_indices(indices):
             setattr(self.vec.envs[i], attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        return [getattr(self.vec.envs[i], method_name)(*method_args, **method_kwargs) for i in self._indices(indices)]
+        return [
+            getattr(self.vec.envs[i], method_name)(*method_args, **method_kwargs) for i in self._get_indices(indices)
+        ]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
+        return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [self.vec.render()] + [None] * (self.num_envs - 1)
