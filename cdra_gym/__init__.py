@@ -12,7 +12,7 @@ from gymnasium.envs.registration import register
 from cdra_gym.envs.presets import TASKS, WORLDS, env_id
 from cdra_gym.physics import ArmParams, ArmSim
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 # No max_episode_steps: the reference is the one source of an episode's length (the env truncates
 # at its end), so a 20 s task lasts 20 s at any control_dt; a fixed TimeLimit would cut it short.

@@ -259,6 +259,12 @@ _DOC_HISTORY = """
     * v0, cdra-gym 0.3.0: the ids register no ``max_episode_steps``; the reference alone sets the
       episode length, so a paper task at another control_dt lasts its full 20 s (before, a
       ``TimeLimit`` of 4000 steps stopped it after 10 s at control_dt 0.0025).
+    * v0, cdra-gym 0.4.0: a loaded arm starts whole at any pose (before, a payload with link A
+      inclined started torn: CDRA-Track-Randomized-v0 17 to 146 mm off its reference's first
+      point); parameters the numerics cannot hold (``ArmParams.step_numbers``) raise ValueError at
+      construction; the plant and the step are compiled (the same results to the bit, from every
+      start the old code built whole); every id has a native vector env
+      (``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``).
 """
 
 
