@@ -162,7 +162,7 @@ def _split(steps: int) -> dict[str, float]:
     a = np.zeros(3, dtype=np.float32)
     ptrs, consts, states = u._plant_rows
     one = np.ones(1, dtype=np.bool_)
-    task_args = (ptrs, consts, states, u._tf, u._ti, u._refs, u._high, u._offsets, a[None].astype(float), one)
+    task_args = (ptrs, consts, states, u._tf, u._ti, u._refs, u._high, u._preview_offsets, a[None].astype(float), one)
     outs = (u._obs, u._rew, u._info, u._trunc, u._groups, u._scratch)
     targets = states[:, kernels.S_PULLEY : kernels.S_PULLEY + 3].copy()
     sim = ArmSim()

@@ -336,12 +336,11 @@ class CDRAEnv(gym.Env):
         high = np.max([_obs_high(p, self.preview_length) for p in _box_corners(self.base_params, self.randomize)], 0)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
-        self._preview_offsets = np.arange(1, self.preview_length + 1) * self.preview_stride
+        self._preview_offsets = (np.arange(1, self.preview_length + 1) * self.preview_stride).astype(np.int64)
 
         self.sim: Plant | None = None
         self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
         self._mode_code = MODE_CODES[action_mode]
-        self._offsets = self._preview_offsets.astype(np.int64)
         size = len(high)
         # the rows the compiled step reads and writes (cdra_gym.envs._kernels): this env's own, or
         # views of a CDRAVectorEnv's batch arrays (``_bind_rows``)
@@ -413,7 +412,7 @@ class CDRAEnv(gym.Env):
                 self._ti,
                 self._refs,
                 self._high,
-                self._offsets,
+                self._preview_offsets,
                 a[None],
                 _ACTIVE,
                 self._obs,
@@ -600,7 +599,7 @@ class CDRAEnv(gym.Env):
 
     def _observe(self) -> None:
         st = self._plant_rows[2][0]
-        observe(st, self._tf[0], self._ti[0], self._refs[0], self._high[0], self._offsets, self._obs[0])
+        observe(st, self._tf[0], self._ti[0], self._refs[0], self._high[0], self._preview_offsets, self._obs[0])
         if self._fast:
             info_row(st, self._plant_rows[1][0], self._tf[0], self._ti[0], self._refs[0], self._info[0])
         else:

@@ -116,7 +116,7 @@ class CDRAVectorEnv(VectorEnv):
                 self._refs[rows],
                 pool=self._pool,
             )
-        self._offsets = first._offsets
+        self._preview_offsets = first._preview_offsets
         self._needs_reset = np.zeros(n, dtype=np.bool_)
         self._started = False
 
@@ -176,7 +176,7 @@ class CDRAVectorEnv(VectorEnv):
             self._ti,
             self._refs,
             self._high,
-            self._offsets,
+            self._preview_offsets,
             a,
             active,
             self._obs,
@@ -225,11 +225,6 @@ class CDRAVectorEnv(VectorEnv):
             e.close()
 
     # ------------------------------------------------------------------ helpers
-    @property
-    def unwrapped_envs(self) -> list[CDRAEnv]:
-        """The arms' envs (their ``params``, ``reference``, ``action_for`` ...)."""
-        return self.envs
-
     def _arm_groups(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The compiled step's groups: per shared pymunk space its address and its arms' indices."""
         if self._groups_version != self._pool.version:
