@@ -3,7 +3,7 @@ dict in and a plain dict out (picklable, so a process pool or a Ray task can run
 
 Evaluation protocol (stated in every leaderboard.md): deterministic policies; every agent meets
 the same env seed and the same references, in its own action mode (an RL policy in the one it was
-trained in, the classical agents in "rate"); metrics from ``info`` through ``agents.evaluate``
+trained in, the classical agents in "rate"); metrics from ``info`` through ``cdra_gym.evaluation``
 (MSE in m^2 as the paper's Eq. 3 over both coordinates, RMSE and max error in mm, controller time
 per step in ms).
 """
@@ -20,36 +20,13 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
+from cdra_gym.evaluation import EVAL_SEED, HELDOUT, TASK_WORLDS, heldout_references, is_heldout, task_env_id
 
-from cdra_gym.envs.presets import WORLDS, env_id
+# the protocol's names, for the leaderboard
+__all__ = ["EVAL_SEED", "HELDOUT", "TASK_WORLDS", "heldout_references", "is_heldout", "task_env_id"]
 
-EVAL_SEED = 0
-"""Env seed of every evaluation episode (the paper tasks and held-out references are fixed anyway)."""
-HELDOUT = "heldout"
 TRAIN_ENV = "CDRA-Track-v0"
 RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
-_BASE_TASKS = {"rhombus": "Rhombus", "circle": "Circle", HELDOUT: "Track"}
-"""Leaderboard task -> the task part of its env id (held-out references run on the Track env)."""
-TASK_WORLDS: dict[str, tuple[str, str | None]] = {
-    **{base: (base, None) for base in _BASE_TASKS},
-    **{f"{base}-{world.lower()}": (base, world) for world in WORLDS for base in _BASE_TASKS},
-}
-"""Every leaderboard task -> (paper task or heldout, world of cdra_gym.envs.presets; None: the paper's)."""
-
-
-def task_env_id(task: str) -> str:
-    """The env id a leaderboard task runs on (``heldout`` tasks: the Track env of their world)."""
-    if task not in TASK_WORLDS:
-        raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASK_WORLDS)}")
-    base, world = TASK_WORLDS[task]
-    return env_id(_BASE_TASKS[base], world)
-
-
-def is_heldout(task: str) -> bool:
-    """Whether ``task`` runs the held-out random references (in some world)."""
-    return TASK_WORLDS[task][0] == HELDOUT
 
 
 RL_ALGOS = ("ppo", "sac", "td3")
@@ -71,29 +48,6 @@ def write_json_atomic(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(data, indent=1, allow_nan=True))
     os.replace(tmp, path)
-
-
-def heldout_references(seeds: list[int], duration: float) -> list[np.ndarray]:
-    """The held-out references: CDRA-Track-v0's random reference drawn from each fixed seed."""
-    from cdra_gym.envs.references import random_reference
-    from cdra_gym.physics import ArmParams
-
-    return [random_reference(np.random.default_rng(s), ArmParams(), duration=duration) for s in seeds]
-
-
-class _Progress(gym.Wrapper):
-    """Writes {"done": steps, "total": N} to a file every ``every`` steps (the progress display)."""
-
-    def __init__(self, env: gym.Env, path: Path | None, total: int, offset: int = 0, every: int = 200) -> None:
-        super().__init__(env)
-        self.path, self.total, self.offset, self.every, self.n = path, total, offset, every, 0
-
-    def step(self, action):
-        out = self.env.step(action)
-        self.n += 1
-        if self.path is not None and self.n % self.every == 0:
-            write_json_atomic(self.path, {"done": self.offset + self.n, "total": self.total})
-        return out
 
 
 # ---------------------------------------------------------------------------- job specifications
@@ -252,34 +206,26 @@ def _make_agent(job: dict[str, Any]):
 
 
 def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
-    import cdra_gym  # noqa: F401  (registers the envs)
-    from agents.evaluate import pooled_metrics, run_episode
+    from cdra_gym.evaluation import Suite, run_task
 
     agent = _make_agent(job)
-    task, max_steps = job["task"], job.get("max_steps")
     progress = Path(job["progress"]) if job.get("progress") else None
-    mode = getattr(agent, "action_mode", "rate")  # RL policies act in the mode they were trained in
-    kwargs = getattr(agent, "action_kwargs", {"action_mode": mode})
-    if is_heldout(task):
-        refs = heldout_references(job["heldout_seeds"], job["heldout_duration"])
-        envs = [gym.make(task_env_id(task), reference=r, **kwargs) for r in refs]
-    else:
-        envs = [gym.make(task_env_id(task), **kwargs)]
-    lengths = [min(e.unwrapped.reference.shape[0] - 1, max_steps or 10**9) for e in envs]
-    episodes, done = [], 0
-    for i, (env, n) in enumerate(zip(envs, lengths, strict=True)):
-        wrapped = _Progress(env, progress, sum(lengths), offset=done)
-        # seed EVAL_SEED + i: in a randomised world each held-out reference meets its own plant
-        episodes.append(run_episode(wrapped, agent, seed=EVAL_SEED + i, max_steps=max_steps))
-        done += n
-        env.close()
-    metrics = {
-        **pooled_metrics(episodes),
-        "per_reference": [ep.metrics() for ep in episodes] if is_heldout(task) else None,
-        "action_mode": mode,
-        "training_steps": int(getattr(agent, "training_steps", 0)),
-        "training_wall_time_s": float(getattr(agent, "training_wall_time_s", 0.0)),
-    }
+
+    def report(done: int, total: int) -> None:
+        if progress is not None and done % 200 == 0:
+            write_json_atomic(progress, {"done": done, "total": total})
+
+    suite = Suite(
+        "job",
+        heldout_seeds=tuple(job.get("heldout_seeds") or ()),
+        heldout_duration=float(job.get("heldout_duration") or 0.0),
+        max_steps=job.get("max_steps"),
+    )
+    metrics, episodes = run_task(agent, job["task"], suite=suite, on_step=report)
+    for key in ("task", "suite", "episodes", "env_id"):
+        metrics.pop(key)
+    metrics["training_steps"] = int(getattr(agent, "training_steps", 0))
+    metrics["training_wall_time_s"] = float(getattr(agent, "training_wall_time_s", 0.0))
     ep = episodes[0]  # the figures show the first episode of a job
     metrics["episode"] = {
         "time": ep.time.tolist(),
