@@ -95,3 +95,31 @@ def summarize(scores: Sequence[float] | np.ndarray, n_boot: int = N_BOOT, seed: 
     lo, hi = iqm_interval(x, n_boot=n_boot, seed=seed)
     std = float(x.std(ddof=1)) if x.size > 1 else 0.0
     return Summary(n=int(x.size), mean=float(x.mean()), std=std, iqm=iqm(x), ci_low=lo, ci_high=hi)
+
+
+REFERENCE_AGENTS = ("ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper")
+"""The reference controllers of the normalised score: the best of them on a task scores 1."""
+FLOOR_AGENT = "hold"
+"""The floor of the normalised score: holding the pulleys still scores 0."""
+
+
+def normalised_scores(
+    cells: Sequence[dict], floor: str = FLOOR_AGENT, references: Sequence[str] = REFERENCE_AGENTS
+) -> dict[tuple[str, str], float | None]:
+    """Per (agent, task) of the MSE ``cells``: where the agent's mean MSE lies between ``floor``'s and
+    the best reference controller's on that task, on a log scale,
+
+        score = log(MSE_floor / MSE_agent) / log(MSE_floor / MSE_best_reference),
+
+    so 0 is holding still, 1 the best reference controller, above 1 better than every reference, below 0
+    worse than holding still. None where the task lacks the floor or a reference, or where no
+    reference beats the floor (the scale is then undefined)."""
+    mse = {(c["agent"], c["task"]): c["mean"] for c in cells if c.get("metric", "mse") == "mse"}
+    scores: dict[tuple[str, str], float | None] = {}
+    for (agent, task), value in mse.items():
+        low = mse.get((floor, task))
+        refs = [mse[(r, task)] for r in references if (r, task) in mse]
+        best = min(refs) if refs else None
+        ok = low is not None and best is not None and 0 < best < low and value is not None and value > 0
+        scores[(agent, task)] = math.log(low / value) / math.log(low / best) if ok else None
+    return scores

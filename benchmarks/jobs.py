@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import sys
 import threading
 import time
@@ -102,11 +103,75 @@ def _watch_parent(parent_pid: int, interval: float = 1.0) -> None:
 
 
 # ---------------------------------------------------------------------------- jobs
+def file_safe(name: str) -> str:
+    """``name`` (an agent spec: ``sac:rand``, ``my_pkg.agent:make``, ``models/mine.zip``) as part of a
+    file name: every character but letters, digits, ``.``, ``_`` and ``-`` becomes ``-``."""
+    return re.sub(r"[^A-Za-z0-9._-]", "-", name)
+
+
 def job_id(job: dict[str, Any]) -> str:
     """A file-name-safe unique id of a job."""
     if job["kind"] == "train":
         return f"train__{job['algo']}__{job['env_id']}__s{job['seed']}"
-    return f"eval__{job['agent'].replace(':', '-')}__{job['task']}__s{job['seed']}"
+    return f"eval__{file_safe(job['agent'])}__{job['task']}__s{job['seed']}"
+
+
+# ---------------------------------------------------------------------------- outside agents
+_FACTORY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def outside_kind(spec: str) -> str | None:
+    """Whether an agent spec names an agent from outside the project: ``"factory"`` for
+    ``module:factory`` (the module importable, ``factory()`` returning a policy of
+    ``cdra_gym.evaluation.as_agent``), ``"sb3"`` for the path of a stable-baselines3 model (``.zip``);
+    None for the built-in names (``agents.REGISTRY``, with their RL variants)."""
+    import agents
+
+    if spec.endswith(".zip"):
+        return "sb3"
+    if _FACTORY.match(spec) and spec.partition(":")[0] not in agents.REGISTRY:
+        return "factory"
+    return None
+
+
+def sb3_class(path: Path) -> type:
+    """The stable-baselines3 algorithm class that saved the model at ``path`` (from the policy class
+    recorded in the zip's ``data``); ValueError when it names none of SB3's algorithms."""
+    import zipfile
+
+    import stable_baselines3
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path} is not a stable-baselines3 model zip ({type(exc).__name__}: {exc})") from exc
+    module = str((data.get("policy_class") or {}).get("__module__", ""))  # stable_baselines3.sac.policies
+    parts = module.split(".")
+    algo = parts[1].upper() if len(parts) > 2 and parts[0] == "stable_baselines3" else ""
+    if not hasattr(stable_baselines3, algo):
+        raise ValueError(f"{path}: cannot tell its stable-baselines3 algorithm (policy module {module!r})")
+    return getattr(stable_baselines3, algo)
+
+
+def load_outside(spec: str) -> Any:
+    """The policy an outside agent spec names (see ``outside_kind``): ``factory()`` of the module, or
+    the SB3 model loaded on the CPU. ImportError / FileNotFoundError / ValueError saying what is wrong."""
+    import importlib
+
+    kind = outside_kind(spec)
+    if kind == "sb3":
+        path = Path(spec)
+        if not path.is_file():
+            raise FileNotFoundError(f"no stable-baselines3 model at {path}")
+        return sb3_class(path).load(path, device="cpu")
+    if kind != "factory":
+        raise ValueError(f"{spec!r} is not an outside agent (module:factory or a model .zip)")
+    module, _, attr = spec.partition(":")
+    factory = getattr(importlib.import_module(module), attr, None)
+    if not callable(factory):
+        raise ValueError(f"{module} has no callable {attr!r} (--agents {spec})")
+    return factory()
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -194,6 +259,8 @@ def is_model_dir(path: Path) -> bool:
 def _make_agent(job: dict[str, Any]):
     import agents
 
+    if outside_kind(job["agent"]):
+        return load_outside(job["agent"])
     name, _, variant = job["agent"].partition(":")
     if name in RL_ALGOS:
         variant = variant or "budget"

@@ -4,7 +4,8 @@
 
 Runs every (agent, training seed, task) job, writes each finished job as ``DIR/jobs/<id>.json``
 at once (atomically, with the job's whole spec and the git revision that ran it), then
-``DIR/leaderboard.json`` (``{"rows": [...], "failed": [...]}``), ``DIR/leaderboard.md`` (mean +- std
+``DIR/leaderboard.json`` (``{"rows": [...], "failed": [...]}``), ``DIR/leaderboard.html`` (sortable
+tables, ``benchmarks.leaderboard_html``), ``DIR/leaderboard.md`` (mean +- std
 over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in ``DIR/figures/``.
 
 One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the run is killed; the
@@ -46,14 +47,20 @@ from benchmarks.jobs import (
     TRAIN_ENV,
     VARIANTS,
     die_with_parent,
+    file_safe,
     is_heldout,
     is_model_dir,
     job_id,
+    outside_kind,
     run_job,
+    sb3_class,
     spec_diff,
     spec_hash,
     write_json_atomic,
 )
+from benchmarks.leaderboard_html import render_html
+from benchmarks.leaderboard_html import render_page as render_html_page
+from cdra_gym.evaluation import SUITES
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 from cdra_gym.provenance import git_revision
@@ -99,8 +106,8 @@ BUDGETS: dict[str, Budget] = {
         "smoke",
         seeds=1,
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
-        heldout_seeds=(1001,),
-        heldout_duration=5.0,
+        heldout_seeds=SUITES["smoke"].heldout_seeds,
+        heldout_duration=SUITES["smoke"].heldout_duration,
         cost="minutes on 2 workers (120 jobs: every task in every world; tiny training: it proves the pipeline, "
         "not the policies)",
     ),
@@ -108,8 +115,8 @@ BUDGETS: dict[str, Budget] = {
         "quick",
         seeds=3,
         train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
-        heldout_seeds=(1001, 1002, 1003),
-        heldout_duration=10.0,
+        heldout_seeds=SUITES["quick"].heldout_seeds,
+        heldout_duration=SUITES["quick"].heldout_duration,
         agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
         cost="tens of minutes on 2 workers (24 training runs, 9 of them on the randomised plant; 306 evaluations)",
     ),
@@ -117,8 +124,8 @@ BUDGETS: dict[str, Budget] = {
         "full",
         seeds=10,
         train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
-        heldout_seeds=tuple(range(1001, 1011)),
-        heldout_duration=20.0,
+        heldout_seeds=SUITES["full"].heldout_seeds,
+        heldout_duration=SUITES["full"].heldout_duration,
         agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
         cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
         "rand): process-hours, meant for --backend ray on a cluster; not yet run",
@@ -128,9 +135,9 @@ BUDGETS: dict[str, Budget] = {
         "tiny",
         seeds=1,
         train_steps={"ppo": 128, "sac": 200, "td3": 200},
-        heldout_seeds=(1001,),
-        heldout_duration=0.25,
-        max_steps=40,
+        heldout_seeds=SUITES["tiny"].heldout_seeds,
+        heldout_duration=SUITES["tiny"].heldout_duration,
+        max_steps=SUITES["tiny"].max_steps,
         train_overrides={
             "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
             "sac": {"learning_starts": 100, "batch_size": 32},
@@ -143,9 +150,15 @@ BUDGETS: dict[str, Budget] = {
 
 # ---------------------------------------------------------------------------- planning
 def parse_agent(spec: str) -> tuple[str, str]:
-    """(name, variant) of an agent spec NAME or NAME:VARIANT; ValueError naming the valid ones."""
+    """(name, variant) of an agent spec NAME or NAME:VARIANT; an outside agent (``module:factory``
+    or an SB3 model ``.zip``, see ``benchmarks.jobs.outside_kind``) is (spec, "outside") once its
+    module imports and its factory exists (or its model file exists). ValueError naming the valid ones."""
     import agents
 
+    kind = outside_kind(spec)
+    if kind is not None:
+        _check_outside(spec, kind)
+        return spec, "outside"
     name, _, variant = spec.partition(":")
     if name not in agents.REGISTRY:
         raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(agents.names())}")
@@ -154,6 +167,24 @@ def parse_agent(spec: str) -> tuple[str, str]:
             f"bad agent spec {spec!r}: only {', '.join(RL_ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
         )
     return name, variant or ("budget" if name in RL_ALGOS else "")
+
+
+def _check_outside(spec: str, kind: str) -> None:
+    """ValueError when an outside agent cannot be reached (before any job runs)."""
+    import importlib
+
+    if kind == "sb3":
+        if not Path(spec).is_file():
+            raise ValueError(f"--agents {spec}: no such model file")
+        sb3_class(Path(spec))
+        return
+    module, _, attr = spec.partition(":")
+    try:
+        found = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"--agents {spec}: cannot import {module!r} ({exc}); is it on PYTHONPATH?") from exc
+    if not callable(getattr(found, attr, None)):
+        raise ValueError(f"--agents {spec}: {module} has no callable {attr!r}")
 
 
 def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: int) -> tuple[list, list]:
@@ -604,6 +635,7 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     write_json_atomic(out / "leaderboard.json", data)
     write_json_atomic(fig_dir / FIGURE_MANIFEST, {"files": figure_files(figs)})
     (out / "leaderboard.md").write_text(render_markdown(data, fig_dir.name))
+    (out / "leaderboard.html").write_text(render_html(data, fig_dir.name))
     return data
 
 
@@ -675,7 +707,7 @@ def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path)
         ep = dict(np.load(npz))
         by_task[row["task"]][row["agent"]] = ep
         if row["task"] in PAPER_TASKS:
-            name = f"{row['agent'].replace(':', '-')}_{row['task']}.png"
+            name = f"{file_safe(row['agent'])}_{row['task']}.png"
             title = f"{row['agent']} on {row['task']} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
             drawn = episode_figure(ep, title, fig_dir / name).name
             figs["episodes"].append({"agent": row["agent"], "task": row["task"], "file": drawn})
@@ -756,7 +788,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         "the one they were trained in, the classical agents in `rate`); the paper tasks are fixed references; "
         f"`heldout` is {len(meta['heldout_seeds'])} CDRA-Track-v0 random reference(s) of {meta['heldout_duration']:g} s "
         f"drawn from the fixed seeds {meta['heldout_seeds']} (never the training draws), its metrics pooled over them.",
-        "- Metrics from `info` through `agents.evaluate.run_episode`: MSE in m^2 as the paper's Eq. 3 (mean over steps and "
+        "- Metrics from `info` through `cdra_gym.evaluation` (`evaluate_task`): MSE in m^2 as the paper's Eq. 3 (mean over steps and "
         "both coordinates, step 0 excluded); RMSE and max error of the Euclidean error in mm; controller time per step "
         "(median, ms) of `agent.act`; training steps and wall time of the policy.",
         "- A cell is mean ± sample std over training seeds, then the interquartile mean (IQM) with its 95% percentile-bootstrap "
@@ -939,7 +971,11 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         help="agents to run (default: the budget's list). NAME or, for ppo/sac/td3, NAME:VARIANT with VARIANT "
         "budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints), task "
-        "(train on the evaluated paper task) or rand (train at the budget on CDRA-Track-Randomized-v0)",
+        "(train on the evaluated paper task) or rand (train at the budget on CDRA-Track-Randomized-v0). "
+        "An agent from outside the project: MODULE:FACTORY (MODULE importable, e.g. on PYTHONPATH; FACTORY() "
+        "returns a callable obs -> action, an SB3 model or an object with reset(env) and act(obs, info); an "
+        "action_mode attribute picks the env's mode, default rate), or the path of a stable-baselines3 model "
+        ".zip (scored in rate mode); see docs/submit.md",
     )
     ap.add_argument(
         "--tasks",
@@ -972,7 +1008,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--publish",
         action="store_true",
-        help="also write docs/leaderboard.md, its figures in docs/leaderboard/ (replacing only the figures an "
+        help="also write docs/leaderboard.md and docs/leaderboard.html, their figures in docs/leaderboard/ (replacing only the figures an "
         "earlier --publish put there) and docs/reproduction.md",
     )
     args = ap.parse_args(argv)
@@ -1022,6 +1058,7 @@ def publish(out: Path, docs: Path = REPO / "docs") -> None:
     write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
     write_json_atomic(target / "leaderboard.json", data)
     (docs / "leaderboard.md").write_text(render_page(docs))
+    (docs / "leaderboard.html").write_text(render_html_page(docs))
     write_reproduction(docs)
 
 

@@ -42,6 +42,8 @@ class Page:
 PAGES: tuple[Page, ...] = (
     Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard:render_page",
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
+    Page("leaderboard.html", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard_html:render_page",
+         "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
     Page("reproduction.md", ("sysid/metrics.json", "mpc/results.json", "leaderboard/leaderboard.json"),
          "benchmarks.reproduction:render_page", "python -m benchmarks.reproduction"),
     Page("mpc.md", ("mpc/results.json", "mpc/speed.json"), "benchmarks.mpc_report:render_page",
