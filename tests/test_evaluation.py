@@ -179,3 +179,15 @@ def test_a_wheel_installed_into_a_fresh_environment_scores_a_policy(tmp_path):
     assert out.returncode == 0, out.stderr
     where, steps = out.stdout.split()[-2:]
     assert str(venv) in where and steps == "25"
+
+
+def test_the_readme_scores_a_policy_in_five_lines():
+    """The README's snippet runs as written (on the tests' suite, to stay short)."""
+    readme = (REPO / "README.md").read_text()
+    (block,) = [b for b in readme.split("```python\n")[1:] if "cdra_gym.evaluation" in b.split("```")[0]]
+    code = block.split("```")[0]
+    assert len([line for line in code.splitlines() if line.strip()]) <= 5
+    assert 'suite="quick"' in code
+    namespace: dict = {}
+    exec(code.replace('suite="quick"', 'suite="tiny"'), namespace)  # noqa: S102
+    assert namespace["policy"] is not None
