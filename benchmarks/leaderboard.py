@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents.rl.common import RL_MSE_TARGET, load_config
-from benchmarks.aggregate import N_BOOT, summarize
+from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores, summarize
 from benchmarks.jobs import (
     EVAL_SEED,
     MODEL_SPEC,
@@ -829,6 +829,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         lines.append("Target not judged: the episodes were truncated.")
     else:
         lines += _target_lines(cells, agents, meta["budget"])
+    lines += ["", *_score_lines(data["cells"], agents, tasks)]
     lines += [
         "",
         "## Other metrics (mean over seeds)",
@@ -894,6 +895,38 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         for e in sorted(figs["episodes"], key=lambda e: (e["agent"], e["task"])):
             lines.append(f"- [{e['agent']} on {e['task']}]({fig_prefix}/{e['file']})")
     return "\n".join(lines) + "\n"
+
+
+def _score_lines(cells: list[dict], agents: list[str], tasks: list[str]) -> list[str]:
+    """The normalised score of every cell (``benchmarks.aggregate.normalised_scores``), a table per world."""
+    scores = normalised_scores(cells)
+    lines = [
+        "## Normalised score",
+        "",
+        "Where an agent's mean MSE lies between holding still and the best reference controller on each task, on a "
+        f"log scale: log(MSE_{FLOOR_AGENT} / MSE) / log(MSE_{FLOOR_AGENT} / MSE_best), with best the lowest mean MSE "
+        f"of {', '.join(REFERENCE_AGENTS)} on that task. 0 is `{FLOOR_AGENT}`, 1 the best reference controller, above "
+        "1 better than every reference, below 0 worse than holding still; `mean` over the world's tasks. The same "
+        "scores, sortable, are in `leaderboard.html`.",
+    ]
+    for world in dict.fromkeys(TASK_WORLDS.get(t, (t, None))[1] for t in tasks):
+        cols = [t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == world]
+        title = "the paper's world" if world is None else f"the {world} world"
+        lines += [
+            "",
+            f"### In {title}",
+            "",
+            "| agent | " + " | ".join(cols) + " | mean |",
+            "|---" * (len(cols) + 2) + "|",
+        ]
+        for a in agents:
+            row = [scores.get((a, t)) for t in cols]
+            if all((a, t) not in scores for t in cols):
+                continue
+            known = [x for x in row if x is not None]
+            mean = sum(known) / len(known) if len(known) == len(cols) else None
+            lines.append(f"| {a} | " + " | ".join("-" if x is None else f"{x:.2f}" for x in [*row, mean]) + " |")
+    return [*lines, ""]
 
 
 def _revisions_note(meta: dict) -> str:
