@@ -447,3 +447,42 @@ def test_every_reset_starts_whole_on_the_references_first_point(env_id):
         assert np.linalg.norm(info["ee_pos"] - first) < 1e-6, (
             f"{env_id} seed {seed}: starts {np.linalg.norm(info['ee_pos'] - first) * 1e3:.3f} mm off the reference"
         )
+
+
+def _scribble(*values) -> None:
+    """Write into every array of observations and info dicts, as careless code would."""
+    for value in values:
+        items = value.values() if isinstance(value, dict) else [value]
+        for v in items:
+            if isinstance(v, dict):
+                _scribble(v)
+            elif isinstance(v, np.ndarray) and v.flags.writeable:
+                v[...] = ~v if v.dtype == np.bool_ else v + 1
+
+
+@pytest.mark.parametrize("mode", ["rate", "acceleration", "position"])
+def test_writing_into_obs_and_info_changes_neither_the_env_nor_its_pictures(mode):
+    """obs and every info array are fresh copies (issue 23, item 3): an env whose outputs are
+    scribbled on steps and renders bit for bit as one whose outputs are left alone."""
+    envs = [gym.make("CDRA-Track-v0", duration=0.3, action_mode=mode, render_mode="rgb_array") for _ in range(2)]
+    runs = []
+    for scribbled, env in enumerate(envs):
+        obs, info = env.reset(seed=4)
+        record = [(obs.copy(), {k: np.copy(v) for k, v in info.items()})]
+        if scribbled:
+            _scribble(obs, info)
+        frames = []
+        for k in range(40):
+            obs, r, _, _, info = env.step(np.full(3, 0.4 * np.sin(k / 6), dtype=np.float32))
+            record.append((obs.copy(), {key: np.copy(v) for key, v in info.items()}))
+            if scribbled:
+                _scribble(obs, info)
+            if k % 13 == 0:
+                frames.append(env.render())
+        runs.append((record, frames))
+    (plain, plain_frames), (touched, touched_frames) = runs
+    for (o1, i1), (o2, i2) in zip(plain, touched, strict=True):
+        assert o1.tobytes() == o2.tobytes()
+        assert all(np.asarray(i1[k]).tobytes() == np.asarray(i2[k]).tobytes() for k in i1)
+    for f1, f2 in zip(plain_frames, touched_frames, strict=True):
+        np.testing.assert_array_equal(f1, f2)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -198,3 +200,80 @@ def test_arms_reset_one_at_a_time_still_equal_single_envs(env_id):
         for k, env in enumerate(singles):
             o, r, _, _, i = env.step(actions[k])
             assert o.tobytes() == obs[k].tobytes() and r == reward[k] and _same(i, info, k), f"arm {k} step {t}"
+
+
+def _arrays(value, path="") -> list[tuple[str, np.ndarray]]:
+    """Every array in a step's outputs, nested info dicts included, by its path."""
+    if isinstance(value, np.ndarray):
+        return [(path, value)]
+    if isinstance(value, dict):
+        return [item for k, v in value.items() for item in _arrays(v, f"{path}[{k!r}]")]
+    if isinstance(value, (list, tuple)):
+        return [item for k, v in enumerate(value) for item in _arrays(v, f"{path}[{k}]")]
+    return []
+
+
+def _scribble(outputs) -> None:
+    for _, v in _arrays(outputs):
+        if v.flags.writeable:
+            v[...] = ~v if v.dtype == np.bool_ else v + 1
+
+
+def _assert_fresh(outputs, internals: dict[str, np.ndarray]) -> None:
+    """No two arrays of the outputs share memory, and none shares memory with the env's own."""
+    arrays = _arrays(outputs)
+    for i, (name, a) in enumerate(arrays):
+        for other, b in arrays[i + 1 :]:
+            assert not np.shares_memory(a, b), f"{name} and {other} share memory"
+        for other, b in internals.items():
+            assert not np.shares_memory(a, b), f"{name} shares memory with the env's {other}"
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_writing_into_the_batchs_outputs_changes_nothing(mode):
+    """obs, rewards, flags and every info array of the batch are fresh (issue 23, item 3): no two
+    share memory (each "_key" mask its own), none is the env's state, and a batch whose outputs are
+    scribbled on steps bit for bit as one left alone, through the autoresets of every mode."""
+    vecs = [
+        gym.make_vec(
+            "CDRA-Track-v0", num_envs=2, vectorization_mode="vector_entry_point", duration=0.05, autoreset_mode=mode
+        )
+        for _ in range(2)
+    ]
+    runs = []
+    for scribbled, vec in enumerate(vecs):
+        base = vec.unwrapped
+        internals = {k: v for k, v in vars(base).items() if isinstance(v, np.ndarray)}
+        out = vec.reset(seed=[5, 6])
+        record = [pickle.dumps(out)]
+        for k in range(25):
+            _assert_fresh(out, internals)
+            if scribbled:
+                _scribble(out)
+            if mode is AutoresetMode.DISABLED and base._trunc.any():
+                out = vec.reset(options={"reset_mask": base._trunc.copy()})
+            else:
+                out = vec.step(np.full((2, 3), 0.5 * np.sin(k / 4), dtype=np.float32))
+            record.append(pickle.dumps(out))
+        runs.append(record)
+    assert runs[0] == runs[1]
+
+
+def test_writing_into_the_sb3_adapters_outputs_changes_nothing():
+    from cdra_gym.envs.sb3 import CDRAVecEnv
+
+    keys = ("ee_pos", "pulley_angles", "joint_on_stop")
+    envs = [CDRAVecEnv("CDRA-Track-v0", num_envs=2, seed=3, duration=0.05, info_keys=keys) for _ in range(2)]
+    runs = []
+    for scribbled, env in enumerate(envs):
+        internals = {k: v for k, v in vars(env.vec).items() if isinstance(v, np.ndarray)}
+        out = env.reset()
+        record = [pickle.dumps(out)]
+        for k in range(25):
+            _assert_fresh(out, internals)
+            if scribbled:
+                _scribble(out)
+            out = env.step(np.full((2, 3), 0.5 * np.sin(k / 4), dtype=np.float32))
+            record.append(pickle.dumps(out))
+        runs.append(record)
+    assert runs[0] == runs[1]

@@ -20,6 +20,9 @@ after an episode ends resets that arm, ignores its action and returns its first 
 reward 0), ``SAME_STEP`` (the arm resets within the step that ended it; the last observation and
 info are in ``info["final_obs"]`` and ``info["final_info"]``) and ``DISABLED`` (``reset(options=
 {"reset_mask": mask})`` resets the chosen arms). ``render()`` draws the first arm.
+
+The observations, rewards, flags and every info array (each ``"_key"`` mask and ``final_info``'s
+too) are fresh arrays: writing into them changes nothing in the batch nor in another output.
 """
 
 from __future__ import annotations
@@ -207,8 +210,9 @@ class CDRAVectorEnv(VectorEnv):
             for i in np.flatnonzero(truncated):
                 self.envs[i].reset()
             info["final_obs"] = np.where(truncated[:, None], final_obs, np.nan).astype(np.float32)
-            info["final_info"] = {k: v for k, v in info.items() if k != "final_obs"}
-            info["_final_obs"] = info["_final_info"] = truncated.copy()
+            # copies: the last info keeps its own arrays when the fresh arms' entries replace them
+            info["final_info"] = {k: v.copy() for k, v in info.items() if k != "final_obs"}
+            info["_final_obs"], info["_final_info"] = truncated.copy(), truncated.copy()
             fresh = self._infos(self._info.copy(), np.zeros((self.num_envs, 3)))
             for k in fresh:
                 if not k.startswith("_"):
@@ -261,9 +265,8 @@ class CDRAVectorEnv(VectorEnv):
         out["step"] = self._ti[:, K.I_T].copy()
         out["reward_track"] = terms[:, K.R_TRACK].copy()
         out["reward_smooth"] = terms[:, K.R_SMOOTH].copy()
-        every = np.ones(n, dtype=np.bool_)
         for key in list(out):
-            out["_" + key] = every
+            out["_" + key] = np.ones(n, dtype=np.bool_)  # a mask of its own: no two entries share memory
         return out
 
 
