@@ -9,7 +9,7 @@ compiled call (``cdra_gym.envs.vector``).
 
 from gymnasium.envs.registration import register
 
-from cdra_gym.envs.presets import TASKS, WORLDS, env_id
+from cdra_gym.envs.presets import TASKS, WORLDS, entry_name, env_id
 from cdra_gym.physics import ArmParams, ArmSim
 
 __version__ = "0.4.0"
@@ -26,9 +26,8 @@ for _world in WORLDS:
     for _task in TASKS:
         register(
             id=env_id(_task, _world),
-            entry_point="cdra_gym.envs.presets:make",
-            vector_entry_point="cdra_gym.envs.vector:preset",
-            kwargs={"task": _task, "world": _world},
+            entry_point=f"cdra_gym.envs.presets:{entry_name(_task, _world)}",
+            vector_entry_point=f"cdra_gym.envs.vector:{entry_name(_task, _world)}",
         )
 
 ENV_IDS = tuple(env_id(t) for t in TASKS) + tuple(env_id(t, w) for w in WORLDS for t in TASKS)

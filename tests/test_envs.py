@@ -486,3 +486,46 @@ def test_writing_into_obs_and_info_changes_neither_the_env_nor_its_pictures(mode
         assert all(np.asarray(i1[k]).tobytes() == np.asarray(i2[k]).tobytes() for k in i1)
     for f1, f2 in zip(plain_frames, touched_frames, strict=True):
         np.testing.assert_array_equal(f1, f2)
+
+
+def test_a_field_fixed_in_params_is_not_drawn_by_a_randomized_preset():
+    """Issue 23, item 4: the user's value stays (it was drawn over: stiffness 3464, payload 0.318 kg)."""
+    from cdra_gym.envs.presets import WORLDS
+
+    env = gym.make("CDRA-Circle-Randomized-v0", params={"cable_stiffness": 2e4, "payload_mass": 0}).unwrapped
+    assert set(env.randomize) == set(WORLDS["Randomized"].randomize) - {"cable_stiffness", "payload_mass"}
+    backlash = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        assert (env.params.cable_stiffness, env.params.payload_mass) == (2e4, 0.0)
+        backlash.add(env.params.backlash)
+    assert len(backlash) == 4  # the fields the user left alone are still drawn
+    vec = gym.make_vec(
+        "CDRA-Circle-Randomized-v0", 2, vectorization_mode="vector_entry_point", params={"backlash": 0.5}
+    )
+    vec.reset(seed=0)
+    assert all(e.params.backlash == 0.5 for e in vec.unwrapped.envs)
+
+
+def test_an_armparams_instance_on_a_randomized_preset_is_refused_unless_every_draw_is_given():
+    box = {"payload_mass": (0.1, 0.1), "cable_stiffness": (2e4, 2e4), "cable_damping": (1e2, 1e2), "backlash": (1, 1)}
+    with pytest.raises(ValueError, match=r"params: an ArmParams instance .* CDRA-Track-Randomized-v0 draws backlash"):
+        gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(payload_mass=0.1))
+    with pytest.raises(ValueError, match="draws backlash, cable_damping on every reset"):
+        gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(), randomize=dict(list(box.items())[:2]))
+    env = gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(), randomize=box).unwrapped
+    env.reset(seed=0)
+    assert (env.params.payload_mass, env.params.backlash) == (0.1, 1.0)
+
+
+@pytest.mark.parametrize("kwargs", [{"task": "Circle", "world": "SoftCable"}, {"task": "Circle"}, {"world": "Nope"}])
+def test_a_preset_id_refuses_another_task_or_world(kwargs):
+    """Issue 23, item 4: CDRA-Rhombus-Horizontal-v0 with task='Circle', world='SoftCable' gave a
+    vertical CircleEnv whose spec.id said Rhombus-Horizontal."""
+    names = "|".join(f"{k}={v!r}" for k, v in kwargs.items())
+    with pytest.raises(ValueError, match=rf"({names}).*CDRA-Rhombus-Horizontal-v0 sets its task and world"):
+        gym.make("CDRA-Rhombus-Horizontal-v0", **kwargs)
+    with pytest.raises(ValueError, match="CDRA-Rhombus-Horizontal-v0 sets its task and world"):
+        gym.make_vec("CDRA-Rhombus-Horizontal-v0", 2, vectorization_mode="vector_entry_point", **kwargs)
+    env = gym.make("CDRA-Rhombus-Horizontal-v0")
+    assert type(env.unwrapped) is RhombusEnv and env.unwrapped.params.gravity == 0.0

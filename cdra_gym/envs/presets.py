@@ -11,9 +11,12 @@ randomised box) and writes ``docs/presets.md``.
 {table}
 
 Arguments given to ``gym.make`` merge over the preset (``make``): ``params`` given as a dict of
-field overrides merges over the preset's params, ``randomize`` merges range by range over the
-preset's ranges (a field given as ``(v, v)`` is pinned at v), and an ``ArmParams`` instance is a
-complete parameter set that replaces the preset's params. Every other argument is the env's own.
+field overrides merges over the preset's params, and a field it fixes is no longer drawn by the
+preset (``params={{"payload_mass": 0}}`` on a Randomized id keeps the payload at 0); ``randomize``
+merges range by range over the preset's ranges (a field given as ``(v, v)`` is pinned at v); an
+``ArmParams`` instance is a complete parameter set that replaces the preset's params (refused on a
+world that draws fields the user's ``randomize`` does not cover: it would fix them all). ``task``
+and ``world`` are the id's own and refused as arguments. Every other argument is the env's own.
 
 >>> import gymnasium as gym, cdra_gym
 >>> env = gym.make("CDRA-Rhombus-Horizontal-v0", params={{"payload_mass": 0.1}})
@@ -24,6 +27,9 @@ complete parameter set that replaces the preset's params. Every other argument i
 >>> _, info = env.reset(seed=0)
 >>> sorted(env.unwrapped.randomize)
 ['backlash', 'cable_damping', 'cable_stiffness', 'payload_mass']
+>>> env = gym.make("CDRA-Track-Randomized-v0", params={{"payload_mass": 0.0}})
+>>> sorted(env.unwrapped.randomize)
+['backlash', 'cable_damping', 'cable_stiffness']
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from typing import Any
 from cdra_gym.envs.cdra_env import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
 from cdra_gym.physics import ArmParams
 
-__all__ = ["TASKS", "WORLDS", "World", "env_id", "make"]
+__all__ = ["TASKS", "WORLDS", "World", "entry_name", "env_id", "make"]
 
 TASKS: dict[str, type[CDRAEnv]] = {"Rhombus": RhombusEnv, "Circle": CircleEnv, "Track": TrackEnv}
 """The task part of an id (CDRA-<Task>-v0) and the env class that holds it."""
@@ -54,16 +60,29 @@ class World:
     randomize: Mapping[str, tuple] = field(default_factory=dict)
     """Per-reset ranges (the ``randomize`` argument: (low, high) uniform, (low, high, "log"))."""
 
-    def merged(self, kwargs: Mapping[str, Any]) -> dict[str, Any]:
-        """The env arguments: ``kwargs`` merged over this preset (see the module docstring)."""
+    def merged(self, kwargs: Mapping[str, Any], name: str = "this world") -> dict[str, Any]:
+        """The env arguments: ``kwargs`` merged over this preset (see the module docstring);
+        ``name`` (the id) is what an error calls the preset."""
         out = dict(kwargs)
-        params = kwargs.get("params")
+        params, randomize = kwargs.get("params"), kwargs.get("randomize")
+        fixed: set[str] = set()
         if params is None:
             out["params"] = dict(self.params)
         elif isinstance(params, Mapping):
             out["params"] = {**self.params, **params}
-        if self.randomize:
-            out["randomize"] = {**self.randomize, **(kwargs.get("randomize") or {})}
+            fixed = set(params)  # the user's values: the preset no longer draws these fields
+        if not self.randomize or not (randomize is None or isinstance(randomize, Mapping)):
+            return out  # nothing to merge, or a randomize the env refuses, naming it
+        drawn = {k: v for k, v in self.randomize.items() if k not in fixed}
+        if isinstance(params, ArmParams):
+            left = sorted(set(drawn) - set(randomize or {}))
+            if left:
+                raise ValueError(
+                    f"params: an ArmParams instance fixes every field, but {name} draws {', '.join(left)} on every "
+                    f"reset; give params as a dict of the fields to fix (the preset then draws the others), or "
+                    f"randomize={{field: (v, v)}} to pin a drawn one"
+                )
+        out["randomize"] = {**drawn, **(randomize or {})}
         return out
 
 
@@ -105,10 +124,45 @@ def env_id(task: str, world: str | None = None) -> str:
 
 
 def make(task: str, world: str, **kwargs: Any) -> CDRAEnv:
-    """The env of ``task`` in ``world`` with ``kwargs`` merged over the preset: the entry point
-    of every CDRA-<Task>-<World>-v0 id."""
-    env_id(task, world)  # unknown names raise ValueError
-    return TASKS[task](**WORLDS[world].merged(kwargs))
+    """The env of ``task`` in ``world`` with ``kwargs`` merged over the preset (the module
+    docstring says how); ``gym.make(env_id(task, world), **kwargs)`` calls it."""
+    name = env_id(task, world)  # unknown names raise ValueError
+    return TASKS[task](**WORLDS[world].merged(kwargs, name))
+
+
+def entry_name(task: str, world: str) -> str:
+    """The name of the entry point of CDRA-<task>-<world>-v0, here and in ``cdra_gym.envs.vector``
+    (one per id, so that no argument given to ``gym.make`` can change the id's task or world)."""
+    env_id(task, world)
+    return f"{task.lower()}_{world.lower()}"
+
+
+def refuse_task_and_world(task: str, world: str, kwargs: Mapping[str, Any]) -> None:
+    """ValueError if ``kwargs`` carry ``task`` or ``world``: a preset id fixes both."""
+    given = {k: kwargs[k] for k in ("task", "world") if k in kwargs}
+    if given:
+        args = ", ".join(f"{k}={v!r}" for k, v in given.items())
+        try:
+            hint = f"; make {env_id(given.get('task', task), given.get('world', world))} instead"
+        except ValueError:
+            hint = ""
+        raise ValueError(f"{args}: {env_id(task, world)} sets its task and world, they are not arguments{hint}")
+
+
+def _entry(task: str, world: str) -> Any:
+    def entry(**kwargs: Any) -> CDRAEnv:
+        refuse_task_and_world(task, world, kwargs)
+        return make(task, world, **kwargs)
+
+    entry.__name__ = entry.__qualname__ = entry_name(task, world)
+    entry.__doc__ = f"The entry point of {env_id(task, world)}: ``make({task!r}, {world!r}, **kwargs)``."
+    return entry
+
+
+# one entry point per id, a module attribute (gymnasium's "module:attribute" entry points)
+for _world in WORLDS:
+    for _task in TASKS:
+        globals()[entry_name(_task, _world)] = _entry(_task, _world)
 
 
 def _range(bounds: tuple) -> str:

@@ -301,8 +301,26 @@ circle = _task_entry("Circle")
 track = _task_entry("Track")
 
 
-def preset(num_envs: int = 1, *, task: str, world: str, **kwargs: Any) -> CDRAVectorEnv:
-    """The vector entry point of every CDRA-<Task>-<World>-v0 id."""
-    from cdra_gym.envs.presets import make
+def _preset_entry(task: str, world: str) -> Callable[..., CDRAVectorEnv]:
+    from cdra_gym.envs import presets
 
-    return make_vector(make, num_envs, task=task, world=world, **kwargs)
+    def entry(num_envs: int = 1, **kwargs: Any) -> CDRAVectorEnv:
+        presets.refuse_task_and_world(task, world, kwargs)
+        return make_vector(presets.make, num_envs, task=task, world=world, **kwargs)
+
+    entry.__name__ = entry.__qualname__ = presets.entry_name(task, world)
+    entry.__doc__ = f"The vector entry point of {presets.env_id(task, world)}."
+    return entry
+
+
+def _register_preset_entries() -> None:
+    # one entry point per id, a module attribute (gymnasium's "module:attribute" entry points)
+    from cdra_gym.envs.presets import TASKS, WORLDS
+
+    for world in WORLDS:
+        for task in TASKS:
+            entry = _preset_entry(task, world)
+            globals()[entry.__name__] = entry
+
+
+_register_preset_entries()
