@@ -1,8 +1,8 @@
 """Classical baselines that need no learning: inverse kinematics with a PI loop, the same inverse
 kinematics behind an inverse deadband driven by the measured link angles, and a floor.
 
-``IKPIAgent`` inverts the nominal geometry (``cdra_gym.physics.inverse_kinematics`` at the start,
-then damped least squares warm-started along the path), corrects it by a PI loop on the measured
+``IKPIAgent`` inverts the nominal geometry (damped least squares warm-started along the path from
+the pose the env started the arm at), corrects it by a PI loop on the measured
 end-effector error, turns the joint angles into pulley angles
 with the backlash taken up against gravity (``holding_pulley_angles``) and moves the pulleys there
 within the rate limit. ``BacklashAgent`` turns the same joint path into pulley motion that puts a
@@ -32,7 +32,7 @@ from cdra_gym.physics import (
 def unwrapped_cdra(env: gym.Env) -> Any:
     """The CDRA env under any wrappers; TypeError naming the missing attribute for another env."""
     base = env.unwrapped
-    for attr in ("reference", "action_mode", "base_params", "action_for"):
+    for attr in ("reference", "action_mode", "base_params", "action_for", "start_joint_angles"):
         if not hasattr(base, attr):
             raise TypeError(f"{type(base).__name__} is not a CDRA env (no {attr!r}); these agents need CDRAEnv")
     return base
@@ -98,13 +98,17 @@ class IKPIAgent:
         self._env = None
 
     def reset(self, env: gym.Env) -> None:
-        """Read the reference, action mode and nominal params of the (unwrapped) env."""
+        """Read the reference, action mode, nominal params and start pose of the (unwrapped) env,
+        after its reset: the IK follows the path from the pose the arm is in (not from
+        ``inverse_kinematics(reference[0])``, which may reach the first point on another branch:
+        a random CDRA-Track-v0 reference then made the MSE 2.05e-2 instead of 6.4e-10)."""
         base = unwrapped_cdra(env)
         self._env = base
         self.params = self._fixed_params or base.base_params
         self._integral = np.zeros(2)
         self._saturated = False
-        self._q = inverse_kinematics(base.reference[0], self.params)
+        lim = self.params.joint_limit
+        self._q = np.clip(base.start_joint_angles, -lim, lim)
 
     def take_over(self, env: gym.Env, joint_angles: np.ndarray) -> None:
         """Reset for ``env`` mid-episode, from the joint angles (rad) the arm is at: the hand-over from
@@ -146,8 +150,8 @@ class IKPIAgent:
 def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarray:
     """Joint angles (rad) that reach ``target`` (m): damped least squares warm-started at ``q``,
     within the joint limits; outside the workspace, the closest reach from there. Unlike
-    ``inverse_kinematics`` (used at reset), it never restarts from another pose, so an arm that
-    follows a path with it cannot jump to a mirror-image branch."""
+    ``inverse_kinematics``, it never restarts from another pose, so an arm that follows a path
+    with it cannot jump to a mirror-image branch."""
     q = np.asarray(q, dtype=float).copy()
     lim = params.joint_limit
     for _ in range(50):
@@ -160,18 +164,25 @@ def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarra
 
 
 class JointPath:
-    """The absolute link angles along a reference, from ``follow_ik`` (started at
-    ``inverse_kinematics`` of its first point), computed as far as they are asked for.
+    """The absolute link angles along a reference, from ``follow_ik`` started at ``start``,
+    computed as far as they are asked for.
 
     Args:
         reference: (N, 2) end-effector points, m.
         params: the geometry to invert.
+        start: the relative joint angles (rad) the path starts from: the pose the arm is in
+            (``env.unwrapped.start_joint_angles``); None: ``inverse_kinematics`` of the first point,
+            which may reach it on another branch than the arm's.
     """
 
-    def __init__(self, reference: np.ndarray, params: ArmParams) -> None:
+    def __init__(self, reference: np.ndarray, params: ArmParams, start: np.ndarray | None = None) -> None:
         self.reference = np.asarray(reference, dtype=float)
         self.params = params
-        self._q = inverse_kinematics(self.reference[0], params)
+        if start is None:
+            self._q = inverse_kinematics(self.reference[0], params)
+        else:
+            lim = params.joint_limit
+            self._q = follow_ik(np.clip(np.asarray(start, dtype=float), -lim, lim), self.reference[0], params)
         self._phi = [absolute_angles(self._q)]
 
     def angles(self, k: int) -> np.ndarray:
@@ -326,7 +337,7 @@ class BacklashAgent:
         self._env = base
         self.params = self._fixed_params or base.base_params
         self.law = InverseDeadband(self.params, **self._law_settings)
-        self.path = JointPath(base.reference, self.params)
+        self.path = JointPath(base.reference, self.params, start=base.start_joint_angles)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The pulley action (env units) for this step; needs info's joint_angles, joint_velocities,

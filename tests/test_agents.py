@@ -373,3 +373,39 @@ def test_ikpi_takes_over_from_the_pose_the_arm_is_in():
     agent.take_over(env, np.array([2.0, -2.0, 0.0]))  # beyond the joint limits: clipped
     assert np.abs(agent._q).max() <= env.unwrapped.params.joint_limit
     assert env.action_space.contains(np.asarray(agent.act(obs, info), dtype=np.float32))
+
+
+@pytest.mark.parametrize("name", ["ik-pi", "ik-bc"])
+def test_classical_agents_start_from_the_pose_the_env_is_in(name):
+    """Issue 23, item 6: a random CDRA-Track-v0 reference starts the arm at the pose it was drawn
+    from, not at inverse_kinematics(reference[0]) (another pose reaching the same point); an agent
+    that started its path there tracked it at MSE 2.05e-2 (seed 0, 10 s) against 6.4e-10 with the
+    same reference fixed. Now both are small, and the agent's path starts at the env's pose."""
+    from cdra_gym.physics import inverse_kinematics
+
+    for seed in (0, 2):
+        env = gym.make("CDRA-Track-v0", duration=1.0)
+        env.reset(seed=seed)
+        base = env.unwrapped
+        assert np.abs(base.start_joint_angles - inverse_kinematics(base.reference[0], base.params)).max() > 0.5
+        random = run_episode(env, agents.make(name), seed=seed).metrics()["mse"]
+        fixed = gym.make("CDRA-Track-v0", reference=base.reference.copy())
+        assert random < 1e-5 and random < 10 * run_episode(fixed, agents.make(name), seed=seed).metrics()["mse"]
+
+
+def test_agents_start_from_a_noisy_start_pose():
+    from cdra_gym.physics import forward_kinematics, inverse_kinematics
+
+    env = gym.make("CDRA-Track-v0", duration=1.0, init_noise=0.05)
+    env.reset(seed=0)
+    base = env.unwrapped
+    q = base.start_joint_angles
+    pi, bc = IKPIAgent(), BacklashAgent()
+    pi.reset(env)
+    bc.reset(env)
+    np.testing.assert_array_equal(pi._q, q)
+    # the path starts on the reference's first point, from the arm's pose (not from the IK's)
+    np.testing.assert_allclose(forward_kinematics(bc.path._q, base.params), base.reference[0], atol=1e-9)
+    assert np.abs(bc.path._q - q).max() < 0.1 < np.abs(bc.path._q - inverse_kinematics(base.reference[0])).max()
+    with pytest.raises(RuntimeError, match="reset"):
+        gym.make("CDRA-Rhombus-v0").unwrapped.start_joint_angles  # noqa: B018

@@ -237,7 +237,7 @@ class NNMPCAgent:
             from agents.classical import IKPIAgent
 
             self._fallback = IKPIAgent()
-            self._fallback.reset(env)  # a surrogate plant reports no joints: ik-pi then starts from its own IK
+            self._fallback.reset(env)  # from the pose the env started the arm at (a surrogate plant too)
         self.fallback_step: int | None = None
         online = AffineRLS(self.config.rls_forgetting) if self.config.online_update == "rls" else None
         self.predictor = make_predictor(self.surrogate, online)

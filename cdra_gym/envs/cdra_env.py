@@ -186,7 +186,8 @@ _DOC_COMMON = """
     At rest with the end effector on the reference's first point: the joint angles come from the
     inverse kinematics (the home pose, all joints 0, for the paper tasks; the pose a random
     CDRA-Track-v0 reference was drawn from) and the pulleys sit at
-    the angles that hold that pose with the backlash taken up against gravity. Opt-in and seeded
+    the angles that hold that pose with the backlash taken up against gravity;
+    ``env.unwrapped.start_joint_angles`` is that pose (noise included). Opt-in and seeded
     from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
     ``randomize`` draws ArmParams fields on every reset, each from its range: ``(low, high)``
     uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``).
@@ -455,6 +456,7 @@ class CDRAEnv(gym.Env):
             q = np.clip(q + rng.uniform(-self.init_noise, self.init_noise, 3), -lim, lim)
         if self._pool is not None and isinstance(self.sim, ArmSim):
             self._pool.release(self.sim)
+        self._start_q = np.array(q, dtype=float)
         self.sim = self._make_plant(q, holding_pulley_angles(q, self.params))
         self._fast = isinstance(self.sim, ArmSim) and self.sim._st is self._plant_rows[2]
         if self._fast and self._pool is None:
@@ -529,6 +531,16 @@ class CDRAEnv(gym.Env):
     def t(self) -> int:
         """Control steps since reset."""
         return int(self._ti[0, I_T])
+
+    @property
+    def start_joint_angles(self) -> np.ndarray:
+        """The relative joint angles C, B, A (rad) the last reset put the arm at (see Starting
+        State): where a controller's inverse kinematics starts. A random CDRA-Track-v0 reference
+        starts at the pose it was drawn from, which the inverse kinematics of its first point need
+        not find (another branch reaches the same point)."""
+        if not self._started:
+            raise RuntimeError("call reset() before start_joint_angles")
+        return self._start_q.copy()
 
     @property
     def _pulley_speed(self) -> np.ndarray:
