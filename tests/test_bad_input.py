@@ -211,3 +211,85 @@ def test_nn_mpc_agent_loads_a_dynamic_surrogate_by_path():
     agent.reset(env)
     assert agent.surrogate.kind == "dynamic"
     assert env.action_space.contains(agent.act(obs, info).astype(np.float32))
+
+
+# ---------------------------------------------------------------------------- issue 23, item 9
+def test_too_many_substeps_are_refused_naming_substeps_not_the_cable():
+    from cdra_gym.physics.params import MAX_PYMUNK_STEPS
+
+    for make in (
+        lambda: ArmParams(substeps=MAX_PYMUNK_STEPS + 1),
+        lambda: gym.make("CDRA-Rhombus-v0", params={"substeps": 1001}),
+    ):
+        with pytest.raises(ValueError, match=r"ArmParams.substeps must be at most 1000") as err:
+            make()
+        assert "cable" not in str(err.value)
+    assert ArmParams(substeps=MAX_PYMUNK_STEPS).pymunk_steps == MAX_PYMUNK_STEPS
+
+
+@pytest.mark.parametrize("env_id", ["CDRA-Track-v0", "CDRA-Track-Randomized-v0", "CDRA-Track-Horizontal-v0"])
+@pytest.mark.parametrize("randomize", [[("payload_mass", 0.0, 1.0)], "payload_mass", 3.0])
+def test_a_randomize_that_is_not_a_dict_is_refused_alike_on_every_id(env_id, randomize):
+    with pytest.raises(ValueError, match="randomize must be a dict"):
+        gym.make(env_id, randomize=randomize)
+
+
+def _actions(shape):
+    masked = np.ma.masked_array(np.zeros(shape), mask=np.zeros(shape, dtype=bool))
+    masked[..., 1] = np.ma.masked
+    return [
+        (np.full(shape, 0.5 + 0.5j), "real"),
+        (np.full(shape, 0.5 + 0j), "real"),  # a zero imaginary part is still a complex action
+        ([[0.1 + 1j] * 3] * shape[0] if len(shape) == 2 else [0.1 + 1j, 0.0, 0.0], "real"),
+        (masked, "masked"),
+        (np.array(["0.1", "x", "0"] * (shape[0] if len(shape) == 2 else 1)).reshape(shape), "numbers"),
+        (np.full(shape, None), "finite"),  # None converts to NaN
+    ]
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_complex_masked_and_non_numeric_actions_are_refused(case):
+    """The imaginary part and the mask were dropped without a word; the env steps on nothing."""
+    env = gym.make("CDRA-Rhombus-v0").unwrapped
+    env.reset(seed=0)
+    action, match = _actions((3,))[case]
+    with pytest.raises(ValueError, match=rf"action .*{match}"):
+        env.step(action)
+    assert env.t == 0
+    vec = gym.make_vec("CDRA-Rhombus-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    actions, match = _actions((2, 3))[case]
+    with pytest.raises(ValueError, match=rf"actions .*{match}"):
+        vec.step(actions)
+    assert vec.unwrapped.envs[0].t == 0
+
+
+def test_a_masked_array_with_nothing_masked_and_a_list_are_plain_actions():
+    env = gym.make("CDRA-Rhombus-v0").unwrapped
+    results = []
+    for action in (np.array([0.3, -0.2, 0.1]), np.ma.masked_array([0.3, -0.2, 0.1]), [0.3, -0.2, 0.1]):
+        env.reset(seed=0)
+        results.append(env.step(action)[0].tobytes())
+    assert len(set(results)) == 1
+
+
+def test_the_sb3_adapter_refuses_a_complex_action():
+    from cdra_gym.envs.sb3 import CDRAVecEnv
+
+    env = CDRAVecEnv("CDRA-Rhombus-v0", num_envs=2, seed=0)
+    env.reset()
+    with pytest.raises(ValueError, match="actions .*real"):
+        env.step(np.full((2, 3), 0.5 + 0.5j))
+
+
+@pytest.mark.parametrize("options", [{"reference": np.zeros((10, 2))}, {"seed": 3}, {"reset_mask": [True]}])
+def test_reset_refuses_options_it_does_not_take(options):
+    env = gym.make("CDRA-Track-v0").unwrapped
+    with pytest.raises(ValueError, match=rf"options.*{next(iter(options))}"):
+        env.reset(seed=0, options=options)
+    for empty in (None, {}):
+        env.reset(seed=0, options=empty)
+    vec = gym.make_vec("CDRA-Track-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    bad = {k: v for k, v in options.items() if k != "reset_mask"} or {"reset_masks": [True, True]}
+    with pytest.raises(ValueError, match=rf"options.*reset_mask.*{next(iter(bad))}"):
+        vec.reset(seed=0, options=bad)

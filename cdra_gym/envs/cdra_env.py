@@ -127,7 +127,8 @@ _DOC_COMMON = """
     ## Action Space
 
     ``Box(-1, 1, (3,), float32)``, one entry per pulley (C, B, A). Values outside [-1, 1] are
-    clipped; a NaN or infinite action, or one of the wrong shape, raises ``ValueError``.
+    clipped; a NaN or infinite action, one of the wrong shape, a complex one, a masked array with
+    masked entries or one that is not numbers raises ``ValueError``.
 
     | action_mode | meaning of a_i |
     |---|---|
@@ -190,7 +191,8 @@ _DOC_COMMON = """
     ``env.unwrapped.start_joint_angles`` is that pose (noise included). Opt-in and seeded
     from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
     ``randomize`` draws ArmParams fields on every reset, each from its range: ``(low, high)``
-    uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``).
+    uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``). ``reset`` takes no
+    ``options``: a non-empty dict raises ``ValueError`` naming its keys.
 
     ## Episode End
 
@@ -266,6 +268,14 @@ _DOC_HISTORY = """
       construction; the plant and the step are compiled (the same results to the bit, from every
       start the old code built whole); every id has a native vector env
       (``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``).
+    * v0, after cdra-gym 0.4.0: arguments that were changed or dropped without a word raise
+      ValueError: a complex action, a masked one with masked entries, ``reset(options=...)`` with
+      any key (the vector env takes only ``reset_mask``), ``substeps`` above 1000, ``task`` or
+      ``world`` on a preset id, an ArmParams instance on a world that draws fields the user's
+      ``randomize`` leaves; a field given in ``params`` on a Randomized id is no longer drawn (it
+      was drawn over the user's value); a ``randomize`` that is not a dict raises on a preset id as
+      on the others (before, a TypeError); each of the vector env's info masks is an array of its
+      own; ``env.unwrapped.start_joint_angles`` is the pose a reset starts the arm at.
 """
 
 
@@ -394,7 +404,7 @@ class CDRAEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float)
+        a = action_array(action, "action")
         if a.shape != (3,):
             raise ValueError(f"action must have shape (3,), got {a.shape}")
         t = int(self._ti[0, I_T])
@@ -444,6 +454,11 @@ class CDRAEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options:
+            raise ValueError(
+                f"reset(options=...): {type(self).__name__} takes no options, got {sorted(map(str, options))}; "
+                f"the reference, params and randomize are arguments of the env (gym.make)"
+            )
         super().reset(seed=seed)
         rng = self.np_random
         self.params = self.base_params
@@ -766,6 +781,24 @@ class TrackEnv(CDRAEnv):
         if self._fixed_reference is None:
             return self._random_q0.copy()
         return super()._start_joint_angles()
+
+
+def action_array(action: Any, name: str = "action") -> np.ndarray:
+    """``action`` as a float64 array; ValueError naming ``name`` for a complex action (its imaginary
+    part would be dropped), a masked one with masked entries (the mask would be) and one that is not
+    numbers. The shape and finiteness are the caller's to check."""
+    if type(action) is np.ndarray and action.dtype.kind == "f":
+        return np.asarray(action, dtype=float)  # the common case, checked in nanoseconds
+    if np.ma.isMaskedArray(action):
+        if np.ma.getmaskarray(action).any():
+            raise ValueError(f"{name} has masked entries {action!r}; fill them (np.ma.filled) first")
+        action = np.ma.getdata(action)
+    if np.iscomplexobj(action):
+        raise ValueError(f"{name} must be real, got the complex {np.asarray(action).tolist()}")
+    try:
+        return np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {action!r}") from None
 
 
 _NOT_RANDOMIZABLE = {

@@ -27,6 +27,7 @@ except ImportError as exc:  # pragma: no cover - SB3 is an optional dependency
         "cdra_gym.envs.sb3 needs stable-baselines3: pip install 'cdra-gym[agents]' or stable-baselines3"
     ) from exc
 
+from cdra_gym.envs.cdra_env import action_array
 from cdra_gym.envs.vector import CDRAVectorEnv
 
 __all__ = ["CDRAVecEnv"]
@@ -73,7 +74,7 @@ class CDRAVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        self._actions = np.asarray(action_array(actions, "actions"), dtype=np.float32).reshape(self.num_envs, -1)
 
     def step_wait(self):
         obs, reward, terminated, truncated, info = self.vec.step(self._actions)

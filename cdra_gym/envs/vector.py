@@ -36,7 +36,7 @@ from gymnasium.vector.utils import batch_space
 
 from cdra_gym.envs import _kernels as K
 from cdra_gym.envs import references as refs
-from cdra_gym.envs.cdra_env import CDRAEnv
+from cdra_gym.envs.cdra_env import CDRAEnv, action_array
 from cdra_gym.physics._chipmunk import address
 from cdra_gym.physics.kernels import N_CONSTS, N_SCRATCH, N_STATE, S_TIME
 from cdra_gym.physics.sim import FUNCTIONS, SpacePool
@@ -137,6 +137,12 @@ class CDRAVectorEnv(VectorEnv):
             if len(seeds) != n:
                 raise ValueError(f"reset needs {n} seeds, got {len(seeds)}")
         options = dict(options or {})
+        unknown = sorted(map(str, set(options) - {"reset_mask"}))
+        if unknown:
+            raise ValueError(
+                f"reset(options=...): CDRAVectorEnv takes only options={{'reset_mask': mask}} "
+                f"(autoreset_mode DISABLED), got {unknown}"
+            )
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(n, dtype=np.bool_)
@@ -147,7 +153,7 @@ class CDRAVectorEnv(VectorEnv):
             if self.autoreset_mode is not AutoresetMode.DISABLED and not mask.all():
                 raise ValueError("reset_mask is for autoreset_mode DISABLED")
         for i in np.flatnonzero(mask):
-            self.envs[i].reset(seed=seeds[i], options=options or None)
+            self.envs[i].reset(seed=seeds[i])
         self._needs_reset[mask] = False
         self._rew[mask] = 0.0
         self._started = True
@@ -156,7 +162,7 @@ class CDRAVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=float)
+        a = action_array(actions, "actions")
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
         over = self._ti[:, K.I_T] >= self._ti[:, K.I_LEN] - 1

@@ -112,6 +112,11 @@ class ArmParams:
             if f.name in ("substeps", "solver_iterations"):
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ValueError(f"ArmParams.{f.name} must be a positive integer, got {value!r}")
+                if f.name == "substeps" and value > MAX_PYMUNK_STEPS:
+                    raise ValueError(
+                        f"ArmParams.substeps must be at most {MAX_PYMUNK_STEPS} (MAX_PYMUNK_STEPS, pymunk steps per "
+                        f"control step), got {value!r}"
+                    )
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"ArmParams.{f.name} must be a number, got {value!r}")
