@@ -90,6 +90,7 @@ __all__ = [
     "CircleEnv",
     "RhombusEnv",
     "TrackEnv",
+    "action_array",
     "observation_layout",
 ]
 

@@ -43,7 +43,7 @@ from typing import Any
 from cdra_gym.envs.cdra_env import CDRAEnv, CircleEnv, RhombusEnv, TrackEnv
 from cdra_gym.physics import ArmParams
 
-__all__ = ["TASKS", "WORLDS", "World", "entry_name", "env_id", "make"]
+__all__ = ["TASKS", "WORLDS", "World", "entry_name", "env_id", "make", "refuse_task_and_world"]
 
 TASKS: dict[str, type[CDRAEnv]] = {"Rhombus": RhombusEnv, "Circle": CircleEnv, "Track": TrackEnv}
 """The task part of an id (CDRA-<Task>-v0) and the env class that holds it."""
