@@ -447,3 +447,85 @@ def test_every_reset_starts_whole_on_the_references_first_point(env_id):
         assert np.linalg.norm(info["ee_pos"] - first) < 1e-6, (
             f"{env_id} seed {seed}: starts {np.linalg.norm(info['ee_pos'] - first) * 1e3:.3f} mm off the reference"
         )
+
+
+def _scribble(*values) -> None:
+    """Write into every array of observations and info dicts, as careless code would."""
+    for value in values:
+        items = value.values() if isinstance(value, dict) else [value]
+        for v in items:
+            if isinstance(v, dict):
+                _scribble(v)
+            elif isinstance(v, np.ndarray) and v.flags.writeable:
+                v[...] = ~v if v.dtype == np.bool_ else v + 1
+
+
+@pytest.mark.parametrize("mode", ["rate", "acceleration", "position"])
+def test_writing_into_obs_and_info_changes_neither_the_env_nor_its_pictures(mode):
+    """obs and every info array are fresh copies (issue 23, item 3): an env whose outputs are
+    scribbled on steps and renders bit for bit as one whose outputs are left alone."""
+    envs = [gym.make("CDRA-Track-v0", duration=0.3, action_mode=mode, render_mode="rgb_array") for _ in range(2)]
+    runs = []
+    for scribbled, env in enumerate(envs):
+        obs, info = env.reset(seed=4)
+        record = [(obs.copy(), {k: np.copy(v) for k, v in info.items()})]
+        if scribbled:
+            _scribble(obs, info)
+        frames = []
+        for k in range(40):
+            obs, r, _, _, info = env.step(np.full(3, 0.4 * np.sin(k / 6), dtype=np.float32))
+            record.append((obs.copy(), {key: np.copy(v) for key, v in info.items()}))
+            if scribbled:
+                _scribble(obs, info)
+            if k % 13 == 0:
+                frames.append(env.render())
+        runs.append((record, frames))
+    (plain, plain_frames), (touched, touched_frames) = runs
+    for (o1, i1), (o2, i2) in zip(plain, touched, strict=True):
+        assert o1.tobytes() == o2.tobytes()
+        assert all(np.asarray(i1[k]).tobytes() == np.asarray(i2[k]).tobytes() for k in i1)
+    for f1, f2 in zip(plain_frames, touched_frames, strict=True):
+        np.testing.assert_array_equal(f1, f2)
+
+
+def test_a_field_fixed_in_params_is_not_drawn_by_a_randomized_preset():
+    """Issue 23, item 4: the user's value stays (it was drawn over: stiffness 3464, payload 0.318 kg)."""
+    from cdra_gym.envs.presets import WORLDS
+
+    env = gym.make("CDRA-Circle-Randomized-v0", params={"cable_stiffness": 2e4, "payload_mass": 0}).unwrapped
+    assert set(env.randomize) == set(WORLDS["Randomized"].randomize) - {"cable_stiffness", "payload_mass"}
+    backlash = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        assert (env.params.cable_stiffness, env.params.payload_mass) == (2e4, 0.0)
+        backlash.add(env.params.backlash)
+    assert len(backlash) == 4  # the fields the user left alone are still drawn
+    vec = gym.make_vec(
+        "CDRA-Circle-Randomized-v0", 2, vectorization_mode="vector_entry_point", params={"backlash": 0.5}
+    )
+    vec.reset(seed=0)
+    assert all(e.params.backlash == 0.5 for e in vec.unwrapped.envs)
+
+
+def test_an_armparams_instance_on_a_randomized_preset_is_refused_unless_every_draw_is_given():
+    box = {"payload_mass": (0.1, 0.1), "cable_stiffness": (2e4, 2e4), "cable_damping": (1e2, 1e2), "backlash": (1, 1)}
+    with pytest.raises(ValueError, match=r"params: an ArmParams instance .* CDRA-Track-Randomized-v0 draws backlash"):
+        gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(payload_mass=0.1))
+    with pytest.raises(ValueError, match="draws backlash, cable_damping on every reset"):
+        gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(), randomize=dict(list(box.items())[:2]))
+    env = gym.make("CDRA-Track-Randomized-v0", params=cdra_gym.ArmParams(), randomize=box).unwrapped
+    env.reset(seed=0)
+    assert (env.params.payload_mass, env.params.backlash) == (0.1, 1.0)
+
+
+@pytest.mark.parametrize("kwargs", [{"task": "Circle", "world": "SoftCable"}, {"task": "Circle"}, {"world": "Nope"}])
+def test_a_preset_id_refuses_another_task_or_world(kwargs):
+    """Issue 23, item 4: CDRA-Rhombus-Horizontal-v0 with task='Circle', world='SoftCable' gave a
+    vertical CircleEnv whose spec.id said Rhombus-Horizontal."""
+    names = "|".join(f"{k}={v!r}" for k, v in kwargs.items())
+    with pytest.raises(ValueError, match=rf"({names}).*CDRA-Rhombus-Horizontal-v0 sets its task and world"):
+        gym.make("CDRA-Rhombus-Horizontal-v0", **kwargs)
+    with pytest.raises(ValueError, match="CDRA-Rhombus-Horizontal-v0 sets its task and world"):
+        gym.make_vec("CDRA-Rhombus-Horizontal-v0", 2, vectorization_mode="vector_entry_point", **kwargs)
+    env = gym.make("CDRA-Rhombus-Horizontal-v0")
+    assert type(env.unwrapped) is RhombusEnv and env.unwrapped.params.gravity == 0.0

@@ -20,6 +20,9 @@ after an episode ends resets that arm, ignores its action and returns its first 
 reward 0), ``SAME_STEP`` (the arm resets within the step that ended it; the last observation and
 info are in ``info["final_obs"]`` and ``info["final_info"]``) and ``DISABLED`` (``reset(options=
 {"reset_mask": mask})`` resets the chosen arms). ``render()`` draws the first arm.
+
+The observations, rewards, flags and every info array (each ``"_key"`` mask and ``final_info``'s
+too) are fresh arrays: writing into them changes nothing in the batch nor in another output.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from gymnasium.vector.utils import batch_space
 
 from cdra_gym.envs import _kernels as K
 from cdra_gym.envs import references as refs
-from cdra_gym.envs.cdra_env import CDRAEnv
+from cdra_gym.envs.cdra_env import CDRAEnv, action_array
 from cdra_gym.physics._chipmunk import address
 from cdra_gym.physics.kernels import N_CONSTS, N_SCRATCH, N_STATE, S_TIME
 from cdra_gym.physics.sim import FUNCTIONS, SpacePool
@@ -134,6 +137,12 @@ class CDRAVectorEnv(VectorEnv):
             if len(seeds) != n:
                 raise ValueError(f"reset needs {n} seeds, got {len(seeds)}")
         options = dict(options or {})
+        unknown = sorted(map(str, set(options) - {"reset_mask"}))
+        if unknown:
+            raise ValueError(
+                f"reset(options=...): CDRAVectorEnv takes only options={{'reset_mask': mask}} "
+                f"(autoreset_mode DISABLED), got {unknown}"
+            )
         mask = options.pop("reset_mask", None)
         if mask is None:
             mask = np.ones(n, dtype=np.bool_)
@@ -144,7 +153,7 @@ class CDRAVectorEnv(VectorEnv):
             if self.autoreset_mode is not AutoresetMode.DISABLED and not mask.all():
                 raise ValueError("reset_mask is for autoreset_mode DISABLED")
         for i in np.flatnonzero(mask):
-            self.envs[i].reset(seed=seeds[i], options=options or None)
+            self.envs[i].reset(seed=seeds[i])
         self._needs_reset[mask] = False
         self._rew[mask] = 0.0
         self._started = True
@@ -153,7 +162,7 @@ class CDRAVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=float)
+        a = action_array(actions, "actions")
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
         over = self._ti[:, K.I_T] >= self._ti[:, K.I_LEN] - 1
@@ -207,8 +216,9 @@ class CDRAVectorEnv(VectorEnv):
             for i in np.flatnonzero(truncated):
                 self.envs[i].reset()
             info["final_obs"] = np.where(truncated[:, None], final_obs, np.nan).astype(np.float32)
-            info["final_info"] = {k: v for k, v in info.items() if k != "final_obs"}
-            info["_final_obs"] = info["_final_info"] = truncated.copy()
+            # copies: the last info keeps its own arrays when the fresh arms' entries replace them
+            info["final_info"] = {k: v.copy() for k, v in info.items() if k != "final_obs"}
+            info["_final_obs"], info["_final_info"] = truncated.copy(), truncated.copy()
             fresh = self._infos(self._info.copy(), np.zeros((self.num_envs, 3)))
             for k in fresh:
                 if not k.startswith("_"):
@@ -261,9 +271,8 @@ class CDRAVectorEnv(VectorEnv):
         out["step"] = self._ti[:, K.I_T].copy()
         out["reward_track"] = terms[:, K.R_TRACK].copy()
         out["reward_smooth"] = terms[:, K.R_SMOOTH].copy()
-        every = np.ones(n, dtype=np.bool_)
         for key in list(out):
-            out["_" + key] = every
+            out["_" + key] = np.ones(n, dtype=np.bool_)  # a mask of its own: no two entries share memory
         return out
 
 
@@ -298,8 +307,26 @@ circle = _task_entry("Circle")
 track = _task_entry("Track")
 
 
-def preset(num_envs: int = 1, *, task: str, world: str, **kwargs: Any) -> CDRAVectorEnv:
-    """The vector entry point of every CDRA-<Task>-<World>-v0 id."""
-    from cdra_gym.envs.presets import make
+def _preset_entry(task: str, world: str) -> Callable[..., CDRAVectorEnv]:
+    from cdra_gym.envs import presets
 
-    return make_vector(make, num_envs, task=task, world=world, **kwargs)
+    def entry(num_envs: int = 1, **kwargs: Any) -> CDRAVectorEnv:
+        presets.refuse_task_and_world(task, world, kwargs)
+        return make_vector(presets.make, num_envs, task=task, world=world, **kwargs)
+
+    entry.__name__ = entry.__qualname__ = presets.entry_name(task, world)
+    entry.__doc__ = f"The vector entry point of {presets.env_id(task, world)}."
+    return entry
+
+
+def _register_preset_entries() -> None:
+    # one entry point per id, a module attribute (gymnasium's "module:attribute" entry points)
+    from cdra_gym.envs.presets import TASKS, WORLDS
+
+    for world in WORLDS:
+        for task in TASKS:
+            entry = _preset_entry(task, world)
+            globals()[entry.__name__] = entry
+
+
+_register_preset_entries()
