@@ -12,14 +12,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 import sys
 import threading
 import time
 import traceback
+import zipfile
+import zlib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from cdra_gym.evaluation import EVAL_SEED, HELDOUT, TASK_WORLDS, heldout_references, is_heldout, task_env_id
 
@@ -186,6 +192,10 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # a job's failure must not stop the others; it is reported in the table
         result = {"status": "error", "reason": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
     result.update(job=job, id=job_id(job), job_wall_time_s=time.perf_counter() - t0)
+    if result["status"] == "ok":  # what --resume would refuse to reuse is not a result either
+        fault = result_fault(result) or (episode_fault(result["episode"]) if "episode" in result else None)
+        if fault:
+            result.update(status="error", reason=f"ValueError: the job's result is invalid: {fault}")
     if job.get("progress"):
         Path(job["progress"]).unlink(missing_ok=True)
     return result
@@ -301,3 +311,109 @@ def _evaluate(job: dict[str, Any]) -> dict[str, Any]:
         "pulley_angles": ep.pulley_angles.tolist(),
     }
     return metrics
+
+
+# ---------------------------------------------------------------------------- stored results
+NONNEG_FLOAT_KEYS = {
+    "eval": ("mse", "rmse_mm", "max_error_mm", "ms_per_step", "ms_per_step_p99", "training_wall_time_s"),
+    "train": ("wall_time_s",),
+}
+"""Per job kind: the numbers of an ok result that must be finite and >= 0."""
+NONNEG_INT_KEYS = {"eval": ("steps", "training_steps"), "train": ("num_timesteps",)}
+"""Per job kind: the counts of an ok result (ints >= 0)."""
+EPISODE_COLUMNS = {"time": 1, "ee_pos": 2, "ref_pos": 2, "pulley_angles": 3}
+"""The arrays of a stored episode (episodes/<id>.npz) and their columns (1: a vector)."""
+
+
+def number_fault(value: Any, integer: bool = False) -> str | None:
+    """Why ``value`` is not a finite number >= 0 (an int >= 0 with ``integer``); None if it is."""
+    if integer:
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+        return None if ok else f"{value!r}, not an int >= 0"
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+    return None if ok else f"{value!r}, not a finite number >= 0"
+
+
+def metrics_fault(metrics: Mapping[str, Any], kind: str) -> str | None:
+    """What is wrong with the metrics of an ok ``kind`` job result (or a leaderboard row of an
+    eval): a required key missing, a number not finite and >= 0, a count not an int >= 0, a safety
+    time (optional: absent or None where its flag was not recorded) negative; None if nothing."""
+    for key in (*NONNEG_FLOAT_KEYS[kind], *NONNEG_INT_KEYS[kind]):
+        if key not in metrics:
+            return f"no {key!r}"
+        fault = number_fault(metrics[key], integer=key in NONNEG_INT_KEYS[kind])
+        if fault:
+            return f"{key} is {fault}"
+    if kind == "eval":
+        if not isinstance(metrics.get("action_mode"), str):
+            return f"action_mode is {metrics.get('action_mode')!r}, not a string"
+        for key in SAFETY_KEYS:
+            fault = None if metrics.get(key) is None else number_fault(metrics[key])
+            if fault:
+                return f"{key} is {fault}"
+    return None
+
+
+def result_fault(res: Any) -> str | None:
+    """What is wrong with an ok job result as ``run_job`` returns it and ``DIR/jobs/<id>.json``
+    stores it (None: nothing): its status, its job spec and id, the metrics of its kind."""
+    if not isinstance(res, dict):
+        return f"a JSON {type(res).__name__}, not a job result"
+    if res.get("status") != "ok":
+        return f"status is {res.get('status')!r}, not 'ok'"
+    job = res.get("job")
+    if not isinstance(job, dict) or job.get("kind") not in NONNEG_FLOAT_KEYS:
+        return "no job spec of kind 'train' or 'eval'"
+    try:
+        jid = job_id(job)
+    except (KeyError, TypeError, AttributeError):
+        return "its job spec lacks the fields that name a job"
+    if res.get("id") != jid:
+        return f"id {res.get('id')!r} is not its job's id {jid!r}"
+    for key in ("job_wall_time_s",):
+        fault = number_fault(res.get(key))
+        if fault:
+            return f"{key} is {fault}"
+    if not isinstance(res.get("git_revision", ""), str):
+        return f"git_revision is {res['git_revision']!r}, not a string"
+    if job["kind"] == "train":
+        if not isinstance(res.get("dir"), str):
+            return f"dir is {res.get('dir')!r}, not a path"
+        if not isinstance(res.get("skipped_checkpoints", []), list):
+            return f"skipped_checkpoints is {res['skipped_checkpoints']!r}, not a list"
+    return metrics_fault(res, job["kind"])
+
+
+def episode_fault(episode: Mapping[str, Any]) -> str | None:
+    """What is wrong with an episode record (EPISODE_COLUMNS: finite float arrays of one length,
+    at least the start); None if nothing."""
+    length = None
+    for key, cols in EPISODE_COLUMNS.items():
+        if key not in episode:
+            return f"no {key!r}"
+        try:
+            a = np.asarray(episode[key], dtype=float)
+        except (TypeError, ValueError):
+            return f"{key} is not numeric"
+        shape = (a.shape[0],) if cols == 1 else (a.shape[0], cols)
+        if a.ndim != len(shape) or a.shape != shape or a.shape[0] < 1:
+            return f"{key} has shape {a.shape}, not (steps + 1{'' if cols == 1 else f', {cols}'})"
+        if not np.isfinite(a).all():
+            return f"{key} is not finite"
+        if length is not None and a.shape[0] != length:
+            return f"{key} has {a.shape[0]} rows, time has {length}"
+        length = a.shape[0]
+    return None
+
+
+def read_episode(path: Path) -> tuple[dict[str, np.ndarray] | None, str | None]:
+    """(the arrays, None) of a stored episode ``path``, or (None, what is wrong with it)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            episode = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        return None, f"its episode {path} is missing"
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        return None, f"its episode {path} is unreadable ({type(exc).__name__}: {exc})"
+    fault = episode_fault(episode)
+    return (None, f"its episode {path}: {fault}") if fault else (episode, None)

@@ -10,7 +10,8 @@ over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in ``
 
 One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the run is killed; the
 pool workers end with it). ``--resume`` reuses only the finished jobs whose stored spec matches the
-planned one and reruns the others; without it, the run replaces the results, model dirs and
+planned one and whose stored result is valid (``benchmarks.jobs.result_fault``), and reruns the
+others, each named with the reason; without it, the run replaces the results, model dirs and
 figures that the leaderboard wrote in DIR and keeps every other file. Exit status 1 when any job
 did not finish ok. See ``--help`` and docs/leaderboard.md.
 """
@@ -51,7 +52,11 @@ from benchmarks.jobs import (
     is_heldout,
     is_model_dir,
     job_id,
+    metrics_fault,
+    number_fault,
     outside_kind,
+    read_episode,
+    result_fault,
     run_job,
     sb3_class,
     spec_diff,
@@ -311,14 +316,21 @@ def clear_previous(out: Path, train_jobs: list[dict]) -> None:
             p.unlink()
 
 
-def reusable(train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict]) -> tuple[dict, dict]:
+def reusable(
+    train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict], faults: dict[str, str] | None = None
+) -> tuple[dict, dict]:
     """(results to reuse by id, reason by id of the finished jobs to rerun) for --resume: a finished
     job is reused only if its stored spec is the planned one (every key but where it reported
-    progress), a training only with its model in place, an evaluation only with its training reused."""
+    progress), a training only with its model in place, an evaluation only with its training reused;
+    a stored result in ``faults`` (``load_done``'s, by id) is rerun with its fault as the reason."""
     reused: dict[str, dict] = {}
     rerun: dict[str, str] = {}
+    faults = faults or {}
     for job in train_jobs:
         jid = job_id(job)
+        if jid in faults:
+            rerun[jid] = faults[jid]
+            continue
         if jid not in done:
             continue
         diff = spec_diff(done[jid].get("job"), job)
@@ -331,6 +343,9 @@ def reusable(train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict
             reused[jid] = {**done[jid], "dir": job["dir"]}
     for job in eval_jobs:
         jid = job_id(job)
+        if jid in faults:
+            rerun[jid] = faults[jid]
+            continue
         if jid not in done:
             continue
         diff = spec_diff(done[jid].get("job"), job)
@@ -350,7 +365,7 @@ def _say_reused(console, reused: dict[str, dict], rerun: dict[str, str], revisio
         line += " (from git " + ", ".join(f"{k}: {n}" for k, n in revs.most_common()) + f"; this is {revision})"
     console.print(line)
     for jid, why in sorted(rerun.items()):
-        console.print(f"rerun {jid}: {why}")
+        console.print(f"rerun {jid}: {why}", soft_wrap=True, markup=False)  # one line per job, whatever the width
 
 
 # ---------------------------------------------------------------------------- execution
@@ -437,17 +452,34 @@ def _describe(res: dict) -> str:
     return f"{res['id']}: MSE {res['mse']:.3g} m^2, RMSE {res['rmse_mm']:.1f} mm ({res['job_wall_time_s']:.0f} s)"
 
 
-def load_done(out: Path) -> dict[str, dict]:
-    """The results already in DIR/jobs with status ok (what --resume skips)."""
-    done = {}
+def load_done(out: Path) -> tuple[dict[str, dict], dict[str, str]]:
+    """(the valid results with status ok in DIR/jobs, by id: what --resume may skip; what is wrong,
+    naming the file, with each stored result that is not valid, by id: what --resume reruns). A
+    result is valid when ``benchmarks.jobs.result_fault`` finds nothing in it and, for an
+    evaluation, its episode (DIR/episodes/<id>.npz) loads; a job that finished not ok (skipped,
+    error) is in neither and simply runs again."""
+    done: dict[str, dict] = {}
+    faults: dict[str, str] = {}
     for p in sorted((out / "jobs").glob("*.json")):
+        if not _RESULT_NAME.match(p.name):
+            continue  # not named as the leaderboard names its results
         try:
             res = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue  # never half-written (atomic), but a foreign file is not ours to trust
-        if isinstance(res, dict) and res.get("status") == "ok" and res.get("id") == p.stem:
-            done[res["id"]] = res
-    return done
+        except (OSError, ValueError) as exc:  # never half-written (atomic): damaged or edited by hand
+            faults[p.stem] = f"{p}: unreadable ({type(exc).__name__}: {exc})"
+            continue
+        if isinstance(res, dict) and res.get("status") in ("skipped", "error") and res.get("id") == p.stem:
+            continue
+        fault = result_fault(res)
+        if fault is None and res["id"] != p.stem:
+            fault = f"holds the result of {res['id']}"
+        if fault is None and res["job"]["kind"] == "eval":
+            fault = read_episode(out / "episodes" / f"{p.stem}.npz")[1]
+        if fault:
+            faults[p.stem] = f"{p}: {fault}"
+        else:
+            done[p.stem] = res
+    return done, faults
 
 
 def run(
@@ -519,7 +551,7 @@ def _run(
     console = Console(stderr=True, quiet=quiet)
     revision = git_revision(REPO)
     if resume:
-        reused, rerun = reusable(train_jobs, eval_jobs, load_done(out))
+        reused, rerun = reusable(train_jobs, eval_jobs, *load_done(out))
         _say_reused(console, reused, rerun, revision)
     else:
         clear_previous(out, train_jobs)
@@ -572,14 +604,13 @@ def _run(
     }
     previous = out / "leaderboard.json"
     if resume and previous.exists():  # one record across sessions: first command, total wall time
-        try:
-            old = json.loads(previous.read_text()).get("meta", {})
-        except ValueError:
-            old = {}
-        if old.get("budget") == budget.name:
-            meta["wall_time_s"] += float(old.get("wall_time_s", 0.0))
+        old, fault = read_board(previous)
+        if fault:
+            console.print(f"{fault}: its wall time and command are not carried over", soft_wrap=True, markup=False)
+        elif old["meta"]["budget"] == budget.name:
+            meta["wall_time_s"] += float(old["meta"]["wall_time_s"])
             meta["resumed_with"] = command
-            meta["command"] = old.get("command", command)
+            meta["command"] = old["meta"].get("command", command)
     return report(evals, trains, meta, out)
 
 
@@ -651,6 +682,67 @@ def aggregate_cells(rows: list[dict]) -> list[dict[str, Any]]:
         summary = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in vars(s).items()}
         cells.append({"agent": agent, "task": task, "metric": "mse", **summary})
     return cells
+
+
+_BOARD_LISTS = ("rows", "cells", "skipped", "failed")
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "budget": (str,),
+    "seeds": (int,),
+    "agents": (list,),
+    "tasks": (list,),
+    "wall_time_s": (int, float),
+    "date": (str,),
+    "git_revision": (str,),
+    "train_steps": (dict,),
+    "heldout_seeds": (list,),
+    "heldout_duration": (int, float),
+}
+"""The meta keys of a leaderboard record that its page and --resume read, and their JSON types."""
+
+
+def board_fault(data: Any) -> str | None:
+    """What is wrong with a leaderboard record (leaderboard.json as ``report`` writes it), None if
+    nothing: its lists, the meta its page reads, every row (a valid eval result's metrics)."""
+    if not isinstance(data, dict):
+        return f"a JSON {type(data).__name__}, not a leaderboard record"
+    for key in _BOARD_LISTS:
+        if not isinstance(data.get(key), list) or not all(isinstance(x, dict) for x in data[key]):
+            return f"{key!r} is not a list of records"
+    meta = data.get("meta")
+    if not isinstance(meta, dict):
+        return "no 'meta' record"
+    for key, types in _META_TYPES.items():
+        if not isinstance(meta.get(key), types) or isinstance(meta[key], bool):
+            return f"meta {key} is {meta.get(key)!r}"
+    for key in ("agents", "tasks"):
+        if not all(isinstance(x, str) for x in meta[key]):
+            return f"meta {key} is {meta[key]!r}, not a list of names"
+    if number_fault(meta["wall_time_s"]):
+        return f"meta wall_time_s is {number_fault(meta['wall_time_s'])}"
+    figs = data.get("figures")
+    if not (
+        isinstance(figs, dict) and isinstance(figs.get("episodes"), list) and isinstance(figs.get("overlays"), dict)
+    ):
+        return "no 'figures' record"
+    for i, row in enumerate(data["rows"]):
+        fault = metrics_fault(row, "eval")
+        if fault is None and not (isinstance(row.get("agent"), str) and isinstance(row.get("task"), str)):
+            fault = "no agent or task"
+        if fault is None and number_fault(row.get("seed"), integer=True):
+            fault = f"seed is {number_fault(row.get('seed'), integer=True)}"
+        if fault:
+            return f"row {i} ({row.get('agent')} on {row.get('task')}): {fault}"
+    return None
+
+
+def read_board(path: Path) -> tuple[dict | None, str | None]:
+    """(the leaderboard record in ``path``, None), or (None, what is wrong with it, naming ``path``)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return None, f"{path}: unreadable ({type(exc).__name__}: {exc})"
+    fault = board_fault(data)
+    return (None, f"{path}: {fault}") if fault else (data, None)
 
 
 def figure_files(figs: dict[str, Any]) -> list[str]:
@@ -1031,7 +1123,7 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the finished jobs in --out whose whole spec matches this run's (budget-derived settings: "
         "training steps and overrides, held-out seeds and duration, max steps; agent, task, seed, env id, "
         "training config) and run the rest; says how many were reused and lists those rerun because their spec "
-        "changed. The code revision need not match: each result records its git revision, and reused ones "
+        "changed or their stored result is not valid (a line naming the file and the fault). The code revision need not match: each result records its git revision, and reused ones "
         "from another revision are reported",
     )
     ap.add_argument(

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import benchmarks.jobs as jobs
@@ -223,6 +224,164 @@ def test_a_model_dir_of_another_spec_is_never_trained_over(tmp_path):
     (foreign / "x").mkdir(parents=True)
     with pytest.raises(ValueError, match="not written by the leaderboard"):
         jobs.claim_model_dir({**job, "dir": str(foreign)})
+
+
+# ---------------------------------------------------------------------------- damaged or hand-edited results
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """A finished tiny run of hold on rhombus (copy it before editing)."""
+    out = tmp_path_factory.mktemp("finished") / "lb"
+    lb.run(TINY, out, agents=["hold"], tasks=["rhombus"], quiet=True)
+    return out
+
+
+HOLD = "eval__hold__rhombus__s0"
+RESUME = ["--budget", "tiny", "--agents", "hold", "--tasks", "rhombus", "--workers", "1", "--resume", "--out"]
+
+
+def _edit_result(edit):
+    def apply(path):
+        res = json.loads(path.read_text())
+        edit(res)
+        path.write_text(json.dumps(res))
+
+    return apply
+
+
+DAMAGES = {
+    "mse None": (_edit_result(lambda r: r.update(mse=None)), "mse is None, not a finite number >= 0"),
+    "no mse": (_edit_result(lambda r: r.pop("mse")), "no 'mse'"),
+    "mse garbage": (_edit_result(lambda r: r.update(mse="garbage")), "mse is 'garbage', not a finite number >= 0"),
+    "mse negative": (_edit_result(lambda r: r.update(mse=-1.0)), "mse is -1.0, not a finite number >= 0"),
+    "mse NaN": (_edit_result(lambda r: r.update(mse=float("nan"))), "mse is nan, not a finite number >= 0"),
+    "steps many": (_edit_result(lambda r: r.update(steps="many")), "steps is 'many', not an int >= 0"),
+    "steps bool": (_edit_result(lambda r: r.update(steps=True)), "steps is True, not an int >= 0"),
+    "slack negative": (
+        _edit_result(lambda r: r.update(time_slack_s=-0.5)),
+        "time_slack_s is -0.5, not a finite number >= 0",
+    ),
+    "no action mode": (_edit_result(lambda r: r.pop("action_mode")), "action_mode is None, not a string"),
+    "status": (_edit_result(lambda r: r.update(status="fine")), "status is 'fine', not 'ok'"),
+    "job": (_edit_result(lambda r: r.update(job=[1])), "no job spec of kind 'train' or 'eval'"),
+    "id": (_edit_result(lambda r: r.update(id="eval__other")), "id 'eval__other' is not its job's id"),
+    "a list": (lambda p: p.write_text("[]"), "a JSON list, not a job result"),
+    "half a JSON": (lambda p: p.write_text('{"mse": '), "unreadable (JSONDecodeError"),
+    "half an episode": (
+        lambda p: _truncate(p.parents[1] / "episodes" / f"{HOLD}.npz"),
+        f"its episode {{out}}/episodes/{HOLD}.npz is unreadable (BadZipFile",
+    ),
+    "no episode": (
+        lambda p: (p.parents[1] / "episodes" / f"{HOLD}.npz").unlink(),
+        f"its episode {{out}}/episodes/{HOLD}.npz is missing",
+    ),
+    "short episode": (
+        lambda p: np.savez(p.parents[1] / "episodes" / f"{HOLD}.npz", **{**_episode(p), "ee_pos": np.zeros((3, 2))}),
+        "ee_pos has 3 rows, time has 41",
+    ),
+}
+
+
+def _episode(path):
+    with np.load(path.parents[1] / "episodes" / f"{HOLD}.npz") as z:
+        return dict(z)
+
+
+@pytest.mark.parametrize("case", DAMAGES)
+def test_a_damaged_stored_result_is_not_reused_and_its_file_and_fault_are_named(tmp_path, finished, case):
+    damage, fault = DAMAGES[case]
+    out = tmp_path / "lb"
+    shutil.copytree(finished, out)
+    path = out / "jobs" / f"{HOLD}.json"
+    damage(path)
+    done, faults = lb.load_done(out)
+    assert done == {} and list(faults) == [HOLD]
+    assert faults[HOLD].startswith(f"{path}: ") and fault.format(out=out) in faults[HOLD]
+    _, evals = lb.plan(TINY, out, ["hold"], ["rhombus"], 1)
+    assert lb.reusable([], evals, done, faults) == ({}, {HOLD: faults[HOLD]})
+
+
+@pytest.mark.parametrize("case", ["mse None", "mse garbage", "mse negative", "half an episode"])
+def test_resume_reruns_a_damaged_result_with_one_line_naming_it(tmp_path, finished, monkeypatch, capsys, case):
+    damage, fault = DAMAGES[case]
+    out = tmp_path / "lb"
+    shutil.copytree(finished, out)
+    path = out / "jobs" / f"{HOLD}.json"
+    damage(path)
+    calls = _count_calls(monkeypatch)
+    assert lb.main([*RESUME, str(out)]) == 0
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if x.startswith(f"rerun {HOLD}: ")]
+    assert line.startswith(f"rerun {HOLD}: {path}: ") and fault.format(out=out) in line
+    assert calls == [HOLD]
+    assert jobs.result_fault(json.loads(path.read_text())) is None  # the rerun's result replaced it
+    (row,) = json.loads((out / "leaderboard.json").read_text())["rows"]
+    assert row["mse"] > 0 and row["steps"] == 40
+    assert json.loads((out / "leaderboard.json").read_text())["meta"]["rerun"] == {HOLD: line.split(": ", 1)[1]}
+
+
+def test_a_training_whose_result_is_damaged_is_rerun_with_its_evaluations(tmp_path):
+    out = tmp_path / "lb"
+    (train,), evals = lb.plan(TINY, out, ["ppo"], ["heldout"], 1)
+    tid = job_id(train)
+    res = {"status": "ok", "job": train, "id": tid, "job_wall_time_s": 1.0, "git_revision": "abc"}
+    res |= {"num_timesteps": 128, "wall_time_s": 1.0, "dir": train["dir"], "skipped_checkpoints": []}
+    jobs.write_json_atomic(out / "jobs" / f"{tid}.json", res)
+    assert lb.load_done(out) == ({tid: json.loads(json.dumps(res))}, {})
+    jobs.write_json_atomic(out / "jobs" / f"{tid}.json", {**res, "num_timesteps": "lots"})
+    done, faults = lb.load_done(out)
+    assert faults == {tid: f"{out}/jobs/{tid}.json: num_timesteps is 'lots', not an int >= 0"}
+    done["eval__ppo__heldout__s0"] = {"job": evals[0]}  # its evaluation finished ok
+    reused, rerun = lb.reusable([train], evals, done, faults)
+    assert reused == {} and rerun == {tid: faults[tid], "eval__ppo__heldout__s0": f"its training {tid} runs again"}
+
+
+@pytest.mark.parametrize(
+    ("board", "fault"),
+    [
+        ("[]", "a JSON list, not a leaderboard record"),
+        ('{"rows": ', "unreadable (JSONDecodeError"),
+        ('{"meta": []}', "'rows' is not a list of records"),
+        ('{"rows": [], "cells": [], "skipped": [], "failed": [], "meta": {"budget": 3}}', "meta budget is 3"),
+    ],
+)
+def test_a_damaged_leaderboard_json_is_named_with_its_fault(tmp_path, board, fault):
+    path = tmp_path / "leaderboard.json"
+    path.write_text(board)
+    data, why = lb.read_board(path)
+    assert data is None and why.startswith(f"{path}: {fault}")
+
+
+@pytest.mark.parametrize("case", ["[]", "wall time"])
+def test_resume_over_a_damaged_leaderboard_json_says_so_and_writes_a_good_one(
+    tmp_path, finished, monkeypatch, capsys, case
+):
+    out = tmp_path / "lb"
+    shutil.copytree(finished, out)
+    path = out / "leaderboard.json"
+    if case == "[]":
+        path.write_text("[]")
+        fault = "a JSON list, not a leaderboard record"
+    else:
+        data = json.loads(path.read_text())
+        data["meta"]["wall_time_s"] = "long"
+        path.write_text(json.dumps(data))
+        fault = "meta wall_time_s is 'long'"
+    calls = _count_calls(monkeypatch)
+    assert lb.main([*RESUME, str(out)]) == 0
+    assert calls == []  # the job results are fine: reused
+    err = capsys.readouterr().err
+    assert f"{path}: {fault}: its wall time and command are not carried over" in err
+    data, why = lb.read_board(path)
+    assert why is None and data["meta"]["reused"] == [HOLD] and "resumed_with" not in data["meta"]
+    assert lb.main([*RESUME, str(out)]) == 0  # and the next --resume reads it
+    assert json.loads(path.read_text())["meta"]["resumed_with"]
+
+
+def test_a_job_whose_result_is_not_valid_fails_instead_of_finishing_ok(monkeypatch):
+    monkeypatch.setattr(jobs, "_evaluate", lambda job: {"mse": float("nan"), "steps": 40})
+    res = jobs.run_job({"kind": "eval", "agent": "hold", "task": "rhombus", "seed": 0})
+    assert res["status"] == "error"
+    assert res["reason"] == "ValueError: the job's result is invalid: mse is nan, not a finite number >= 0"
 
 
 # ---------------------------------------------------------------------------- foreign files in --out
