@@ -557,11 +557,15 @@ def _run(
         clear_previous(out, train_jobs)
         reused, rerun = {}, {}
     t0 = time.perf_counter()
+    todo = [j for j in train_jobs if job_id(j) not in reused]
+    if backend == "local" or not ray_address:  # processes on this machine: no more than it can run
+        workers, note = cap_workers(workers, max(len(todo), sum(job_id(j) not in reused for j in eval_jobs)))
+        if note:
+            console.print(note, soft_wrap=True, markup=False)
     submit, shutdown = _executor(backend, workers, ray_address)
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
     try:
         with Progress(*columns, console=console, transient=False) as progress:
-            todo = [j for j in train_jobs if job_id(j) not in reused]
             results = {**reused, **execute(todo, submit, out, progress, "training", revision)}
             ready, blocked = [], []
             for job in eval_jobs:
@@ -612,6 +616,16 @@ def _run(
             meta["resumed_with"] = command
             meta["command"] = old["meta"].get("command", command)
     return report(evals, trains, meta, out)
+
+
+def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
+    """(the workers worth starting for ``jobs`` jobs, a note saying why when that is fewer than
+    ``workers``): at most one per CPU this process may use and one per job, at least one."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = max(1, min(workers, cpus, jobs))
+    if n == workers:
+        return n, None
+    return n, f"--workers {workers} capped to {n}: {cpus} CPU(s) here, at most {jobs} job(s) to run at once"
 
 
 # ---------------------------------------------------------------------------- report
@@ -1115,7 +1129,8 @@ def main(argv: list[str] | None = None) -> int:
         "--workers",
         type=int,
         default=min(2, os.cpu_count() or 1),
-        help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs))",
+        help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs)); "
+        "at least 1, and capped, with a note, at the CPUs this process may use and at the jobs there are to run",
     )
     ap.add_argument(
         "--resume",

@@ -384,6 +384,34 @@ def test_a_job_whose_result_is_not_valid_fails_instead_of_finishing_ok(monkeypat
     assert res["reason"] == "ValueError: the job's result is invalid: mse is nan, not a finite number >= 0"
 
 
+# ---------------------------------------------------------------------------- --workers
+def test_workers_are_capped_at_the_cpus_and_the_jobs(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert lb.cap_workers(2, 10) == (2, None)
+    assert lb.cap_workers(1000, 10) == (
+        2,
+        "--workers 1000 capped to 2: 2 CPU(s) here, at most 10 job(s) to run at once",
+    )
+    assert lb.cap_workers(2, 1)[0] == 1 and lb.cap_workers(1, 0) == (1, None)
+
+
+def test_workers_1000_starts_no_more_workers_than_cpus_and_jobs(tmp_path, monkeypatch, capsys):
+    started = []
+    real = lb._executor
+    monkeypatch.setattr(
+        lb, "_executor", lambda backend, workers, addr: started.append(workers) or real(backend, 1, addr)
+    )
+    base = ["--budget", "tiny", "--agents", "hold", "ik-pi", "--tasks", "heldout", "--out", str(tmp_path / "lb")]
+    assert lb.main([*base, "--workers", "1000"]) == 0
+    cap = min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count())
+    assert started == [cap]
+    assert f"--workers 1000 capped to {cap}: " in capsys.readouterr().err
+    for bad in ("0", "-3"):
+        with pytest.raises(SystemExit) as exit_:
+            lb.main([*base, "--workers", bad])
+        assert exit_.value.code == 2 and f"--workers must be >= 1, got {bad}" in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------------------- foreign files in --out
 def test_a_fresh_run_deletes_only_what_the_leaderboard_wrote(tmp_path):
     out = tmp_path / "lb"
