@@ -12,8 +12,10 @@ One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the 
 pool workers end with it). ``--resume`` reuses only the finished jobs whose stored spec matches the
 planned one and whose stored result is valid (``benchmarks.jobs.result_fault``), and reruns the
 others, each named with the reason; without it, the run replaces the results, model dirs and
-figures that the leaderboard wrote in DIR and keeps every other file. Exit status 1 when any job
-did not finish ok. See ``--help`` and docs/leaderboard.md.
+figures that the leaderboard wrote in DIR and keeps every other file. ``--publish`` copies the run
+into docs/ only when every job finished ok and its scope (budget, seeds, agents, tasks) is the
+published board's, unless ``--publish-anyway``. Exit status 1 when any job did not finish ok or
+the publish was refused after the run. See ``--help`` and docs/leaderboard.md.
 """
 
 from __future__ import annotations
@@ -64,7 +66,6 @@ from benchmarks.jobs import (
     write_json_atomic,
 )
 from benchmarks.leaderboard_html import render_html
-from benchmarks.leaderboard_html import render_page as render_html_page
 from cdra_gym.evaluation import SUITES
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
@@ -495,13 +496,17 @@ def run(
     command: str | None = None,
     quiet: bool = False,
     publish_to: Path | None = None,
+    publish_anyway: bool = False,
 ) -> dict[str, Any]:
     """Run the leaderboard and write its outputs into ``out``; returns the leaderboard.json data
     (its "failed" entry lists the jobs that did not finish ok). ``publish_to``: also publish the
-    run into that docs dir (see ``publish``), still holding the lock of ``out``.
+    run into that docs dir (see ``publish``), still holding the lock of ``out``; only a run whose
+    every job finished ok and whose scope is the published board's, unless ``publish_anyway``.
 
     Raises ValueError for bad arguments or an unusable ``out`` (before any job runs or any file
-    is deleted) and OutputLocked when another run holds ``out``'s lock."""
+    is deleted), among them PublishRefused when the planned run's scope is not the published
+    board's; OutputLocked when another run holds ``out``'s lock; PublishRefused (its ``data`` the
+    run's record) after the run when a job failed."""
     agents = list(agents or budget.agents)
     tasks = list(tasks or TASKS)
     bad = [t for t in tasks if t not in TASKS]
@@ -513,6 +518,14 @@ def run(
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     train_jobs, eval_jobs = plan(budget, out, agents, tasks, seeds)
+    if publish_to is not None and not publish_anyway:  # before any job runs: the scope is known
+        scope = {"budget": budget.name, "seeds": seeds, "agents": agents, "tasks": tasks, **budget_scope(budget)}
+        reasons = publish_refusals(scope, [], publish_to)
+        if reasons:
+            raise PublishRefused(
+                f"--publish would replace the board published in {publish_to}: " + "; ".join(reasons) + ". "
+                "Nothing ran; --publish-anyway publishes such a run, or leave out --publish"
+            )
     check_out(out)
     with lock_out(out):
         data = _run(
@@ -528,7 +541,10 @@ def run(
             quiet=quiet,
         )
         if publish_to is not None:
-            publish(out, publish_to)
+            from rich.console import Console
+
+            for line in publish(out, publish_to, anyway=publish_anyway):
+                Console(stderr=True, quiet=quiet).print(line, soft_wrap=True, markup=False)
     return data
 
 
@@ -601,10 +617,7 @@ def _run(
         "job_revisions": dict(
             Counter(r.get("git_revision", "unknown") for r in [*evals, *trains] if r["status"] != "missing")
         ),
-        "heldout_seeds": list(budget.heldout_seeds),
-        "heldout_duration": budget.heldout_duration,
-        "max_steps": budget.max_steps,
-        "train_steps": budget.train_steps,
+        **budget_scope(budget),
     }
     previous = out / "leaderboard.json"
     if resume and previous.exists():  # one record across sessions: first command, total wall time
@@ -616,6 +629,16 @@ def _run(
             meta["resumed_with"] = command
             meta["command"] = old["meta"].get("command", command)
     return report(evals, trains, meta, out)
+
+
+def budget_scope(budget: Budget) -> dict[str, Any]:
+    """The settings a budget fixes for every job, as a run's meta records them."""
+    return {
+        "heldout_seeds": list(budget.heldout_seeds),
+        "heldout_duration": budget.heldout_duration,
+        "max_steps": budget.max_steps,
+        "train_steps": budget.train_steps,
+    }
 
 
 def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
@@ -1083,7 +1106,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m benchmarks.leaderboard",
         description="Run every agent on the same tasks under one protocol and write leaderboard.json, "
         "leaderboard.md and figures into --out. Exit status: 0 when every job finished ok, 1 when any did not "
-        "(listed on stderr), 2 for bad arguments, an unusable --out or one in use by another run.",
+        "(listed on stderr) or --publish was refused after the run, 2 for bad arguments, an unusable --out, one "
+        "in use by another run or a --publish refused before it.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="budgets:\n"
         + "\n".join(
@@ -1148,12 +1172,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--publish",
         action="store_true",
-        help="also write docs/leaderboard.md and docs/leaderboard.html, their figures in docs/leaderboard/ (replacing only the figures an "
-        "earlier --publish put there) and docs/reproduction.md",
+        help="also write docs/leaderboard.md and docs/leaderboard.html, their figures in docs/leaderboard/ (replacing "
+        "only the figures an earlier --publish put there) and docs/reproduction.md, and say what they replaced; only when every job "
+        "finished ok and the run's budget, seeds, agents and tasks are the published board's (checked before "
+        "any job runs, and again before docs/ is touched): otherwise nothing is published and the exit status "
+        "is 2 before the run, 1 after it",
+    )
+    ap.add_argument(
+        "--publish-anyway",
+        action="store_true",
+        help="with --publish: publish even a run with failed jobs or of another budget, seeds, agents or tasks "
+        "than the published board's (the reasons are printed beside what it replaced)",
     )
     args = ap.parse_args(argv)
     if args.ray_address and args.backend != "ray":
         ap.error("--ray-address needs --backend ray")
+    if args.publish_anyway and not args.publish:
+        ap.error("--publish-anyway needs --publish")
     command = "python -m benchmarks.leaderboard " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
         data = run(
@@ -1168,7 +1203,13 @@ def main(argv: list[str] | None = None) -> int:
             ray_address=args.ray_address,
             command=command,
             publish_to=REPO / "docs" if args.publish else None,
+            publish_anyway=args.publish_anyway,
         )
+        refused = None
+    except PublishRefused as exc:
+        if exc.data is None:  # refused before the run
+            ap.error(str(exc))
+        data, refused = exc.data, str(exc)
     except (ValueError, OutputLocked) as exc:
         ap.error(str(exc))
     n_ok, n_skip = len(data["rows"]), len(data["skipped"])
@@ -1178,28 +1219,138 @@ def main(argv: list[str] | None = None) -> int:
         for f in data["failed"]:
             first = f["reason"].splitlines()[0][:200] if f["reason"] else ""
             print(f"  {f['id']}: {f['status']}: {first}", file=sys.stderr)
-        return 1
-    return 0
+    if refused:
+        print(refused, file=sys.stderr)
+    return 1 if data["failed"] or refused else 0
 
 
-def publish(out: Path, docs: Path = REPO / "docs") -> None:
-    """Copy a finished run into docs/: leaderboard.md (figure links rewritten) with its figures in
-    docs/leaderboard/ (replacing the figures an earlier publish put there, no other file), then
-    regenerate docs/reproduction.md."""
-    from benchmarks.reproduction import write_reproduction
+# ---------------------------------------------------------------------------- publishing
+SCOPE_KEYS = ("budget", "seeds", "agents", "tasks", "train_steps", "heldout_seeds", "heldout_duration", "max_steps")
+"""The meta keys that say what a board covers: a run that differs from the published board in any
+of them replaces it only with --publish-anyway."""
+_STAGED = ".publish.tmp"
+"""The suffix of the files a publish writes before it moves them into place (hidden: .NAME.PID.publish.tmp)."""
 
-    data = json.loads((out / "leaderboard.json").read_text())
+
+class PublishRefused(ValueError):
+    """Publishing would replace the published board with a run that failed or covers another
+    scope, and --publish-anyway was not given; ``data`` is the run's record when it ran."""
+
+    def __init__(self, message: str, data: dict | None = None) -> None:
+        super().__init__(message)
+        self.data = data
+
+
+def publish_refusals(meta: dict[str, Any], failed: list[dict], docs: Path) -> list[str]:
+    """Why publishing a run (its meta and failed jobs) into ``docs`` needs --publish-anyway: its
+    failed jobs, each way its scope (SCOPE_KEYS) differs from the published board's
+    (docs/leaderboard/leaderboard.json), a published board that is unreadable. Empty: it may."""
+    reasons = []
+    if failed:
+        reasons.append(f"{len(failed)} job(s) did not finish ok ({_names([f['id'] for f in failed], 3)})")
+    path = docs / "leaderboard" / "leaderboard.json"
+    if not path.exists():
+        return reasons
+    old, fault = read_board(path)
+    if fault:
+        return [*reasons, f"the published board is not a valid record ({fault})"]
+    old_meta = old["meta"]
+    for key in SCOPE_KEYS:
+        a, b = old_meta.get(key), meta.get(key)
+        if key in ("agents", "tasks"):
+            gone = [x for x in a if x not in b]
+            new = [x for x in b if x not in a]
+            if gone:
+                reasons.append(f"it lacks {len(gone)} of the published board's {key} ({_names(gone)})")
+            if new:
+                reasons.append(f"{key} not on the published board ({_names(new)})")
+        elif a != b and (key == "budget" or old_meta["budget"] == meta["budget"]):
+            reasons.append(f"{key} {b!r} where the published board has {a!r}")
+    return reasons
+
+
+def _names(names: list[str], most: int = 6) -> str:
+    return ", ".join(names[:most]) + (", ..." if len(names) > most else "")
+
+
+def _summary(data: dict) -> str:
+    meta = data["meta"]
+    return (
+        f"{meta['budget']} budget, {meta['seeds']} seed(s), {len(meta['agents'])} agent(s), {len(meta['tasks'])} "
+        f"task(s), {len(data['rows'])} result(s), {len(data['failed'])} failed job(s), {meta['date']}, "
+        f"git {meta['git_revision'][:12]}"
+    )
+
+
+def _stage(final: Path, write) -> Path:
+    tmp = final.with_name(f".{final.name}.{os.getpid()}{_STAGED}")
+    write(tmp)
+    return tmp
+
+
+def publish(out: Path, docs: Path = REPO / "docs", anyway: bool = False) -> list[str]:
+    """Copy a finished run into docs/: leaderboard.md and leaderboard.html (figure links rewritten)
+    with their figures in docs/leaderboard/ (replacing the figures an earlier publish put there, no
+    other file), then regenerate docs/reproduction.md. Returns the lines saying what it replaced.
+
+    PublishRefused, before anything in ``docs`` is touched, when ``publish_refusals`` finds a
+    reason and not ``anyway``; ValueError naming the file when the run's record is not valid.
+    Every file is written beside its place first and then moved there (os.replace), the new
+    figures before the pages that show them, the old figures removed last: a publish killed
+    while writing leaves the published pages and data as they were."""
+    from benchmarks.reproduction import render_page as render_reproduction
+
+    data, fault = read_board(out / "leaderboard.json")
+    if fault:
+        raise ValueError(f"nothing published: {fault}")
     target = docs / "leaderboard"
-    target.mkdir(parents=True, exist_ok=True)
-    remove_figures(target)
+    published = target / "leaderboard.json"
+    reasons = publish_refusals(data["meta"], data["failed"], docs)
+    if reasons and not anyway:
+        raise PublishRefused(
+            f"not published into {docs}: " + "; ".join(reasons) + ". The published board stays as it was; "
+            "--publish-anyway publishes this run all the same (rerunning the failed jobs is --resume)",
+            data,
+        )
+    old, old_fault = read_board(published) if published.exists() else (None, "no earlier board")
     names = our_figures(out / "figures")
-    for name in names:
-        shutil.copy2(out / "figures" / name, target / name)
+    absent = [n for n in names if not (out / "figures" / n).is_file()]
+    if absent:
+        raise ValueError(f"nothing published: {out / 'figures'} lists {absent[0]}, which is not there")
+    for d in (docs, target):  # what a killed publish staged
+        for tmp in d.glob(f".*{_STAGED}"):
+            tmp.unlink()
+    earlier = our_figures(target)
+    staged: dict[Path, Path] = {}
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            staged[target / name] = _stage(target / name, lambda t, n=name: shutil.copy2(out / "figures" / n, t))
+        pages = {
+            published: json.dumps(data, indent=1, allow_nan=True),
+            docs / "leaderboard.md": render_markdown(data, target.name),
+            docs / "leaderboard.html": render_html(data, target.name),
+            docs / "reproduction.md": render_reproduction(docs, data),
+        }
+        for path, text in pages.items():
+            staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
+        # a kill from here on leaves every figure listed: the next publish removes the unused ones
+        write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *names})})
+        for path, tmp in staged.items():
+            os.replace(tmp, path)
+    finally:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
+    for name in sorted(set(earlier) - set(names)):
+        (target / name).unlink(missing_ok=True)
     write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
-    write_json_atomic(target / "leaderboard.json", data)
-    (docs / "leaderboard.md").write_text(render_page(docs))
-    (docs / "leaderboard.html").write_text(render_html_page(docs))
-    write_reproduction(docs)
+    lines = [
+        f"published {out} into {docs} ({_summary(data)}), replacing "
+        + (f"the board of {_summary(old)}" if old else old_fault)
+        + f"; {len(names)} figure(s) written, {len(set(earlier) - set(names))} removed"
+    ]
+    lines += [f"published despite: {r}" for r in reasons]
+    return lines
 
 
 if __name__ == "__main__":

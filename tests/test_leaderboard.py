@@ -99,6 +99,8 @@ def test_help_names_every_flag(capsys):
         "--resume",
         "--backend",
         "--ray-address",
+        "--publish",
+        "--publish-anyway",
     ):
         assert flag in text
     assert "smoke" in text and "quick" in text and "full" in text
