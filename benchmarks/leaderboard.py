@@ -1261,7 +1261,10 @@ def publish_refusals(meta: dict[str, Any], failed: list[dict], docs: Path) -> li
             gone = [x for x in a if x not in b]
             new = [x for x in b if x not in a]
             if gone:
-                reasons.append(f"it lacks {len(gone)} of the published board's {key} ({_names(gone)})")
+                subs = old_meta.get("merged") if isinstance(old_meta.get("merged"), list) else []
+                merged = [x for x in gone if x in {m.get("agent") for m in subs if isinstance(m, dict)}]
+                note = f"; merged by benchmarks.submit: {_names(merged)}, merge them again after" if merged else ""
+                reasons.append(f"it lacks {len(gone)} of the published board's {key} ({_names(gone)}{note})")
             if new:
                 reasons.append(f"{key} not on the published board ({_names(new)})")
         elif a != b and (key == "budget" or old_meta["budget"] == meta["budget"]):

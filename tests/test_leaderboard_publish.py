@@ -119,6 +119,15 @@ def test_publish_refusals_name_every_difference(tmp_path, board):
         "5 job(s) did not finish ok (eval__x__s0, eval__x__s1, eval__x__s2, ...)"
     ]
     assert lb.publish_refusals(meta, [], tmp_path / "nothing-published") == []
+    merged = tmp_path / "merged"  # a board benchmarks.submit merged an outside agent into
+    (merged / "leaderboard").mkdir(parents=True)
+    board_data = json.loads((docs / "leaderboard" / "leaderboard.json").read_text())
+    board_data["meta"] |= {"agents": [*meta["agents"], "mine:make"], "merged": [{"agent": "mine:make"}]}
+    (merged / "leaderboard" / "leaderboard.json").write_text(json.dumps(board_data))
+    assert lb.publish_refusals(meta, [], merged) == [
+        "it lacks 1 of the published board's agents (mine:make; merged by benchmarks.submit: mine:make, "
+        "merge them again after)"
+    ]
     broken = tmp_path / "docs"
     (broken / "leaderboard").mkdir(parents=True)
     (broken / "leaderboard" / "leaderboard.json").write_text("[]")
