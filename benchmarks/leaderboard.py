@@ -10,9 +10,12 @@ over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in ``
 
 One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the run is killed; the
 pool workers end with it). ``--resume`` reuses only the finished jobs whose stored spec matches the
-planned one and reruns the others; without it, the run replaces the results, model dirs and
-figures that the leaderboard wrote in DIR and keeps every other file. Exit status 1 when any job
-did not finish ok. See ``--help`` and docs/leaderboard.md.
+planned one and whose stored result is valid (``benchmarks.jobs.result_fault``), and reruns the
+others, each named with the reason; without it, the run replaces the results, model dirs and
+figures that the leaderboard wrote in DIR and keeps every other file. ``--publish`` copies the run
+into docs/ only when every job finished ok and its scope (budget, seeds, agents, tasks) is the
+published board's, unless ``--publish-anyway``. Exit status 1 when any job did not finish ok or
+the publish was refused after the run. See ``--help`` and docs/leaderboard.md.
 """
 
 from __future__ import annotations
@@ -51,7 +54,11 @@ from benchmarks.jobs import (
     is_heldout,
     is_model_dir,
     job_id,
+    metrics_fault,
+    number_fault,
     outside_kind,
+    read_episode,
+    result_fault,
     run_job,
     sb3_class,
     spec_diff,
@@ -59,7 +66,6 @@ from benchmarks.jobs import (
     write_json_atomic,
 )
 from benchmarks.leaderboard_html import render_html
-from benchmarks.leaderboard_html import render_page as render_html_page
 from cdra_gym.evaluation import SUITES
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
@@ -311,14 +317,21 @@ def clear_previous(out: Path, train_jobs: list[dict]) -> None:
             p.unlink()
 
 
-def reusable(train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict]) -> tuple[dict, dict]:
+def reusable(
+    train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict], faults: dict[str, str] | None = None
+) -> tuple[dict, dict]:
     """(results to reuse by id, reason by id of the finished jobs to rerun) for --resume: a finished
     job is reused only if its stored spec is the planned one (every key but where it reported
-    progress), a training only with its model in place, an evaluation only with its training reused."""
+    progress), a training only with its model in place, an evaluation only with its training reused;
+    a stored result in ``faults`` (``load_done``'s, by id) is rerun with its fault as the reason."""
     reused: dict[str, dict] = {}
     rerun: dict[str, str] = {}
+    faults = faults or {}
     for job in train_jobs:
         jid = job_id(job)
+        if jid in faults:
+            rerun[jid] = faults[jid]
+            continue
         if jid not in done:
             continue
         diff = spec_diff(done[jid].get("job"), job)
@@ -331,6 +344,9 @@ def reusable(train_jobs: list[dict], eval_jobs: list[dict], done: dict[str, dict
             reused[jid] = {**done[jid], "dir": job["dir"]}
     for job in eval_jobs:
         jid = job_id(job)
+        if jid in faults:
+            rerun[jid] = faults[jid]
+            continue
         if jid not in done:
             continue
         diff = spec_diff(done[jid].get("job"), job)
@@ -350,7 +366,7 @@ def _say_reused(console, reused: dict[str, dict], rerun: dict[str, str], revisio
         line += " (from git " + ", ".join(f"{k}: {n}" for k, n in revs.most_common()) + f"; this is {revision})"
     console.print(line)
     for jid, why in sorted(rerun.items()):
-        console.print(f"rerun {jid}: {why}")
+        console.print(f"rerun {jid}: {why}", soft_wrap=True, markup=False)  # one line per job, whatever the width
 
 
 # ---------------------------------------------------------------------------- execution
@@ -437,17 +453,34 @@ def _describe(res: dict) -> str:
     return f"{res['id']}: MSE {res['mse']:.3g} m^2, RMSE {res['rmse_mm']:.1f} mm ({res['job_wall_time_s']:.0f} s)"
 
 
-def load_done(out: Path) -> dict[str, dict]:
-    """The results already in DIR/jobs with status ok (what --resume skips)."""
-    done = {}
+def load_done(out: Path) -> tuple[dict[str, dict], dict[str, str]]:
+    """(the valid results with status ok in DIR/jobs, by id: what --resume may skip; what is wrong,
+    naming the file, with each stored result that is not valid, by id: what --resume reruns). A
+    result is valid when ``benchmarks.jobs.result_fault`` finds nothing in it and, for an
+    evaluation, its episode (DIR/episodes/<id>.npz) loads; a job that finished not ok (skipped,
+    error) is in neither and simply runs again."""
+    done: dict[str, dict] = {}
+    faults: dict[str, str] = {}
     for p in sorted((out / "jobs").glob("*.json")):
+        if not _RESULT_NAME.match(p.name):
+            continue  # not named as the leaderboard names its results
         try:
             res = json.loads(p.read_text())
-        except (OSError, ValueError):
-            continue  # never half-written (atomic), but a foreign file is not ours to trust
-        if isinstance(res, dict) and res.get("status") == "ok" and res.get("id") == p.stem:
-            done[res["id"]] = res
-    return done
+        except (OSError, ValueError) as exc:  # never half-written (atomic): damaged or edited by hand
+            faults[p.stem] = f"{p}: unreadable ({type(exc).__name__}: {exc})"
+            continue
+        if isinstance(res, dict) and res.get("status") in ("skipped", "error") and res.get("id") == p.stem:
+            continue
+        fault = result_fault(res)
+        if fault is None and res["id"] != p.stem:
+            fault = f"holds the result of {res['id']}"
+        if fault is None and res["job"]["kind"] == "eval":
+            fault = read_episode(out / "episodes" / f"{p.stem}.npz")[1]
+        if fault:
+            faults[p.stem] = f"{p}: {fault}"
+        else:
+            done[p.stem] = res
+    return done, faults
 
 
 def run(
@@ -463,13 +496,17 @@ def run(
     command: str | None = None,
     quiet: bool = False,
     publish_to: Path | None = None,
+    publish_anyway: bool = False,
 ) -> dict[str, Any]:
     """Run the leaderboard and write its outputs into ``out``; returns the leaderboard.json data
     (its "failed" entry lists the jobs that did not finish ok). ``publish_to``: also publish the
-    run into that docs dir (see ``publish``), still holding the lock of ``out``.
+    run into that docs dir (see ``publish``), still holding the lock of ``out``; only a run whose
+    every job finished ok and whose scope is the published board's, unless ``publish_anyway``.
 
     Raises ValueError for bad arguments or an unusable ``out`` (before any job runs or any file
-    is deleted) and OutputLocked when another run holds ``out``'s lock."""
+    is deleted), among them PublishRefused when the planned run's scope is not the published
+    board's; OutputLocked when another run holds ``out``'s lock; PublishRefused (its ``data`` the
+    run's record) after the run when a job failed."""
     agents = list(agents or budget.agents)
     tasks = list(tasks or TASKS)
     bad = [t for t in tasks if t not in TASKS]
@@ -481,6 +518,14 @@ def run(
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     train_jobs, eval_jobs = plan(budget, out, agents, tasks, seeds)
+    if publish_to is not None and not publish_anyway:  # before any job runs: the scope is known
+        scope = {"budget": budget.name, "seeds": seeds, "agents": agents, "tasks": tasks, **budget_scope(budget)}
+        reasons = publish_refusals(scope, [], publish_to)
+        if reasons:
+            raise PublishRefused(
+                f"--publish would replace the board published in {publish_to}: " + "; ".join(reasons) + ". "
+                "Nothing ran; --publish-anyway publishes such a run, or leave out --publish"
+            )
     check_out(out)
     with lock_out(out):
         data = _run(
@@ -496,7 +541,10 @@ def run(
             quiet=quiet,
         )
         if publish_to is not None:
-            publish(out, publish_to)
+            from rich.console import Console
+
+            for line in publish(out, publish_to, anyway=publish_anyway):
+                Console(stderr=True, quiet=quiet).print(line, soft_wrap=True, markup=False)
     return data
 
 
@@ -519,17 +567,21 @@ def _run(
     console = Console(stderr=True, quiet=quiet)
     revision = git_revision(REPO)
     if resume:
-        reused, rerun = reusable(train_jobs, eval_jobs, load_done(out))
+        reused, rerun = reusable(train_jobs, eval_jobs, *load_done(out))
         _say_reused(console, reused, rerun, revision)
     else:
         clear_previous(out, train_jobs)
         reused, rerun = {}, {}
     t0 = time.perf_counter()
+    todo = [j for j in train_jobs if job_id(j) not in reused]
+    if backend == "local" or not ray_address:  # processes on this machine: no more than it can run
+        workers, note = cap_workers(workers, max(len(todo), sum(job_id(j) not in reused for j in eval_jobs)))
+        if note:
+            console.print(note, soft_wrap=True, markup=False)
     submit, shutdown = _executor(backend, workers, ray_address)
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
     try:
         with Progress(*columns, console=console, transient=False) as progress:
-            todo = [j for j in train_jobs if job_id(j) not in reused]
             results = {**reused, **execute(todo, submit, out, progress, "training", revision)}
             ready, blocked = [], []
             for job in eval_jobs:
@@ -565,22 +617,38 @@ def _run(
         "job_revisions": dict(
             Counter(r.get("git_revision", "unknown") for r in [*evals, *trains] if r["status"] != "missing")
         ),
+        **budget_scope(budget),
+    }
+    previous = out / "leaderboard.json"
+    if resume and previous.exists():  # one record across sessions: first command, total wall time
+        old, fault = read_board(previous)
+        if fault:
+            console.print(f"{fault}: its wall time and command are not carried over", soft_wrap=True, markup=False)
+        elif old["meta"]["budget"] == budget.name:
+            meta["wall_time_s"] += float(old["meta"]["wall_time_s"])
+            meta["resumed_with"] = command
+            meta["command"] = old["meta"].get("command", command)
+    return report(evals, trains, meta, out)
+
+
+def budget_scope(budget: Budget) -> dict[str, Any]:
+    """The settings a budget fixes for every job, as a run's meta records them."""
+    return {
         "heldout_seeds": list(budget.heldout_seeds),
         "heldout_duration": budget.heldout_duration,
         "max_steps": budget.max_steps,
         "train_steps": budget.train_steps,
     }
-    previous = out / "leaderboard.json"
-    if resume and previous.exists():  # one record across sessions: first command, total wall time
-        try:
-            old = json.loads(previous.read_text()).get("meta", {})
-        except ValueError:
-            old = {}
-        if old.get("budget") == budget.name:
-            meta["wall_time_s"] += float(old.get("wall_time_s", 0.0))
-            meta["resumed_with"] = command
-            meta["command"] = old.get("command", command)
-    return report(evals, trains, meta, out)
+
+
+def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
+    """(the workers worth starting for ``jobs`` jobs, a note saying why when that is fewer than
+    ``workers``): at most one per CPU this process may use and one per job, at least one."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = max(1, min(workers, cpus, jobs))
+    if n == workers:
+        return n, None
+    return n, f"--workers {workers} capped to {n}: {cpus} CPU(s) here, at most {jobs} job(s) to run at once"
 
 
 # ---------------------------------------------------------------------------- report
@@ -651,6 +719,67 @@ def aggregate_cells(rows: list[dict]) -> list[dict[str, Any]]:
         summary = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in vars(s).items()}
         cells.append({"agent": agent, "task": task, "metric": "mse", **summary})
     return cells
+
+
+_BOARD_LISTS = ("rows", "cells", "skipped", "failed")
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "budget": (str,),
+    "seeds": (int,),
+    "agents": (list,),
+    "tasks": (list,),
+    "wall_time_s": (int, float),
+    "date": (str,),
+    "git_revision": (str,),
+    "train_steps": (dict,),
+    "heldout_seeds": (list,),
+    "heldout_duration": (int, float),
+}
+"""The meta keys of a leaderboard record that its page and --resume read, and their JSON types."""
+
+
+def board_fault(data: Any) -> str | None:
+    """What is wrong with a leaderboard record (leaderboard.json as ``report`` writes it), None if
+    nothing: its lists, the meta its page reads, every row (a valid eval result's metrics)."""
+    if not isinstance(data, dict):
+        return f"a JSON {type(data).__name__}, not a leaderboard record"
+    for key in _BOARD_LISTS:
+        if not isinstance(data.get(key), list) or not all(isinstance(x, dict) for x in data[key]):
+            return f"{key!r} is not a list of records"
+    meta = data.get("meta")
+    if not isinstance(meta, dict):
+        return "no 'meta' record"
+    for key, types in _META_TYPES.items():
+        if not isinstance(meta.get(key), types) or isinstance(meta[key], bool):
+            return f"meta {key} is {meta.get(key)!r}"
+    for key in ("agents", "tasks"):
+        if not all(isinstance(x, str) for x in meta[key]):
+            return f"meta {key} is {meta[key]!r}, not a list of names"
+    if number_fault(meta["wall_time_s"]):
+        return f"meta wall_time_s is {number_fault(meta['wall_time_s'])}"
+    figs = data.get("figures")
+    if not (
+        isinstance(figs, dict) and isinstance(figs.get("episodes"), list) and isinstance(figs.get("overlays"), dict)
+    ):
+        return "no 'figures' record"
+    for i, row in enumerate(data["rows"]):
+        fault = metrics_fault(row, "eval")
+        if fault is None and not (isinstance(row.get("agent"), str) and isinstance(row.get("task"), str)):
+            fault = "no agent or task"
+        if fault is None and number_fault(row.get("seed"), integer=True):
+            fault = f"seed is {number_fault(row.get('seed'), integer=True)}"
+        if fault:
+            return f"row {i} ({row.get('agent')} on {row.get('task')}): {fault}"
+    return None
+
+
+def read_board(path: Path) -> tuple[dict | None, str | None]:
+    """(the leaderboard record in ``path``, None), or (None, what is wrong with it, naming ``path``)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return None, f"{path}: unreadable ({type(exc).__name__}: {exc})"
+    fault = board_fault(data)
+    return (None, f"{path}: {fault}") if fault else (data, None)
 
 
 def figure_files(figs: dict[str, Any]) -> list[str]:
@@ -977,7 +1106,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m benchmarks.leaderboard",
         description="Run every agent on the same tasks under one protocol and write leaderboard.json, "
         "leaderboard.md and figures into --out. Exit status: 0 when every job finished ok, 1 when any did not "
-        "(listed on stderr), 2 for bad arguments, an unusable --out or one in use by another run.",
+        "(listed on stderr) or --publish was refused after the run, 2 for bad arguments, an unusable --out, one "
+        "in use by another run or a --publish refused before it.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="budgets:\n"
         + "\n".join(
@@ -1023,7 +1153,8 @@ def main(argv: list[str] | None = None) -> int:
         "--workers",
         type=int,
         default=min(2, os.cpu_count() or 1),
-        help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs))",
+        help="parallel jobs: local processes (1: in this process), or the CPUs of a local Ray (default: min(2, CPUs)); "
+        "at least 1, and capped, with a note, at the CPUs this process may use and at the jobs there are to run",
     )
     ap.add_argument(
         "--resume",
@@ -1031,7 +1162,7 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the finished jobs in --out whose whole spec matches this run's (budget-derived settings: "
         "training steps and overrides, held-out seeds and duration, max steps; agent, task, seed, env id, "
         "training config) and run the rest; says how many were reused and lists those rerun because their spec "
-        "changed. The code revision need not match: each result records its git revision, and reused ones "
+        "changed or their stored result is not valid (a line naming the file and the fault). The code revision need not match: each result records its git revision, and reused ones "
         "from another revision are reported",
     )
     ap.add_argument(
@@ -1041,12 +1172,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--publish",
         action="store_true",
-        help="also write docs/leaderboard.md and docs/leaderboard.html, their figures in docs/leaderboard/ (replacing only the figures an "
-        "earlier --publish put there) and docs/reproduction.md",
+        help="also write docs/leaderboard.md and docs/leaderboard.html, their figures in docs/leaderboard/ (replacing "
+        "only the figures an earlier --publish put there) and docs/reproduction.md, and say what they replaced; only when every job "
+        "finished ok and the run's budget, seeds, agents and tasks are the published board's (checked before "
+        "any job runs, and again before docs/ is touched): otherwise nothing is published and the exit status "
+        "is 2 before the run, 1 after it",
+    )
+    ap.add_argument(
+        "--publish-anyway",
+        action="store_true",
+        help="with --publish: publish even a run with failed jobs or of another budget, seeds, agents or tasks "
+        "than the published board's (the reasons are printed beside what it replaced)",
     )
     args = ap.parse_args(argv)
     if args.ray_address and args.backend != "ray":
         ap.error("--ray-address needs --backend ray")
+    if args.publish_anyway and not args.publish:
+        ap.error("--publish-anyway needs --publish")
     command = "python -m benchmarks.leaderboard " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
         data = run(
@@ -1061,7 +1203,13 @@ def main(argv: list[str] | None = None) -> int:
             ray_address=args.ray_address,
             command=command,
             publish_to=REPO / "docs" if args.publish else None,
+            publish_anyway=args.publish_anyway,
         )
+        refused = None
+    except PublishRefused as exc:
+        if exc.data is None:  # refused before the run
+            ap.error(str(exc))
+        data, refused = exc.data, str(exc)
     except (ValueError, OutputLocked) as exc:
         ap.error(str(exc))
     n_ok, n_skip = len(data["rows"]), len(data["skipped"])
@@ -1071,28 +1219,141 @@ def main(argv: list[str] | None = None) -> int:
         for f in data["failed"]:
             first = f["reason"].splitlines()[0][:200] if f["reason"] else ""
             print(f"  {f['id']}: {f['status']}: {first}", file=sys.stderr)
-        return 1
-    return 0
+    if refused:
+        print(refused, file=sys.stderr)
+    return 1 if data["failed"] or refused else 0
 
 
-def publish(out: Path, docs: Path = REPO / "docs") -> None:
-    """Copy a finished run into docs/: leaderboard.md (figure links rewritten) with its figures in
-    docs/leaderboard/ (replacing the figures an earlier publish put there, no other file), then
-    regenerate docs/reproduction.md."""
-    from benchmarks.reproduction import write_reproduction
+# ---------------------------------------------------------------------------- publishing
+SCOPE_KEYS = ("budget", "seeds", "agents", "tasks", "train_steps", "heldout_seeds", "heldout_duration", "max_steps")
+"""The meta keys that say what a board covers: a run that differs from the published board in any
+of them replaces it only with --publish-anyway."""
+_STAGED = ".publish.tmp"
+"""The suffix of the files a publish writes before it moves them into place (hidden: .NAME.PID.publish.tmp)."""
 
-    data = json.loads((out / "leaderboard.json").read_text())
+
+class PublishRefused(ValueError):
+    """Publishing would replace the published board with a run that failed or covers another
+    scope, and --publish-anyway was not given; ``data`` is the run's record when it ran."""
+
+    def __init__(self, message: str, data: dict | None = None) -> None:
+        super().__init__(message)
+        self.data = data
+
+
+def publish_refusals(meta: dict[str, Any], failed: list[dict], docs: Path) -> list[str]:
+    """Why publishing a run (its meta and failed jobs) into ``docs`` needs --publish-anyway: its
+    failed jobs, each way its scope (SCOPE_KEYS) differs from the published board's
+    (docs/leaderboard/leaderboard.json), a published board that is unreadable. Empty: it may."""
+    reasons = []
+    if failed:
+        reasons.append(f"{len(failed)} job(s) did not finish ok ({_names([f['id'] for f in failed], 3)})")
+    path = docs / "leaderboard" / "leaderboard.json"
+    if not path.exists():
+        return reasons
+    old, fault = read_board(path)
+    if fault:
+        return [*reasons, f"the published board is not a valid record ({fault})"]
+    old_meta = old["meta"]
+    for key in SCOPE_KEYS:
+        a, b = old_meta.get(key), meta.get(key)
+        if key in ("agents", "tasks"):
+            gone = [x for x in a if x not in b]
+            new = [x for x in b if x not in a]
+            if gone:
+                subs = old_meta.get("merged") if isinstance(old_meta.get("merged"), list) else []
+                merged = [x for x in gone if x in {m.get("agent") for m in subs if isinstance(m, dict)}]
+                note = f"; merged by benchmarks.submit: {_names(merged)}, merge them again after" if merged else ""
+                reasons.append(f"it lacks {len(gone)} of the published board's {key} ({_names(gone)}{note})")
+            if new:
+                reasons.append(f"{key} not on the published board ({_names(new)})")
+        elif a != b and (key == "budget" or old_meta["budget"] == meta["budget"]):
+            reasons.append(f"{key} {b!r} where the published board has {a!r}")
+    return reasons
+
+
+def _names(names: list[str], most: int = 6) -> str:
+    return ", ".join(names[:most]) + (", ..." if len(names) > most else "")
+
+
+def _summary(data: dict) -> str:
+    meta = data["meta"]
+    return (
+        f"{meta['budget']} budget, {meta['seeds']} seed(s), {len(meta['agents'])} agent(s), {len(meta['tasks'])} "
+        f"task(s), {len(data['rows'])} result(s), {len(data['failed'])} failed job(s), {meta['date']}, "
+        f"git {meta['git_revision'][:12]}"
+    )
+
+
+def _stage(final: Path, write) -> Path:
+    tmp = final.with_name(f".{final.name}.{os.getpid()}{_STAGED}")
+    write(tmp)
+    return tmp
+
+
+def publish(out: Path, docs: Path = REPO / "docs", anyway: bool = False) -> list[str]:
+    """Copy a finished run into docs/: leaderboard.md and leaderboard.html (figure links rewritten)
+    with their figures in docs/leaderboard/ (replacing the figures an earlier publish put there, no
+    other file), then regenerate docs/reproduction.md. Returns the lines saying what it replaced.
+
+    PublishRefused, before anything in ``docs`` is touched, when ``publish_refusals`` finds a
+    reason and not ``anyway``; ValueError naming the file when the run's record is not valid.
+    Every file is written beside its place first and then moved there (os.replace), the new
+    figures before the pages that show them, the old figures removed last: a publish killed
+    while writing leaves the published pages and data as they were."""
+    from benchmarks.reproduction import render_page as render_reproduction
+
+    data, fault = read_board(out / "leaderboard.json")
+    if fault:
+        raise ValueError(f"nothing published: {fault}")
     target = docs / "leaderboard"
-    target.mkdir(parents=True, exist_ok=True)
-    remove_figures(target)
+    published = target / "leaderboard.json"
+    reasons = publish_refusals(data["meta"], data["failed"], docs)
+    if reasons and not anyway:
+        raise PublishRefused(
+            f"not published into {docs}: " + "; ".join(reasons) + ". The published board stays as it was; "
+            "--publish-anyway publishes this run all the same (rerunning the failed jobs is --resume)",
+            data,
+        )
+    old, old_fault = read_board(published) if published.exists() else (None, "no earlier board")
     names = our_figures(out / "figures")
-    for name in names:
-        shutil.copy2(out / "figures" / name, target / name)
+    absent = [n for n in names if not (out / "figures" / n).is_file()]
+    if absent:
+        raise ValueError(f"nothing published: {out / 'figures'} lists {absent[0]}, which is not there")
+    for d in (docs, target):  # what a killed publish staged
+        for tmp in d.glob(f".*{_STAGED}"):
+            tmp.unlink()
+    earlier = our_figures(target)
+    staged: dict[Path, Path] = {}
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            staged[target / name] = _stage(target / name, lambda t, n=name: shutil.copy2(out / "figures" / n, t))
+        pages = {
+            published: json.dumps(data, indent=1, allow_nan=True),
+            docs / "leaderboard.md": render_markdown(data, target.name),
+            docs / "leaderboard.html": render_html(data, target.name),
+            docs / "reproduction.md": render_reproduction(docs, data),
+        }
+        for path, text in pages.items():
+            staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
+        # a kill from here on leaves every figure listed: the next publish removes the unused ones
+        write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *names})})
+        for path, tmp in staged.items():
+            os.replace(tmp, path)
+    finally:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
+    for name in sorted(set(earlier) - set(names)):
+        (target / name).unlink(missing_ok=True)
     write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
-    write_json_atomic(target / "leaderboard.json", data)
-    (docs / "leaderboard.md").write_text(render_page(docs))
-    (docs / "leaderboard.html").write_text(render_html_page(docs))
-    write_reproduction(docs)
+    lines = [
+        f"published {out} into {docs} ({_summary(data)}), replacing "
+        + (f"the board of {_summary(old)}" if old else old_fault)
+        + f"; {len(names)} figure(s) written, {len(set(earlier) - set(names))} removed"
+    ]
+    lines += [f"published despite: {r}" for r in reasons]
+    return lines
 
 
 if __name__ == "__main__":
