@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -111,15 +112,32 @@ def check_submission(sub: Any, board: dict[str, Any], replace: bool = False) -> 
 
 def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> dict[str, Any]:
     """Add a checked submission to the board published in ``docs`` and re-render its pages; returns
-    the new leaderboard.json data. ValueError listing the faults (nothing written then)."""
-    from agents.figures import episode_figure
-    from benchmarks.leaderboard import FIGURE_MANIFEST, aggregate_cells, our_figures
-    from benchmarks.leaderboard import render_page as render_md
-    from benchmarks.leaderboard_html import render_page as render_html
-    from benchmarks.reproduction import write_reproduction
+    the new leaderboard.json data. ValueError listing the faults (nothing written then).
 
-    target = Path(docs) / "leaderboard"
-    board = json.loads((target / "leaderboard.json").read_text())
+    As ``benchmarks.leaderboard.publish`` does, every file is written beside its place first and then
+    moved there (os.replace), the figures before the pages, a replaced agent's old figures removed
+    last: a merge killed while writing leaves the published pages and data as they were."""
+    import shutil
+    import tempfile
+
+    from agents.figures import episode_figure
+    from benchmarks.leaderboard import (
+        _STAGED,
+        FIGURE_MANIFEST,
+        _stage,
+        aggregate_cells,
+        our_figures,
+        read_board,
+        render_markdown,
+    )
+    from benchmarks.leaderboard_html import render_html
+    from benchmarks.reproduction import render_page as render_reproduction
+
+    docs = Path(docs)
+    target = docs / "leaderboard"
+    board, fault = read_board(target / "leaderboard.json")
+    if fault:
+        raise ValueError(f"nothing merged: {fault}")
     faults = check_submission(sub, board, replace)
     if faults:
         raise ValueError("the submission cannot be merged: " + "; ".join(faults))
@@ -127,19 +145,7 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     figs = board["figures"]
     old_files = [e["file"] for e in figs["episodes"] if e["agent"] == agent]
     figs["episodes"] = [e for e in figs["episodes"] if e["agent"] != agent]
-    by_task = {r["task"]: r for r in sorted(sub["rows"], key=lambda r: -r["seed"])}  # first seed wins
-    drawn = []
-    for task, ep in sorted(sub.get("episodes", {}).items()):
-        if task not in by_task:
-            continue
-        row = by_task[task]
-        title = f"{agent} on {task} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
-        arrays = {k: np.asarray(ep[k], dtype=float) for k in _EPISODE_KEYS}
-        name = episode_figure(arrays, title, target / f"{file_safe(agent)}_{task}.png").name
-        figs["episodes"].append({"agent": agent, "task": task, "file": name})
-        drawn.append(name)
-    for name in set(old_files) - set(drawn):
-        (target / name).unlink(missing_ok=True)
+    by_task = {r["task"]: r for r in sorted(sub["rows"], key=lambda r: -r["seed"])}  # the first seed's row
     board["rows"] = [r for r in board["rows"] if r["agent"] != agent] + sub["rows"]
     board["cells"] = aggregate_cells(board["rows"])
     merged = [m for m in board["meta"].get("merged", []) if m.get("agent") != agent]
@@ -148,12 +154,40 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     board["meta"]["merged"] = merged
     if agent not in board["meta"]["agents"]:
         board["meta"]["agents"] = [*board["meta"]["agents"], agent]
-    names = sorted(set(our_figures(target)) - set(old_files) | set(drawn))
+    for tmp in [*docs.glob(f".*{_STAGED}"), *target.glob(f".*{_STAGED}")]:  # what a killed merge staged
+        tmp.unlink()
+    earlier = our_figures(target)
+    staged: dict[Path, Path] = {}
+    with tempfile.TemporaryDirectory() as drawn_dir:
+        try:
+            for task, ep in sorted(sub.get("episodes", {}).items()):
+                if task not in by_task:
+                    continue
+                row = by_task[task]
+                name = f"{file_safe(agent)}_{task}.png"
+                title = f"{agent} on {task} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
+                arrays = {k: np.asarray(ep[k], dtype=float) for k in _EPISODE_KEYS}
+                drawn = episode_figure(arrays, title, Path(drawn_dir) / name)
+                staged[target / name] = _stage(target / name, lambda t, f=drawn: shutil.copy2(f, t))
+                figs["episodes"].append({"agent": agent, "task": task, "file": name})
+            names = sorted((set(earlier) - set(old_files)) | {p.name for p in staged})
+            pages = {
+                target / "leaderboard.json": json.dumps(board, indent=1, allow_nan=True),
+                docs / "leaderboard.md": render_markdown(board, target.name),
+                docs / "leaderboard.html": render_html(board, target.name),
+                docs / "reproduction.md": render_reproduction(docs, board),
+            }
+            for path, text in pages.items():
+                staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
+            write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *names})})
+            for path, tmp in staged.items():
+                os.replace(tmp, path)
+        finally:
+            for tmp in staged.values():
+                tmp.unlink(missing_ok=True)
+    for name in sorted(set(old_files) - set(names)):
+        (target / name).unlink(missing_ok=True)
     write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
-    write_json_atomic(target / "leaderboard.json", board)
-    (Path(docs) / "leaderboard.md").write_text(render_md(Path(docs)))
-    (Path(docs) / "leaderboard.html").write_text(render_html(Path(docs)))
-    write_reproduction(Path(docs))
     return board
 
 
