@@ -371,3 +371,67 @@ def test_cli_help_documents_every_option(capsys):
         "--no-predictability",
     ):
         assert opt in text
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (["--seed", "-1"], "--seed"),
+        (["--records", "0"], "--records"),
+        (["--duration", "0"], "--duration"),
+        (["--duration", "nan"], "--duration"),
+        (["--duration", "0.2"], "--duration"),  # 40 steps: shorter than the 60-step training window
+        (["--amplitude", "0.9", "0.6"], "--amplitude"),
+        (["--amplitude", "0", "0.6"], "--amplitude"),
+        (["--f-start", "0.1", "0.02"], "--f-start"),
+        (["--f-end", "0.4", "inf"], "--f-end"),
+        (["--flip-time", "-1"], "--flip-time"),
+        (["--flip-time", "0"], "--flip-time"),
+        (["--max-epochs", "0"], "--max-epochs"),  # was read as "no limit given": 1000 epochs
+        (["--adam-epochs", "0"], "--adam-epochs"),
+        (["--adam-time", "0"], "--adam-time"),
+        (["--na", "0"], "--na"),
+        (["--nb", "2"], "--nb"),  # na = 2 needs nb >= 3
+        (["--dyn-hidden", "0"], "--dyn-hidden"),
+        (["--dyn-iters", "0"], "--dyn-iters"),
+        (["--window", "0"], "--window"),
+        (["--window", "2000"], "--window"),  # longer than the 8 s (1600-step) records
+        (["--db-hidden", "0"], "--db-hidden"),
+        (["--db-iters", "-1"], "--db-iters"),
+        (["--db-window", "0"], "--db-window"),
+        (["--db-window", "1600"], "--db-window"),
+        (["--replay-steps", "-1"], "--replay-steps"),
+        (["--diagnostics", "-1"], "--diagnostics"),
+        (["--threads", "0"], "--threads"),
+    ],
+)
+def test_cli_refuses_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, flags, named):
+    from agents.sysid import __main__ as cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the run started before its flags were checked")
+
+    monkeypatch.setattr(cli.sysid_data, "generate", no_work)
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--out", str(out), "--no-progress", *flags])
+    assert exc.value.code == 2
+    assert named in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_refuses_an_output_path_that_is_a_file_and_an_empty_render(tmp_path, capsys):
+    from agents.sysid.__main__ import main
+
+    (tmp_path / "file").write_text("")
+    for flags, named in (
+        (["--out", str(tmp_path / "file")], "--out"),
+        (["--out", str(tmp_path / "run"), "--docs", str(tmp_path / "file")], "--docs"),
+        (["--out", str(tmp_path / "run"), "--models-dir", str(tmp_path / "file")], "--models-dir"),
+        (["--render-only", "--docs", str(tmp_path / "empty")], "--docs"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main([*flags, "--no-progress"])
+        assert exc.value.code == 2, flags
+        assert named in capsys.readouterr().err, flags
+    assert not (tmp_path / "run").exists()

@@ -7,9 +7,9 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import shlex
-import shutil
 import sys
 import time
 import timeit
@@ -179,6 +179,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.render_only:
         if args.docs is None:
             ap.error("--render-only needs --docs")
+        if not stored_metrics(args.docs):
+            ap.error(f"--docs {args.docs}: no metrics stored under {args.docs / 'sysid'} to render from")
         return args
     if args.out is None:
         ap.error("--out is required (unless --render-only)")
@@ -190,9 +192,86 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.world = "paper" if args.arm_params == ArmParams() else "custom"
     if not args.world.replace("-", "").replace("_", "").isalnum():
         ap.error(f"--world must be a plain name (letters, digits, - and _), got {args.world!r}")
-    if args.heldout < 1 or args.records < args.heldout + 2:
-        ap.error(f"need --heldout >= 1 and --records >= heldout + 2 (got {args.records}, {args.heldout})")
+    if (why := _bad_flag(args)) is not None:
+        ap.error(why)
     return args
+
+
+def _bad_flag(args: argparse.Namespace) -> str | None:
+    """What is wrong with the run's flags, naming the flag, or None: every value the stages would
+    refuse (or silently read as another) is caught here, before any data are generated."""
+    whole = {
+        "--seed": (args.seed, 0),
+        "--heldout": (args.heldout, 1),
+        "--max-epochs": (args.max_epochs, 1),
+        "--adam-epochs": (args.adam_epochs, 1),
+        "--na": (args.na, 1),
+        "--dyn-hidden": (args.dyn_hidden, 1),
+        "--dyn-iters": (args.dyn_iters, 1),
+        "--window": (args.window, 1),
+        "--db-hidden": (args.db_hidden, 1),
+        "--db-iters": (args.db_iters, 0),
+        "--db-window": (args.db_window, 1),
+        "--replay-steps": (0 if args.replay_steps is None else args.replay_steps, 0),
+        "--diagnostics": (args.diagnostics, 0),
+        "--threads": (args.threads, 1),
+    }
+    for flag, (value, least) in whole.items():
+        if value < least:
+            return f"{flag} must be >= {least}, got {value}"
+    if args.records < args.heldout + 2:
+        return f"--records must be at least --heldout + 2 = {args.heldout + 2} (got {args.records})"
+    if args.nb < args.na + 1:
+        return f"--nb must be at least --na + 1 = {args.na + 1} (got {args.nb})"
+    for flag, value in (
+        ("--duration", args.duration),
+        ("--adam-time", args.adam_time),
+        ("--flip-time", args.flip_time),
+    ):
+        if not math.isfinite(value) or value <= 0:
+            return f"{flag} must be a finite number > 0 s, got {value}"
+    for flag, (lo, hi) in (("--amplitude", args.amplitude), ("--f-start", args.f_start), ("--f-end", args.f_end)):
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            return f"{flag} MIN MAX needs 0 < MIN <= MAX, both finite, got {lo:g} {hi:g}"
+    steps = int(round(args.duration / args.arm_params.control_dt))
+    needs = {  # the stages' least record length, in control steps (a record holds steps + 1 samples)
+        f"--nb {args.nb} and --window {args.window} (the dynamic net's free runs)": args.nb + args.window,
+        f"the {DEFAULT_HORIZON}-step prediction horizon the state-space models are scored on": DEFAULT_HORIZON + 1,
+    }
+    if args.db_iters > 0:
+        needs[f"--db-window {args.db_window} (the deadband model's free runs)"] = args.db_window + 1
+    for what, least in needs.items():
+        if steps < least:
+            return (
+                f"--duration {args.duration:g} s gives records of {steps} steps of {args.arm_params.control_dt:g} s; "
+                f"{what} need at least {least}: lengthen --duration or shorten the window"
+            )
+    try:
+        chirp_config(args)
+    except ValueError as e:
+        return f"the data flags (--mode, --amplitude, --f-start, --f-end, --hold, --flip-time): {e}"
+    for flag in ("out", "models_dir", "docs"):
+        path = getattr(args, flag)
+        if path is not None and path.exists() and not path.is_dir():
+            return f"--{flag.replace('_', '-')} {path} exists and is not a directory"
+    return None
+
+
+def chirp_config(args: argparse.Namespace) -> sysid_data.ChirpConfig:
+    """The excitation the flags ask for."""
+    return sysid_data.ChirpConfig(
+        mode=args.mode,
+        n_records=args.records,
+        record_duration=args.duration,
+        amplitude_min=args.amplitude[0],
+        amplitude_max=args.amplitude[1],
+        f_start_min=args.f_start[0],
+        f_start_max=args.f_start[1],
+        f_end_min=args.f_end[0],
+        f_end_max=args.f_end[1],
+        hold=args.hold,
+        flip_time=args.flip_time,
+    )
 
 
 def parse_params(text: str | None) -> ArmParams:
@@ -218,8 +297,23 @@ def docs_dir(docs: Path, world: str) -> Path:
 def render_page(docs: Path) -> Path:
     """Write DOCS/sysid.md from the stored metrics alone (``page_text``)."""
     page = docs / "sysid.md"
-    page.write_text(page_text(docs))
+    replace_file(page, page_text(docs).encode())
     return page
+
+
+def replace_file(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then os.replace it onto ``path``: a run
+    killed while publishing leaves the old file or the new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def stored_metrics(docs: Path) -> list[Path]:
+    """The metrics.json files DOCS/sysid.md is rendered from: the paper's world's, then every other
+    world's (DOCS/sysid/*/metrics.json, by name)."""
+    main_json = docs / "sysid" / "metrics.json"
+    return [main_json] * main_json.is_file() + sorted((docs / "sysid").glob("*/metrics.json"))
 
 
 def page_text(docs: Path) -> str:
@@ -315,19 +409,7 @@ def main(argv: list[str] | None = None) -> dict:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     params = args.arm_params
-    config = sysid_data.ChirpConfig(
-        mode=args.mode,
-        n_records=args.records,
-        record_duration=args.duration,
-        amplitude_min=args.amplitude[0],
-        amplitude_max=args.amplitude[1],
-        f_start_min=args.f_start[0],
-        f_start_max=args.f_start[1],
-        f_end_min=args.f_end[0],
-        f_end_max=args.f_end[1],
-        hold=args.hold,
-        flip_time=args.flip_time,
-    )
+    config = chirp_config(args)
     n_stages = 7 + len(EXPERIMENTS) + (0 if args.replay_steps == 0 else len(REFERENCES))
     stages = tqdm(total=n_stages, desc="sysid", unit="stage", disable=not show)
 
@@ -689,9 +771,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.docs is not None:
         stored = docs_dir(args.docs, args.world)
         stored.mkdir(parents=True, exist_ok=True)
+        # figures, then the metrics they belong to, then the page rendered from those
         for name in metrics["figures"]:
-            shutil.copyfile(out / "figures" / name, stored / name)
-        (stored / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
+            replace_file(stored / name, (out / "figures" / name).read_bytes())
+        replace_file(stored / "metrics.json", (json.dumps(metrics, indent=1, default=_json) + "\n").encode())
         render_page(args.docs)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
     stages.update(stages.total - stages.n)
