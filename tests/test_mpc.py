@@ -457,6 +457,33 @@ def test_cli_end_to_end(tmp_path):
         assert (out / fig).stat().st_size > 1000
 
 
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (["--seed", "-1"], "--seed"),
+        (["--surrogate", "missing.pt"], "missing.pt"),
+        (["--surrogate", "missing"], "missing.pt"),
+        (["--param", "payload_mass=-1"], "payload_mass"),
+        (["--steps", "0"], "--steps"),
+    ],
+)
+def test_cli_refuses_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, flags, named):
+    from agents.nn_mpc import __main__ as cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the closed loop started before its flags were checked")
+
+    monkeypatch.setattr(cli, "run", no_work)
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--task", "rhombus", "--steps", "5", "--out", str(out), *flags])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert named in err and "missing.json" not in err
+    assert not out.exists()
+
+
 # ---------------------------------------------------------------------------- changed plants
 def test_estimator_gain_follows_the_slowest_cable_mode():
     cfg = MPCConfig()

@@ -40,6 +40,28 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _natural(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _surrogate_files(path: str) -> str | None:
+    """Why the surrogate ``path`` (``.pt``, ``.json`` or neither) cannot be loaded for lack of a file
+    (its weights named first, the file the user typed), or None."""
+    stem = Path(path)
+    if stem.suffix in (".pt", ".json"):
+        stem = stem.with_suffix("")
+    for f, what in ((stem.with_suffix(".pt"), "weights"), (stem.with_suffix(".json"), "metadata")):
+        if not f.is_file():
+            return f"--surrogate {path}: {f} does not exist (the model's {what})"
+    return None
+
+
 def _check_out(out: Path) -> str | None:
     """Why ``out`` cannot take the outputs (it is a file, or cannot be written), or None."""
     if out.exists() and not out.is_dir():
@@ -79,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="ArmParams override of the plant, repeatable (e.g. --param payload_mass=0.2 --param substeps=4)",
     )
-    ap.add_argument("--seed", type=int, default=0, help="env seed (the random reference of --task track)")
+    ap.add_argument("--seed", type=_natural, default=0, help="env seed, >= 0 (the random reference of --task track)")
     ap.add_argument(
         "--steps", type=_positive_int, default=None, help="stop after this many steps, >= 1 (default: the whole task)"
     )
@@ -98,19 +120,21 @@ def main(argv: list[str] | None = None) -> int:
         plant_params = ArmParams().replace(**params)
     except ValueError as exc:
         ap.error(str(exc))
-    if (why := _check_out(args.out)) is not None:
+    if args.surrogate is not None and (why := _surrogate_files(args.surrogate)) is not None:
         ap.error(why)
     kind = args.surrogate_kind or (None if args.surrogate else "static")
     try:
         surrogate = load_surrogate(args.surrogate, kind=kind, params=plant_params)
     except (FileNotFoundError, ValueError) as exc:
-        ap.error(str(exc))
+        ap.error(f"--surrogate {args.surrogate}: {exc}" if args.surrogate else str(exc))
     if surrogate.kind not in ("static", "dynamic"):
         ap.error(
             f"--surrogate {args.surrogate} is a {surrogate.kind!r} model: this command runs NNMPCAgent, on static "
             "and dynamic surrogates; the deadband one runs in agents.nn_mpc.DeadbandMPCAgent "
             "(agents.make('nn-mpc') in the horizontal world, python -m benchmarks.mpc_report --only-horizontal)"
         )
+    if (why := _check_out(args.out)) is not None:  # last: it creates the directory
+        ap.error(why)
     config = MPCConfig(preset=args.preset, backend=args.backend, online_update=args.online_update)
     spec = RunSpec(
         task=args.task,
