@@ -3,7 +3,13 @@ random references.
 
 ``python -m benchmarks.mpc_report`` runs every closed loop below once (deterministic: seed 0, the
 shipped surrogates) and writes its section of docs/mpc.md between the ``mpc_report`` markers, with
-figures in docs/mpc/. ``python -m benchmarks.mpc_speed`` writes the timing section beside it.
+its data (results.json) and figures in docs/mpc/. ``python -m benchmarks.mpc_speed`` writes the
+timing section beside it. ``--doc PAGE`` writes PAGE and mpc/ beside it instead, and nothing else;
+``--steps N`` cuts every closed loop to N steps (a smoke run: the page states the lengths it ran).
+
+The figures are drawn into a temporary directory while the loops run; only when every loop has
+finished are they moved into place, then results.json, then the page, each file by os.replace, so
+that a run killed or failing on the way leaves the published page and its data as they were.
 """
 
 from __future__ import annotations
@@ -11,18 +17,23 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks.mpc_speed import DOC, write_section
+from benchmarks.mpc_speed import DOC, data_dir, replace_text, write_section
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 
 START, END = "<!-- mpc_report:start -->", "<!-- mpc_report:end -->"
-FIG_DIR = DOC.parent / "mpc"
+FIG_DIR = data_dir(DOC)
+"""The published data and figures of docs/mpc.md."""
+RESULTS = "results.json"
 TARGET_MSE = {"rhombus": 1e-5, "circle": 5e-6}
 
 HORIZONTAL_TARGET = 1e-4
@@ -101,6 +112,8 @@ def error_growth(ep: Any) -> float:
     the error grew (a growing oscillation shows as a ratio well above 1 with a large late error)."""
     err = np.linalg.norm(ep.ref_pos[1:] - ep.ee_pos[1:], axis=1)
     q = len(err) // 4
+    if q == 0:  # fewer than 4 steps (a smoke run): no quarters to compare
+        return float("nan")
     late, early = np.sqrt(np.mean(err[3 * q :] ** 2)), np.sqrt(np.mean(err[q : 2 * q] ** 2))
     return float(late / max(early, 1e-9))
 
@@ -110,13 +123,13 @@ def sweep_target(ik_pi_mse: float) -> float:
     return max(1e-4, 2.0 * ik_pi_mse)
 
 
-def _ik_pi(task: str, params: dict[str, Any]) -> dict[str, Any]:
+def _ik_pi(task: str, params: dict[str, Any], steps: int | None = None) -> dict[str, Any]:
     import gymnasium as gym
 
     from agents.classical import IKPIAgent
     from agents.evaluate import run_episode
 
-    ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0)
+    ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0, max_steps=steps)
     m = ep.metrics()
     m["error_growth"] = error_growth(ep)
     print(f"{task:8s} ik-pi     {params} mse {m['mse']:.3g} max {m['max_error_mm']:.1f} mm", flush=True)
@@ -142,7 +155,11 @@ def reach_needed(task: str) -> dict[str, float]:
     }
 
 
-def _run(task: str, plant: str, surrogate: Any, static: Any, fig: str | None = None, **kw: Any) -> dict[str, Any]:
+def _run(
+    task: str, plant: str, surrogate: Any, static: Any, fig: str | None = None, fig_dir: Path = FIG_DIR, **kw: Any
+) -> dict[str, Any]:
+    """One closed loop (``kw``: MPCConfig and RunSpec fields); with ``fig``, its metrics.json and figures
+    go to ``fig_dir``/``fig``."""
     from agents.nn_mpc.controller import MPCConfig
     from agents.nn_mpc.run import RunSpec, run, write_outputs
 
@@ -158,7 +175,7 @@ def _run(task: str, plant: str, surrogate: Any, static: Any, fig: str | None = N
         np.mean(np.isclose(np.abs(ep.pulley_angles[1:]).max(axis=1), cfg.qp_settings(_params(spec)).u_max, atol=1e-6))
     )
     if fig:
-        write_outputs(FIG_DIR / fig, m, ep, title=fig.replace("_", ", "))
+        write_outputs(fig_dir / fig, m, ep, title=fig.replace("_", ", "))
         m["figures"] = f"mpc/{fig}"
     print(f"{task:8s} {plant:9s} {kw} mse {m['mse']:.3g} max {m['max_error_mm']:.1f} mm", flush=True)
     return m
@@ -171,7 +188,7 @@ def _jsonable(res: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _params(spec):
+def _params(spec: Any) -> Any:
     from cdra_gym.physics import ArmParams
 
     return ArmParams().replace(**spec.params)
@@ -346,16 +363,30 @@ def _online_update(robust: dict[tuple, dict[str, Any]], paper: dict[tuple, dict[
     )
 
 
+def _length(rows: Any, dt_ms: float | None = None) -> str:
+    """How long the closed loops of ``rows`` ran, as the page says it: "4000 steps", or with the step
+    ``dt_ms`` "20 s" (a range where they differ)."""
+    steps = sorted({m["steps"] for m in rows})
+    if not steps:
+        return "no"
+    if dt_ms is None:
+        ends, unit = [str(n) for n in (steps[0], steps[-1])], "steps"
+    else:
+        ends, unit = [f"{n * dt_ms / 1e3:g}" for n in (steps[0], steps[-1])], "s"
+    return f"{ends[0] if ends[0] == ends[1] else '-'.join(ends)} {unit}"
+
+
 def render(res: dict[str, Any]) -> str:
     """The mpc_report section of docs/mpc.md, from the results alone (docs/mpc/results.json)."""
+    dt_ms = float(res["design"]["dt_ms"])
     design = DESIGN
     for key, value in res["design"].items():  # not str.format: the prose has {a,b} choices in it
         design = design.replace("{" + key + "}", str(value))
     L = [START, design, "## Results (`python -m benchmarks.mpc_report`)", ""]
     L += [
         "Every row is one deterministic closed loop (env seed 0, the shipped surrogates "
-        "`agents/surrogates/models/static` and `agents/surrogates/models/dynamic`), 4000 steps for the "
-        "paper tasks. MSE is the paper's Eq. 3 in m^2, averaged over both coordinates; errors in mm are Euclidean. ms/step is "
+        f"`agents/surrogates/models/static` and `agents/surrogates/models/dynamic`), {_length(res['paper'].values())} "
+        "for the paper tasks. MSE is the paper's Eq. 3 in m^2, averaged over both coordinates; errors in mm are Euclidean. ms/step is "
         "the controller's `act` time in that run (a single run, so noisy; see the speed section for the "
         "side-by-side benchmark).",
         "",
@@ -447,8 +478,9 @@ def render(res: dict[str, Any]) -> str:
         + _online_update(res["robust"], res["paper"]),
         "",
         *_render_sweep(res.get("sweep", {}), res["design"]),
-        *_render_horizontal(res.get("horizontal", {})),
-        "### Random references (CDRA-Track-v0, 10 s each, default preset, static surrogate)",
+        *_render_horizontal(res.get("horizontal", {}), dt_ms),
+        f"### Random references (CDRA-Track-v0, {_length(res['track'].values(), dt_ms)} each, default preset, "
+        "static surrogate)",
         "",
         "| seed | MSE (m^2) | max error (mm) | solver failures |",
         "|---|---|---|---|",
@@ -538,10 +570,11 @@ def _horizontal_agent(name: str) -> Any:
     return agents.make(name)
 
 
-def measure_horizontal() -> dict[str, Any]:
-    """Closed loops in the horizontal world (gravity 0, 20 s, env seed 0): every HORIZONTAL_AGENTS on
-    both paper tasks with the nominal plant (the three-panel figures of nn-mpc and ik-bc), then nn-mpc
-    and ik-bc on every HORIZONTAL_CHANGES plant; rows keyed (change, task, agent)."""
+def measure_horizontal(fig_dir: Path = FIG_DIR, steps: int | None = None) -> dict[str, Any]:
+    """Closed loops in the horizontal world (gravity 0, 20 s or ``steps``, env seed 0): every
+    HORIZONTAL_AGENTS on both paper tasks with the nominal plant (the three-panel figures of nn-mpc and
+    ik-bc, into ``fig_dir``), then nn-mpc and ik-bc on every HORIZONTAL_CHANGES plant; rows keyed
+    (change, task, agent)."""
     import warnings
 
     import gymnasium as gym
@@ -559,21 +592,21 @@ def measure_horizontal() -> dict[str, Any]:
                 agent = _horizontal_agent(name)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # the surrogate fitted on other ArmParams: the point here
-                    ep = run_episode(env, agent, seed=0)
+                    ep = run_episode(env, agent, seed=0, max_steps=steps)
                 m = ep.metrics()
                 row = {k: m[k] for k in ("mse", "rmse_mm", "max_error_mm", "ms_per_step", "ms_per_step_p99", "steps")}
                 stats = getattr(agent, "stats", None)
                 row["solver_failures"] = int(stats().get("solver_failures", 0)) if stats else 0
                 if change == "none" and name in ("nn-mpc", "ik-bc"):
                     fig = f"{task}_horizontal_{name}"
-                    episode_figures(ep, FIG_DIR / fig, title=f"{task}, horizontal, {name}")
+                    episode_figures(ep, fig_dir / fig, title=f"{task}, horizontal, {name}")
                     row["figures"] = f"mpc/{fig}"
                 rows[(change, task, name)] = row
                 print(f"horizontal {change:18s} {task:8s} {name:16s} mse {m['mse']:.3g}", flush=True)
     return rows
 
 
-def _render_horizontal(rows: dict[tuple, dict[str, Any]]) -> list[str]:
+def _render_horizontal(rows: dict[tuple, dict[str, Any]], dt_ms: float) -> list[str]:
     if not rows:
         return []
     target, stretch = _fmt(HORIZONTAL_TARGET), _fmt(HORIZONTAL_STRETCH)
@@ -581,7 +614,8 @@ def _render_horizontal(rows: dict[tuple, dict[str, Any]]) -> list[str]:
     L = [
         "### The horizontal world (gravity 0): NN-MPC on the deadband surrogate",
         "",
-        "`CDRA-Rhombus-Horizontal-v0` and `CDRA-Circle-Horizontal-v0`, 20 s on the physics plant, env seed 0. "
+        f"`CDRA-Rhombus-Horizontal-v0` and `CDRA-Circle-Horizontal-v0`, {_length(rows.values(), dt_ms)} on the "
+        "physics plant, env seed 0. "
         'With no load the links float inside their deadbands, so `agents.make("nn-mpc")` runs '
         "`DeadbandMPCAgent` here (the shipped `deadband-horizontal` surrogate, fitted at gravity 0; see "
         "docs/sysid.md): the inverse deadband's plan on the surrogate, linearised along the horizon, and a QP "
@@ -682,67 +716,119 @@ def render_page(docs: Path) -> str:
     return report.rstrip("\n") + "\n\n" + speed
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_report", description=__doc__.split("\n")[0])
-    ap.add_argument("--doc", type=Path, default=DOC)
-    ap.add_argument("--tracks", type=int, default=5, help="number of random references")
-    ap.add_argument("--skip-robustness", action="store_true")
-    ap.add_argument(
-        "--only-horizontal",
-        action="store_true",
-        help="measure only the horizontal-world section and store it into docs/mpc/results.json beside the rest",
-    )
-    ap.add_argument(
-        "--render-only", action="store_true", help="rewrite the section from docs/mpc/results.json without running"
-    )
-    args = ap.parse_args(argv)
-    if args.render_only:
-        write_section(render(load_results(FIG_DIR / "results.json")), args.doc, START, END)
-        return 0
-    import torch
-
-    torch.set_num_threads(1)
-    if args.only_horizontal:
-        res = load_results(FIG_DIR / "results.json")
-        res["horizontal"] = measure_horizontal()
-        (FIG_DIR / "results.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
-        write_section(render(res), args.doc, START, END)
-        return 0
+def measure(fig_dir: Path, tracks: int, skip_robustness: bool, steps: int | None) -> dict[str, Any]:
+    """Every closed loop of the section (figures into ``fig_dir``), keyed as results.json stores them."""
     from agents.surrogates import load_surrogate
 
     static = load_surrogate(None, kind="static")
     dynamic = load_surrogate(None, kind="dynamic")
     res: dict[str, Any] = {"design": _design_values(), "paper": {}, "reach": {}, "robust": {}, "track": {}}
+    loop = {"fig_dir": fig_dir, "steps": steps}
     for task in ("rhombus", "circle"):
         res["reach"][task] = reach_needed(task)
         for plant in ("physics", "surrogate"):
             for preset in ("default", "paper"):
                 fig = f"{task}_{plant}_{preset}" if preset == "default" or plant == "physics" else None
-                res["paper"][(task, plant, preset, "static")] = _run(task, plant, static, static, fig, preset=preset)
-        res["paper"][(task, "physics", "default", "dynamic")] = _run(task, "physics", dynamic, static, preset="default")
-    if not args.skip_robustness:
+                res["paper"][(task, plant, preset, "static")] = _run(
+                    task, plant, static, static, fig, preset=preset, **loop
+                )
+        res["paper"][(task, "physics", "default", "dynamic")] = _run(
+            task, "physics", dynamic, static, preset="default", **loop
+        )
+    if not skip_robustness:
         for name, change in ROBUSTNESS.items():
             for upd in ("none", "rls"):
-                res["robust"][(name, upd)] = _run("circle", "physics", static, static, params=change, online_update=upd)
-    if not args.skip_robustness:
+                res["robust"][(name, upd)] = _run(
+                    "circle", "physics", static, static, params=change, online_update=upd, **loop
+                )
         res["sweep"] = {}
         for name, change in SWEEP.items():
             for task in ("rhombus", "circle"):
-                m = _run(task, "physics", static, static, params=change)
-                res["sweep"][(name, task, "nn-mpc")] = m
-                res["sweep"][(name, task, "ik-pi")] = _ik_pi(task, change)
+                res["sweep"][(name, task, "nn-mpc")] = _run(task, "physics", static, static, params=change, **loop)
+                res["sweep"][(name, task, "ik-pi")] = _ik_pi(task, change, steps)
                 if name in OLD_LOOP_CASES:
                     res["sweep"][(name, task, "old loop")] = _run(
-                        task, "physics", static, static, params=change, **OLD_LOOP
+                        task, "physics", static, static, params=change, **OLD_LOOP, **loop
                     )
-    for seed in range(args.tracks):
-        res["track"][seed] = _run("track", "physics", static, static, seed=seed)
-    res["horizontal"] = measure_horizontal()
-    FIG_DIR.mkdir(parents=True, exist_ok=True)
-    (FIG_DIR / "results.json").write_text(json.dumps(_jsonable(res), indent=1) + "\n")
-    text = render(res)
-    write_section(text, args.doc, START, END)
-    print(text)
+    for seed in range(tracks):
+        res["track"][seed] = _run("track", "physics", static, static, seed=seed, **loop)
+    res["horizontal"] = measure_horizontal(fig_dir, steps)
+    return res
+
+
+def publish(staged: Path, res: dict[str, Any], doc: Path) -> None:
+    """Move a finished run into place beside ``doc``: the figures drawn into ``staged`` (each run's
+    folder under mpc/), then mpc/results.json, then the page's section rendered from it; each file by
+    os.replace from a temporary file beside it."""
+    target = data_dir(doc)
+    for src in sorted(f for f in staged.rglob("*") if f.is_file()):
+        dest = target / src.relative_to(staged)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dest)
+    replace_text(target / RESULTS, json.dumps(_jsonable(res), indent=1) + "\n")
+    write_section(render(res), doc, START, END)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_report", description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--doc",
+        type=Path,
+        default=DOC,
+        help=f"the page to write its section into (default docs/mpc.md); its data (mpc/{RESULTS}) and figures "
+        "(mpc/RUN/) go to mpc/ beside it, and nowhere else",
+    )
+    ap.add_argument("--tracks", type=_positive, default=5, help="number of random references, >= 1 (default 5)")
+    ap.add_argument(
+        "--steps",
+        type=_positive,
+        default=None,
+        help="stop every closed loop after this many steps, >= 1 (a smoke run; default: the whole reference)",
+    )
+    ap.add_argument("--skip-robustness", action="store_true")
+    ap.add_argument(
+        "--only-horizontal",
+        action="store_true",
+        help=f"measure only the horizontal-world section and store it into mpc/{RESULTS} beside the rest",
+    )
+    ap.add_argument(
+        "--render-only", action="store_true", help=f"rewrite the section from mpc/{RESULTS} without running"
+    )
+    args = ap.parse_args(argv)
+    stored = data_dir(args.doc) / RESULTS
+    if args.doc.is_dir():
+        ap.error(f"--doc {args.doc} is a directory: name the page to write (e.g. {args.doc / 'mpc.md'})")
+    for flag in ("render_only", "only_horizontal"):
+        if getattr(args, flag) and not stored.is_file():
+            ap.error(f"--{flag.replace('_', '-')}: no {stored} beside --doc {args.doc} to start from")
+    if args.render_only:
+        write_section(render(load_results(stored)), args.doc, START, END)
+        return 0
+    import torch
+
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory(prefix="mpc_report-") as tmp:
+        staged = Path(tmp)
+        if args.only_horizontal:
+            res = load_results(stored)
+            res["horizontal"] = measure_horizontal(staged, args.steps)
+        else:
+            res = measure(staged, args.tracks, args.skip_robustness, args.steps)
+        publish(staged, res, args.doc)
+    if not args.only_horizontal:
+        print(render(res))
     return 0
 
 

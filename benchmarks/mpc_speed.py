@@ -5,7 +5,8 @@ step, first the fast agent acts on its env, then the cvxpy agent on its own), so
 machine load; it also times the surrogate's Jacobian analytically and with torch autograd, and
 solves the same recorded QPs with both paths to check the first move. It stores what it measured in
 docs/mpc/speed.json and writes its table, rendered from that file alone, into docs/mpc.md between the
-``mpc_speed`` markers (``--render-only``: from the stored file, without measuring).
+``mpc_speed`` markers (``--render-only``: from the stored file, without measuring). ``--doc PAGE``
+writes the page PAGE and its data in mpc/ beside it instead, and nothing else.
 """
 
 from __future__ import annotations
@@ -26,7 +27,21 @@ DATA_NAME = "speed.json"
 """What the benchmark measured, stored in docs/mpc/ beside the page's other data."""
 
 
-def _timeit(fn, n: int) -> np.ndarray:
+def data_dir(doc: Path) -> Path:
+    """Where the data and figures of the page ``doc`` live: mpc/ beside it (docs/mpc/ for docs/mpc.md)."""
+    return doc.parent / "mpc"
+
+
+def replace_text(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then os.replace it onto ``path``: a run
+    killed while writing leaves the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _timeit(fn: Any, n: int) -> np.ndarray:
     out = np.empty(n)
     for i in range(n):
         t0 = time.perf_counter()
@@ -216,8 +231,8 @@ def render(data: dict[str, Any]) -> str:
 
 
 def write_section(text: str, doc: Path = DOC, start: str = START, end: str = END) -> None:
-    """Replace the block between the markers ``start`` and ``end`` in docs/mpc.md (appended if absent)."""
-    doc.parent.mkdir(parents=True, exist_ok=True)
+    """Replace the block between the markers ``start`` and ``end`` in docs/mpc.md (appended if absent),
+    by ``replace_text``."""
     old = doc.read_text() if doc.exists() else ""
     if start in old and end in old:
         head, rest = old.split(start, 1)
@@ -225,25 +240,35 @@ def write_section(text: str, doc: Path = DOC, start: str = START, end: str = END
         new = head + text.rstrip("\n") + tail
     else:
         new = (old.rstrip("\n") + "\n\n" if old else "") + text
-    doc.write_text(new)
+    replace_text(doc, new)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent)")
+    ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent), >= 1")
     ap.add_argument("--tasks", nargs="+", default=["rhombus", "circle"], choices=["rhombus", "circle"])
-    ap.add_argument("--doc", type=Path, default=DOC, help="Markdown file to write the section into")
     ap.add_argument(
-        "--render-only", action="store_true", help=f"rewrite the section from docs/mpc/{DATA_NAME} without measuring"
+        "--doc",
+        type=Path,
+        default=DOC,
+        help=f"Markdown page to write the section into (default docs/mpc.md); the data go to mpc/{DATA_NAME} beside it",
+    )
+    ap.add_argument(
+        "--render-only", action="store_true", help=f"rewrite the section from mpc/{DATA_NAME} without measuring"
     )
     args = ap.parse_args(argv)
-    path = DOC.parent / "mpc" / DATA_NAME
+    path = data_dir(args.doc) / DATA_NAME
+    if args.steps < 1:
+        ap.error(f"--steps must be >= 1, got {args.steps}")
+    if args.doc.is_dir():
+        ap.error(f"--doc {args.doc} is a directory: name the page to write (e.g. {args.doc / 'mpc.md'})")
+    if args.render_only and not path.is_file():
+        ap.error(f"--render-only: no {path} beside --doc {args.doc} to render from")
     if args.render_only:
         data = json.loads(path.read_text())
     else:
         data = measure(args.tasks, args.steps)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1) + "\n")
+        replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
     text = render(data)
     write_section(text, args.doc)
     print(text)

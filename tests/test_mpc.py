@@ -567,3 +567,114 @@ def test_a_wider_backlash_with_a_soft_loaded_cable_is_tracked():
         gym.make("CDRA-Circle-v0", params=params), make_default(params_shift=False), seed=0, max_steps=2000
     )
     assert ep.metrics()["mse"] < 0.5 * off.metrics()["mse"]
+
+
+# ----------------------------------------------------------------------------- the report's CLIs
+def _files(root):
+    """Every file under ``root`` with its bytes' hash (what a run may not change)."""
+    import hashlib
+
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in root.rglob("*") if p.is_file()
+    }
+
+
+def _copy_page(tmp_path):
+    import shutil
+
+    docs = tmp_path / "docs"
+    shutil.copytree(FIG_DIR, docs / "mpc")
+    shutil.copy(FIG_DIR.parent / "mpc.md", docs / "mpc.md")
+    return docs
+
+
+class Killed(Exception):
+    """Stands for a run stopped half-way."""
+
+
+def test_a_failed_mpc_report_leaves_the_page_and_its_data_as_they_were(tmp_path, monkeypatch):
+    from benchmarks import mpc_report
+
+    docs = _copy_page(tmp_path)
+    before, published = _files(docs), _files(FIG_DIR.parent)
+    real, runs = mpc_report._run, []
+
+    def one_loop_then_killed(*args, **kwargs):
+        if runs:
+            raise Killed
+        runs.append(args[4])  # the first loop draws its figures (rhombus_physics_default)
+        return real(*args, **kwargs)
+
+    def stub_figures(episode, out, title="", u_bounds=None):  # matplotlib's seconds spared; where they go is the point
+        out.mkdir(parents=True, exist_ok=True)
+        for name in ("trajectory", "error", "pulleys"):
+            (out / f"{name}.png").write_bytes(b"drawn")
+
+    monkeypatch.setattr(mpc_report, "_run", one_loop_then_killed)
+    monkeypatch.setattr("agents.nn_mpc.run.episode_figures", stub_figures)
+    with pytest.raises(Killed):
+        mpc_report.main(["--doc", str(docs / "mpc.md"), "--steps", "3", "--tracks", "1", "--skip-robustness"])
+    assert runs == ["rhombus_physics_default"]
+    assert _files(docs) == before
+    assert _files(FIG_DIR.parent) == published
+
+
+def test_mpc_report_renders_from_the_data_beside_its_doc(tmp_path):
+    from benchmarks import mpc_report
+
+    docs = _copy_page(tmp_path)
+    path = docs / "mpc" / "results.json"
+    res = json.loads(path.read_text())
+    res["track"]["0"]["max_error_mm"] = 987.6
+    path.write_text(json.dumps(res))
+    published = _files(FIG_DIR.parent)
+    assert mpc_report.main(["--render-only", "--doc", str(docs / "mpc.md")]) == 0
+    assert "| 0 | " in (text := (docs / "mpc.md").read_text()) and "987.6" in text
+    assert text == mpc_report.render_page(docs)
+    assert _files(FIG_DIR.parent) == published
+
+
+def test_mpc_speed_writes_its_data_beside_its_doc_only(tmp_path, monkeypatch):
+    from benchmarks import mpc_speed
+
+    data = json.loads((FIG_DIR / mpc_speed.DATA_NAME).read_text())
+    data["steps"] = 7
+    monkeypatch.setattr(mpc_speed, "measure", lambda tasks, steps: data)
+    published = _files(FIG_DIR.parent)
+    doc = tmp_path / "page" / "mpc.md"
+    assert mpc_speed.main(["--doc", str(doc)]) == 0
+    assert json.loads((tmp_path / "page" / "mpc" / mpc_speed.DATA_NAME).read_text()) == data
+    assert "for 7 steps" in doc.read_text()
+    assert _files(FIG_DIR.parent) == published
+    assert sorted(p.name for p in doc.parent.rglob("*")) == ["mpc", "mpc.md", mpc_speed.DATA_NAME]
+
+
+@pytest.mark.parametrize(
+    ("module", "flags", "named"),
+    [
+        ("mpc_report", ["--tracks", "-1"], "--tracks"),
+        ("mpc_report", ["--tracks", "0"], "--tracks"),
+        ("mpc_report", ["--steps", "0"], "--steps"),
+        ("mpc_report", ["--doc", "{tmp}"], "--doc"),
+        ("mpc_report", ["--doc", "{tmp}/mpc.md", "--only-horizontal"], "--only-horizontal"),
+        ("mpc_report", ["--doc", "{tmp}/mpc.md", "--render-only"], "--render-only"),
+        ("mpc_speed", ["--steps", "0"], "--steps"),
+        ("mpc_speed", ["--doc", "{tmp}"], "--doc"),
+        ("mpc_speed", ["--doc", "{tmp}/mpc.md", "--render-only"], "--render-only"),
+    ],
+)
+def test_the_report_clis_refuse_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, module, flags, named):
+    import importlib
+
+    import agents.surrogates
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the measurement started before the flags were checked")
+
+    monkeypatch.setattr(agents.surrogates, "load_surrogate", no_work)
+    published = _files(FIG_DIR.parent)
+    with pytest.raises(SystemExit) as exc:
+        importlib.import_module(f"benchmarks.{module}").main([f.format(tmp=tmp_path) for f in flags])
+    assert exc.value.code == 2
+    assert named in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [] and _files(FIG_DIR.parent) == published
