@@ -29,6 +29,7 @@ import numpy as np
 
 import cdra_gym
 from benchmarks import stored
+from benchmarks.pages import REPO, page_path_problem
 from cdra_gym.envs import _kernels
 from cdra_gym.envs.presets import WORLDS
 from cdra_gym.physics import ArmSim, kernels
@@ -150,6 +151,14 @@ class _Previous:
 
     def close(self) -> None:
         subprocess.run(["git", "worktree", "remove", "--force", str(self.dir)], capture_output=True)
+
+
+def _unknown_revision(rev: str) -> str | None:
+    """Why ``rev`` names no commit of this repository (git's own words), or None."""
+    res = subprocess.run(
+        ["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"], cwd=REPO, capture_output=True, text=True
+    )
+    return None if res.returncode == 0 else f"not a commit of {REPO} {res.stderr.strip()}".rstrip()
 
 
 def _split(steps: int) -> dict[str, float]:
@@ -377,8 +386,15 @@ def main(argv: list[str] | None = None) -> dict:
     )
     stored.add_arguments(parser, "docs/benchmarks.md")
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.repeats < 1 or args.batch_steps < 1:
-        parser.error("--steps, --repeats and --batch-steps must be >= 1")
+    for flag in ("steps", "repeats", "batch_steps"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+    if (why := page_path_problem(args.out)) is not None:
+        parser.error(f"--out {why}")
+    if args.render_only and not args.out.with_suffix(".json").is_file():
+        parser.error(f"--render-only: no {args.out.with_suffix('.json')} beside --out {args.out} to render from")
+    if args.baseline and not args.render_only and (why := _unknown_revision(args.baseline)) is not None:
+        parser.error(f"--baseline {args.baseline!r}: {why}")
     return stored.write(
         args.out, lambda: measure(args.steps, args.repeats, args.baseline, args.batch_steps), render, args.render_only
     )

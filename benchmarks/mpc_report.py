@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.mpc_speed import DOC, data_dir, replace_text, write_section
+from benchmarks.mpc_speed import DOC, data_dir, write_section
+from benchmarks.pages import replace_text
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 

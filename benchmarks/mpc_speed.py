@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.pages import replace_text
+
 DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
 START, END = "<!-- mpc_speed:start -->", "<!-- mpc_speed:end -->"
 DATA_NAME = "speed.json"
@@ -30,15 +32,6 @@ DATA_NAME = "speed.json"
 def data_dir(doc: Path) -> Path:
     """Where the data and figures of the page ``doc`` live: mpc/ beside it (docs/mpc/ for docs/mpc.md)."""
     return doc.parent / "mpc"
-
-
-def replace_text(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then os.replace it onto ``path``: a run
-    killed while writing leaves the old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _timeit(fn: Any, n: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +65,25 @@ PAGES: tuple[Page, ...] = (
 measured" for what is absent)."""
 
 
+def replace_text(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then os.replace it onto ``path``: a run
+    killed while writing leaves the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def page_path_problem(page: Path) -> str | None:
+    """Why ``page`` cannot be written as a page with its JSON beside it (``page`` with a .json suffix),
+    or None: it is a directory, or its name would make the page and its JSON one file."""
+    if page.is_dir():
+        return f"{page} is a directory: name the page to write (e.g. {page / 'page.md'})"
+    if page.suffix == ".json":
+        return f"{page} names the page's JSON, which goes beside the page: name the page ({page.with_suffix('.md')})"
+    return None
+
+
 def stale(docs: Path = DOCS) -> list[str]:
     """The pages whose file differs from what their data renders to."""
     out = []
@@ -84,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"docs/{name} differs from its data: rerender with `python -m benchmarks.pages`")
         return 1 if bad else 0
     for page in PAGES:
-        (DOCS / page.page).write_text(page.render_text())
+        replace_text(DOCS / page.page, page.render_text())
         print(f"docs/{page.page}")
     return 0
 

@@ -1,9 +1,10 @@
 """Measurements behind docs/physics.md: gravity against a horizontal arm, the step response of soft
 and stiff cables, the pymunk steps the cables need, the energy balance under bang-bang actions with
 a payload, and time-step convergence. Writes the measurements to docs/physics_measurements.json and
-renders docs/physics_measurements.md from it (``--render-only``: from the JSON alone).
+renders docs/physics_measurements.md from it (``--render-only``: from the JSON alone; ``--steps N``: a
+smoke run, every run at most N control steps, as the stored protocol and the page say).
 
-    python -m benchmarks.physics_checks [--out docs/physics_measurements.md] [--render-only]
+    python -m benchmarks.physics_checks [--out docs/physics_measurements.md] [--render-only] [--steps N]
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from tqdm import tqdm
 
 import cdra_gym
 from benchmarks import stored
+from benchmarks.pages import page_path_problem
 from cdra_gym.envs import references
 from cdra_gym.physics import ArmParams, ArmSim, path_holding_angles
 
@@ -34,17 +36,18 @@ BANG_BANG_STEPS = 4000
 BANG_BANG_PAYLOADS = (0.0, 0.2, 1.0)  # kg
 
 
-def backlash_sweep(gravity: float, amplitude: float = SWEEP_AMPLITUDE) -> tuple[float, float]:
-    """Slow sweep of pulley C by +-amplitude about the home hold: (pulley-minus-link loop width in
-    rad, distance in m between the end effector at the same pulley angle going down and going up)."""
+def backlash_sweep(gravity: float, amplitude: float = SWEEP_AMPLITUDE, steps: int = SWEEP_STEPS) -> tuple[float, float]:
+    """Slow sweep of pulley C by +-amplitude about the home hold in ``steps`` control steps (at least
+    5): (pulley-minus-link loop width in rad, distance in m between the end effector at the same
+    pulley angle going down and going up)."""
     sim = ArmSim(ArmParams(gravity=gravity))
     u = sim.state().pulley_angles.copy()
     base = u[0]
     sweep = np.concatenate(
         [
-            np.linspace(0, amplitude, SWEEP_STEPS // 5),
-            np.linspace(amplitude, -amplitude, 2 * SWEEP_STEPS // 5),
-            np.linspace(-amplitude, amplitude, 2 * SWEEP_STEPS // 5),
+            np.linspace(0, amplitude, steps // 5),
+            np.linspace(amplitude, -amplitude, 2 * steps // 5),
+            np.linspace(-amplitude, amplitude, 2 * steps // 5),
         ]
     )
     deflection, ee = [], []
@@ -55,7 +58,7 @@ def backlash_sweep(gravity: float, amplitude: float = SWEEP_AMPLITUDE) -> tuple[
         ee.append(s.ee_pos)
     # the first fifth only takes up the backlash; after it, entries fifth and 3 fifth of the rest
     # are the pulley at its base angle going down and going up
-    fifth = SWEEP_STEPS // 5
+    fifth = steps // 5
     d, e = np.array(deflection[fifth:]), np.array(ee[fifth:])
     return float(d.max() - d.min()), float(np.linalg.norm(e[fifth] - e[3 * fifth]))
 
@@ -104,7 +107,7 @@ def bang_bang_energy(payload: float, steps: int = BANG_BANG_STEPS) -> tuple[floa
     return fastest, excess
 
 
-def _pymunk_steps_grid() -> list[dict]:
+def _pymunk_steps_grid(steps: int = GRID_STEPS) -> list[dict]:
     """ArmParams.pymunk_steps and the time of one ArmSim.step under random actions, across the
     stiffness and link A's damping ratio (the default arm, no payload)."""
     moment = ArmParams().payload_link_moment
@@ -115,42 +118,50 @@ def _pymunk_steps_grid() -> list[dict]:
             sim = ArmSim(p)
             rng = np.random.default_rng(0)
             t0 = time.perf_counter()
-            for _ in range(GRID_STEPS):
+            for _ in range(steps):
                 sim.step(sim.state().pulley_angles + rng.uniform(-1, 1, 3) * p.pulley_rate_limit)
-            per_step = (time.perf_counter() - t0) / GRID_STEPS
+            per_step = (time.perf_counter() - t0) / steps
             out.append(
                 {"stiffness": k, "damping_ratio": zeta, "pymunk_steps": p.pymunk_steps, "step_ms": per_step * 1e3}
             )
     return out
 
 
-def measure(substeps: list[int]) -> dict:
-    """Every measurement of the page, with the protocol that backs it and the machine it ran on."""
+def measure(substeps: list[int], steps: int | None = None) -> dict:
+    """Every measurement of the page, with the protocol that backs it and the machine it ran on;
+    ``steps`` caps every run (a smoke run; the protocol records the lengths that ran)."""
     from cdra_gym.provenance import git_revision
 
+    def cap(n: int) -> int:
+        return n if steps is None else min(n, steps)
+
     default = ArmParams()
+    protocol = {
+        "sweep_amplitude_rad": SWEEP_AMPLITUDE,
+        "sweep_steps": cap(SWEEP_STEPS),
+        "control_dt": default.control_dt,
+        "reference_substeps": REFERENCE_SUBSTEPS,
+        "step_target_rad": STEP_TARGET,
+        "step_steps": cap(STEP_STEPS),
+        "grid_steps": cap(GRID_STEPS),
+        "bang_bang_steps": cap(BANG_BANG_STEPS),
+    }
+    if steps is not None:  # the whole references otherwise
+        protocol["convergence_steps"] = steps
     data = {
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
         "machine": stored.machine(),
-        "protocol": {
-            "sweep_amplitude_rad": SWEEP_AMPLITUDE,
-            "sweep_steps": SWEEP_STEPS,
-            "control_dt": default.control_dt,
-            "reference_substeps": REFERENCE_SUBSTEPS,
-            "step_target_rad": STEP_TARGET,
-            "step_steps": STEP_STEPS,
-            "grid_steps": GRID_STEPS,
-            "bang_bang_steps": BANG_BANG_STEPS,
-        },
+        "protocol": protocol,
         "default": {"backlash": default.backlash, "pymunk_steps": default.pymunk_steps},
     }
     data["backlash_sweep"] = []
     for gravity in (default.gravity, 0.0):
-        width, gap = backlash_sweep(gravity)
+        width, gap = backlash_sweep(gravity, steps=protocol["sweep_steps"])
         data["backlash_sweep"].append({"gravity": gravity, "loop_width_rad": width, "ee_gap_m": gap})
     data["convergence"] = []
     tasks = {"rhombus": references.rhombus(), "circle": references.circle()}
+    tasks = {name: ref[: cap(len(ref) - 1) + 1] for name, ref in tasks.items()}
     for name, ref in tqdm(tasks.items(), desc="convergence"):
         fine = feedforward_run(ref, ArmParams(substeps=REFERENCE_SUBSTEPS))
         for sub in substeps:
@@ -167,7 +178,7 @@ def measure(substeps: list[int]) -> dict:
     data["step_response"] = []
     for k, c in STEP_CABLES:
         p = ArmParams(cable_stiffness=k, cable_damping=c)
-        peak, end, rings = step_response(k, c)
+        peak, end, rings = step_response(k, c, protocol["step_steps"])
         data["step_response"].append(
             {
                 "stiffness": k,
@@ -179,10 +190,10 @@ def measure(substeps: list[int]) -> dict:
                 "speed_reversals": rings,
             }
         )
-    data["pymunk_steps"] = _pymunk_steps_grid()
+    data["pymunk_steps"] = _pymunk_steps_grid(protocol["grid_steps"])
     data["bang_bang"] = []
     for payload in tqdm(BANG_BANG_PAYLOADS, desc="bang-bang"):
-        fastest, excess = bang_bang_energy(payload)
+        fastest, excess = bang_bang_energy(payload, protocol["bang_bang_steps"])
         data["bang_bang"].append({"payload": payload, "largest_joint_speed": fastest, "largest_excess_j": excess})
     return data
 
@@ -215,7 +226,9 @@ def render(data: dict) -> str:
         "",
         "## Time-step convergence",
         "",
-        "The pulleys follow the holding angles of the reference's inverse kinematics (an ideal feedforward);",
+        "The pulleys follow the holding angles of the reference's inverse kinematics (an ideal feedforward"
+        + (f", the first {pr['convergence_steps']} steps of each" if "convergence_steps" in pr else "")
+        + ");",
         f"the end-effector path is compared with the same run at {pr['reference_substeps']} pymunk steps per "
         f"{dt_ms:g} ms control step",
         f"(`substeps`, the least number; the paper's cable needs {data['default']['pymunk_steps']}).",
@@ -292,8 +305,25 @@ def main(argv: list[str] | None = None) -> dict:
         default=[1, 2, 4],
         help=f"substep counts compared against {REFERENCE_SUBSTEPS}",
     )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="cap every run at this many control steps, >= 10 (a smoke run; default: the protocol's lengths)",
+    )
     args = parser.parse_args(argv)
-    return stored.write(args.out, lambda: measure(args.substeps), render, args.render_only)
+    for sub in args.substeps:
+        try:
+            ArmParams(substeps=sub).pymunk_steps  # noqa: B018 -- the step count a run would ask for is checked when read
+        except ValueError as e:
+            parser.error(f"--substeps {sub}: {e}")
+    if args.steps is not None and args.steps < 10:  # the backlash sweep's five parts need two steps each
+        parser.error(f"--steps must be >= 10, got {args.steps}")
+    if (why := page_path_problem(args.out)) is not None:
+        parser.error(f"--out {why}")
+    if args.render_only and not args.out.with_suffix(".json").is_file():
+        parser.error(f"--render-only: no {args.out.with_suffix('.json')} beside --out {args.out} to render from")
+    return stored.write(args.out, lambda: measure(args.substeps, args.steps), render, args.render_only)
 
 
 if __name__ == "__main__":

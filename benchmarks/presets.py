@@ -1,8 +1,10 @@
 """What the harder worlds of cdra_gym.envs.presets do, measured: the ringing of the links when the
 pulleys stop, the ik-pi baseline with its safety figures, and env steps/s at the corners of the
-randomised box. Writes docs/presets.json and docs/presets.md (rendered from the JSON).
+randomised box. Writes docs/presets.json and docs/presets.md (rendered from the JSON; ``--steps N``:
+a smoke run, the ik-pi episodes and the timed runs cut to N steps and at most N resets counted, as the
+stored protocol and the page say).
 
-    python -m benchmarks.presets [--out docs] [--render-only]
+    python -m benchmarks.presets [--out docs] [--render-only] [--steps N]
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import agents
 import cdra_gym
 from agents.evaluate import run_episode
+from benchmarks.pages import replace_text
 from cdra_gym.envs.presets import WORLDS, env_id
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
@@ -72,71 +75,83 @@ def ringing(params: dict) -> dict:
     }
 
 
-def ik_pi(world: str | None) -> list[dict]:
-    """ik-pi on the rhombus and the circle in ``world`` (None: the default), with the safety figures."""
+def ik_pi(world: str | None, steps: int | None = None) -> list[dict]:
+    """ik-pi on the rhombus and the circle in ``world`` (None: the default), with the safety figures
+    (``steps``: the first steps of each episode only)."""
     rows = []
     for task in ("Rhombus", "Circle"):
         seeds = RANDOMIZED_SEEDS if world and WORLDS[world].randomize else [0]
         for seed in seeds:
-            m = run_episode(gym.make(env_id(task, world)), agents.make("ik-pi"), seed=seed).metrics()
+            env, agent = gym.make(env_id(task, world)), agents.make("ik-pi")
+            m = run_episode(env, agent, seed=seed, max_steps=steps).metrics()
             keep = ("rmse_mm", "max_error_mm", "time_on_stop_s", "time_slack_s", "time_at_slip_s")
             rows.append({"world": world or "default", "task": task, "seed": seed, **{k: m[k] for k in keep}})
     return rows
 
 
-def steps_per_s(params: dict) -> float:
+def steps_per_s(params: dict, steps: int = SPEED_STEPS) -> float:
     env = gym.make("CDRA-Track-v0", params=params)
     env.reset(seed=0)
     env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(SPEED_STEPS)]
+    actions = [env.action_space.sample() for _ in range(steps)]
     t0 = time.perf_counter()
     for a in actions:
         env.step(a)
-    return SPEED_STEPS / (time.perf_counter() - t0)
+    return steps / (time.perf_counter() - t0)
 
 
-def speed() -> dict:
-    """Steps/s (CDRA-Track-v0, random actions, one run each) at the default params and at every
-    corner of the Randomized box, and the pymunk steps of DRAWS draws from the box."""
+def speed(steps: int = SPEED_STEPS, draws: int = DRAWS) -> dict:
+    """Steps/s (CDRA-Track-v0, random actions, one run of ``steps`` each) at the default params and at
+    every corner of the Randomized box, and the pymunk steps of ``draws`` draws from the box."""
     box = WORLDS["Randomized"].randomize
     corners = []
     for corner in itertools.product(*((b[0], b[1]) for b in box.values())):
         params = dict(zip(box, corner, strict=True))
         corners.append(
-            {"params": params, "pymunk_steps": ArmParams(**params).pymunk_steps, "steps_per_s": steps_per_s(params)}
+            {
+                "params": params,
+                "pymunk_steps": ArmParams(**params).pymunk_steps,
+                "steps_per_s": steps_per_s(params, steps),
+            }
         )
     env = gym.make("CDRA-Track-Randomized-v0", duration=0.1).unwrapped
-    draws = []
-    for seed in range(DRAWS):
+    drawn = []
+    for seed in range(draws):
         env.reset(seed=seed)
-        draws.append(env.params.pymunk_steps)
+        drawn.append(env.params.pymunk_steps)
     return {
-        "default_steps_per_s": steps_per_s({}),
+        "default_steps_per_s": steps_per_s({}, steps),
         "corners": corners,
         "draws_pymunk_steps": {
-            "mean": float(np.mean(draws)),
-            "median": float(np.median(draws)),
-            "p90": float(np.percentile(draws, 90)),
-            "max": int(np.max(draws)),
+            "mean": float(np.mean(drawn)),
+            "median": float(np.median(drawn)),
+            "p90": float(np.percentile(drawn, 90)),
+            "max": int(np.max(drawn)),
         },
     }
 
 
-def measure() -> dict:
+def measure(steps: int | None = None) -> dict:
+    """Every measurement of the page with its protocol; ``steps`` cuts the ik-pi episodes and the timed
+    runs to that many steps and counts at most that many resets (a smoke run; the ringing runs keep
+    their lengths, which its figures need)."""
+    protocol = {
+        "move_steps": MOVE_STEPS,
+        "hold_steps": HOLD_STEPS,
+        "ring_threshold_m": RING_THRESHOLD,
+        "randomized_seeds": list(RANDOMIZED_SEEDS),
+        "speed_steps": SPEED_STEPS if steps is None else min(SPEED_STEPS, steps),
+        "draws": DRAWS if steps is None else min(DRAWS, steps),
+    }
+    if steps is not None:  # the whole 20 s episodes otherwise
+        protocol["episode_steps"] = steps
     return {
         "git_revision": git_revision(REPO),
         "cdra_gym": cdra_gym.__version__,
-        "protocol": {
-            "move_steps": MOVE_STEPS,
-            "hold_steps": HOLD_STEPS,
-            "ring_threshold_m": RING_THRESHOLD,
-            "randomized_seeds": list(RANDOMIZED_SEEDS),
-            "speed_steps": SPEED_STEPS,
-            "draws": DRAWS,
-        },
+        "protocol": protocol,
         "ringing": {name: ringing(p) for name, p in RING_CASES.items()},
-        "ik_pi": [row for world in (None, *WORLDS) for row in ik_pi(world)],
-        "speed": speed(),
+        "ik_pi": [row for world in (None, *WORLDS) for row in ik_pi(world, steps)],
+        "speed": speed(protocol["speed_steps"], protocol["draws"]),
     }
 
 
@@ -170,8 +185,9 @@ def render(data: dict) -> str:
         "## The ik-pi baseline in each world",
         "",
         f"One episode per task (seed 0); the Randomized world over seeds {pr['randomized_seeds']}, each a different "
-        "plant, mean and worst. Safety figures: the simulated time (s, of 20) with any joint on its stop, any cable "
-        "slack, any cable at its slip tension.",
+        "plant, mean and worst. Safety figures: the simulated time "
+        + (f"(s, in the first {pr['episode_steps']} steps)" if "episode_steps" in pr else "(s, of 20)")
+        + " with any joint on its stop, any cable slack, any cable at its slip tension.",
         "",
         "| world | task | episodes | RMSE (mm) | max error (mm) | on stop (s) | slack (s) | at slip (s) |",
         "|---|---|---|---|---|---|---|---|",
@@ -220,15 +236,26 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=REPO / "docs", help="directory for presets.json and presets.md")
     parser.add_argument("--render-only", action="store_true", help="rebuild presets.md from presets.json")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="cut the ik-pi episodes and the timed runs to this many steps, >= 1 (a smoke run; default: whole)",
+    )
     args = parser.parse_args(argv)
     path = args.out / "presets.json"
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} exists and is not a directory")
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    if args.render_only and not path.is_file():
+        parser.error(f"--render-only: no {path} in --out {args.out} to render from")
     if args.render_only:
         data = json.loads(path.read_text())
     else:
-        data = measure()
-        args.out.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1) + "\n")
-    (args.out / "presets.md").write_text(render(data))
+        data = measure(args.steps)
+        replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
+    replace_text(args.out / "presets.md", render(data))
 
 
 if __name__ == "__main__":

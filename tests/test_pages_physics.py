@@ -42,3 +42,41 @@ def test_env_speed_measures_on_a_tiny_budget_and_writes_only_where_told(tmp_path
     assert set(data["batch"]) == {str(n) for n in env_speed.BATCH_SIZES}
     assert data["compile_s"]["first run (empty cache)"] > 0
     assert "## Targets" in page.read_text()
+
+
+@pytest.mark.parametrize(
+    ("module", "flags", "named"),
+    [
+        ("env_speed", ["--steps", "0"], "--steps"),
+        ("env_speed", ["--repeats", "0"], "--repeats"),
+        ("env_speed", ["--batch-steps", "0"], "--batch-steps"),
+        ("env_speed", ["--out", "{tmp}"], "--out"),  # a directory: the page would be written after measuring
+        ("env_speed", ["--out", "{tmp}/b.json"], "--out"),  # the page would overwrite its own JSON
+        ("env_speed", ["--render-only", "--out", "{tmp}/b.md"], "--render-only"),
+        ("env_speed", ["--baseline", "no-such-revision", "--out", "{tmp}/b.md"], "--baseline"),
+        ("physics_checks", ["--substeps", "0"], "--substeps"),
+        ("physics_checks", ["--substeps", "2", "1001"], "--substeps 1001"),
+        ("physics_checks", ["--steps", "5"], "--steps"),
+        ("physics_checks", ["--out", "{tmp}"], "--out"),
+        ("physics_checks", ["--out", "{tmp}/p.json"], "--out"),
+        ("physics_checks", ["--render-only", "--out", "{tmp}/p.md"], "--render-only"),
+        ("presets", ["--out", "{tmp}/file"], "--out"),
+        ("presets", ["--steps", "0", "--out", "{tmp}"], "--steps"),
+        ("presets", ["--render-only", "--out", "{tmp}"], "--render-only"),
+    ],
+)
+def test_the_page_clis_refuse_a_bad_flag_before_measuring(tmp_path, capsys, monkeypatch, module, flags, named):
+    import importlib
+
+    cli = importlib.import_module(f"benchmarks.{module}")
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the measurement started before the flags were checked")
+
+    monkeypatch.setattr(cli, "measure", no_work)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit) as exc:
+        cli.main([f.format(tmp=tmp_path) for f in flags])
+    assert exc.value.code == 2
+    assert named in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
