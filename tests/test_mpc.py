@@ -464,6 +464,7 @@ def test_cli_end_to_end(tmp_path):
         (["--surrogate", "missing.pt"], "missing.pt"),
         (["--surrogate", "missing"], "missing.pt"),
         (["--param", "payload_mass=-1"], "payload_mass"),
+        (["--param", "substeps=1001"], "--param"),  # accepted, then refused by the plant when the env was made
         (["--steps", "0"], "--steps"),
     ],
 )

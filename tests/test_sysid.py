@@ -377,6 +377,7 @@ def test_cli_help_documents_every_option(capsys):
     ("flags", "named"),
     [
         (["--seed", "-1"], "--seed"),
+        (["--params", '{"substeps": 1001}'], "--params"),  # accepted, then refused by the plant in the first stage
         (["--records", "0"], "--records"),
         (["--duration", "0"], "--duration"),
         (["--duration", "nan"], "--duration"),

@@ -118,8 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     params = dict(args.param)
     try:
         plant_params = ArmParams().replace(**params)
+        plant_params.pymunk_steps  # noqa: B018 -- a cable the plant cannot step is refused when this is read
     except ValueError as exc:
-        ap.error(str(exc))
+        ap.error(f"--param: {exc}")
     if args.surrogate is not None and (why := _surrogate_files(args.surrogate)) is not None:
         ap.error(why)
     kind = args.surrogate_kind or (None if args.surrogate else "static")

@@ -285,7 +285,9 @@ def parse_params(text: str | None) -> ArmParams:
         raise ValueError(f"not valid JSON ({e}): {text!r}") from e
     if not isinstance(overrides, dict):
         raise ValueError(f"must be a JSON object of ArmParams fields, got {type(overrides).__name__}: {text!r}")
-    return ArmParams.from_any(overrides)
+    params = ArmParams.from_any(overrides)
+    params.pymunk_steps  # noqa: B018 -- a cable the plant cannot step is refused when this is read
+    return params
 
 
 def docs_dir(docs: Path, world: str) -> Path:
