@@ -2,9 +2,10 @@
 random references.
 
 ``python -m benchmarks.mpc_report`` runs every closed loop below once (deterministic: seed 0, the
-shipped surrogates) and writes its section of docs/mpc.md between the ``mpc_report`` markers, with
-its data (results.json) and figures in docs/mpc/. ``python -m benchmarks.mpc_speed`` writes the
-timing section beside it. ``--doc PAGE`` writes PAGE and mpc/ beside it instead, and nothing else;
+shipped surrogates) and stores its data (results.json) and figures in docs/mpc/; ``python -m
+benchmarks.mpc_speed`` stores the timing beside them (speed.json). Each then writes docs/mpc.md whole,
+rendered from the data stored there (``page_text``): this section between the ``mpc_report``
+markers, then the timing section. ``--doc PAGE`` writes PAGE and mpc/ beside it instead, and nothing else;
 ``--steps N`` cuts every closed loop to N steps (a smoke run: the page states the lengths it ran).
 
 The figures are drawn into a temporary directory while the loops run; only when every loop has
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.mpc_speed import DOC, data_dir, write_section
+from benchmarks.mpc_speed import DOC, data_dir
 from benchmarks.pages import replace_text
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
@@ -709,12 +710,28 @@ def load_results(path: Path) -> dict[str, Any]:
 
 def render_page(docs: Path) -> str:
     """docs/mpc.md whole: this section from docs/mpc/results.json, then the speed section from
-    docs/mpc/speed.json."""
+    docs/mpc/speed.json (FileNotFoundError if either is absent)."""
     from benchmarks import mpc_speed
 
-    report = render(load_results(docs / "mpc" / "results.json"))
-    speed = mpc_speed.render(json.loads((docs / "mpc" / mpc_speed.DATA_NAME).read_text()))
-    return report.rstrip("\n") + "\n\n" + speed
+    data = docs / "mpc"
+    for name in (RESULTS, mpc_speed.DATA_NAME):
+        if not (data / name).is_file():
+            raise FileNotFoundError(f"{data / name} does not exist: docs/mpc.md is rendered from it")
+    return page_text(data)
+
+
+def page_text(data: Path) -> str:
+    """The page from the data the folder ``data`` holds: this section from results.json, then the speed
+    section from speed.json (either alone where the other has not been measured there yet). Both
+    commands write the whole page so, whichever runs first into a new folder."""
+    from benchmarks import mpc_speed
+
+    sections = []
+    if (data / RESULTS).is_file():
+        sections.append(render(load_results(data / RESULTS)))
+    if (data / mpc_speed.DATA_NAME).is_file():
+        sections.append(mpc_speed.render(json.loads((data / mpc_speed.DATA_NAME).read_text())))
+    return "\n\n".join(text.rstrip("\n") for text in sections) + "\n"
 
 
 def measure(fig_dir: Path, tracks: int, skip_robustness: bool, steps: int | None) -> dict[str, Any]:
@@ -769,7 +786,7 @@ def publish(staged: Path, res: dict[str, Any], doc: Path) -> None:
         shutil.copyfile(src, tmp)
         os.replace(tmp, dest)
     replace_text(target / RESULTS, json.dumps(_jsonable(res), indent=1) + "\n")
-    write_section(render(res), doc, START, END)
+    replace_text(doc, page_text(target))
 
 
 def _positive(text: str) -> int:
@@ -788,7 +805,7 @@ def main(argv: list[str] | None = None) -> int:
         "--doc",
         type=Path,
         default=DOC,
-        help=f"the page to write its section into (default docs/mpc.md); its data (mpc/{RESULTS}) and figures "
+        help=f"the page to write (default docs/mpc.md); its data (mpc/{RESULTS}) and figures "
         "(mpc/RUN/) go to mpc/ beside it, and nowhere else",
     )
     ap.add_argument("--tracks", type=_positive, default=5, help="number of random references, >= 1 (default 5)")
@@ -805,7 +822,9 @@ def main(argv: list[str] | None = None) -> int:
         help=f"measure only the horizontal-world section and store it into mpc/{RESULTS} beside the rest",
     )
     ap.add_argument(
-        "--render-only", action="store_true", help=f"rewrite the section from mpc/{RESULTS} without running"
+        "--render-only",
+        action="store_true",
+        help=f"rewrite the page from mpc/{RESULTS} (and the timing) without running",
     )
     args = ap.parse_args(argv)
     stored = data_dir(args.doc) / RESULTS
@@ -815,7 +834,7 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, flag) and not stored.is_file():
             ap.error(f"--{flag.replace('_', '-')}: no {stored} beside --doc {args.doc} to start from")
     if args.render_only:
-        write_section(render(load_results(stored)), args.doc, START, END)
+        replace_text(args.doc, page_text(data_dir(args.doc)))
         return 0
     import torch
 

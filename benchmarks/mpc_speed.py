@@ -4,9 +4,10 @@
 step, first the fast agent acts on its env, then the cvxpy agent on its own), so both see the same
 machine load; it also times the surrogate's Jacobian analytically and with torch autograd, and
 solves the same recorded QPs with both paths to check the first move. It stores what it measured in
-docs/mpc/speed.json and writes its table, rendered from that file alone, into docs/mpc.md between the
-``mpc_speed`` markers (``--render-only``: from the stored file, without measuring). ``--doc PAGE``
-writes the page PAGE and its data in mpc/ beside it instead, and nothing else.
+docs/mpc/speed.json and writes docs/mpc.md rendered from the data stored beside it
+(``benchmarks.mpc_report.page_text``: its table between the ``mpc_speed`` markers, after the report's
+section; ``--render-only``: from the stored files, without measuring). ``--doc PAGE`` writes the page
+PAGE and its data in mpc/ beside it instead, and nothing else.
 """
 
 from __future__ import annotations
@@ -223,19 +224,6 @@ def render(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(text: str, doc: Path = DOC, start: str = START, end: str = END) -> None:
-    """Replace the block between the markers ``start`` and ``end`` in docs/mpc.md (appended if absent),
-    by ``replace_text``."""
-    old = doc.read_text() if doc.exists() else ""
-    if start in old and end in old:
-        head, rest = old.split(start, 1)
-        _, tail = rest.split(end, 1)
-        new = head + text.rstrip("\n") + tail
-    else:
-        new = (old.rstrip("\n") + "\n\n" if old else "") + text
-    replace_text(doc, new)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent), >= 1")
@@ -244,10 +232,12 @@ def main(argv: list[str] | None = None) -> int:
         "--doc",
         type=Path,
         default=DOC,
-        help=f"Markdown page to write the section into (default docs/mpc.md); the data go to mpc/{DATA_NAME} beside it",
+        help=f"Markdown page to write (default docs/mpc.md); the data go to mpc/{DATA_NAME} beside it",
     )
     ap.add_argument(
-        "--render-only", action="store_true", help=f"rewrite the section from mpc/{DATA_NAME} without measuring"
+        "--render-only",
+        action="store_true",
+        help=f"rewrite the page from mpc/{DATA_NAME} (and the report's data) without measuring",
     )
     args = ap.parse_args(argv)
     path = data_dir(args.doc) / DATA_NAME
@@ -262,9 +252,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         data = measure(args.tasks, args.steps)
         replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
-    text = render(data)
-    write_section(text, args.doc)
-    print(text)
+    from benchmarks.mpc_report import page_text
+
+    replace_text(args.doc, page_text(data_dir(args.doc)))
+    print(render(data))
     return 0
 
 
