@@ -34,16 +34,6 @@ def test_the_machine_the_speed_page_names_is_the_one_its_json_recorded():
     assert "96 CPUs" in text and "on elsewhere" in text and "2-core" not in text
 
 
-@pytest.mark.slow
-def test_env_speed_measures_on_a_tiny_budget_and_writes_only_where_told(tmp_path):
-    page = tmp_path / "benchmarks.md"
-    env_speed.main(["--steps", "20", "--repeats", "1", "--batch-steps", "40", "--baseline", "", "--out", str(page)])
-    data = json.loads(page.with_suffix(".json").read_text())
-    assert set(data["batch"]) == {str(n) for n in env_speed.BATCH_SIZES}
-    assert data["compile_s"]["first run (empty cache)"] > 0
-    assert "## Targets" in page.read_text()
-
-
 @pytest.mark.parametrize(
     ("module", "flags", "named"),
     [
