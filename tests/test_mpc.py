@@ -679,3 +679,31 @@ def test_the_report_clis_refuse_a_bad_flag_before_any_work(tmp_path, capsys, mon
     assert exc.value.code == 2
     assert named in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [] and _files(FIG_DIR.parent) == published
+
+
+@pytest.mark.slow
+def test_a_killed_mpc_report_leaves_the_page_and_its_data_as_they_were(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    docs = _copy_page(tmp_path)
+    before, published = _files(docs), _files(FIG_DIR.parent)
+    scratch = tmp_path / "scratch"  # the run's temporary directory, where its figures are drawn
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch), "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "benchmarks.mpc_report", "--doc", str(docs / "mpc.md"), "--steps", "3"]
+    proc = subprocess.Popen(cmd, cwd=FIG_DIR.parents[1], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 600
+        while len(list(scratch.rglob("*.png"))) < 6:  # two loops' figures drawn, the run going on
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            assert time.monotonic() < deadline, "no figures drawn in 10 minutes"
+            time.sleep(0.2)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == -9
+    assert _files(docs) == before
+    assert _files(FIG_DIR.parent) == published
