@@ -1179,6 +1179,12 @@ def main(argv: list[str] | None = None) -> int:
         "is 2 before the run, 1 after it",
     )
     ap.add_argument(
+        "--docs",
+        type=Path,
+        default=REPO / "docs",
+        help="where --publish writes the pages and their data (default: docs/ of the checkout)",
+    )
+    ap.add_argument(
         "--publish-anyway",
         action="store_true",
         help="with --publish: publish even a run with failed jobs or of another budget, seeds, agents or tasks "
@@ -1189,6 +1195,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--ray-address needs --backend ray")
     if args.publish_anyway and not args.publish:
         ap.error("--publish-anyway needs --publish")
+    if args.docs.exists() and not args.docs.is_dir():
+        ap.error(f"--docs {args.docs} is a file, not a directory")
     command = "python -m benchmarks.leaderboard " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
         data = run(
@@ -1202,7 +1210,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             ray_address=args.ray_address,
             command=command,
-            publish_to=REPO / "docs" if args.publish else None,
+            publish_to=args.docs if args.publish else None,
             publish_anyway=args.publish_anyway,
         )
         refused = None

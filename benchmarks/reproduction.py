@@ -12,7 +12,8 @@ Reads what the other benchmarks stored in docs/, if present (a pure render: noth
 
 What is absent is written "not yet measured".
 
-    python -m benchmarks.reproduction        # rewrite docs/reproduction.md from docs/
+    python -m benchmarks.reproduction                  # rewrite docs/reproduction.md from docs/
+    python -m benchmarks.reproduction --docs DIR       # DIR/reproduction.md from what DIR holds
 """
 
 from __future__ import annotations
@@ -160,5 +161,23 @@ def _best(leaderboard: dict | None, task: str) -> str:
     return f"{np.mean(vals):.3g} (`{agent}`, n={len(vals)})"
 
 
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.reproduction",
+        description="Write DOCS/reproduction.md, the paper's numbers beside ours, from what the other benchmarks "
+        "stored in DOCS (a pure render; what is absent is written 'not yet measured').",
+    )
+    ap.add_argument(
+        "--docs", type=Path, default=REPO / "docs", help="the docs dir to read and to write into (default: docs/)"
+    )
+    args = ap.parse_args(argv)
+    if args.docs.exists() and not args.docs.is_dir():
+        ap.error(f"--docs {args.docs} is a file, not a directory")
+    print(write_reproduction(args.docs))
+    return 0
+
+
 if __name__ == "__main__":
-    print(write_reproduction())
+    raise SystemExit(main())

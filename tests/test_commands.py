@@ -134,6 +134,17 @@ RECIPES: dict[str, Recipe] = {
         lambda t: [["benchmarks.leaderboard", "--budget", "smoke", "--agents", "hold", "--tasks", "rhombus",
                     "--workers", "1", "--out", f"{t}/board"]],
     ),
+    "leaderboard_publish": Recipe(
+        ("python -m benchmarks.leaderboard --budget quick --out DIR --publish",),
+        lambda t: [["benchmarks.leaderboard", "--budget", "smoke", "--agents", "hold", "--tasks", "rhombus",
+                    "--workers", "1", "--out", f"{t}/board", "--publish", "--docs", f"{t}/docs"]],
+        ("leaderboard.md", "leaderboard.html"),
+    ),
+    "reproduction": Recipe(
+        ("python -m benchmarks.reproduction",),
+        lambda t: [["benchmarks.reproduction", "--docs", f"{t}/docs"]],
+        ("reproduction.md",),
+    ),
     "env_speed": Recipe(
         ("python -m benchmarks.env_speed",),
         lambda t: [["benchmarks.env_speed", "--steps", "10", "--repeats", "1", "--baseline", "", "--batch-steps",
@@ -154,12 +165,7 @@ RECIPES: dict[str, Recipe] = {
     ),
 }  # fmt: skip
 
-NOT_RUN: dict[str, str] = {
-    "python -m benchmarks.leaderboard --budget quick --out DIR --publish": (
-        "--publish writes docs/ of the checkout and takes no other place (the leaderboard runs here without it)"
-    ),
-    "python -m benchmarks.reproduction": "it writes docs/reproduction.md of the checkout and takes no flag",
-}
+NOT_RUN: dict[str, str] = {}
 """Documented commands with no way yet to run into a temporary directory, and why."""
 
 
@@ -191,17 +197,13 @@ def test_every_documented_command_has_its_tiny_run(tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore:.*found in sys.modules:RuntimeWarning")  # imported already: run again as __main__
-@pytest.mark.parametrize("module", sorted({_module(c) for c in documented_commands()} - {"benchmarks.reproduction"}))
+@pytest.mark.parametrize("module", sorted({_module(c) for c in documented_commands()}))
 def test_every_documented_command_imports_and_explains_its_flags(module, monkeypatch, capsys):
     monkeypatch.setattr(sys, "argv", [module, "--help"])
     with pytest.raises(SystemExit) as exc:
         runpy.run_module(module, run_name="__main__", alter_sys=False)
     assert exc.value.code == 0
     assert "--" in capsys.readouterr().out
-
-
-def test_the_command_without_flags_at_least_imports():
-    import benchmarks.reproduction  # noqa: F401  (NOT_RUN: its only run writes the checkout's docs/)
 
 
 def test_the_quickest_page_measures_in_process_on_a_tiny_budget(tmp_path):
@@ -252,3 +254,37 @@ def test_documented_command_runs_on_a_tiny_budget_and_writes_only_where_told(nam
         assert (docs / page.page).read_text() == page.render_text(docs), f"{page.page} is not its data rendered"
     if recipe.check is not None:
         recipe.check(tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--seed", "-1"], "--seed must be >= 0, got -1"),
+        (["--checkpoint-freq", "0"], "--checkpoint-freq must be >= 1, got 0"),
+        (["--timesteps", "0"], "--timesteps must be >= 1, got 0"),
+        (["--hyperparams", "missing.yaml"], "--hyperparams missing.yaml: no such file"),
+    ],
+)
+def test_rl_train_refuses_bad_flags_before_any_work(flags, message, tmp_path, capsys):
+    from agents.rl import train
+
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--algo", "sac", "--out", str(tmp_path / "run"), *flags])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_reproduction_and_the_leaderboard_refuse_a_file_as_docs(tmp_path, capsys):
+    from benchmarks import leaderboard, reproduction
+
+    (tmp_path / "f").write_text("")
+    for main, argv in (
+        (reproduction.main, ["--docs", str(tmp_path / "f")]),
+        (
+            leaderboard.main,
+            ["--budget", "tiny", "--out", str(tmp_path / "o"), "--publish", "--docs", str(tmp_path / "f")],
+        ),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2 and "is a file, not a directory" in capsys.readouterr().err

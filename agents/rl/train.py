@@ -351,6 +351,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hyperparams", type=Path, default=HYPERPARAMS, help="the YAML file (default: the shipped one)")
     ap.add_argument("--no-progress", action="store_true", help="hide SB3's progress bar (e.g. in log files)")
     args = ap.parse_args(argv)
+    if args.timesteps is not None and args.timesteps < 1:
+        ap.error(f"--timesteps must be >= 1, got {args.timesteps}")
+    if args.seed is not None and args.seed < 0:
+        ap.error(f"--seed must be >= 0, got {args.seed}")
+    if args.checkpoint_freq < 1:
+        ap.error(f"--checkpoint-freq must be >= 1, got {args.checkpoint_freq}")
+    if not args.hyperparams.is_file():
+        ap.error(f"--hyperparams {args.hyperparams}: no such file")
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} is a file, not a directory")
     try:
         meta = train(
             args.algo,
