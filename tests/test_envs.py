@@ -529,3 +529,13 @@ def test_a_preset_id_refuses_another_task_or_world(kwargs):
         gym.make_vec("CDRA-Rhombus-Horizontal-v0", 2, vectorization_mode="vector_entry_point", **kwargs)
     env = gym.make("CDRA-Rhombus-Horizontal-v0")
     assert type(env.unwrapped) is RhombusEnv and env.unwrapped.params.gravity == 0.0
+
+
+def test_the_reference_cannot_be_written_through_the_env():
+    """The step reads the episode's reference array itself: the env hands it out read-only."""
+    env = gym.make("CDRA-Track-v0", duration=1.0)
+    env.reset(seed=0)
+    before = env.unwrapped.reference.copy()
+    with pytest.raises(ValueError, match="read-only"):
+        env.unwrapped.reference[5] += 1.0
+    assert np.array_equal(env.unwrapped.reference, before)

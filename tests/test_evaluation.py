@@ -160,9 +160,23 @@ def test_bad_arguments_are_refused_before_any_episode(call, error, match):
 def test_a_wheel_installed_into_a_fresh_environment_scores_a_policy(tmp_path):
     """The wheel alone (built from the checkout, installed into a new virtual environment that sees
     this machine's packages but not the repository) carries the protocol."""
-    wheels = tmp_path / "wheels"
+    import shutil
+
+    source, wheels = tmp_path / "source", tmp_path / "wheels"  # a copy: a build writes build/ beside its source
+    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(".git", "runs", "build", "*.egg-info", "__pycache__"))
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels), str(REPO)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(wheels),
+            str(source),
+        ],
         check=True,
         timeout=600,
     )

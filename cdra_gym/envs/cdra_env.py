@@ -351,7 +351,7 @@ class CDRAEnv(gym.Env):
         self._preview_offsets = (np.arange(1, self.preview_length + 1) * self.preview_stride).astype(np.int64)
 
         self.sim: Plant | None = None
-        self.reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
+        self._reference = self._fixed_reference if self._fixed_reference is not None else np.zeros((2, 2))
         self._mode_code = MODE_CODES[action_mode]
         size = len(high)
         # the rows the compiled step reads and writes (cdra_gym.envs._kernels): this env's own, or
@@ -465,7 +465,7 @@ class CDRAEnv(gym.Env):
         self.params = self.base_params
         if self.randomize:
             self.params = self.base_params.replace(**_draw(self.randomize, rng))
-        self.reference = self._make_reference(rng)
+        self._reference = self._make_reference(rng)
         q = self._start_joint_angles()
         if self.init_noise > 0:
             lim = self.params.joint_limit
@@ -542,6 +542,14 @@ class CDRAEnv(gym.Env):
         return pulley_targets(
             action, self.action_mode, self._pulley_angles(), self._pulley_speed, self.params, self.accel_limit
         )
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The episode's reference, (N, 2) in m: a read-only view (the env's step reads the array
+        itself, so writing into it would change the reward and the episode)."""
+        view = self._reference.view()
+        view.flags.writeable = False
+        return view
 
     @property
     def t(self) -> int:
