@@ -66,7 +66,7 @@ from benchmarks.jobs import (
     write_json_atomic,
 )
 from benchmarks.leaderboard_html import render_html
-from cdra_gym.evaluation import SUITES
+from cdra_gym.evaluation import METRIC_KEYS, SUITES
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 from cdra_gym.provenance import git_revision
@@ -652,18 +652,9 @@ def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
 
 
 # ---------------------------------------------------------------------------- report
-ROW_KEYS = (
-    "action_mode",
-    "mse",
-    "rmse_mm",
-    "max_error_mm",
-    "ms_per_step",
-    "ms_per_step_p99",
-    "steps",
-    "training_steps",
-    "training_wall_time_s",
-    *SAFETY_KEYS,
-)
+ROW_KEYS = ("action_mode", *METRIC_KEYS, "training_steps", "training_wall_time_s")
+"""The keys of a row: the protocol's metrics (``cdra_gym.evaluation.METRIC_KEYS``), the action mode
+and the policy's training."""
 
 
 def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures: Path | None = None) -> dict:

@@ -30,7 +30,7 @@ from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics
 from agents.sysid.metrics import fit_metrics
 from agents.sysid.predictability import horizon_curve, plant_sensitivity
 from agents.sysid.replay import REFERENCES, replay
-from agents.sysid.report import figures, markdown, predictability_figure, world_section
+from agents.sysid.report import figures, markdown, page_text, predictability_figure, world_section
 from agents.sysid.static import divide_random, fit_static
 from cdra_gym.physics import ArmParams, forward_kinematics
 
@@ -316,22 +316,6 @@ def stored_metrics(docs: Path) -> list[Path]:
     world's (DOCS/sysid/*/metrics.json, by name)."""
     main_json = docs / "sysid" / "metrics.json"
     return [main_json] * main_json.is_file() + sorted((docs / "sysid").glob("*/metrics.json"))
-
-
-def page_text(docs: Path) -> str:
-    """DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world stored
-    under DOCS/sysid/*/metrics.json (by name)."""
-    main_json = docs / "sysid" / "metrics.json"
-    worlds = sorted((docs / "sysid").glob("*/metrics.json"))
-    if not main_json.is_file() and not worlds:
-        raise FileNotFoundError(f"no metrics stored under {docs / 'sysid'}: run python -m agents.sysid --docs {docs}")
-    if main_json.is_file():
-        text = markdown(json.loads(main_json.read_text()), "sysid")
-    else:
-        text = "# System identification: chirp data and neural surrogates\n"
-    for js in worlds:
-        text += "\n" + world_section(json.loads(js.read_text()), f"sysid/{js.parent.name}")
-    return text
 
 
 def model_file(kind: str, world: str) -> str:

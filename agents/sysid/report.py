@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -663,3 +664,19 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
         lines.append("")
     lines += [f"![predictability]({fig_dir}/predictability.png)", ""]
     return lines
+
+
+def page_text(docs: Path) -> str:
+    """DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world stored
+    under DOCS/sysid/*/metrics.json (by name)."""
+    main_json = docs / "sysid" / "metrics.json"
+    worlds = sorted((docs / "sysid").glob("*/metrics.json"))
+    if not main_json.is_file() and not worlds:
+        raise FileNotFoundError(f"no metrics stored under {docs / 'sysid'}: run python -m agents.sysid --docs {docs}")
+    if main_json.is_file():
+        text = markdown(json.loads(main_json.read_text()), "sysid")
+    else:
+        text = "# System identification: chirp data and neural surrogates\n"
+    for js in worlds:
+        text += "\n" + world_section(json.loads(js.read_text()), f"sysid/{js.parent.name}")
+    return text
