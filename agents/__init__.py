@@ -15,8 +15,10 @@ from agents.base import Agent
 REGISTRY: dict[str, str] = {
     "nn-mpc": "agents.nn_mpc:make_default",
     "nn-mpc-paper": "agents.nn_mpc:make_paper",
+    "nn-mpc-adaptive": "agents.nn_mpc.adaptive:make_adaptive",
     "ik-pi": "agents.classical:IKPIAgent",
     "ik-bc": "agents.classical:BacklashAgent",
+    "ik-bc-adaptive": "agents.nn_mpc.adaptive:AdaptiveBacklashAgent",
     "hold": "agents.classical:HoldAgent",
     "ppo": "agents.rl.policy:make_ppo",
     "sac": "agents.rl.policy:make_sac",

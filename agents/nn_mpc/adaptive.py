@@ -254,6 +254,11 @@ class AdaptiveBacklashAgent(BacklashAgent):
             self._estimate_log.append(est.to_dict())
         q = np.asarray(info["joint_angles"], float)
         k = int(info["step"]) + 1
+        # where gravity loads a cable, its edge sits the estimated take-up from the link, not the
+        # law's running measurement (which follows every transient of the cable)
+        loaded = np.abs(gravity_torques(q, self.law.params)) > self.law.load_threshold
+        take_up = self.estimator.stretch(q)
+        self.law.half = np.where(loaded, take_up, self.law.half)
         u = self.law.command(
             q,
             info["joint_velocities"],
@@ -262,11 +267,8 @@ class AdaptiveBacklashAgent(BacklashAgent):
             self.path.angles(k),
             self.path.speeds(k),
         )
-        # where gravity loads a cable, its edge sits the estimated take-up from the link, not the
-        # law's running measurement (which follows every transient of the cable)
-        loaded = np.abs(gravity_torques(q, self.law.params)) > self.law.load_threshold
-        take_up = self.estimator.stretch(q)
         u = u + np.where(loaded, self.law.side * (take_up - self.law.half), 0.0)
+        self.law.half = np.where(loaded, take_up, self.law.half)
         return self._env.action_for(u)
 
     @property
@@ -275,3 +277,45 @@ class AdaptiveBacklashAgent(BacklashAgent):
 
     def stats(self) -> dict[str, Any]:
         return {"estimate": self.estimator.estimate.to_dict() if self.estimator is not None else None}
+
+
+# ----------------------------------------------------------------------------- by world
+class WorldAdaptiveAgent:
+    """``AdaptiveMPCAgent`` wherever gravity loads the cables; where it does not (gravity 0, as the
+    deadband surrogate was fitted: the Horizontal world) the deadband NN-MPC, as ``nn-mpc`` does,
+    on ``known_params`` too. Chosen on every reset from the known gravity. ``active`` is the agent
+    in use; its attributes are reachable through this one."""
+
+    name = "nn-mpc-adaptive"
+
+    def __init__(self, **kwargs: Any) -> None:
+        self._gravity = AdaptiveMPCAgent(**kwargs)
+        self._deadband: Any = None
+        self.active: Any = self._gravity
+
+    def reset(self, env: gym.Env) -> None:
+        from agents.nn_mpc.deadband import DeadbandMPCAgent
+        from agents.surrogates import load_surrogate
+
+        assumed = known_params(env, self._gravity.prior)
+        if assumed.gravity == fitted_params(load_surrogate(kind="deadband")).gravity:
+            if self._deadband is None:
+                self._deadband = DeadbandMPCAgent()
+            self.active = self._deadband
+            self.active.reset(PlantView(env, assumed))
+        else:
+            self.active = self._gravity
+            self.active.reset(env)
+
+    def act(self, obs: Any, info: dict[str, Any]) -> Any:
+        return self.active.act(obs, info)
+
+    def __getattr__(self, attr: str) -> Any:
+        if attr.startswith("_") or attr == "active":
+            raise AttributeError(attr)
+        return getattr(self.active, attr)
+
+
+def make_adaptive(**kwargs: Any) -> WorldAdaptiveAgent:
+    """``agents.make("nn-mpc-adaptive")``: ``WorldAdaptiveAgent`` (``AdaptiveMPCAgent``'s arguments)."""
+    return WorldAdaptiveAgent(**kwargs)

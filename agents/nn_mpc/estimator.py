@@ -60,6 +60,12 @@ class EstimatorConfig:
     """Prior standard deviation of c/k, s."""
     noise: float = 1e-3
     """Standard deviation of a sample's misfit to the law (rad): what the prior is weighed against."""
+    settle_steps: int = 0
+    """Steps after reset left out of the regression while the arm settles onto its cables (it starts
+    on the deadband's edge, unstretched); meanwhile the half backlash is the measured take-up less
+    the prior's stretch. 0 by default: 20 (and a noise of 3e-5 rad) was measured to let the
+    estimate jump between a stiff and a soft cable when the regression started, and the NN-MPC on
+    it lose the rhombus in the Randomized world (0.12 m^2 against 2e-5)."""
     min_load: float = 0.05
     """Gravity torque (N m) below which a cable's sample weighs nothing (its link near vertical)."""
     accel_scale: float = 20.0
@@ -85,6 +91,8 @@ class EstimatorConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{name} must be finite and > 0, got {v!r}")
+        if isinstance(self.settle_steps, bool) or not isinstance(self.settle_steps, int) or self.settle_steps < 0:
+            raise ValueError(f"EstimatorConfig.settle_steps must be an int >= 0, got {self.settle_steps!r}")
         for name in ("min_load", "stop_margin"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -169,6 +177,7 @@ class CableEstimator:
         self._b = np.zeros(self.n_theta)
         self.theta = self._theta0.copy()
         self._prev: tuple[np.ndarray, np.ndarray] | None = None  # (e, link speeds) of the last step
+        self._steps = 0
         self.history: list[Estimate] = []
         self.estimate = self._make_estimate()
 
@@ -210,14 +219,45 @@ class CableEstimator:
         x[:, 3] = load * self._lever
         x[:, 4] = load * p.link_length
         x[:, 5] = -de
-        lam = self._forget
-        self._r = lam * self._r + (x.T * weight) @ x
-        self._b = lam * self._b + (x.T * weight) @ e
-        # posterior mean with the prior as a constant pseudo-measurement (no wind-up)
-        self.theta = np.linalg.solve(self._r + self._r0, self._b + self._r0 @ self._theta0)
+        self._steps += 1
+        if self._steps <= cfg.settle_steps:
+            # the take-up measured now, less the prior's stretch: the half backlash until the regression starts
+            th = self._theta0
+            self.theta = th.copy()
+            self.theta[:3] = e - load * (self._lever * th[3] + p.link_length * th[4])
+        else:
+            lam = self._forget
+            self._r = lam * self._r + (x.T * weight) @ x
+            self._b = lam * self._b + (x.T * weight) @ e
+            # posterior mean with the prior as a constant pseudo-measurement (no wind-up)
+            self.theta = self._solve(self._r + self._r0, self._b + self._r0 @ self._theta0)
         self.estimate = self._make_estimate()
         self.history.append(self.estimate)
         return self.estimate
+
+    def _solve(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """argmin of the quadratic 0.5 t'At - b't with 1/k within ``stiffness_range``, m/k within
+        [0, payload_max / k] and c/k >= 0: the unconstrained solution, then, for the bounds it
+        violates, those entries fixed at their bounds and the rest solved again (closed-loop data
+        can tilt an unexcited direction past a physical bound, and the half backlash would follow)."""
+        cfg = self.config
+        lo, hi = cfg.stiffness_range
+        theta = np.linalg.solve(a, b)
+        fixed: dict[int, float] = {}
+        for _ in range(3):
+            alpha = float(np.clip(theta[3], 1.0 / hi, 1.0 / lo))
+            bounds = {3: (1.0 / hi, 1.0 / lo), 4: (0.0, cfg.payload_max * alpha), 5: (0.0, math.inf)}
+            new = {i: float(np.clip(theta[i], *bnd)) for i, bnd in bounds.items() if not bnd[0] <= theta[i] <= bnd[1]}
+            if not new:
+                break
+            fixed.update(new)
+            free = [i for i in range(self.n_theta) if i not in fixed]
+            idx = list(fixed)
+            vals = np.array([fixed[i] for i in idx])
+            theta = theta.copy()
+            theta[idx] = vals
+            theta[free] = np.linalg.solve(a[np.ix_(free, free)], b[free] - a[np.ix_(free, idx)] @ vals)
+        return theta
 
     def _make_estimate(self) -> Estimate:
         cfg = self.config
