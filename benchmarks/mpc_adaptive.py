@@ -116,9 +116,9 @@ BUDGETS = {
         name="full",
         suite="quick",
         max_steps=None,
-        randomized_agents=tuple(_agent_factories()),
+        randomized_agents=("nn-mpc", "nn-mpc-adaptive", "nn-mpc-adaptive (measured shift)", "ik-bc", "ik-bc-adaptive"),
         track_seeds=tuple(range(5)),
-        track_agents=("nn-mpc", "nn-mpc-adaptive", "ik-bc", "ik-bc-adaptive"),
+        track_agents=("nn-mpc", "nn-mpc-adaptive", "ik-bc-adaptive"),
         corners=None,
         corner_tasks={
             "nn-mpc-adaptive": ("rhombus", "circle", "heldout"),
@@ -513,7 +513,9 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
         for key, r in d["results"].items():
             seed, name = key.split("|")
             p = r["plant"]
-            plant = f"{p['payload_mass']:.2f}, {p['cable_stiffness']:.3g}, {p['cable_damping']:.3g}, {p['backlash']:.3f}"
+            plant = (
+                f"{p['payload_mass']:.2f}, {p['cable_stiffness']:.3g}, {p['cable_damping']:.3g}, {p['backlash']:.3f}"
+            )
             fb = "-" if r.get("fallback_step") is None else f"step {r['fallback_step']}"
             lines.append(f"| {seed} | {plant} | {name} | {_fmt(r['mse'])} | {r['max_error_mm']:.1f} | {fb} |")
         lines.append("")
@@ -671,11 +673,16 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--out", type=Path, default=OUT, help="directory for the sections' JSON and the figure")
     parser.add_argument(
-        "--page", type=Path, default=None, help="where to write the page (default: docs/mpc_adaptive.md for the default --out)"
+        "--page",
+        type=Path,
+        default=None,
+        help="where to write the page (default: docs/mpc_adaptive.md for the default --out)",
     )
     parser.add_argument("--render-only", action="store_true", help="rebuild the figure and the page from the JSON")
     parser.add_argument("--corners", default=None, help="corners to measure, e.g. 0-7 (default: all of the budget's)")
-    parser.add_argument("--tag", default="", help="suffix of the sections' file names (SECTION-TAG.json), to run parts in parallel")
+    parser.add_argument(
+        "--tag", default="", help="suffix of the sections' file names (SECTION-TAG.json), to run parts in parallel"
+    )
     args = parser.parse_args(argv)
     sections = [s for s in args.sections.split(",") if s]
     bad = [s for s in sections if s not in SECTIONS]

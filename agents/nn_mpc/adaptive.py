@@ -176,7 +176,11 @@ class AdaptiveMPCAgent(NNMPCAgent):
         est = self.estimator.update(info)
         self._estimate_log.append(est.to_dict())
         if self.adapt_gain and self._steps % GAIN_EVERY == 0:
-            gain = self.config.estimator_gain(est.params(self.assumed))
+            # the damping shows in the deflection only while a link rings; until it does (0), the prior's
+            plant = est.params(self.assumed)
+            if est.cable_damping <= 0:
+                plant = plant.replace(cable_damping=self.assumed.cable_damping)
+            gain = self.config.estimator_gain(plant)
             self.disturbance_gain = gain if self._gain_cap is None else min(gain, self._gain_cap)
         self._steps += 1
         if self._backup is not None:

@@ -52,6 +52,13 @@ class EstimatorConfig:
     """Time constant of the exponential forgetting, s (older samples weigh exp(-age / memory))."""
     prior_backlash_sd: float = 1.0
     """Prior standard deviation of each half backlash, rad (wide: the first sample sets it)."""
+    backlash_spread: float = 1e-5
+    """Prior standard deviation of a cable's half backlash about the cables' mean, rad. The three
+    cables' take-ups differ by their loads' stretch (links outboard carry less), which identifies 1/k
+    and m/k from a single pose if their backlashes are alike; in the quasi-static tracking of the
+    paper tasks the loads vary by a few percent only, too little to identify them otherwise
+    (measured). A cable whose backlash differs by much more than this shows in its own estimate
+    only once the data outweigh the prior, and meanwhile biases the stiffness and the payload."""
     prior_compliance_sd: float = 3e-3
     """Prior standard deviation of 1/k, rad/(N m) (covers k from 300 N m/rad up)."""
     prior_payload_compliance_sd: float = 1e-3
@@ -70,6 +77,10 @@ class EstimatorConfig:
     """Gravity torque (N m) below which a cable's sample weighs nothing (its link near vertical)."""
     accel_scale: float = 20.0
     """Link acceleration (rad/s^2) at which a sample weighs half (inertia left out of the law)."""
+    rate_scale: float = 0.005
+    """Rate of the take-up (rad/s) at which a sample weighs half: the law is the static balance, and
+    while the link sags onto a cable or rings on it the inertia it leaves out dominates (a quasi-static
+    stretch changes at about 1e-3 rad/s). The first sample, whose rate is unknown, weighs 1e-2."""
     stop_margin: float = 0.01
     """A joint within this of its limit (rad) counts as on its stop: its links' samples weigh nothing."""
     payload_max: float = 2.0
@@ -81,12 +92,14 @@ class EstimatorConfig:
         for name in (
             "memory",
             "prior_backlash_sd",
+            "backlash_spread",
             "prior_compliance_sd",
             "prior_payload_compliance_sd",
             "prior_damping_ratio_sd",
             "accel_scale",
             "payload_max",
             "noise",
+            "rate_scale",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -169,6 +182,8 @@ class CableEstimator:
             + [cfg.prior_compliance_sd, cfg.prior_payload_compliance_sd, cfg.prior_damping_ratio_sd]
         )
         self._r0 = np.diag(1.0 / sd**2)
+        centre = np.eye(3) - np.ones((3, 3)) / 3  # deviations of the half backlashes from their mean
+        self._r0[:3, :3] += centre / cfg.backlash_spread**2
         self.reset()
 
     def reset(self) -> None:
@@ -199,7 +214,8 @@ class CableEstimator:
         e = side * (u - phi)  # the loaded side's take-up: h + stretch
         load = p.gravity * np.abs(c)  # |tau_i| per unit lever
         dt = p.control_dt
-        if self._prev is None:
+        first = self._prev is None
+        if first:
             de = np.zeros(3)
             acc = np.zeros(3)
         else:
@@ -209,7 +225,9 @@ class CableEstimator:
         self._prev = (e, w)
         lever_total = load * (self._lever + self.estimate.payload_mass * p.link_length)
         weight = np.where(lever_total > cfg.min_load, 1.0, 0.0)
-        weight = weight / (1.0 + (acc / cfg.accel_scale) ** 2)
+        weight = weight / (1.0 + (acc / cfg.accel_scale) ** 2) / (1.0 + (de / cfg.rate_scale) ** 2)
+        if first:
+            weight = weight * 1e-2
         on_stop = np.abs(q) > p.joint_limit - cfg.stop_margin
         # a joint on its stop takes load off the cables of its own link and every link inboard
         blocked = np.flip(np.cumsum(np.flip(on_stop))) > 0

@@ -1,0 +1,180 @@
+"""The adaptive NN-MPC and ik-bc (agents.nn_mpc.adaptive) and their estimator: convergence on a
+fixed plant, blindness to the env's parameters, a short closed loop, the benchmark's CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import cdra_gym  # noqa: F401
+from agents.nn_mpc.adaptive import AdaptiveBacklashAgent, AdaptiveMPCAgent, known_params
+from agents.nn_mpc.estimator import ESTIMATED_FIELDS, CableEstimator, EstimatorConfig
+from cdra_gym.evaluation import run_episode
+from cdra_gym.physics import ArmParams
+
+PLANT = {"payload_mass": 0.3, "cable_stiffness": 2000.0, "cable_damping": 50.0, "backlash": 0.6}
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_estimator_converges_on_a_fixed_plant_where_motion_excites_it():
+    """ik-bc drives the rhombus on a soft cable with a payload (the loads move, the cables stretch
+    by 1e-3 rad: enough to see); the estimator, fed the measurements alone, finds the plant within
+    2 s: backlash within 10%, payload within 0.05 kg, stiffness within 20%."""
+    env = gym.make("CDRA-Rhombus-v0", params=PLANT)
+    obs, info = env.reset(seed=0)
+    law = agents.make("ik-bc")
+    law.reset(env)
+    est = CableEstimator(ArmParams())  # the paper's plant as the prior: every estimated field wrong
+    for _ in range(400):
+        e = est.update(info)
+        obs, *_, info = env.step(law.act(obs, info))
+    assert np.all(np.abs(e.backlash - PLANT["backlash"]) <= 0.1 * PLANT["backlash"])
+    assert abs(e.payload_mass - PLANT["payload_mass"]) <= 0.05
+    assert abs(e.cable_stiffness / PLANT["cable_stiffness"] - 1) <= 0.2
+    assert len(est.history) == 400
+
+
+def test_estimator_reads_the_backlash_from_the_first_measurement():
+    env = gym.make("CDRA-Circle-v0", params={"backlash": 1.2})
+    _, info = env.reset(seed=0)
+    e = CableEstimator(ArmParams()).update(info)
+    np.testing.assert_allclose(e.backlash, 1.2, rtol=0.02)
+
+
+def test_estimator_config_is_checked():
+    with pytest.raises(ValueError, match="noise"):
+        EstimatorConfig(noise=0.0)
+    with pytest.raises(ValueError, match="settle_steps"):
+        EstimatorConfig(settle_steps=-1)
+
+
+# ----------------------------------------------------------------------------- blind to the draw
+class _Hidden(RuntimeError):
+    pass
+
+
+class _GuardedParams:
+    """base_params whose estimated fields cannot be read."""
+
+    def __init__(self, params: ArmParams) -> None:
+        self._p = params
+
+    def __getattr__(self, name: str):
+        if name in ESTIMATED_FIELDS:
+            raise _Hidden(f"the agent read base_params.{name}")
+        return getattr(self._p, name)
+
+
+class _GuardedEnv:
+    """The unwrapped env with its drawn params hidden (a real arm's controller cannot read them)."""
+
+    def __init__(self, env) -> None:
+        self._env = env
+
+    def __getattr__(self, name: str):
+        if name == "params":
+            raise _Hidden("the agent read env.params")
+        if name == "base_params":
+            return _GuardedParams(self._env.base_params)
+        return getattr(self._env, name)
+
+    @property
+    def unwrapped(self):
+        return self
+
+
+class _Guard(gym.Wrapper):
+    @property
+    def unwrapped(self):
+        return _GuardedEnv(self.env.unwrapped)
+
+
+@pytest.mark.parametrize("name", ["nn-mpc-adaptive", "ik-bc-adaptive"])
+def test_the_adaptive_agents_never_read_the_drawn_params(name):
+    env = _Guard(gym.make("CDRA-Rhombus-Randomized-v0"))
+    with pytest.raises(_Hidden):  # the guard works
+        _ = env.unwrapped.params
+    agent = agents.make(name)
+    ep = run_episode(env, agent, seed=3, max_steps=30)
+    assert np.all(np.isfinite(ep.ee_pos))
+
+
+def test_known_params_take_the_box_centre_not_the_draw():
+    env = gym.make("CDRA-Rhombus-Randomized-v0")
+    env.reset(seed=0)
+    p = known_params(env)
+    drawn = env.unwrapped.params
+    assert p.payload_mass == 0.25 and p.backlash == pytest.approx(np.pi / 4)
+    assert p.cable_stiffness == pytest.approx(1e4) and p.cable_damping == pytest.approx(100.0)
+    assert p.payload_mass != drawn.payload_mass
+    assert p.link_length == drawn.link_length and p.gravity == drawn.gravity
+
+
+# ----------------------------------------------------------------------------- closed loop
+def test_a_short_closed_loop_on_a_randomized_plant():
+    """nn-mpc-adaptive over the rhombus' first second in the Randomized world (env seed 0: payload
+    0.32 kg, k 3.5e3, backlash 0.026 rad, where nn-mpc's nominal shift is 0.26 rad off): it tracks
+    and its backlash and stiffness estimates land on the plant (the payload takes longer here:
+    docs/mpc_adaptive.md)."""
+    env = gym.make("CDRA-Rhombus-Randomized-v0")
+    agent = AdaptiveMPCAgent()
+    ep = run_episode(env, agent, seed=0, max_steps=200)
+    p = env.unwrapped.params
+    assert ep.metrics()["mse"] < 1e-5
+    est = agent.estimator.estimate
+    np.testing.assert_allclose(est.backlash, p.backlash, rtol=0.1)
+    assert abs(est.cable_stiffness / p.cable_stiffness - 1) <= 0.3
+    assert agent.stats()["fallback_step"] is None
+
+
+def test_adaptive_ik_bc_tracks_a_fixed_soft_plant():
+    env = gym.make("CDRA-Circle-v0", params=PLANT)
+    agent = AdaptiveBacklashAgent()
+    ep = run_episode(env, agent, seed=0, max_steps=300)
+    assert ep.metrics()["mse"] < 1e-6
+    assert len(agent.estimate_history) == 300
+
+
+def test_the_shift_mode_is_checked():
+    with pytest.raises(ValueError, match="shift"):
+        AdaptiveMPCAgent(shift="bogus")
+
+
+# ----------------------------------------------------------------------------- the benchmark
+def test_cli_on_a_tiny_budget(tmp_path):
+    from benchmarks import mpc_adaptive
+
+    out = tmp_path / "adaptive"
+    mpc_adaptive.main(["--budget", "tiny", "--sections", "track,corners", "--out", str(out)])
+    corners = json.loads((out / "corners.json").read_text())
+    assert corners["budget"]["name"] == "tiny"
+    rec = corners["results"]["0|rhombus|nn-mpc-adaptive"]
+    assert rec["steps"] == 40 and rec["estimates"]["t"][0] == 0.0
+    page = (out / "mpc_adaptive.md").read_text()
+    assert "Fixed plants at the corners" in page and "CDRA-Track-Randomized-v0" in page
+    assert (out / "estimates.png").exists()
+    mpc_adaptive.main(["--render-only", "--out", str(out)])
+    assert (out / "mpc_adaptive.md").read_text() == page
+
+
+@pytest.mark.slow
+def test_cli_every_section_on_a_tiny_budget(tmp_path):
+    from benchmarks import mpc_adaptive
+
+    mpc_adaptive.main(["--budget", "tiny", "--out", str(tmp_path)])
+    for section in mpc_adaptive.SECTIONS:
+        assert (tmp_path / f"{section}.json").exists()
+
+
+def test_the_committed_page_is_rendered_from_its_json():
+    from benchmarks.mpc_adaptive import render_page
+
+    docs = REPO / "docs"
+    if not (docs / "mpc" / "adaptive").is_dir():
+        pytest.skip("no committed results")
+    assert render_page(docs) == (docs / "mpc_adaptive.md").read_text()
