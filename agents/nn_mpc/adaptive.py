@@ -295,6 +295,7 @@ class WorldAdaptiveAgent:
     def __init__(self, **kwargs: Any) -> None:
         self._gravity = AdaptiveMPCAgent(**kwargs)
         self._deadband: Any = None
+        self._deadband_gravity: float | None = None
         self.active: Any = self._gravity
 
     def reset(self, env: gym.Env) -> None:
@@ -302,7 +303,9 @@ class WorldAdaptiveAgent:
         from agents.surrogates import load_surrogate
 
         assumed = known_params(env, self._gravity.prior)
-        if assumed.gravity == fitted_params(load_surrogate(kind="deadband")).gravity:
+        if self._deadband_gravity is None:
+            self._deadband_gravity = fitted_params(load_surrogate(kind="deadband")).gravity
+        if assumed.gravity == self._deadband_gravity:
             if self._deadband is None:
                 self._deadband = DeadbandMPCAgent()
             self.active = self._deadband
