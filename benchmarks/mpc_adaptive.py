@@ -20,7 +20,7 @@ import itertools
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -679,6 +679,11 @@ def main(argv: list[str] | None = None) -> None:
         help="where to write the page (default: docs/mpc_adaptive.md for the default --out)",
     )
     parser.add_argument("--render-only", action="store_true", help="rebuild the figure and the page from the JSON")
+    parser.add_argument(
+        "--agents",
+        default=None,
+        help="comma-separated agents of the randomized and track sections (default: the budget's)",
+    )
     parser.add_argument("--corners", default=None, help="corners to measure, e.g. 0-7 (default: all of the budget's)")
     parser.add_argument(
         "--tag", default="", help="suffix of the sections' file names (SECTION-TAG.json), to run parts in parallel"
@@ -695,6 +700,12 @@ def main(argv: list[str] | None = None) -> None:
         CORNER_PICK = set(range(int(lo), int(hi or lo) + 1))
     if not args.render_only:
         budget = BUDGETS[args.budget]
+        if args.agents:
+            picked = tuple(a for a in args.agents.split(",") if a)
+            unknown = [a for a in picked if a not in _agent_factories()]
+            if unknown:
+                parser.error(f"unknown agents {unknown}; valid: {', '.join(_agent_factories())}")
+            budget = replace(budget, randomized_agents=picked, track_agents=picked)
         for section in sections:
             data = measure(section, budget)
             name = f"{section}-{args.tag}.json" if args.tag else f"{section}.json"

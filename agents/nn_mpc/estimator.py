@@ -263,9 +263,9 @@ class CableEstimator:
         theta = np.linalg.solve(a, b)
         fixed: dict[int, float] = {}
         for _ in range(3):
-            alpha = float(np.clip(theta[3], 1.0 / hi, 1.0 / lo))
+            alpha = _clip(float(theta[3]), 1.0 / hi, 1.0 / lo)
             bounds = {3: (1.0 / hi, 1.0 / lo), 4: (0.0, cfg.payload_max * alpha), 5: (0.0, math.inf)}
-            new = {i: float(np.clip(theta[i], *bnd)) for i, bnd in bounds.items() if not bnd[0] <= theta[i] <= bnd[1]}
+            new = {i: _clip(float(theta[i]), *bnd) for i, bnd in bounds.items() if not bnd[0] <= theta[i] <= bnd[1]}
             if not new:
                 break
             fixed.update(new)
@@ -281,12 +281,12 @@ class CableEstimator:
         cfg = self.config
         th = self.theta
         lo, hi = cfg.stiffness_range
-        alpha = float(np.clip(th[3], 1.0 / hi, 1.0 / lo))
+        alpha = _clip(float(th[3]), 1.0 / hi, 1.0 / lo)
         return Estimate(
             half_backlash=np.maximum(th[:3], 0.0),
             cable_stiffness=1.0 / alpha,
-            cable_damping=float(max(th[5], 0.0)) / alpha,
-            payload_mass=float(np.clip(th[4] / alpha, 0.0, cfg.payload_max)),
+            cable_damping=max(float(th[5]), 0.0) / alpha,
+            payload_mass=_clip(float(th[4]) / alpha, 0.0, cfg.payload_max),
             compliance=float(th[3]),
             payload_compliance=float(th[4]),
         )
@@ -300,3 +300,8 @@ class CableEstimator:
         load = p.gravity * np.abs(np.cos(phi))
         th = self.theta
         return np.maximum(th[:3], 0.0) + load * (self._lever * max(th[3], 0.0) + p.link_length * max(th[4], 0.0))
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for one float, without numpy's per-call cost (the estimator runs every 5 ms step)."""
+    return lo if x < lo else hi if x > hi else x
