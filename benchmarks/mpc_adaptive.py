@@ -30,8 +30,10 @@ import numpy as np
 import agents
 import cdra_gym
 from agents.nn_mpc.adaptive import AdaptiveBacklashAgent, WorldAdaptiveAgent
+from agents.nn_mpc.estimator import ESTIMATED_FIELDS
 from cdra_gym.envs.presets import WORLDS
 from cdra_gym.evaluation import SUITES, heldout_references, run_episode, run_task, task_env_id
+from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,14 +72,20 @@ ESTIMATE_EVERY = 10
 """Steps between the stored estimates (50 ms)."""
 
 
-def _agent_factories() -> dict[str, Callable[[], Any]]:
+PAPER_PRIOR = {f: getattr(ArmParams(), f) for f in ESTIMATED_FIELDS}
+"""The adaptive agents' prior at the corners of the box: the paper's plant (Table 1), so that a
+fixed corner's configured values, which they would otherwise take as their prior, stay unknown."""
+
+
+def _agent_factories(prior: dict[str, float] | None = None) -> dict[str, Callable[[], Any]]:
+    """The agents by label; ``prior`` goes to the adaptive ones (``known_params``)."""
     return {
         "nn-mpc": lambda: agents.make("nn-mpc"),
-        "nn-mpc-adaptive": lambda: agents.make("nn-mpc-adaptive"),
-        "nn-mpc-adaptive (measured shift)": lambda: WorldAdaptiveAgent(shift="measured"),
-        "nn-mpc-adaptive (no shift)": lambda: WorldAdaptiveAgent(shift="none"),
+        "nn-mpc-adaptive": lambda: agents.make("nn-mpc-adaptive", prior=prior),
+        "nn-mpc-adaptive (measured shift)": lambda: WorldAdaptiveAgent(shift="measured", prior=prior),
+        "nn-mpc-adaptive (no shift)": lambda: WorldAdaptiveAgent(shift="none", prior=prior),
         "ik-bc": lambda: agents.make("ik-bc"),
-        "ik-bc-adaptive": lambda: AdaptiveBacklashAgent(),
+        "ik-bc-adaptive": lambda: AdaptiveBacklashAgent(prior=prior),
     }
 
 
@@ -281,8 +289,9 @@ def measure_track(b: Budget) -> dict[str, Any]:
 
 def measure_corners(b: Budget) -> dict[str, Any]:
     """Fixed plants at the corners of the Randomized box: the paper tasks and the first held-out
-    reference, each agent with its tasks (``Budget.corner_tasks``)."""
-    factories = _agent_factories()
+    reference, each agent with its tasks (``Budget.corner_tasks``), the adaptive ones from the
+    paper's plant as their prior (``PAPER_PRIOR``)."""
+    factories = _agent_factories(PAPER_PRIOR)
     suite = SUITES[b.suite]
     ref = heldout_references(suite.heldout_seeds[:1], suite.heldout_duration)[0]
     out: dict[str, Any] = {}
@@ -684,6 +693,7 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="comma-separated agents of the randomized and track sections (default: the budget's)",
     )
+    parser.add_argument("--world-tasks", default=None, help="comma-separated tasks of the worlds section")
     parser.add_argument("--corners", default=None, help="corners to measure, e.g. 0-7 (default: all of the budget's)")
     parser.add_argument(
         "--tag", default="", help="suffix of the sections' file names (SECTION-TAG.json), to run parts in parallel"
@@ -706,6 +716,8 @@ def main(argv: list[str] | None = None) -> None:
             if unknown:
                 parser.error(f"unknown agents {unknown}; valid: {', '.join(_agent_factories())}")
             budget = replace(budget, randomized_agents=picked, track_agents=picked)
+        if args.world_tasks:
+            budget = replace(budget, world_tasks=tuple(t for t in args.world_tasks.split(",") if t))
         for section in sections:
             data = measure(section, budget)
             name = f"{section}-{args.tag}.json" if args.tag else f"{section}.json"

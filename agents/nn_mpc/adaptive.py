@@ -52,15 +52,16 @@ GAIN_EVERY = 100
 def known_params(env: gym.Env, prior: dict[str, float] | None = None) -> ArmParams:
     """The plant an adaptive agent may assume at reset: the env's configured ArmParams for every
     field it does not estimate (geometry, limits, gravity, control step), read field by field from
-    ``base_params``; for the estimated fields (``ESTIMATED_FIELDS``), ``prior``, else the centre of
-    the env's randomisation box (the geometric centre of a log range), else the paper's values
-    (``ArmParams()``). Never the env's drawn ``params``."""
+    ``base_params``; for each estimated field (``ESTIMATED_FIELDS``), ``prior`` if it names it, else
+    the centre of the env's randomisation box where the env draws it (the geometric centre of a log
+    range: the configured value of a drawn field is never read), else the env's configured value
+    (a world's preset, such as SoftCable's cable, is the plant's public description, not a draw).
+    Never the env's drawn ``params``."""
     base = env.unwrapped
     configured = base.base_params
     known = {
         f.name: getattr(configured, f.name) for f in dataclasses.fields(ArmParams) if f.name not in ESTIMATED_FIELDS
     }
-    defaults = ArmParams()
     box = getattr(base, "randomize", None) or {}
     for name in ESTIMATED_FIELDS:
         if prior and name in prior:
@@ -69,7 +70,7 @@ def known_params(env: gym.Env, prior: dict[str, float] | None = None) -> ArmPara
             lo, hi, *scale = box[name]
             known[name] = math.sqrt(lo * hi) if scale and scale[0] == "log" and lo > 0 else 0.5 * (lo + hi)
         else:
-            known[name] = getattr(defaults, name)
+            known[name] = getattr(configured, name)
     return ArmParams(**known)
 
 
@@ -122,7 +123,7 @@ class AdaptiveMPCAgent(NNMPCAgent):
 
     Args:
         shift: "estimate", "measured" or "none" (module docstring).
-        prior: prior values of ``ESTIMATED_FIELDS`` (default: the box centre, or the paper's).
+        prior: prior values of ``ESTIMATED_FIELDS`` (default: ``known_params``'s).
         estimator: ``EstimatorConfig``.
         adapt_gain: recompute the disturbance gain from the estimate every ``GAIN_EVERY`` steps.
         **overrides: ``MPCConfig`` fields (as ``NNMPCAgent``).
