@@ -115,6 +115,13 @@ def test_known_params_take_the_box_centre_not_the_draw():
     assert p.link_length == drawn.link_length and p.gravity == drawn.gravity
 
 
+def test_known_params_take_a_fixed_world_s_configured_cable_and_an_explicit_prior():
+    env = gym.make("CDRA-Circle-SoftCable-v0")
+    env.reset(seed=0)
+    assert known_params(env).cable_stiffness == 50.0
+    assert known_params(env, {"cable_stiffness": 1e5}).cable_stiffness == 1e5
+
+
 # ----------------------------------------------------------------------------- closed loop
 def test_a_short_closed_loop_on_a_randomized_plant():
     """nn-mpc-adaptive over the rhombus' first second in the Randomized world (env seed 0: payload
