@@ -369,11 +369,12 @@ MEASURES = {
 def measure(section: str, budget: Budget) -> dict[str, Any]:
     """One section's results with its provenance."""
     t0 = time.time()
+    revision = git_revision()  # the code that runs, before any later commit
     results = MEASURES[section](budget)
     return {
         "section": section,
         "budget": asdict(budget),
-        "git_revision": git_revision(),
+        "git_revision": revision,
         "cdra_gym": cdra_gym.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "wall_time_s": time.time() - t0,
@@ -388,6 +389,11 @@ def _fmt(x: float | None) -> str:
     return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
 
 
+def _prov(d: dict[str, Any]) -> str:
+    """A section's budget, git revision and date, as the page states them."""
+    return f"budget `{d['budget']['name']}`, git {d['git_revision'][:12]}, {d['date']}"
+
+
 def _load(out: Path) -> dict[str, Any]:
     """Each section's JSON; a section measured in parts (``--tag``: ``corners-a.json``, ...) merged."""
     data: dict[str, Any] = {}
@@ -395,10 +401,19 @@ def _load(out: Path) -> dict[str, Any]:
         parts = sorted(out.glob(f"{s}.json")) + sorted(out.glob(f"{s}-*.json"))
         for path in parts:
             d = json.loads(path.read_text())
+            part = {
+                "file": path.name,
+                "git_revision": d["git_revision"],
+                "date": d["date"],
+                "wall_time_s": d["wall_time_s"],
+            }
+            part["rows"] = len(d["results"])
             if s not in data:
+                d["parts"] = [part]
                 data[s] = d
             else:
-                data[s]["results"].update(d["results"])
+                data[s]["results"].update(d["results"])  # a later part's rows replace an earlier one's
+                data[s]["parts"].append(part)
         if s in data and s == "corners":
             res = data[s]["results"]
             data[s]["results"] = dict(sorted(res.items(), key=lambda kv: int(kv[0].split("|")[0])))
@@ -486,7 +501,9 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             f"`{d['budget']['suite']}`, reference i on env seed i, so each meets its own plant); budget "
             f"`{d['budget']['name']}`, git {d['git_revision'][:12]}, {d['date']}. Targets: "
             f"{_fmt(TARGET_TASK)} m^2 on the rhombus and the circle (stretch {_fmt(STRETCH_TASK)}), "
-            f"{_fmt(TARGET_HELDOUT)} on every held-out reference. `board` is the published leaderboard's MSE.",
+            f"{_fmt(TARGET_HELDOUT)} on every held-out reference. `board` is the published leaderboard's MSE. "
+            "The ms/step columns of this page were measured while the sections ran side by side on 2 CPUs shared "
+            "with other work: the time-per-step section, with the agents in lockstep, is the comparison.",
             "",
             "| agent | task | MSE (m^2) | target | board | max error (mm) | per held-out reference | ms/step median | on stop (s) | slack (s) | at slip (s) |",
             "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -513,7 +530,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             "## CDRA-Track-Randomized-v0",
             "",
             f"Seeds {', '.join(str(s) for s in d['budget']['track_seeds'])}: each a new plant and a new random "
-            f"reference (budget `{d['budget']['name']}`). `safeguard`: the step at which the agent's "
+            f"reference ({_prov(d)}). `safeguard`: the step at which the agent's "
             "safeguard took over, if it did.",
             "",
             "| seed | plant (payload kg, k N m/rad, c N m s/rad, backlash rad) | agent | MSE (m^2) | max error (mm) | safeguard |",
@@ -535,7 +552,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             "## Fixed plants at the corners of the box",
             "",
             "Each corner's plant fixed (`params=`), env seed 0; `heldout` is the first held-out reference "
-            f"(budget `{d['budget']['name']}`). Target as above: {_fmt(TARGET_TASK)} m^2 on the paper tasks, "
+            f"({_prov(d)}). Target as above: {_fmt(TARGET_TASK)} m^2 on the paper tasks, "
             f"{_fmt(TARGET_HELDOUT)} on the reference.",
             "",
         ]
@@ -547,9 +564,8 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             + " |"
         )
         lines.append("|---" * (5 + len(cols)) + "|")
-        n_corner = len({k.split("|")[0] for k in res})
         worst: dict[tuple[str, str], float] = {}
-        for i in range(n_corner):
+        for i in sorted({int(k.split("|")[0]) for k in res}):
             first = next(r for k, r in res.items() if k.split("|")[0] == str(i))
             p = first["plant"]
             cells = []
@@ -578,7 +594,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             "`nn-mpc-adaptive` on the paper's world, Horizontal and SoftCable (where gravity is 0 it runs the "
             "deadband NN-MPC, as `nn-mpc` does), beside the published board's `nn-mpc`; targets from docs/mpc.md "
             f"(the paper tasks' issue targets, the horizontal world's, the robustness sweep's floor 1e-4 for the "
-            f"soft cable). Budget `{d['budget']['name']}`.",
+            f"soft cable); {_prov(d)}.",
             "",
             "| task | nn-mpc-adaptive MSE | board nn-mpc MSE | target | verdict | max error (mm) | ms/step median |",
             "|---|---|---|---|---|---|---|",
@@ -603,7 +619,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             "",
             f"The agents in lockstep on copies of each Randomized paper task, {res['steps']} steps, alternating "
             f"step by step (load average {res['load_average']:.1f} at the start on this machine's 2 CPUs; single "
-            f"runs, noisy). Target: median <= {TARGET_MS:g} ms.",
+            f"runs, noisy; {_prov(d)}). Target: median <= {TARGET_MS:g} ms.",
             "",
             "| task | agent | median ms | p99 ms | max ms |",
             "|---|---|---|---|---|",
@@ -614,6 +630,22 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             task, name = key.split("|")
             lines.append(f"| {task} | {name} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} |")
         lines.append("")
+    lines += [
+        "## Provenance",
+        "",
+        "Each file of the results dir: the git revision whose code measured it, the date and wall time "
+        "(a later part's rows replace an earlier one's of the same key).",
+        "",
+        "| file | rows | git | date | wall time (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for sec in data.values():
+        for part in sec.get("parts", []):
+            lines.append(
+                f"| `{part['file']}` | {part['rows']} | {part['git_revision'][:12]} | {part['date']} | "
+                f"{part['wall_time_s']:.0f} |"
+            )
+    lines.append("")
     return "\n".join(lines)
 
 
