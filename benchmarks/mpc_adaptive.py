@@ -491,6 +491,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
     for name, note in AGENT_NOTES.items():
         lines.append(f"- `{name}`: {note}")
     lines.append("")
+    lines += _summary(data)
     if "randomized" in data:
         d = data["randomized"]
         res = d["results"]
@@ -647,6 +648,60 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             )
     lines.append("")
     return "\n".join(lines)
+
+
+def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str] | None:
+    """The worst MSE of ``agent`` over every Randomized plant this page measured (the leaderboard
+    tasks, Track-Randomized, the corners): the paper tasks (``heldout`` False) or each random
+    reference (True), with where it was."""
+    found: list[tuple[float, str]] = []
+    for key, r in data.get("randomized", {}).get("results", {}).items():
+        task, name = key.split("|")
+        if name != agent or task.startswith("heldout") != heldout:
+            continue
+        found += (
+            [(x, f"{task} reference {i}") for i, x in enumerate(r["per_reference"])] if heldout else [(r["mse"], task)]
+        )
+    if heldout:
+        for key, r in data.get("track", {}).get("results", {}).items():
+            seed, name = key.split("|")
+            if name == agent:
+                found.append((r["mse"], f"Track-Randomized seed {seed}"))
+    for key, r in data.get("corners", {}).get("results", {}).items():
+        i, task, name = key.split("|")
+        if name == agent and (task == "heldout") == heldout:
+            found.append((r["mse"], f"corner {i} {task}"))
+    return max(found) if found else None
+
+
+def _summary(data: dict[str, Any]) -> list[str]:
+    """The issue's targets against the worst case of each agent, from the sections' data."""
+    rows = []
+    for agent in ("nn-mpc", "nn-mpc-adaptive", "ik-bc", "ik-bc-adaptive"):
+        paper, ref = _worst(data, agent, False), _worst(data, agent, True)
+        if paper is None and ref is None:
+            continue
+
+        def cell(w: tuple[float, str] | None, target: float) -> str:
+            if w is None:
+                return "-"
+            return f"{_fmt(w[0])} ({w[1]}; {'met' if w[0] <= target else 'missed'})"
+
+        rows.append(f"| {agent} | {cell(paper, TARGET_TASK)} | {cell(ref, TARGET_HELDOUT)} |")
+    if not rows:
+        return []
+    return [
+        "## Against the issue's targets",
+        "",
+        f"The worst MSE over every Randomized plant measured below (the leaderboard tasks, the Track-Randomized "
+        f"seeds, the 16 corners; an agent is scored where it ran): targets {_fmt(TARGET_TASK)} m^2 on the "
+        f"paper tasks and {_fmt(TARGET_HELDOUT)} on each random reference, for every draw.",
+        "",
+        "| agent | worst paper task | worst random reference |",
+        "|---|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def _estimate_section(data: dict[str, Any], rel: str) -> list[str]:
