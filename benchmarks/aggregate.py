@@ -97,7 +97,7 @@ def summarize(scores: Sequence[float] | np.ndarray, n_boot: int = N_BOOT, seed: 
     return Summary(n=int(x.size), mean=float(x.mean()), std=std, iqm=iqm(x), ci_low=lo, ci_high=hi)
 
 
-REFERENCE_AGENTS = ("ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper")
+REFERENCE_AGENTS = ("ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
 """The reference controllers of the normalised score: the best of them on a task scores 1."""
 FLOOR_AGENT = "hold"
 """The floor of the normalised score: holding the pulleys still scores 0."""

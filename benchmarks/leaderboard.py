@@ -75,7 +75,7 @@ REPO = Path(__file__).resolve().parents[1]
 TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
-CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper")
+CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
 DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
 MSE_TARGET = RL_MSE_TARGET
 LOCK_NAME = ".leaderboard.lock"
@@ -924,7 +924,9 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         f"{EVAL_SEED} for the paper tasks, {EVAL_SEED} + i for the i-th held-out reference, the same draws for every "
         "agent). The classical agents read the env's ArmParams (nn-mpc: its bounds and estimator gain; on a "
         "randomised env the box, not the draw); ik-pi inverts the nominal model; ik-bc adds the inverse deadband "
-        "from the measured link angles. In the horizontal world `nn-mpc` plans on the deadband surrogate "
+        "from the measured link angles; `nn-mpc-adaptive` and `ik-bc-adaptive` read none of the drawn parameters and learn "
+        "each cable's backlash, the cable stiffness and the payload online (docs/mpc_adaptive.md). In the horizontal "
+        "world `nn-mpc` plans on the deadband surrogate "
         "(`agents.nn_mpc.DeadbandMPCAgent`, the world its shipped surrogate was fitted in), elsewhere on the static one.",
     ]
     if meta.get("max_steps"):

@@ -720,6 +720,10 @@ def render_page(docs: Path) -> str:
     return page_text(data)
 
 
+ADAPTIVE_FIGURE = Path("adaptive") / "estimates.png"
+"""The adaptive NN-MPC's estimate figure (benchmarks.mpc_adaptive), inside the data folder."""
+
+
 def page_text(data: Path) -> str:
     """The page from the data the folder ``data`` holds: this section from results.json, then the speed
     section from speed.json (either alone where the other has not been measured there yet). Both
@@ -731,6 +735,16 @@ def page_text(data: Path) -> str:
         sections.append(render(load_results(data / RESULTS)))
     if (data / mpc_speed.DATA_NAME).is_file():
         sections.append(mpc_speed.render(json.loads((data / mpc_speed.DATA_NAME).read_text())))
+    if (data / ADAPTIVE_FIGURE).is_file():
+        sections.append(
+            "## The Randomized world: the adaptive NN-MPC\n\n"
+            "Where every reset draws a payload, a cable stiffness and damping and a backlash, `nn-mpc-adaptive` learns "
+            "them online from the measured angles (`agents.nn_mpc.estimator`) and shifts the surrogate by the estimate; "
+            "its results against the targets, the alternatives tried and the other worlds are on "
+            "[mpc_adaptive.md](mpc_adaptive.md) (`python -m benchmarks.mpc_adaptive`). The estimates' error over time "
+            "at the corners of the box:\n\n"
+            f"![the estimates' error over time]({data.name}/{ADAPTIVE_FIGURE.as_posix()})"
+        )
     return "\n\n".join(text.rstrip("\n") for text in sections) + "\n"
 
 
