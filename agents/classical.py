@@ -33,7 +33,8 @@ def unwrapped_cdra(env: gym.Env) -> Any:
     """The CDRA env under any wrappers; TypeError naming the missing attribute for another env."""
     base = env.unwrapped
     for attr in ("reference", "action_mode", "base_params", "action_for", "start_joint_angles"):
-        if not hasattr(base, attr):
+        # on the class first: a property (start_joint_angles) refuses before reset
+        if not (hasattr(type(base), attr) or hasattr(base, attr)):
             raise TypeError(f"{type(base).__name__} is not a CDRA env (no {attr!r}); these agents need CDRAEnv")
     return base
 

@@ -1,4 +1,4 @@
-"""The adaptive NN-MPC (issue 25) measured on the physics plant: the Randomized world's leaderboard
+"""The adaptive NN-MPC measured on the physics plant: the Randomized world's leaderboard
 tasks, random references on CDRA-Track-Randomized-v0, fixed plants at the corners of the
 Randomized box, the estimates' error over time, the other worlds, and the time per step.
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -31,6 +32,7 @@ import agents
 import cdra_gym
 from agents.nn_mpc.adaptive import AdaptiveBacklashAgent, WorldAdaptiveAgent
 from agents.nn_mpc.estimator import ESTIMATED_FIELDS
+from benchmarks.pages import replace_text
 from cdra_gym.envs.presets import WORLDS
 from cdra_gym.evaluation import SUITES, heldout_references, run_episode, run_task, task_env_id
 from cdra_gym.physics import ArmParams
@@ -42,18 +44,18 @@ OUT = DOCS / "mpc" / "adaptive"
 SECTIONS = ("randomized", "track", "corners", "worlds", "speed")
 BOX = dict(WORLDS["Randomized"].randomize)
 TARGET_TASK = 1e-4
-"""Issue 25: MSE (m^2) on the rhombus and the circle in the Randomized world, for every draw."""
+"""Target: MSE (m^2) on the rhombus and the circle in the Randomized world, for every draw."""
 STRETCH_TASK = 1e-5
 TARGET_HELDOUT = 2e-4
-"""Issue 25: MSE (m^2) on every held-out random reference."""
+"""Target: MSE (m^2) on every held-out random reference."""
 TARGET_MS = 5.0
-"""Issue 25: median controller time per step, ms."""
+"""Target: median controller time per step, ms."""
 BACKLASH_TOL = 0.10
-"""Issue 25: backlash within 10% ..."""
+"""Target: backlash within 10% ..."""
 BACKLASH_FLOOR = 0.005
 """... or within 5 mrad where 10% of it is less (a backlash of 0 has no relative error)."""
 PAYLOAD_TOL = 0.05
-"""Issue 25: payload within 0.05 kg ..."""
+"""Target: payload within 0.05 kg ..."""
 CONVERGE_S = 5.0
 """... within 5 s of motion."""
 WORLD_TARGETS = {
@@ -174,7 +176,7 @@ def _estimator_of(agent: Any) -> Any:
 
 def _estimate_errors(history: list[dict[str, Any]], truth: dict[str, float], dt: float) -> dict[str, Any]:
     """The estimates' error over time against the plant's true values, every ESTIMATE_EVERY steps,
-    and the time from which each stays within the issue's tolerance."""
+    and the time from which each stays within the tolerance of the targets."""
     if not history:
         return {}
     b = np.array([h["backlash"] for h in history])
@@ -675,7 +677,7 @@ def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str]
 
 
 def _summary(data: dict[str, Any]) -> list[str]:
-    """The issue's targets against the worst case of each agent, from the sections' data."""
+    """The targets against the worst case of each agent, from the sections' data."""
     rows = []
     for agent in ("nn-mpc", "nn-mpc-adaptive", "ik-bc", "ik-bc-adaptive"):
         paper, ref = _worst(data, agent, False), _worst(data, agent, True)
@@ -691,7 +693,7 @@ def _summary(data: dict[str, Any]) -> list[str]:
     if not rows:
         return []
     return [
-        "## Against the issue's targets",
+        "## Against the targets",
         "",
         f"The worst MSE over every Randomized plant measured below (the leaderboard tasks, the Track-Randomized "
         f"seeds, the 16 corners; an agent is scored where it ran): targets {_fmt(TARGET_TASK)} m^2 on the "
@@ -790,11 +792,17 @@ def main(argv: list[str] | None = None) -> None:
     bad = [s for s in sections if s not in SECTIONS]
     if bad:
         parser.error(f"unknown sections {bad}; valid: {', '.join(SECTIONS)}")
-    args.out.mkdir(parents=True, exist_ok=True)
     global CORNER_PICK
     if args.corners:
         lo, _, hi = args.corners.partition("-")
+        if not (lo.isdigit() and (hi.isdigit() or not hi)) or int(hi or lo) < int(lo):
+            parser.error(f"--corners must be N or N-M with 0 <= N <= M, got {args.corners!r}")
         CORNER_PICK = set(range(int(lo), int(hi or lo) + 1))
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} is a file, not a directory")
+    if args.render_only and not any(args.out.glob("*.json")):
+        parser.error(f"--render-only: no results stored in {args.out}")
+    args.out.mkdir(parents=True, exist_ok=True)
     if not args.render_only:
         budget = BUDGETS[args.budget]
         if args.agents:
@@ -808,12 +816,13 @@ def main(argv: list[str] | None = None) -> None:
         for section in sections:
             data = measure(section, budget)
             name = f"{section}-{args.tag}.json" if args.tag else f"{section}.json"
-            (args.out / name).write_text(json.dumps(data, indent=1) + "\n")
+            replace_text(args.out / name, json.dumps(data, indent=1) + "\n")
     make_figure(args.out)
     default_out = args.out.resolve() == OUT.resolve()
     page = args.page or (DOCS / "mpc_adaptive.md" if default_out else args.out / "mpc_adaptive.md")
-    rel = "mpc/adaptive" if default_out else "."
-    page.write_text(render(_load(args.out), _leaderboard(DOCS), rel))
+    rel = Path(os.path.relpath(args.out.resolve(), page.parent.resolve())).as_posix()
+    # the board beside the page (docs/leaderboard/leaderboard.json), as render_page reads it
+    replace_text(page, render(_load(args.out), _leaderboard(page.parent), rel))
 
 
 if __name__ == "__main__":

@@ -722,6 +722,8 @@ def render_page(docs: Path) -> str:
 
 ADAPTIVE_FIGURE = Path("adaptive") / "estimates.png"
 """The adaptive NN-MPC's estimate figure (benchmarks.mpc_adaptive), inside the data folder."""
+ADAPTIVE_RESULTS = "corners*.json"
+"""The results the figure is drawn from (beside it): where they are stored, the page shows the figure."""
 
 
 def page_text(data: Path) -> str:
@@ -735,7 +737,7 @@ def page_text(data: Path) -> str:
         sections.append(render(load_results(data / RESULTS)))
     if (data / mpc_speed.DATA_NAME).is_file():
         sections.append(mpc_speed.render(json.loads((data / mpc_speed.DATA_NAME).read_text())))
-    if (data / ADAPTIVE_FIGURE).is_file():
+    if any((data / ADAPTIVE_FIGURE.parent).glob(ADAPTIVE_RESULTS)):
         sections.append(
             "## The Randomized world: the adaptive NN-MPC\n\n"
             "Where every reset draws a payload, a cable stiffness and damping and a backlash, `nn-mpc-adaptive` learns "

@@ -47,7 +47,7 @@ PAGES: tuple[Page, ...] = (
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
     Page("reproduction.md", ("sysid/metrics.json", "mpc/results.json", "leaderboard/leaderboard.json"),
          "benchmarks.reproduction:render_page", "python -m benchmarks.reproduction"),
-    Page("mpc.md", ("mpc/results.json", "mpc/speed.json"), "benchmarks.mpc_report:render_page",
+    Page("mpc.md", ("mpc/results.json", "mpc/speed.json", "mpc/adaptive/corners-a.json"), "benchmarks.mpc_report:render_page",
          "python -m benchmarks.mpc_report; python -m benchmarks.mpc_speed"),
     Page("mpc_adaptive.md", ("mpc/adaptive/randomized.json", "mpc/adaptive/randomized-noshift.json",
                              "mpc/adaptive/track.json", "mpc/adaptive/corners-a.json", "mpc/adaptive/corners-b.json",

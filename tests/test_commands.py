@@ -111,6 +111,12 @@ RECIPES: dict[str, Recipe] = {
         ("mpc.md",),
         _mpc_report_says_how_long_it_ran,
     ),
+    "mpc_adaptive": Recipe(
+        ("python -m benchmarks.mpc_adaptive",),
+        lambda t: [["benchmarks.mpc_adaptive", "--budget", "tiny", "--out", f"{t}/docs/mpc/adaptive", "--page",
+                    f"{t}/docs/mpc_adaptive.md"]],
+        ("mpc_adaptive.md",),
+    ),
     "rl_train": Recipe(
         ("python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac",),
         lambda t: [["agents.rl.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--timesteps", "64",

@@ -14,14 +14,20 @@ from agents.nn_mpc import DeadbandMPCAgent, NNMPCAgent, WorldMPCAgent
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData, forced_response, make_qp
 
 
+def _reset(env_id: str) -> gym.Env:
+    env = gym.make(env_id)
+    env.reset(seed=0)  # an agent is reset after its env (the Agent protocol)
+    return env
+
+
 def test_nn_mpc_picks_the_surrogate_of_the_envs_world():
     agent = agents.make("nn-mpc")
     assert isinstance(agent, WorldMPCAgent)
-    agent.reset(gym.make("CDRA-Circle-Horizontal-v0"))
+    agent.reset(_reset("CDRA-Circle-Horizontal-v0"))
     assert isinstance(agent.active, DeadbandMPCAgent)
-    agent.reset(gym.make("CDRA-Circle-v0"))
+    agent.reset(_reset("CDRA-Circle-v0"))
     assert isinstance(agent.active, NNMPCAgent)
-    agent.reset(gym.make("CDRA-Circle-SoftCable-v0"))  # gravity 9.81: the static surrogate's world
+    agent.reset(_reset("CDRA-Circle-SoftCable-v0"))  # gravity 9.81: the static surrogate's world
     assert isinstance(agent.active, NNMPCAgent)
     assert isinstance(agents.make("nn-mpc", surrogate=None), NNMPCAgent)
 

@@ -1,4 +1,4 @@
-"""NN-MPC and ik-bc that learn the plant they are on (the Randomized world: issue 25).
+"""NN-MPC and ik-bc that learn the plant they are on (the Randomized world).
 
 A real arm's controller knows its geometry, its limits and gravity, not the payload it carries or
 how its cables have worn. The agents here read from the env only that (``known_params``: every
