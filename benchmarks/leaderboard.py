@@ -114,7 +114,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=SUITES["smoke"].heldout_seeds,
         heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="minutes on 2 workers (120 jobs: every task in every world; tiny training: it proves the pipeline, "
+        cost="about 12 minutes on 2 workers (156 jobs: every task in every world; tiny training: it proves the pipeline, "
         "not the policies)",
     ),
     "quick": Budget(
@@ -124,7 +124,7 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
         agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="tens of minutes on 2 workers (24 training runs, 9 of them on the randomised plant; 306 evaluations)",
+        cost="about an hour on 2 workers (24 training runs, 9 of them on the randomised plant; 330 evaluations)",
     ),
     "full": Budget(
         "full",
