@@ -27,16 +27,17 @@ def machine() -> dict:
 
 def write(page: Path, measure: Callable[[], dict], render: Callable[[dict], str], render_only: bool) -> dict:
     """Measure (unless ``render_only``), store the data as ``page`` with a .json suffix, write the
-    page rendered from it and print it. Returns the data."""
+    page rendered from it and print it. Returns the data. The page is rendered before either file is
+    written, and each is replaced whole (``benchmarks.pages.replace_text``): a run killed or failing
+    while writing leaves the old data and page, or the new data beside a page it renders to."""
+    from benchmarks.pages import replace_text
+
     path = page.with_suffix(".json")
-    if render_only:
-        data = json.loads(path.read_text())
-    else:
-        data = measure()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=1) + "\n")
+    data = json.loads(path.read_text()) if render_only else measure()
     text = render(data)
-    page.write_text(text)
+    if not render_only:
+        replace_text(path, json.dumps(data, indent=1) + "\n")
+    replace_text(page, text)
     print(text)
     return data
 
