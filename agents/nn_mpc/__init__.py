@@ -32,20 +32,28 @@ class WorldMPCAgent:
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("name", "nn-mpc")
-        self._static = NNMPCAgent(preset=kwargs.pop("preset", "default"), **kwargs)
+        self._route_to(NNMPCAgent(preset=kwargs.pop("preset", "default"), **kwargs))
+
+    def _route_to(self, loaded: Any) -> None:
+        """Route between ``loaded`` (the agent where gravity loads the cables) and the deadband NN-MPC."""
+        self._static = loaded
         self._deadband: DeadbandMPCAgent | None = None
         self._deadband_gravity = fitted_params(load_surrogate(kind="deadband")).gravity
-        self.active: NNMPCAgent | DeadbandMPCAgent = self._static
+        self.active: Any = loaded
 
-    def reset(self, env: gym.Env) -> None:
-        params = getattr(env.unwrapped, "base_params", None)
-        if params is not None and params.gravity == self._deadband_gravity:
+    def _pick(self, gravity: float | None) -> Any:
+        """Make ``active`` the agent of a world of this gravity (None: unknown, the loaded one)."""
+        if gravity is not None and gravity == self._deadband_gravity:
             if self._deadband is None:
                 self._deadband = DeadbandMPCAgent()
             self.active = self._deadband
         else:
             self.active = self._static
-        self.active.reset(env)
+        return self.active
+
+    def reset(self, env: gym.Env) -> None:
+        params = getattr(env.unwrapped, "base_params", None)
+        self._pick(None if params is None else params.gravity).reset(env)
 
     def act(self, obs: Any, info: dict[str, Any]) -> Any:
         return self.active.act(obs, info)

@@ -38,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.classical import BacklashAgent
+from agents.nn_mpc import WorldMPCAgent
 from agents.nn_mpc.controller import NNMPCAgent
 from agents.nn_mpc.estimator import ESTIMATED_FIELDS, CableEstimator, EstimatorConfig
 from agents.surrogates import fitted_params
@@ -285,7 +286,7 @@ class AdaptiveBacklashAgent(BacklashAgent):
 
 
 # ----------------------------------------------------------------------------- by world
-class WorldAdaptiveAgent:
+class WorldAdaptiveAgent(WorldMPCAgent):
     """``AdaptiveMPCAgent`` wherever gravity loads the cables; where it does not (gravity 0, as the
     deadband surrogate was fitted: the Horizontal world) the deadband NN-MPC, as ``nn-mpc`` does,
     on ``known_params`` too. Chosen on every reset from the known gravity. ``active`` is the agent
@@ -294,34 +295,12 @@ class WorldAdaptiveAgent:
     name = "nn-mpc-adaptive"
 
     def __init__(self, **kwargs: Any) -> None:
-        self._gravity = AdaptiveMPCAgent(**kwargs)
-        self._deadband: Any = None
-        self._deadband_gravity: float | None = None
-        self.active: Any = self._gravity
+        self._route_to(AdaptiveMPCAgent(**kwargs))
 
     def reset(self, env: gym.Env) -> None:
-        from agents.nn_mpc.deadband import DeadbandMPCAgent
-        from agents.surrogates import load_surrogate
-
-        assumed = known_params(env, self._gravity.prior)
-        if self._deadband_gravity is None:
-            self._deadband_gravity = fitted_params(load_surrogate(kind="deadband")).gravity
-        if assumed.gravity == self._deadband_gravity:
-            if self._deadband is None:
-                self._deadband = DeadbandMPCAgent()
-            self.active = self._deadband
-            self.active.reset(PlantView(env, assumed))
-        else:
-            self.active = self._gravity
-            self.active.reset(env)
-
-    def act(self, obs: Any, info: dict[str, Any]) -> Any:
-        return self.active.act(obs, info)
-
-    def __getattr__(self, attr: str) -> Any:
-        if attr.startswith("_") or attr == "active":
-            raise AttributeError(attr)
-        return getattr(self.active, attr)
+        assumed = known_params(env, self._static.prior)
+        agent = self._pick(assumed.gravity)
+        agent.reset(env if agent is self._static else PlantView(env, assumed))
 
 
 def make_adaptive(**kwargs: Any) -> WorldAdaptiveAgent:
