@@ -1292,6 +1292,45 @@ def _stage(final: Path, write) -> Path:
     return tmp
 
 
+def install_board(docs: Path, data: dict[str, Any], figures: dict[str, Path], final: list[str]) -> list[str]:
+    """Write the board ``data`` into ``docs``: the ``figures`` (name -> file to copy) into
+    docs/leaderboard/, its leaderboard.json, leaderboard.md, leaderboard.html and reproduction.md.
+    Every file is written beside its place first and then moved there (os.replace), the figures
+    before the pages that show them; the figures of the earlier board not in ``final`` (the figure
+    names the board ends with) are removed last. Returns the earlier board's figure names."""
+    from benchmarks.reproduction import render_page as render_reproduction
+
+    target = docs / "leaderboard"
+    for d in (docs, target):  # what a killed publish or merge staged
+        for tmp in d.glob(f".*{_STAGED}"):
+            tmp.unlink()
+    earlier = our_figures(target)
+    staged: dict[Path, Path] = {}
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        for name, source in figures.items():
+            staged[target / name] = _stage(target / name, lambda t, f=source: shutil.copy2(f, t))
+        pages = {
+            target / "leaderboard.json": json.dumps(data, indent=1, allow_nan=True),
+            docs / "leaderboard.md": render_markdown(data, target.name),
+            docs / "leaderboard.html": render_html(data, target.name),
+            docs / "reproduction.md": render_reproduction(docs, data),
+        }
+        for path, text in pages.items():
+            staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
+        # a kill from here on leaves every figure listed: the next publish removes the unused ones
+        write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *final})})
+        for path, tmp in staged.items():
+            os.replace(tmp, path)
+    finally:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
+    for name in sorted(set(earlier) - set(final)):
+        (target / name).unlink(missing_ok=True)
+    write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted(final)})
+    return earlier
+
+
 def publish(out: Path, docs: Path = REPO / "docs", anyway: bool = False) -> list[str]:
     """Copy a finished run into docs/: leaderboard.md and leaderboard.html (figure links rewritten)
     with their figures in docs/leaderboard/ (replacing the figures an earlier publish put there, no
@@ -1301,9 +1340,7 @@ def publish(out: Path, docs: Path = REPO / "docs", anyway: bool = False) -> list
     reason and not ``anyway``; ValueError naming the file when the run's record is not valid.
     Every file is written beside its place first and then moved there (os.replace), the new
     figures before the pages that show them, the old figures removed last: a publish killed
-    while writing leaves the published pages and data as they were."""
-    from benchmarks.reproduction import render_page as render_reproduction
-
+    while writing leaves the published pages and data as they were (``install_board``)."""
     data, fault = read_board(out / "leaderboard.json")
     if fault:
         raise ValueError(f"nothing published: {fault}")
@@ -1321,33 +1358,7 @@ def publish(out: Path, docs: Path = REPO / "docs", anyway: bool = False) -> list
     absent = [n for n in names if not (out / "figures" / n).is_file()]
     if absent:
         raise ValueError(f"nothing published: {out / 'figures'} lists {absent[0]}, which is not there")
-    for d in (docs, target):  # what a killed publish staged
-        for tmp in d.glob(f".*{_STAGED}"):
-            tmp.unlink()
-    earlier = our_figures(target)
-    staged: dict[Path, Path] = {}
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-        for name in names:
-            staged[target / name] = _stage(target / name, lambda t, n=name: shutil.copy2(out / "figures" / n, t))
-        pages = {
-            published: json.dumps(data, indent=1, allow_nan=True),
-            docs / "leaderboard.md": render_markdown(data, target.name),
-            docs / "leaderboard.html": render_html(data, target.name),
-            docs / "reproduction.md": render_reproduction(docs, data),
-        }
-        for path, text in pages.items():
-            staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
-        # a kill from here on leaves every figure listed: the next publish removes the unused ones
-        write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *names})})
-        for path, tmp in staged.items():
-            os.replace(tmp, path)
-    finally:
-        for tmp in staged.values():
-            tmp.unlink(missing_ok=True)
-    for name in sorted(set(earlier) - set(names)):
-        (target / name).unlink(missing_ok=True)
-    write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
+    earlier = install_board(docs, data, {n: out / "figures" / n for n in names}, names)
     lines = [
         f"published {out} into {docs} ({_summary(data)}), replacing "
         + (f"the board of {_summary(old)}" if old else old_fault)

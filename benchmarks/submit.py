@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -114,24 +113,13 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     """Add a checked submission to the board published in ``docs`` and re-render its pages; returns
     the new leaderboard.json data. ValueError listing the faults (nothing written then).
 
-    As ``benchmarks.leaderboard.publish`` does, every file is written beside its place first and then
-    moved there (os.replace), the figures before the pages, a replaced agent's old figures removed
-    last: a merge killed while writing leaves the published pages and data as they were."""
-    import shutil
+    As ``benchmarks.leaderboard.publish`` does (``install_board``), every file is written beside its
+    place first and then moved there, a replaced agent's old figures removed last: a merge killed
+    while writing leaves the published pages and data as they were."""
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard import (
-        _STAGED,
-        FIGURE_MANIFEST,
-        _stage,
-        aggregate_cells,
-        our_figures,
-        read_board,
-        render_markdown,
-    )
-    from benchmarks.leaderboard_html import render_html
-    from benchmarks.reproduction import render_page as render_reproduction
+    from benchmarks.leaderboard import aggregate_cells, install_board, our_figures, read_board
 
     docs = Path(docs)
     target = docs / "leaderboard"
@@ -154,40 +142,19 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     board["meta"]["merged"] = merged
     if agent not in board["meta"]["agents"]:
         board["meta"]["agents"] = [*board["meta"]["agents"], agent]
-    for tmp in [*docs.glob(f".*{_STAGED}"), *target.glob(f".*{_STAGED}")]:  # what a killed merge staged
-        tmp.unlink()
     earlier = our_figures(target)
-    staged: dict[Path, Path] = {}
     with tempfile.TemporaryDirectory() as drawn_dir:
-        try:
-            for task, ep in sorted(sub.get("episodes", {}).items()):
-                if task not in by_task:
-                    continue
-                row = by_task[task]
-                name = f"{file_safe(agent)}_{task}.png"
-                title = f"{agent} on {task} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
-                arrays = {k: np.asarray(ep[k], dtype=float) for k in _EPISODE_KEYS}
-                drawn = episode_figure(arrays, title, Path(drawn_dir) / name)
-                staged[target / name] = _stage(target / name, lambda t, f=drawn: shutil.copy2(f, t))
-                figs["episodes"].append({"agent": agent, "task": task, "file": name})
-            names = sorted((set(earlier) - set(old_files)) | {p.name for p in staged})
-            pages = {
-                target / "leaderboard.json": json.dumps(board, indent=1, allow_nan=True),
-                docs / "leaderboard.md": render_markdown(board, target.name),
-                docs / "leaderboard.html": render_html(board, target.name),
-                docs / "reproduction.md": render_reproduction(docs, board),
-            }
-            for path, text in pages.items():
-                staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
-            write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *names})})
-            for path, tmp in staged.items():
-                os.replace(tmp, path)
-        finally:
-            for tmp in staged.values():
-                tmp.unlink(missing_ok=True)
-    for name in sorted(set(old_files) - set(names)):
-        (target / name).unlink(missing_ok=True)
-    write_json_atomic(target / FIGURE_MANIFEST, {"files": names})
+        drawn: dict[str, Path] = {}
+        for task, ep in sorted(sub.get("episodes", {}).items()):
+            if task not in by_task:
+                continue
+            row = by_task[task]
+            name = f"{file_safe(agent)}_{task}.png"
+            title = f"{agent} on {task} (seed {row['seed']}): MSE {row['mse']:.3g} m^2"
+            arrays = {k: np.asarray(ep[k], dtype=float) for k in _EPISODE_KEYS}
+            drawn[name] = episode_figure(arrays, title, Path(drawn_dir) / name)
+            figs["episodes"].append({"agent": agent, "task": task, "file": name})
+        install_board(docs, board, drawn, sorted((set(earlier) - set(old_files)) | set(drawn)))
     return board
 
 
