@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from agents.base import Agent
+from cdra_gym.evaluation import Agent
 
 # name -> "module:factory"; the factory takes the keyword arguments given to make().
 REGISTRY: dict[str, str] = {

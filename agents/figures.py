@@ -3,7 +3,7 @@
 
 ``draw_episode`` draws the three panels; ``episode_figure`` puts them side by side in one file (the
 leaderboard), ``episode_figures`` writes one file per panel (``python -m agents.nn_mpc``). An
-episode is an ``agents.evaluate.Episode`` or a mapping with the same arrays (a stored ``.npz``).
+episode is an ``cdra_gym.evaluation.Episode`` or a mapping with the same arrays (a stored ``.npz``).
 """
 
 from __future__ import annotations

@@ -27,11 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from cdra_gym.evaluation import EVAL_SEED, HELDOUT, TASK_WORLDS, heldout_references, is_heldout, task_env_id
-
-# the protocol's names, for the leaderboard
-__all__ = ["EVAL_SEED", "HELDOUT", "TASK_WORLDS", "heldout_references", "is_heldout", "task_env_id"]
-
 TRAIN_ENV = "CDRA-Track-v0"
 RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
 

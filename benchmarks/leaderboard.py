@@ -41,17 +41,14 @@ import numpy as np
 from agents.rl.common import RL_MSE_TARGET, load_config
 from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores, summarize
 from benchmarks.jobs import (
-    EVAL_SEED,
     MODEL_SPEC,
     RAND_TRAIN_ENV,
     RL_ALGOS,
     SAFETY_KEYS,
-    TASK_WORLDS,
     TRAIN_ENV,
     VARIANTS,
     die_with_parent,
     file_safe,
-    is_heldout,
     is_model_dir,
     job_id,
     metrics_fault,
@@ -66,7 +63,7 @@ from benchmarks.jobs import (
     write_json_atomic,
 )
 from benchmarks.leaderboard_html import render_html
-from cdra_gym.evaluation import METRIC_KEYS, SUITES
+from cdra_gym.evaluation import EVAL_SEED, METRIC_KEYS, SUITES, TASK_WORLDS, is_heldout
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 from cdra_gym.provenance import git_revision

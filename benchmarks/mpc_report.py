@@ -129,7 +129,7 @@ def _ik_pi(task: str, params: dict[str, Any], steps: int | None = None) -> dict[
     import gymnasium as gym
 
     from agents.classical import IKPIAgent
-    from agents.evaluate import run_episode
+    from cdra_gym.evaluation import run_episode
 
     ep = run_episode(gym.make(PAPER_TASKS[task], params=params), IKPIAgent(), seed=0, max_steps=steps)
     m = ep.metrics()
@@ -581,9 +581,9 @@ def measure_horizontal(fig_dir: Path = FIG_DIR, steps: int | None = None) -> dic
 
     import gymnasium as gym
 
-    from agents.evaluate import run_episode
     from agents.figures import episode_figures
     from cdra_gym.envs.presets import env_id
+    from cdra_gym.evaluation import run_episode
 
     rows: dict[tuple, dict[str, Any]] = {}
     for change, params in HORIZONTAL_CHANGES.items():

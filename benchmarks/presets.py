@@ -20,9 +20,9 @@ import numpy as np
 
 import agents
 import cdra_gym
-from agents.evaluate import run_episode
 from benchmarks.pages import replace_text
 from cdra_gym.envs.presets import WORLDS, env_id
+from cdra_gym.evaluation import run_episode
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
 

@@ -15,7 +15,6 @@ import yaml
 import agents
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import BacklashAgent, HoldAgent, IKPIAgent
-from agents.evaluate import run_episode
 from agents.rl.common import (
     ALGOS,
     HYPERPARAMS,
@@ -29,6 +28,7 @@ from agents.rl.policy import CHECKPOINTS, make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
 from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.evaluation import run_episode
 from cdra_gym.physics import ArmParams
 
 

@@ -187,7 +187,7 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
 
 
 def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
-    from benchmarks.jobs import task_env_id
+    from cdra_gym.evaluation import task_env_id
 
     assert task_env_id("circle-softcable") == "CDRA-Circle-SoftCable-v0"
     assert task_env_id("heldout-randomized") == "CDRA-Track-Randomized-v0"

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import cdra_gym  # noqa: F401  (registers the envs)
-from agents.evaluate import run_episode
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
@@ -21,6 +20,7 @@ from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepD
 from benchmarks.mpc_report import FIG_DIR, TARGET_MSE
 from cdra_gym import paper
 from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.evaluation import run_episode
 from cdra_gym.physics import ArmParams, forward_kinematics, gravity_torques, holding_pulley_angles
 from cdra_gym.physics.kinematics import COUPLING
 from cdra_gym.physics.kinematics import jacobian as kin_jacobian

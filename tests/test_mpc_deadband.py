@@ -9,9 +9,9 @@ import pytest
 import agents
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import BacklashAgent
-from agents.evaluate import run_episode
 from agents.nn_mpc import DeadbandMPCAgent, NNMPCAgent, WorldMPCAgent
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData, forced_response, make_qp
+from cdra_gym.evaluation import run_episode
 
 
 def _reset(env_id: str) -> gym.Env:

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import cdra_gym  # noqa: F401 -- registers the envs
-from agents.evaluate import Episode
 from cdra_gym import ArmParams
+from cdra_gym.evaluation import Episode
 
 SAFETY_KEYS = ("joint_on_stop", "cable_slack", "cable_at_slip")
 
@@ -106,7 +106,7 @@ def test_episode_metrics_add_up_the_time_with_each_flag():
 
 def test_run_episode_records_the_flags():
     import agents
-    from agents.evaluate import run_episode
+    from cdra_gym.evaluation import run_episode
 
     ep = run_episode(gym.make("CDRA-Rhombus-v0", params={"cable_max_tension": 15.0}), agents.make("ik-pi"), seed=0)
     m = ep.metrics()

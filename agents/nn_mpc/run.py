@@ -10,13 +10,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.evaluate import Episode, run_episode
 from agents.figures import episode_figures
 from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.qp import TABLE3
 from cdra_gym.envs import references as refs
 from cdra_gym.envs.presets import env_id
+from cdra_gym.evaluation import Episode, run_episode
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
 

@@ -83,7 +83,7 @@ def evaluate(run_dir: Path, algo: str) -> dict[str, Any]:
 
     import agents
     import cdra_gym  # noqa: F401  (registers the envs)
-    from agents.evaluate import run_episode
+    from cdra_gym.evaluation import run_episode
 
     agent = agents.make(algo, path=run_dir)
     out = {}
