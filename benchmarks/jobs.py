@@ -15,6 +15,7 @@ import json
 import math
 import os
 import re
+import shutil
 import sys
 import threading
 import time
@@ -196,38 +197,77 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
+ATTEMPT = "attempt.json"
+"""In a model dir while it trains: the steps and wall time of the attempt so far, and the earlier
+attempts discarded (what a restart records)."""
+
+
 def _train(job: dict[str, Any]) -> dict[str, Any]:
+    """Train the job's model from scratch, or reuse the finished one its dir holds. A training that
+    was interrupted is never resumed (SB3 does not save the envs' and the exploration's random
+    state, so a resumed run is not the run it continues): its dir is emptied and the training runs
+    again, the discarded attempt recorded in ``restarts`` and its wall time counted."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from agents.rl.train import train
+    from agents.rl.train import finished_run, train
 
     progress = Path(job["progress"]) if job.get("progress") else None
     claim_model_dir(job)
+    out = Path(job["dir"])
+    meta = finished_run(out, job["steps"])
+    if meta is None:
+        restarts = discard_attempt(out)
+        t0 = time.perf_counter()
 
-    class Report(BaseCallback):
-        def _on_step(self) -> bool:
-            if progress is not None and self.num_timesteps % 500 < self.training_env.num_envs:
-                write_json_atomic(progress, {"done": self.num_timesteps, "total": job["steps"]})
-            return True
+        class Report(BaseCallback):
+            def _on_step(self) -> bool:
+                if self.num_timesteps % 500 < self.training_env.num_envs:
+                    done = {"done": self.num_timesteps, "total": job["steps"]}
+                    if progress is not None:
+                        write_json_atomic(progress, done)
+                    attempt = {"steps": self.num_timesteps, "wall_time_s": time.perf_counter() - t0}
+                    write_json_atomic(out / ATTEMPT, {**attempt, "restarts": restarts})
+                return True
 
-    meta = train(
-        job["algo"],
-        job["env_id"],
-        job["steps"],
-        job["seed"],
-        job["dir"],
-        resume=True,
-        progress_bar=False,
-        checkpoint_freq=max(job["steps"] // 4, 1000),
-        overrides=job.get("overrides") or None,
-        extra_callbacks=[Report()],
-    )
+        meta = train(
+            job["algo"],
+            job["env_id"],
+            job["steps"],
+            job["seed"],
+            out,
+            progress_bar=False,
+            checkpoint_freq=max(job["steps"] // 4, 1000),
+            overrides=job.get("overrides") or None,
+            extra_callbacks=[Report()],
+            restarts=restarts,
+        )
+        (out / ATTEMPT).unlink(missing_ok=True)
     return {
         "num_timesteps": meta["num_timesteps"],
         "wall_time_s": meta["wall_time_s"],
         "dir": job["dir"],
-        "skipped_checkpoints": meta.get("skipped_checkpoints", []),  # did not load on resuming
+        "restarts": meta.get("restarts", []),
     }
+
+
+def discard_attempt(out: Path) -> list[dict[str, Any]]:
+    """Empty a model dir of an unfinished training (its spec file kept) and return the attempts
+    discarded so far, this one last: steps reached and wall time (from ``ATTEMPT``; an attempt that
+    died before its first report counts 0 of both)."""
+    leftovers = [f for f in out.iterdir() if f.name != MODEL_SPEC] if out.is_dir() else []
+    if not leftovers:
+        return []
+    try:
+        attempt = json.loads((out / ATTEMPT).read_text())
+        restarts = [
+            *attempt.get("restarts", []),
+            {"steps": int(attempt["steps"]), "wall_time_s": float(attempt["wall_time_s"])},
+        ]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        restarts = [{"steps": 0, "wall_time_s": 0.0}]
+    for f in leftovers:
+        shutil.rmtree(f) if f.is_dir() and not f.is_symlink() else f.unlink()
+    return restarts
 
 
 def claim_model_dir(job: dict[str, Any]) -> None:
@@ -374,8 +414,12 @@ def result_fault(res: Any) -> str | None:
     if job["kind"] == "train":
         if not isinstance(res.get("dir"), str):
             return f"dir is {res.get('dir')!r}, not a path"
-        if not isinstance(res.get("skipped_checkpoints", []), list):
-            return f"skipped_checkpoints is {res['skipped_checkpoints']!r}, not a list"
+        restarts = res.get("restarts", [])
+        if not isinstance(restarts, list) or any(
+            not isinstance(r, dict) or number_fault(r.get("steps"), integer=True) or number_fault(r.get("wall_time_s"))
+            for r in restarts
+        ):
+            return f"restarts is {restarts!r}, not a list of {{steps, wall_time_s}}"
     return metrics_fault(res, job["kind"])
 
 

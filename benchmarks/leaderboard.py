@@ -73,7 +73,10 @@ TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
 CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
-DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS, *(f"{a}:shipped" for a in RL_ALGOS))
+DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS)
+"""The board's agents: the reference controllers and the RL track's algorithms, every one of them
+trained in the same MDP (``agents/rl/hyperparams/``). The shipped checkpoints (``sac:shipped``...)
+were trained in other MDPs, each its own: ``--agents`` still runs them, the default board does not."""
 MSE_TARGET = RL_MSE_TARGET
 LOCK_NAME = ".leaderboard.lock"
 """The lock file in --out that one run at a time holds (fcntl.flock; the holder's pid inside)."""
@@ -111,17 +114,18 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=SUITES["smoke"].heldout_seeds,
         heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="about 12 minutes on 2 workers (156 jobs: every task in every world; tiny training: it proves the pipeline, "
-        "not the policies)",
+        cost="about 10 minutes on 2 workers (123 jobs: every task in every world, 3 tiny trainings: it proves the "
+        "pipeline, not the policies)",
     ),
     "quick": Budget(
         "quick",
-        seeds=3,
-        train_steps={"ppo": 100_000, "sac": 40_000, "td3": 40_000},
+        seeds=5,
+        train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, "sac:task", *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="about an hour on 2 workers (24 training runs, 9 of them on the randomised plant; 330 evaluations)",
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
+        cost="under an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
+        "randomised plant; 444 evaluations)",
     ),
     "full": Budget(
         "full",
@@ -615,6 +619,7 @@ def _run(
             Counter(r.get("git_revision", "unknown") for r in [*evals, *trains] if r["status"] != "missing")
         ),
         **budget_scope(budget),
+        "rl_track": rl_track(train_jobs),
     }
     previous = out / "leaderboard.json"
     if resume and previous.exists():  # one record across sessions: first command, total wall time
@@ -626,6 +631,24 @@ def _run(
             meta["resumed_with"] = command
             meta["command"] = old["meta"].get("command", command)
     return report(evals, trains, meta, out)
+
+
+def rl_track(train_jobs: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per training env id: the MDP its RL agents learn (env arguments and wrappers), the same for
+    every algorithm (ValueError when two algorithms' recipes disagree on it)."""
+    track: dict[str, dict[str, Any]] = {}
+    for j in train_jobs:
+        cfg = j["config"]
+        mdp = {
+            "env_kwargs": cfg["env_kwargs"],
+            "wrappers": cfg.get("wrappers") or [],
+            "transform": cfg.get("transform"),
+        }
+        if track.setdefault(j["env_id"], mdp) != mdp:
+            raise ValueError(
+                f"the recipes disagree on the MDP of {j['env_id']}: {track[j['env_id']]} against {mdp} ({j['algo']})"
+            )
+    return track
 
 
 def budget_scope(budget: Budget) -> dict[str, Any]:
@@ -686,7 +709,27 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     fig_dir = figures or out / "figures"
     remove_figures(fig_dir)  # the earlier run's figures, never a file the leaderboard did not write
     figs = make_figures(out, rows, trains, fig_dir)
-    data = {"rows": rows, "cells": aggregate_cells(rows), "skipped": skipped, "failed": failed, "meta": meta}
+    trainings = [
+        {
+            "id": r["id"],
+            "algo": r["job"]["algo"],
+            "env_id": r["job"]["env_id"],
+            "seed": r["job"]["seed"],
+            "num_timesteps": r["num_timesteps"],
+            "wall_time_s": r["wall_time_s"],
+            "restarts": r.get("restarts", []),
+        }
+        for r in trains
+        if r["status"] == "ok"
+    ]
+    data = {
+        "rows": rows,
+        "cells": aggregate_cells(rows),
+        "skipped": skipped,
+        "failed": failed,
+        "trainings": trainings,
+        "meta": meta,
+    }
     data["figures"] = figs
     write_json_atomic(out / "leaderboard.json", data)
     write_json_atomic(fig_dir / FIGURE_MANIFEST, {"files": figure_files(figs)})
@@ -908,13 +951,20 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         "- Metrics from `info` through `cdra_gym.evaluation` (`evaluate_task`): MSE in m^2 as the paper's Eq. 3 (mean over steps and "
         "both coordinates, step 0 excluded); RMSE and max error of the Euclidean error in mm; controller time per step "
         "(median, ms) of `agent.act`; training steps and wall time of the policy.",
-        "- A cell is mean ± sample std over training seeds, then the interquartile mean (IQM) with its 95% percentile-bootstrap "
-        f"interval ({N_BOOT} resamples; both from `rliable`), and n, the seeds behind it. Non-learning agents are "
-        "deterministic and so run once (n=1). `sac` etc. are trained at this budget on CDRA-Track-v0 random references; "
-        "`sac:shipped` is the checkpoint in `agents/rl/checkpoints/` (a single run, its own training budget shown "
-        "below); `sac:task` is trained on the evaluated paper task itself (the second, labelled setting); `sac:rand` "
-        "is trained at this budget on CDRA-Track-Randomized-v0 (random references, a plant drawn anew every episode), "
-        "the setting chosen for the harder worlds. Every agent runs in every world.",
+        "- A cell is mean ± sample std over training seeds, then the interquartile mean (IQM, the mean of the middle "
+        "half: it drops floor(n/4) scores at each end, so it differs from the mean only from n = 4 on) with its 95% "
+        f"percentile-bootstrap interval ({N_BOOT} resamples; both from `rliable`), and n, the seeds behind it. "
+        "Non-learning agents are deterministic and so run once (n=1, no interval). `sac` etc. are trained at this "
+        "budget on CDRA-Track-v0 random references; `sac:rand` on CDRA-Track-Randomized-v0 (random references, a plant "
+        "drawn anew every episode), the setting meant for the harder worlds; `sac:task` on the evaluated paper task "
+        "itself. "
+        + (
+            "Every RL agent learns the same MDP (the RL track, below); "
+            if meta.get("rl_track")
+            else "Each RL algorithm was trained with its recipe of the time (agents/rl/checkpoints/recipes.yaml): "
+            "each its own action mode and observation transform; "
+        )
+        + "every agent runs in every world.",
         "- The harder worlds are presets of the same envs (`cdra_gym.envs.presets`, values in docs/presets.md): "
         "`-horizontal` (gravity 0: the links float in the deadband), `-softcable` (soft, lightly damped cables that "
         "ring), `-randomized` (payload, cable stiffness and damping, backlash drawn on every reset: env seed "
@@ -928,6 +978,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
     ]
     if meta.get("max_steps"):
         lines.append(f"- Episodes truncated to {meta['max_steps']} steps (test budget): not comparable with the paper.")
+    lines += _track_lines(meta)
     lines += ["", "## Tracking MSE (m^2)"]
     for world in dict.fromkeys(TASK_WORLDS.get(t, (t, None))[1] for t in tasks):
         cols = [t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == world]
@@ -985,6 +1036,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
                 continue
             seen.add(key)
             lines.append(f"- `{s['agent']}`: {s['status']}: {key[1][:300]}")
+    lines += _training_lines(data.get("trainings", []))
     lines += [
         "",
         "## Budgets",
@@ -1014,6 +1066,56 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         for e in sorted(figs["episodes"], key=lambda e: (e["agent"], e["task"])):
             lines.append(f"- [{e['agent']} on {e['task']}]({fig_prefix}/{e['file']})")
     return "\n".join(lines) + "\n"
+
+
+def _track_lines(meta: dict) -> list[str]:
+    """The RL track's MDP, per training env, as the run's recipes gave it."""
+    track = meta.get("rl_track") or {}
+    if not track:
+        return []
+    lines = [
+        "",
+        "## The RL track",
+        "",
+        "Every RL algorithm learns the same MDP: the registered env with these arguments, inside these public "
+        "wrappers (`cdra_gym.wrappers`), and nothing else between the env and the network. The recipes are "
+        "rl-baselines3-zoo files, `agents/rl/hyperparams/{ppo,sac,td3}.yml` (`python -m rl_zoo3.train --algo ALGO "
+        "--env ID --gym-packages cdra_gym -conf agents/rl/hyperparams/ALGO.yml` trains the same MDP). A policy is "
+        "evaluated in its action mode on the task's env inside the same wrappers.",
+        "",
+        "| training env | env arguments | wrappers |",
+        "|---|---|---|",
+    ]
+    for env_id, mdp in track.items():
+        kwargs = ", ".join(f"{k}={v!r}" for k, v in mdp["env_kwargs"].items()) or "-"
+        wrappers = ", ".join(f"`{w}`({', '.join(f'{k}={v!r}' for k, v in kw.items())})" for w, kw in mdp["wrappers"])
+        if mdp.get("transform"):
+            wrappers = (wrappers + ", " if wrappers else "") + "a PolicyTransform (earlier recipe format)"
+        lines.append(f"| {env_id} | {kwargs} | {wrappers or '-'} |")
+    return lines
+
+
+def _training_lines(trainings: list[dict]) -> list[str]:
+    """Every training run: steps, wall time (every attempt's) and the attempts discarded."""
+    if not trainings:
+        return []
+    lines = [
+        "",
+        "## Training runs",
+        "",
+        "Wall time counts every attempt. An interrupted training is never resumed (SB3 does not save the envs' and "
+        "the exploration's random state, so a resumed run is not the run it continues): it is trained again from "
+        "scratch, and the discarded attempts are listed here.",
+        "",
+        "| run | steps | wall (s) | discarded attempts |",
+        "|---|---|---|---|",
+    ]
+    for t in trainings:
+        gone = "; ".join(f"{r['steps']:,} steps, {r['wall_time_s']:.0f} s" for r in t["restarts"]) or "none"
+        lines.append(
+            f"| {t['algo']} on {t['env_id']}, seed {t['seed']} | {t['num_timesteps']:,} | {t['wall_time_s']:.0f} | {gone} |"
+        )
+    return lines
 
 
 def _score_lines(cells: list[dict], agents: list[str], tasks: list[str]) -> list[str]:
@@ -1082,9 +1184,10 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
     if best is not None:
         out.append(f"- Best RL baseline: `{best[0]}` ({'met' if best[1] <= MSE_TARGET else 'not met'}).")
     out.append(
-        "- How the RL setup was tuned, variant by variant (observation, action mode, reward, networks): "
-        "[rl_tuning.md](rl_tuning.md) and, in the acceleration action mode, "
-        "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`."
+        "- What the RL track's setting rests on, measured variant by variant before it was one MDP (observation, "
+        "action mode, reward, networks): [rl_tuning.md](rl_tuning.md) and, in the acceleration action mode, "
+        "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`. The RL track has not been "
+        "tuned as one MDP yet."
     )
     return out
 

@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
 
-from agents.rl.common import HYPERPARAMS
+from agents.rl.common import recipe_file
+
+
+def tiny_recipe_file(tmp: Path, algo: str, **changes: Any) -> Path:
+    """A copy of agents/rl/hyperparams/<algo>.yml whose CDRA-Track-v0 entry trains 2 envs on 0.25 s
+    references (seconds of training), with ``changes`` to that entry (``env_kwargs`` merged)."""
+    data = yaml.safe_load(recipe_file(algo).read_text())
+    entry = data["CDRA-Track-v0"]
+    entry["env_kwargs"] = {**entry["env_kwargs"], "duration": 0.25, **changes.pop("env_kwargs", {})}
+    entry.update(n_envs=2, **changes)
+    path = tmp / f"{algo}.yml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 @pytest.fixture
-def tiny_hyperparams(tmp_path: Path) -> Path:
-    """A copy of agents/rl/hyperparams.yaml whose CDRA-Track-v0 references last 0.25 s (seconds of training)."""
-    data = yaml.safe_load(HYPERPARAMS.read_text())
-    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = 0.25
-    path = tmp_path / "hp.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+def tiny_hyperparams(tmp_path: Path) -> Callable[..., Path]:
+    """``tiny_hyperparams(algo, **changes)``: ``tiny_recipe_file`` in the test's tmp_path."""
+    return lambda algo, **changes: tiny_recipe_file(tmp_path, algo, **changes)

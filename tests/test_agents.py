@@ -17,19 +17,19 @@ import cdra_gym  # noqa: F401  (registers the envs)
 from agents.classical import BacklashAgent, HoldAgent, IKPIAgent
 from agents.rl.common import (
     ALGOS,
-    HYPERPARAMS,
     PolicyTransform,
     TrainConfig,
     TransformWrapper,
     load_config,
     load_recipe,
 )
-from agents.rl.policy import CHECKPOINTS, make_sac
+from agents.rl.policy import CHECKPOINTS, SHIPPED_RECIPES, make_sac
 from agents.rl.train import main as train_main
 from agents.rl.train import train
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.evaluation import run_episode
 from cdra_gym.physics import ArmParams
+from tests.conftest import tiny_recipe_file
 
 
 def slow_circle(steps: int = 600, radius: float = 0.04) -> np.ndarray:
@@ -170,7 +170,7 @@ def test_every_shipped_checkpoint_was_trained_with_its_recipe():
     for path in found:
         meta = json.loads(path.read_text())
         recorded = TrainConfig.from_dict(meta["config"])  # fills fields added since with their defaults
-        recipe = load_recipe(recorded.algo, recorded.env_id)
+        recipe = load_recipe(recorded.algo, recorded.env_id, SHIPPED_RECIPES)
         assert path.stem == f"{recorded.algo}-{recorded.env_id}"
         assert recorded.to_dict() == recipe.config.to_dict(), path.name
         with zipfile.ZipFile(path.with_suffix(".zip")) as z:
@@ -236,7 +236,7 @@ def test_policy_transform_drops_groups_scales_speeds_and_appends_the_previous_ac
 def test_train_sac_smoke_writes_model_config_and_curve(tmp_path, tiny_hyperparams):
     out = tmp_path / "sac"
     meta = train(
-        "sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False, hyperparams=tiny_hyperparams,
+        "sac", "CDRA-Track-v0", 300, seed=3, out=out, progress_bar=False, hyperparams=tiny_hyperparams("sac"),
         overrides={"learning_starts": 100, "batch_size": 32}, checkpoint_freq=100,
     )  # fmt: skip
     assert (out / "model.zip").exists() and (out / "tb").is_dir()
@@ -265,13 +265,7 @@ def test_train_sac_smoke_writes_model_config_and_curve(tmp_path, tiny_hyperparam
 
 
 def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path, tiny_hyperparams):
-    data = yaml.safe_load(tiny_hyperparams.read_text())
-    data["CDRA-Track-v0"]["td3"] = {
-        **data["CDRA-Track-v0"]["td3"],
-        "env_kwargs": {"action_mode": "acceleration", "accel_limit": 10.0},
-    }
-    hp = tmp_path / "accel.yaml"
-    hp.write_text(yaml.safe_dump(data))
+    hp = tiny_hyperparams("td3", env_kwargs={"action_mode": "acceleration", "accel_limit": 10.0})
     out = tmp_path / "td3-accel"
     train("td3", "CDRA-Track-v0", 200, seed=0, out=out, progress_bar=False, hyperparams=hp,
           overrides={"learning_starts": 100, "batch_size": 16})  # fmt: skip
@@ -285,7 +279,7 @@ def test_acceleration_mode_policy_is_evaluated_with_its_accel_limit(tmp_path, ti
 
 
 def test_train_resume_continues_from_checkpoint(tmp_path, tiny_hyperparams):
-    hp = tiny_hyperparams
+    hp = tiny_hyperparams("td3")
     kw = dict(
         progress_bar=False, hyperparams=hp, overrides={"learning_starts": 50, "batch_size": 16}, checkpoint_freq=100
     )
@@ -300,11 +294,7 @@ def test_train_resume_continues_from_checkpoint(tmp_path, tiny_hyperparams):
 
 
 def test_train_cli_ppo(tmp_path, capsys):
-    hp = tmp_path / "hp.yaml"
-    data = yaml.safe_load(HYPERPARAMS.read_text())
-    data["CDRA-Track-v0"]["ppo"].update(n_envs=2, n_steps=32, batch_size=32, n_epochs=1)
-    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = 0.2
-    hp.write_text(yaml.safe_dump(data))
+    hp = tiny_recipe_file(tmp_path, "ppo", n_steps=32, batch_size=32, n_epochs=1)
     out = tmp_path / "ppo"
     args = ["--algo", "ppo", "--env", "CDRA-Track-v0", "--timesteps", "128", "--seed", "1", "--out", str(out)]
     assert train_main([*args, "--hyperparams", str(hp), "--no-progress"]) == 0
@@ -348,7 +338,7 @@ def test_action_repeat_holds_each_action_for_that_many_env_steps():
 
 
 def test_an_algorithm_section_may_override_env_kwargs_and_transform(tmp_path):
-    data = yaml.safe_load(HYPERPARAMS.read_text())
+    data = yaml.safe_load(SHIPPED_RECIPES.read_text())
     data["CDRA-Track-v0"]["ppo"] = {
         **data["CDRA-Track-v0"]["ppo"],
         "env_kwargs": {"action_mode": "rate"},

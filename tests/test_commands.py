@@ -45,14 +45,10 @@ def _tiny_sweep(shipped: str, variant: str, tmp: Path) -> str:
 
 
 def _tiny_hyperparams(tmp: Path) -> str:
-    """agents/rl/hyperparams.yaml with 0.25 s training references (as the conftest fixture)."""
-    from agents.rl.common import HYPERPARAMS
+    """agents/rl/hyperparams/sac.yml with 2 envs and 0.25 s training references (as the conftest fixture)."""
+    from tests.conftest import tiny_recipe_file
 
-    data = yaml.safe_load(HYPERPARAMS.read_text())
-    data["CDRA-Track-v0"]["env_kwargs"]["duration"] = 0.25
-    path = tmp / "hyperparams.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
+    return str(tiny_recipe_file(tmp, "sac"))
 
 
 @dataclass(frozen=True)
@@ -121,6 +117,13 @@ RECIPES: dict[str, Recipe] = {
         ("python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac",),
         lambda t: [["agents.rl.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--timesteps", "64",
                     "--hyperparams", _tiny_hyperparams(t), "--out", f"{t}/sac", "--no-progress"]],
+    ),
+    "rl_zoo": Recipe(
+        ("python -m rl_zoo3.train --algo sac --env CDRA-Track-v0 --gym-packages cdra_gym "
+         "-conf agents/rl/hyperparams/sac.yml",),
+        lambda t: [["rl_zoo3.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--gym-packages", "cdra_gym",
+                    "-conf", _tiny_hyperparams(t), "-n", "64", "-params", "learning_starts:32", "--eval-freq", "-1",
+                    "--log-folder", f"{t}/zoo"]],
     ),
     "rl_sweep": Recipe(
         ("python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md",),

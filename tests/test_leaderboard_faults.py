@@ -35,7 +35,7 @@ def test_resume_skips_a_truncated_checkpoint_with_a_warning_naming_it(tmp_path, 
 
     kw = dict(
         progress_bar=False,
-        hyperparams=tiny_hyperparams,
+        hyperparams=tiny_hyperparams("sac"),
         overrides={"learning_starts": 100, "batch_size": 32},
         checkpoint_freq=100,
     )

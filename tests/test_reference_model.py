@@ -121,7 +121,10 @@ def test_energy_conserved_without_dissipation(gravity: float) -> None:
     phi0 = np.array([-0.3, -0.4, -0.35])
     v0 = np.array([1.0, -1.5, 2.0]) if gravity == 0 else np.array([0.5, -0.5, 0.5])
     t = np.linspace(0.0, 3.0, 601)
-    run = arm.simulate(t, HeldPulleys(u), phi0, v0)
+    # rtol 1e-10: at the default 1e-9 the drift is the integrator's error at the contact kinks, which
+    # moves with the machine's rounding (1.8e-8 on one CPU, 2.4e-6 on another, at gravity 0); at 1e-10
+    # it is 1.1e-7 there and falls 10x per decade of rtol, as an integration error does
+    run = arm.simulate(t, HeldPulleys(u), phi0, v0, rtol=1e-10, atol=1e-12)
     assert np.any(np.abs(run["phi"] - u) > p.backlash / 2)  # the cables were engaged
     assert np.all(run["work"] == 0)
     assert _relative_drift(run) < 1e-6

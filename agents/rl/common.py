@@ -1,5 +1,12 @@
-"""What training and evaluation share: the hyperparameter file, the policy transform and the
-training env, so that a loaded policy sees exactly what it was trained on."""
+"""What training and evaluation share: the recipes, the training env and what stands between the
+env and the network, so that a loaded policy sees exactly what it was trained on.
+
+The RL track's recipes are ``agents/rl/hyperparams/{ppo,sac,td3}.yml``, in rl-baselines3-zoo's own
+format (one file per algorithm, keyed by env id): the MDP is the registered env with the entry's
+``env_kwargs`` and the public wrappers of its ``env_wrapper`` (``cdra_gym.wrappers``), the same for
+every algorithm. Files in the earlier format (env id, then algorithm, with a ``transform`` section:
+the sweeps' base files and the shipped checkpoints' configs) are still read, with their
+``PolicyTransform``."""
 
 from __future__ import annotations
 
@@ -15,7 +22,8 @@ import numpy as np
 from cdra_gym.envs.cdra_env import OBS_GROUPS, observation_layout
 from cdra_gym.physics import pulley_targets
 
-HYPERPARAMS = Path(__file__).with_name("hyperparams.yaml")
+HYPERPARAMS = Path(__file__).with_name("hyperparams")
+"""The directory of the RL track's recipes, one rl-zoo file per algorithm (``recipe_file``)."""
 ALGOS = ("ppo", "sac", "td3")
 RL_MSE_TARGET = 1e-3
 """Issue target: the best RL baseline reaches MSE <= 1e-3 m^2 on both paper tasks at the quick budget."""
@@ -158,26 +166,46 @@ class TrainConfig:
     algo: str
     env_id: str
     env_kwargs: dict[str, Any]
-    transform: PolicyTransform
+    transform: PolicyTransform | None
+    """The earlier format's fixed scaling between env and network; None for the track's recipes,
+    whose observation passes through ``wrappers`` only."""
     n_envs: int
     hyperparams: dict[str, Any]
     """Keyword arguments of the stable-baselines3 class, as in the YAML (activation by name)."""
+    wrappers: tuple[tuple[str, dict[str, Any]], ...] = ()
+    """The recipe's ``env_wrapper``: (import path in ``cdra_gym.wrappers.WRAPPERS``, keyword
+    arguments), innermost first."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d["transform"] = asdict(self.transform)
+        d["transform"] = None if self.transform is None else asdict(self.transform)
+        d["wrappers"] = [[path, dict(kw)] for path, kw in self.wrappers]
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        tf = d["transform"]
         return cls(
             algo=d["algo"],
             env_id=d["env_id"],
             env_kwargs=dict(d["env_kwargs"]),
-            transform=PolicyTransform(**d["transform"]),
+            transform=None if tf is None else PolicyTransform(**tf),
             n_envs=int(d["n_envs"]),
             hyperparams=dict(d["hyperparams"]),
+            wrappers=tuple((str(p), dict(kw)) for p, kw in d.get("wrappers") or ()),
         )
+
+    def wrap(self, env: gym.Env) -> gym.Env:
+        """``env`` inside the config's wrappers (innermost first)."""
+        from cdra_gym.wrappers import wrapper_class
+
+        for path, kwargs in self.wrappers:
+            env = wrapper_class(path)(env, **kwargs)
+        return env
+
+    def mdp(self) -> dict[str, Any]:
+        """What defines the MDP the policy learns: the env id, its arguments and the wrappers."""
+        return {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "wrappers": self.to_dict()["wrappers"]}
 
 
 def algo_class(algo: str) -> type:
@@ -200,53 +228,145 @@ class Recipe:
     seed: int
 
 
-def load_config(
-    algo: str, env_id: str, path: Path | str = HYPERPARAMS, overrides: dict[str, Any] | None = None
-) -> TrainConfig:
-    """The training configuration of ``algo`` on ``env_id`` from the YAML file (safe_load only).
+def recipe_file(algo: str) -> Path:
+    """The rl-zoo recipe file of ``algo`` (``agents/rl/hyperparams/<algo>.yml``)."""
+    algo_class(algo)  # ValueError for an unknown algo
+    return HYPERPARAMS / f"{algo}.yml"
 
-    ``overrides`` replaces top-level SB3 keywords (e.g. ``{"learning_starts": 100}`` in tests).
-    Unknown env ids, algorithms or keywords raise ValueError naming them. The entry's
-    ``n_timesteps`` and ``seed`` are not part of the config (see ``load_recipe``).
+
+def load_config(
+    algo: str, env_id: str, path: Path | str | None = None, overrides: dict[str, Any] | None = None
+) -> TrainConfig:
+    """The training configuration of ``algo`` on ``env_id`` from its recipe file (safe_load only).
+
+    ``path`` None reads ``recipe_file(algo)``; a file in the earlier nested format (env id, then
+    algorithm) is read as that format. ``overrides`` replaces top-level SB3 keywords (e.g.
+    ``{"learning_starts": 100}`` in tests). Unknown env ids, algorithms or keywords raise ValueError
+    naming them. The entry's ``n_timesteps`` and ``seed`` are not part of the config (see
+    ``load_recipe``).
     """
     return _load_entry(algo, env_id, path, overrides)[0]
 
 
 def load_recipe(
-    algo: str, env_id: str, path: Path | str = HYPERPARAMS, overrides: dict[str, Any] | None = None
+    algo: str, env_id: str, path: Path | str | None = None, overrides: dict[str, Any] | None = None
 ) -> Recipe:
     """The complete recipe of ``algo`` on ``env_id``: ``load_config`` plus the entry's
-    ``n_timesteps`` and ``seed`` (ValueError when the entry lacks either)."""
+    ``n_timesteps`` and seed (rl-zoo recipes carry none: 0; ValueError when an entry of the
+    earlier format lacks either)."""
     cfg, n_timesteps, seed = _load_entry(algo, env_id, path, overrides)
     missing = [k for k, v in (("n_timesteps", n_timesteps), ("seed", seed)) if v is None]
+    where = path or recipe_file(algo)
     if missing:
-        raise ValueError(f"{path}: {env_id}.{algo} has no {' or '.join(missing)}: not a complete recipe")
+        raise ValueError(f"{where}: {env_id}.{algo} has no {' or '.join(missing)}: not a complete recipe")
     if n_timesteps < 1:
-        raise ValueError(f"{path}: {env_id}.{algo}.n_timesteps must be >= 1, got {n_timesteps}")
+        raise ValueError(f"{where}: {env_id}.{algo}.n_timesteps must be >= 1, got {n_timesteps}")
     return Recipe(cfg, n_timesteps, seed)
 
 
-def _load_entry(
-    algo: str, env_id: str, path: Path | str, overrides: dict[str, Any] | None
-) -> tuple[TrainConfig, int | None, int | None]:
-    """(config, n_timesteps or None, seed or None) of one entry of the YAML file."""
+def _read_yaml(path: Path | str) -> dict[str, Any]:
     import yaml
 
     with open(path) as f:
         data = yaml.safe_load(f)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a mapping of env ids, got {type(data).__name__}")
-    envs = {k: v for k, v in data.items() if not str(k).startswith("_")}
+    return {k: v for k, v in data.items() if not str(k).startswith("_")}
+
+
+def _is_nested(envs: dict[str, Any]) -> bool:
+    """Whether a recipe file is in the earlier format (env id -> algorithm -> keywords)."""
+    return any(isinstance(v, dict) and any(isinstance(v.get(a), dict) for a in ALGOS) for v in envs.values())
+
+
+_ZOO_UNSUPPORTED = ("normalize", "frame_stack", "callback", "vec_env_wrapper", "normalize_kwargs")
+"""rl-zoo keys the project's trainer does not implement (a recipe holding one is refused)."""
+
+
+def _load_entry(
+    algo: str, env_id: str, path: Path | str | None, overrides: dict[str, Any] | None
+) -> tuple[TrainConfig, int | None, int | None]:
+    """(config, n_timesteps or None, seed or None) of one entry of a recipe file."""
+    path = recipe_file(algo) if path is None else Path(path)
+    envs = _read_yaml(path)
     if env_id not in envs:
         raise ValueError(f"{path}: no hyperparameters for env {env_id!r}; have {', '.join(sorted(envs))}")
-    section = envs[env_id]
+    if _is_nested(envs):
+        return _load_nested(algo, env_id, path, envs[env_id], overrides)
+    hp = dict(envs[env_id])
+    hp.update(overrides or {})
+    bad = [k for k in _ZOO_UNSUPPORTED if k in hp]
+    if bad:
+        raise ValueError(f"{path}: {env_id} uses rl-zoo keys the project's trainer does not implement: {bad}")
+    policy = hp.pop("policy", "MlpPolicy")
+    if policy != "MlpPolicy":
+        raise ValueError(f"{path}: {env_id}.policy must be MlpPolicy, got {policy!r}")
+    n_timesteps = hp.pop("n_timesteps", None)
+    n_timesteps = None if n_timesteps is None else int(float(n_timesteps))
+    n_envs = int(hp.pop("n_envs", 1))
+    if n_envs < 1:
+        raise ValueError(f"{path}: {env_id}.n_envs must be >= 1, got {n_envs}")
+    env_kwargs = dict(hp.pop("env_kwargs", None) or {})
+    wrappers = _wrappers(hp.pop("env_wrapper", None), path, env_id)
+    noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
+    if noise_type is not None:
+        if noise_type != "normal" or noise_std is None:
+            raise ValueError(f"{path}: {env_id}: only noise_type 'normal' with a noise_std is supported")
+        hp["action_noise_std"] = float(noise_std)
+    pk = hp.get("policy_kwargs")
+    if pk is not None and not isinstance(pk, dict):
+        raise ValueError(f"{path}: {env_id}.policy_kwargs must be a mapping (SB3's default activations), got {pk!r}")
+    _check_sb3_keys(algo, hp, f"{path}: {env_id}")
+    return TrainConfig(algo, env_id, env_kwargs, None, n_envs, hp, wrappers), n_timesteps, 0
+
+
+def _wrappers(spec: Any, path: Path, env_id: str) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """An rl-zoo ``env_wrapper`` (a name, or a list of names and {name: kwargs}) as (name, kwargs)."""
+    from cdra_gym.wrappers import wrapper_class
+
+    if spec is None:
+        return ()
+    items = spec if isinstance(spec, list) else [spec]
+    out = []
+    for item in items:
+        if isinstance(item, str):
+            name, kwargs = item, {}
+        elif isinstance(item, dict) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            kwargs = dict(kwargs or {})
+        else:
+            raise ValueError(f"{path}: {env_id}.env_wrapper entries are names or {{name: kwargs}}, got {item!r}")
+        try:
+            wrapper_class(name)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {env_id}.env_wrapper: {exc}") from None
+        out.append((name, kwargs))
+    return tuple(out)
+
+
+def _check_sb3_keys(algo: str, hp: dict[str, Any], where: str) -> None:
+    allowed = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env", "policy"}
+    allowed |= {"action_noise_std"}
+    unknown = sorted(set(hp) - allowed)
+    if unknown:
+        raise ValueError(f"{where} has unknown keys {unknown}")
+    pk = hp.get("policy_kwargs") or {}
+    act = pk.get("activation_fn")
+    if act is not None and act not in _ACTIVATIONS:
+        raise ValueError(f"{where}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
+
+
+def _load_nested(
+    algo: str, env_id: str, path: Path, section: dict[str, Any], overrides: dict[str, Any] | None
+) -> tuple[TrainConfig, int | None, int | None]:
+    """An entry of the earlier format: env id -> algorithm, with ``env_kwargs`` and ``transform``
+    sections that an algorithm's own entries override key by key."""
     if algo not in section:
         raise ValueError(
             f"{path}: no {algo!r} section under {env_id!r}; have {', '.join(k for k in section if k in ALGOS)}"
         )
     hp = dict(section[algo])
     hp.update(overrides or {})
-    # An algorithm's own env_kwargs / transform entries override the env section's, key by key.
     algo_env_kwargs = hp.pop("env_kwargs", None) or {}
     algo_transform = hp.pop("transform", None) or {}
     n_timesteps, seed = hp.pop("n_timesteps", None), hp.pop("seed", None)
@@ -255,15 +375,7 @@ def _load_entry(
     n_envs = int(hp.pop("n_envs", 1))
     if n_envs < 1:
         raise ValueError(f"{path}: {env_id}.{algo}.n_envs must be >= 1, got {n_envs}")
-    allowed = set(inspect.signature(algo_class(algo).__init__).parameters) - {"self", "env", "policy"}
-    allowed |= {"action_noise_std"}
-    unknown = sorted(set(hp) - allowed)
-    if unknown:
-        raise ValueError(f"{path}: {env_id}.{algo} has unknown keys {unknown}")
-    pk = hp.get("policy_kwargs") or {}
-    act = pk.get("activation_fn")
-    if act is not None and act not in _ACTIVATIONS:
-        raise ValueError(f"{path}: activation_fn must be one of {_ACTIVATIONS}, got {act!r}")
+    _check_sb3_keys(algo, hp, f"{path}: {env_id}.{algo}")
     env_kwargs = {**(section.get("env_kwargs") or {}), **algo_env_kwargs}
     tf = {**(section.get("transform") or {}), **algo_transform}
     transform = PolicyTransform(**tf, preview_length=int(env_kwargs.get("preview_length", 10)))
@@ -288,10 +400,27 @@ def sb3_kwargs(cfg: TrainConfig, n_actions: int = 3) -> dict[str, Any]:
 
 
 def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None):
-    """A seeded VecEnv of cfg.n_envs transformed envs (DummyVecEnv: the machine has 2 cores)."""
-    from stable_baselines3.common.env_util import make_vec_env
-
+    """A seeded VecEnv of ``cfg.n_envs`` envs of the config's MDP: for the track's recipes the
+    batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``, arm i seeded seed + i as SB3's
+    ``make_vec_env`` seeds env i) inside the recipe's wrappers, with SB3's ``VecMonitor``; for the
+    earlier format, ``make_vec_env`` of transformed envs (DummyVecEnv: the machine has 2 cores)."""
     import cdra_gym  # noqa: F401  (registers the envs)
+
+    if cfg.transform is None:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from cdra_gym.envs.sb3 import CDRAVecEnv
+
+        venv = CDRAVecEnv(cfg.env_id, cfg.n_envs, seed=seed, info_keys=("tracking_error",), **cfg.env_kwargs)
+        if cfg.wrappers:
+            venv = _vec_observation_wrappers()(venv, cfg)
+        filename = None
+        if monitor_dir is not None:
+            monitor_dir.mkdir(parents=True, exist_ok=True)
+            filename = str(monitor_dir / "monitor")
+        return VecMonitor(venv, filename=filename)
+
+    from stable_baselines3.common.env_util import make_vec_env
 
     return make_vec_env(
         cfg.env_id,
@@ -303,3 +432,39 @@ def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None)
         wrapper_kwargs={"transform": cfg.transform},
         monitor_kwargs={"info_keywords": ()},
     )
+
+
+def _vec_observation_wrappers() -> type:
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class VecObservationWrappers(VecEnvWrapper):
+        """A config's observation wrappers (``cdra_gym.wrappers``) applied to a whole batch: each
+        wrapper's ``observation`` on every arm's observation, the terminal ones too."""
+
+        def __init__(self, venv, cfg: TrainConfig) -> None:
+            import gymnasium as gym
+
+            template = cfg.wrap(gym.make(cfg.env_id, **cfg.env_kwargs))
+            self._chain = []
+            env = template
+            while isinstance(env, gym.ObservationWrapper):
+                self._chain.insert(0, env)
+                env = env.env
+            super().__init__(venv, observation_space=template.observation_space)
+
+        def _obs(self, obs: np.ndarray) -> np.ndarray:
+            for w in self._chain:
+                obs = w.observation(obs)
+            return obs
+
+        def reset(self) -> np.ndarray:
+            return self._obs(self.venv.reset())
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            for info in infos:
+                if "terminal_observation" in info:
+                    info["terminal_observation"] = self._obs(info["terminal_observation"])
+            return self._obs(obs), rewards, dones, infos
+
+    return VecObservationWrappers

@@ -21,6 +21,8 @@ from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT
 
 CHECKPOINTS = Path(__file__).with_name("checkpoints")
+SHIPPED_RECIPES = CHECKPOINTS / "recipes.yaml"
+"""The recipes (earlier format, each algorithm its own MDP) the shipped checkpoints were trained with."""
 
 
 def shipped_checkpoint(algo: str, env_id: str = "CDRA-Track-v0") -> Path:
@@ -80,15 +82,32 @@ def load_model(algo: str, path: Path):
         raise ValueError(f"{path}: not a loadable {algo} model ({type(exc).__name__}: {exc})") from exc
 
 
+def policy_observation_shape(cfg: TrainConfig) -> tuple[int, ...]:
+    """The shape of the observation the network of ``cfg`` takes."""
+    if cfg.transform is not None:
+        return cfg.transform.obs(np.zeros(cfg.transform.env_obs_dim, np.float32)).shape
+    import cdra_gym  # noqa: F401  (registers the envs)
+
+    env = cfg.wrap(gym.make(cfg.env_id, **cfg.env_kwargs))
+    try:
+        return env.observation_space.shape
+    finally:
+        env.close()
+
+
 def check_spaces(model, cfg: TrainConfig, model_path: Path, config_path: Path) -> None:
     """ValueError when the model's observation or action space is not the one its config gives."""
-    want_obs = cfg.transform.obs(np.zeros(cfg.transform.env_obs_dim, np.float32)).shape
+    want_obs = policy_observation_shape(cfg)
     got_obs = getattr(model.observation_space, "shape", None)
     if got_obs != want_obs:
+        what = (
+            f"preview_length {cfg.transform.preview_length}, drop {list(cfg.transform.drop)}, "
+            f"prev_action {cfg.transform.prev_action}"
+            if cfg.transform is not None
+            else f"env_kwargs {cfg.env_kwargs}, wrappers {[w for w, _ in cfg.wrappers]}"
+        )
         raise ValueError(
-            f"{model_path} takes observations of shape {got_obs}, but its config {config_path} gives {want_obs} "
-            f"(preview_length {cfg.transform.preview_length}, drop {list(cfg.transform.drop)}, "
-            f"prev_action {cfg.transform.prev_action})"
+            f"{model_path} takes observations of shape {got_obs}, but its config {config_path} gives {want_obs} ({what})"
         )
     got_act = getattr(model.action_space, "shape", None)
     if got_act != (3,):
@@ -98,8 +117,9 @@ def check_spaces(model, cfg: TrainConfig, model_path: Path, config_path: Path) -
 class SB3Agent:
     """A trained SB3 policy behind the Agent interface, acting deterministically.
 
-    The observation and action pass through the same PolicyTransform as in training, so the
-    policy runs on the plain registered envs.
+    The observation passes through the same wrappers as in training (the recipe's
+    ``cdra_gym.wrappers``; for a config of the earlier format, its PolicyTransform), so the policy
+    runs on the plain registered envs.
 
     Args:
         algo: "ppo", "sac" or "td3".
@@ -128,7 +148,8 @@ class SB3Agent:
         self.meta = meta
         self.name = name or algo
         self.path = model_path
-        self.transform: PolicyTransform = self.cfg.transform
+        self.transform: PolicyTransform | None = self.cfg.transform
+        self._chain: list[gym.ObservationWrapper] = []
         self.model = load_model(algo, model_path)
         check_spaces(self.model, self.cfg, model_path, config_path)
         self.training_steps = int(meta.get("num_timesteps", 0))
@@ -152,18 +173,35 @@ class SB3Agent:
         limit = self.action_kwargs.get("accel_limit")
         if limit is not None and getattr(base, "accel_limit", limit) != limit:
             raise ValueError(f"{self.name} was trained with accel_limit={limit!r}, env has {base.accel_limit!r}")
-        expected = (self.transform.env_obs_dim,)
-        if env.observation_space.shape != expected:
-            raise ValueError(
-                f"{self.name} expects observations of shape {expected} (preview_length "
-                f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
-            )
+        if self.transform is not None:
+            expected = (self.transform.env_obs_dim,)
+            if env.observation_space.shape != expected:
+                raise ValueError(
+                    f"{self.name} expects observations of shape {expected} (preview_length "
+                    f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
+                )
+        else:
+            wrapped = self.cfg.wrap(env)  # ValueError when a wrapper does not fit the env
+            if wrapped.observation_space.shape != self.model.observation_space.shape:
+                raise ValueError(
+                    f"{self.name} takes observations of shape {self.model.observation_space.shape}, the env inside "
+                    f"its wrappers gives {wrapped.observation_space.shape}"
+                )
+            self._chain = []
+            while isinstance(wrapped, gym.ObservationWrapper):
+                self._chain.insert(0, wrapped)
+                wrapped = wrapped.env
         self._prev = np.zeros(3, np.float32)
         self._held, self._held_for = None, 0
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The policy's action; with an action_repeat > 1 a new one every action_repeat calls, as in
         training, and the held one in between."""
+        if self.transform is None:
+            for w in self._chain:
+                obs = w.observation(obs)
+            action, _ = self.model.predict(obs, deterministic=True)
+            return np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         if self._held is not None and self._held_for < self.transform.action_repeat:
             self._held_for += 1
             return self._held.copy()

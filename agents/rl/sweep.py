@@ -31,10 +31,12 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.rl.common import ALGOS, HYPERPARAMS, RL_MSE_TARGET, TrainConfig, load_config
+from agents.rl.common import ALGOS, RL_MSE_TARGET, TrainConfig, load_config
 from cdra_gym.paper import TASKS
 
 SWEEP = Path(__file__).with_name("sweep.yaml")
+SWEEP_BASE = Path(__file__).with_name("sweep_base.yaml")
+"""The recipes (earlier nested format) that the sweeps' variants override."""
 _SECTIONS = ("env_kwargs", "transform")
 
 
@@ -45,8 +47,9 @@ def load_sweep(path: Path | str = SWEEP) -> dict[str, Any]:
     if not isinstance(data, dict) or not isinstance(data.get("variants"), dict) or not data["variants"]:
         raise ValueError(f"{path}: expected a mapping with a non-empty 'variants' mapping")
     defaults = {"algo": "td3", "env_id": "CDRA-Track-v0", "timesteps": 100_000, "seed": 0, **data.get("defaults", {})}
-    # the hyperparameter file the variants override, relative to the sweep file (default: the live one)
-    defaults["base"] = str(Path(path).parent / defaults["base"]) if defaults.get("base") else str(HYPERPARAMS)
+    # the hyperparameter file the variants override (the earlier nested format), relative to the
+    # sweep file (default: sweep_base.yaml, the recipes of the time the sweeps ran)
+    defaults["base"] = str(Path(path).parent / defaults["base"]) if defaults.get("base") else str(SWEEP_BASE)
     variants = {}
     for name, v in data["variants"].items():
         v = {**defaults, **(v or {})}
@@ -62,7 +65,7 @@ def load_sweep(path: Path | str = SWEEP) -> dict[str, Any]:
 def variant_hyperparams(variant: dict[str, Any], base: Path | str | None = None) -> dict[str, Any]:
     """The hyperparameter file's contents (``base``, default the variant's own base file) with the
     variant's overrides applied to its env section."""
-    base = base or variant.get("base") or HYPERPARAMS
+    base = base or variant.get("base") or SWEEP_BASE
     with open(base) as f:
         data = {k: v for k, v in yaml.safe_load(f).items() if not str(k).startswith("_")}
     env_id, algo = variant["env_id"], variant["algo"]

@@ -2,14 +2,20 @@
 
     python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac
 
-trains the recipe of ``hyperparams.yaml`` (its ``n_timesteps`` and ``seed``; ``--timesteps`` and
-``--seed`` override them).
+trains the recipe of ``agents/rl/hyperparams/sac.yml`` for that env id, the same file rl-zoo reads
+(its ``n_timesteps``; ``--timesteps`` and ``--seed``, default 0, override them), on the batched
+plant.
 
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
 git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
 timesteps, mean tracking error in mm, return), ``checkpoints/`` (model and replay buffer every
 ``--checkpoint-freq`` steps, for ``--resume``; each written atomically, and one that does not load is
 skipped with a warning), ``tb/`` (TensorBoard) and ``monitor/`` (SB3 Monitor CSVs).
+
+``--resume`` continues a run from its newest checkpoint, but not bit for bit: SB3 saves neither the
+envs' nor the exploration's random state, so a resumed run is another sample of the same recipe.
+The leaderboard therefore never resumes a training: it retrains an interrupted one from scratch
+and records the restart (``benchmarks.jobs``).
 """
 
 from __future__ import annotations
@@ -29,7 +35,6 @@ import numpy as np
 
 from agents.rl.common import (
     ALGOS,
-    HYPERPARAMS,
     algo_class,
     load_config,
     load_recipe,
@@ -192,10 +197,11 @@ def train(
     resume: bool = False,
     progress_bar: bool = True,
     checkpoint_freq: int = 25_000,
-    hyperparams: Path | str = HYPERPARAMS,
+    hyperparams: Path | str | None = None,
     overrides: dict[str, Any] | None = None,
     verbose: int = 0,
     extra_callbacks: list | None = None,
+    restarts: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``;
     ``timesteps`` or ``seed`` None take the recipe's (``n_timesteps``, ``seed`` of the YAML entry).
@@ -205,7 +211,9 @@ def train(
     it, with a warning naming the file; a finished run (model.zip with that many steps) is left as
     it is. Checkpoints and model.zip are written atomically (temporary file, then os.replace).
     ``overrides`` replaces SB3 keywords of the YAML (tests use it for tiny runs); ``extra_callbacks``
-    are SB3 callbacks added to the run. Returns the metadata written to ``out/config.json``.
+    are SB3 callbacks added to the run. ``restarts`` lists earlier attempts of this run that were
+    discarded (steps, wall_time_s): recorded in the metadata, their wall time counted in its
+    ``wall_time_s``. Returns the metadata written to ``out/config.json``.
     """
     import torch
     from stable_baselines3.common.logger import configure
@@ -253,8 +261,10 @@ def train(
         "command": " ".join(sys.argv) if Path(sys.argv[0]).stem == "train" else None,
         "resumed_from": resumed_from,
         "skipped_checkpoints": skipped,
+        "restarts": list(restarts or []),
         "finished": False,
     }
+    prior_wall += sum(float(r["wall_time_s"]) for r in restarts or [])
     t0 = time.perf_counter()
     remaining = timesteps - model.num_timesteps
     if remaining > 0:
@@ -277,6 +287,16 @@ def train(
     tmp.write_text(json.dumps(meta, indent=2))
     tmp.replace(meta_path)
     return meta
+
+
+def finished_run(out: Path | str, timesteps: int) -> dict[str, Any] | None:
+    """The config.json of a finished run in ``out`` of at least ``timesteps`` steps whose
+    model.zip is there; None otherwise."""
+    out = Path(out)
+    meta = _read_meta(out / "config.json")
+    if meta and meta.get("finished") and meta.get("num_timesteps", 0) >= timesteps and (out / "model.zip").exists():
+        return meta
+    return None
 
 
 def _read_meta(path: Path) -> dict[str, Any] | None:
@@ -326,8 +346,8 @@ def _versions() -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m agents.rl.train",
-        description="Train a stable-baselines3 baseline on a CDRA env with the hyperparameters of "
-        "agents/rl/hyperparams.yaml (keyed by env id).",
+        description="Train a stable-baselines3 baseline on a CDRA env with its recipe in "
+        "agents/rl/hyperparams/ALGO.yml (rl-zoo's format, keyed by env id).",
     )
     ap.add_argument("--algo", required=True, choices=ALGOS, help="the stable-baselines3 algorithm")
     ap.add_argument(
@@ -338,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--timesteps", type=int, help="total env steps to train for (5 ms each; default: the recipe's n_timesteps)"
     )
-    ap.add_argument("--seed", type=int, help="seed of the model and the training envs (default: the recipe's)")
+    ap.add_argument("--seed", type=int, help="seed of the model and the training envs (default 0)")
     ap.add_argument("--out", type=Path, required=True, help="output directory (model.zip, config.json, logs)")
     ap.add_argument(
         "--resume",
@@ -348,7 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--checkpoint-freq", type=int, default=25_000, help="save model and replay buffer every N steps (default 25000)"
     )
-    ap.add_argument("--hyperparams", type=Path, default=HYPERPARAMS, help="the YAML file (default: the shipped one)")
+    ap.add_argument(
+        "--hyperparams", type=Path, help="a recipe file in rl-zoo's format (default: agents/rl/hyperparams/ALGO.yml)"
+    )
     ap.add_argument("--no-progress", action="store_true", help="hide SB3's progress bar (e.g. in log files)")
     args = ap.parse_args(argv)
     if args.timesteps is not None and args.timesteps < 1:
@@ -357,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seed must be >= 0, got {args.seed}")
     if args.checkpoint_freq < 1:
         ap.error(f"--checkpoint-freq must be >= 1, got {args.checkpoint_freq}")
-    if not args.hyperparams.is_file():
+    if args.hyperparams is not None and not args.hyperparams.is_file():
         ap.error(f"--hyperparams {args.hyperparams}: no such file")
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} is a file, not a directory")

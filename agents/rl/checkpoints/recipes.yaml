@@ -1,5 +1,7 @@
-# RL hyperparameters keyed by env id, then by algorithm (read with yaml.safe_load; nothing here is
-# executed). Each env section holds:
+# The recipes the shipped checkpoints (this directory's *.zip and *.json) were trained with, in the
+# earlier format: keyed by env id, then by algorithm (read with yaml.safe_load; nothing here is
+# executed). Each algorithm has its own MDP here; the RL track's recipes, one MDP for all, are
+# agents/rl/hyperparams/{ppo,sac,td3}.yml. Each env section holds:
 #   env_kwargs: keyword arguments for gym.make(env_id, ...) during training
 #   transform:  the fixed observation/action scaling between the env and the policy network
 #               (agents.rl.common.PolicyTransform): error_gain multiplies the tracking error and the

@@ -1,0 +1,74 @@
+# PPO recipes of the RL track, in rl-baselines3-zoo's own format (keyed by env id; read with
+# yaml.safe_load by agents.rl.common, and by rl-zoo itself):
+#
+#   python -m rl_zoo3.train --algo ppo --env CDRA-Track-v0 --gym-packages cdra_gym -conf agents/rl/hyperparams/ppo.yml
+#   python -m agents.rl.train --algo ppo --env CDRA-Track-v0 --out runs/ppo
+#
+# The MDP is the same for every algorithm (ppo.yml, sac.yml and td3.yml agree on it entry by entry;
+# tests/test_rl_track.py checks it): the registered env with `env_kwargs` and the one public wrapper
+# of `env_wrapper`, nothing hidden between the env and the network.
+#   - action_mode acceleration: the action changes each pulley's speed by at most accel_limit * dt,
+#     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
+#     measured SAC far ahead in this mode: 1.5e-4 / 1.1e-4 m^2 on the paper tasks at 300k steps);
+#   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
+#   - on the random-reference ids, 5 s training references over the whole joint range (amplitude
+#     1.0: the paper tasks need joints near their limits);
+#   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
+# n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
+# The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
+
+_mdp_random: &mdp_random
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 5.0, amplitude: 1.0}
+  env_wrapper:
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_mdp_fixed: &mdp_fixed
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+  env_wrapper:
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_ppo: &ppo
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  n_envs: 8
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.95
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  use_sde: true
+  sde_sample_freq: 4
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0  # exploration ~0.4 of the acceleration limit
+
+# Random references (the track's training envs)
+CDRA-Track-v0:
+  <<: [*ppo, *mdp_random]
+CDRA-Track-Horizontal-v0:
+  <<: [*ppo, *mdp_random]
+CDRA-Track-SoftCable-v0:
+  <<: [*ppo, *mdp_random]
+CDRA-Track-Randomized-v0:
+  <<: [*ppo, *mdp_random]
+
+# The paper tasks themselves (the leaderboard's `task` variant)
+CDRA-Rhombus-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Rhombus-Horizontal-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Rhombus-SoftCable-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Rhombus-Randomized-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Circle-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Circle-Horizontal-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Circle-SoftCable-v0:
+  <<: [*ppo, *mdp_fixed]
+CDRA-Circle-Randomized-v0:
+  <<: [*ppo, *mdp_fixed]

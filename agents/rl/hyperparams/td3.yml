@@ -1,0 +1,74 @@
+# TD3 recipes of the RL track, in rl-baselines3-zoo's own format (keyed by env id; read with
+# yaml.safe_load by agents.rl.common, and by rl-zoo itself):
+#
+#   python -m rl_zoo3.train --algo td3 --env CDRA-Track-v0 --gym-packages cdra_gym -conf agents/rl/hyperparams/td3.yml
+#   python -m agents.rl.train --algo td3 --env CDRA-Track-v0 --out runs/td3
+#
+# The MDP is the same for every algorithm (ppo.yml, sac.yml and td3.yml agree on it entry by entry;
+# tests/test_rl_track.py checks it): the registered env with `env_kwargs` and the one public wrapper
+# of `env_wrapper`, nothing hidden between the env and the network.
+#   - action_mode acceleration: the action changes each pulley's speed by at most accel_limit * dt,
+#     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
+#     measured SAC far ahead in this mode: 1.5e-4 / 1.1e-4 m^2 on the paper tasks at 300k steps);
+#   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
+#   - on the random-reference ids, 5 s training references over the whole joint range (amplitude
+#     1.0: the paper tasks need joints near their limits);
+#   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
+# n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
+# The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
+
+_mdp_random: &mdp_random
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 5.0, amplitude: 1.0}
+  env_wrapper:
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_mdp_fixed: &mdp_fixed
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+  env_wrapper:
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_td3: &td3
+  n_timesteps: 300000
+  policy: MlpPolicy
+  n_envs: 8
+  learning_rate: 0.001
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 4  # per step of the 8 envs: one update per two env steps
+  policy_delay: 2
+  noise_type: normal
+  noise_std: 0.1  # of the acceleration limit
+  policy_kwargs:
+    net_arch: [64, 64]
+
+# Random references (the track's training envs)
+CDRA-Track-v0:
+  <<: [*td3, *mdp_random]
+CDRA-Track-Horizontal-v0:
+  <<: [*td3, *mdp_random]
+CDRA-Track-SoftCable-v0:
+  <<: [*td3, *mdp_random]
+CDRA-Track-Randomized-v0:
+  <<: [*td3, *mdp_random]
+
+# The paper tasks themselves (the leaderboard's `task` variant)
+CDRA-Rhombus-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Rhombus-Horizontal-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Rhombus-SoftCable-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Rhombus-Randomized-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Circle-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Circle-Horizontal-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Circle-SoftCable-v0:
+  <<: [*td3, *mdp_fixed]
+CDRA-Circle-Randomized-v0:
+  <<: [*td3, *mdp_fixed]

@@ -1,0 +1,190 @@
+"""The RL track: one MDP for every algorithm, in rl-zoo's own recipe files, trained on the batched
+plant, and a leaderboard training that an interruption does not change."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import cdra_gym
+from agents.rl.common import ALGOS, load_config, load_recipe, make_train_env, recipe_file
+from benchmarks import leaderboard as lb
+from benchmarks.jobs import ATTEMPT, run_job
+from cdra_gym.envs.cdra_env import observation_layout
+from cdra_gym.wrappers import TrackingErrorGain, wrapper_class
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# ---------------------------------------------------------------------------- the wrapper
+def test_the_error_gain_scales_the_error_and_preview_only_for_one_observation_or_a_batch():
+    env = gym.make("CDRA-Rhombus-v0", preview_length=3)
+    wrapped = TrackingErrorGain(env, gain=20.0)
+    obs, _ = env.reset(seed=0)
+    layout = observation_layout(3)
+    scaled = slice(layout["error"].start, layout["preview"].stop)
+    out = wrapped.observation(obs)
+    np.testing.assert_array_equal(out[scaled], np.float32(20.0) * obs[scaled])
+    keep = np.ones(obs.shape, bool)
+    keep[scaled] = False
+    np.testing.assert_array_equal(out[keep], obs[keep])
+    batch = np.stack([obs, 2 * obs])
+    np.testing.assert_array_equal(wrapped.observation(batch), np.stack([out, wrapped.observation(2 * obs)]))
+    assert wrapped.observation_space.contains(out)
+    np.testing.assert_array_equal(wrapped.observation_space.high[scaled], 20.0 * env.observation_space.high[scaled])
+    for bad in (0.0, -1.0, float("nan"), float("inf"), True, "20"):
+        with pytest.raises(ValueError, match="gain"):
+            TrackingErrorGain(env, gain=bad)
+    with pytest.raises(ValueError, match="CDRA env"):
+        TrackingErrorGain(gym.make("Pendulum-v1"))
+    with pytest.raises(ValueError, match="may name"):
+        wrapper_class("gymnasium.wrappers.TimeLimit")
+
+
+# ---------------------------------------------------------------------------- the recipes
+def _train_env_ids() -> set[str]:
+    ids = set()
+    for budget in ("smoke", "quick", "full"):
+        b = lb.BUDGETS[budget]
+        train, _ = lb.plan(b, Path("/nonexistent"), list(b.agents), list(lb.TASKS), 1)
+        ids |= {j["env_id"] for j in train}
+    return ids
+
+
+def test_every_algorithm_learns_the_same_mdp_on_every_env_the_leaderboard_trains_on():
+    trained = _train_env_ids()
+    assert {"CDRA-Track-v0", "CDRA-Track-Randomized-v0", "CDRA-Rhombus-v0", "CDRA-Circle-v0"} <= trained
+    for env_id in cdra_gym.ENV_IDS:
+        mdps = {algo: load_config(algo, env_id).mdp() for algo in ALGOS}
+        assert all(m == mdps["sac"] for m in mdps.values()), (env_id, mdps)
+        cfg = load_config("sac", env_id)
+        assert cfg.transform is None and cfg.env_kwargs["action_mode"] == "acceleration"
+        assert [w for w, _ in cfg.wrappers] == ["cdra_gym.wrappers.TrackingErrorGain"]
+        for algo in ALGOS:
+            assert load_recipe(algo, env_id).n_timesteps >= 1
+    # the leaderboard records the MDP once per training env, and refuses recipes that disagree
+    b = lb.BUDGETS["quick"]
+    train, _ = lb.plan(b, Path("/nonexistent"), list(b.agents), ["rhombus"], 1)
+    track = lb.rl_track(train)
+    assert set(track) == {"CDRA-Track-v0", "CDRA-Track-Randomized-v0"}
+    train[0]["config"] = {**train[0]["config"], "env_kwargs": {"action_mode": "rate"}}
+    with pytest.raises(ValueError, match="disagree"):
+        lb.rl_track(train)
+
+
+def test_a_recipe_the_trainer_cannot_honour_is_refused_naming_the_key(tmp_path):
+    data = yaml.safe_load(recipe_file("sac").read_text())
+    for key, value, match in (
+        ("normalize", True, "normalize"),
+        ("policy", "CnnPolicy", "MlpPolicy"),
+        ("policy_kwargs", "dict(net_arch=[8])", "mapping"),
+        ("env_wrapper", [{"gymnasium.wrappers.TimeLimit": {}}], "may name"),
+        ("not_a_keyword", 1, "not_a_keyword"),
+    ):
+        bad = {**data, "CDRA-Track-v0": {**data["CDRA-Track-v0"], key: value}}
+        path = tmp_path / "sac.yml"
+        path.write_text(yaml.safe_dump(bad))
+        with pytest.raises(ValueError, match=match):
+            load_config("sac", "CDRA-Track-v0", path)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_rl_zoo_trains_each_recipe_and_reads_what_the_project_trainer_reads(algo, tmp_path):
+    """`python -m rl_zoo3.train --algo ALGO --env ID --gym-packages cdra_gym -conf agents/rl/hyperparams/ALGO.yml`
+    on a tiny -n: it trains, and the hyperparameters it resolved are the project trainer's."""
+    pytest.importorskip("rl_zoo3")
+    tiny = {
+        "ppo": ["n_steps:16", "batch_size:32", "n_epochs:1"],
+        "sac": ["learning_starts:50"],
+        "td3": ["learning_starts:50"],
+    }
+    cmd = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", "CDRA-Track-v0", "--gym-packages", "cdra_gym",
+        "-conf", str(recipe_file(algo)), "-n", "256", "--log-folder", str(tmp_path), "--eval-freq", "-1",
+        "--n-eval-envs", "1", "--seed", "0", "-params", *tiny[algo],
+    ]  # fmt: skip
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / algo / "CDRA-Track-v0_1"
+    assert (run / "CDRA-Track-v0.zip").is_file()
+    zoo = dict(yaml.load((run / "CDRA-Track-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader))
+    cfg = load_config(algo, "CDRA-Track-v0")
+    assert zoo.pop("env_kwargs") == cfg.env_kwargs
+    assert [next(iter(w.items())) for w in zoo.pop("env_wrapper")] == [(p, kw) for p, kw in cfg.wrappers]
+    assert zoo.pop("n_envs") == cfg.n_envs and zoo.pop("policy") == "MlpPolicy"
+    zoo.pop("n_timesteps")
+    ours = dict(cfg.hyperparams)
+    if "action_noise_std" in ours:
+        assert (zoo.pop("noise_type"), zoo.pop("noise_std")) == ("normal", ours.pop("action_noise_std"))
+    zoo_pk, our_pk = zoo.pop("policy_kwargs"), ours.pop("policy_kwargs")
+    assert {k: v for k, v in zoo_pk.items() if k != "use_sde"} == our_pk
+    for key in [p.split(":")[0] for p in tiny[algo]]:
+        zoo.pop(key), ours.pop(key)
+    assert zoo == ours
+
+
+def test_the_batched_training_env_is_the_recipe_mdp_bit_for_bit(tmp_path):
+    """make_train_env (the batched plant inside the recipe's wrappers) gives arm i what SB3's
+    make_vec_env of the wrapped registered env gives env i, through autoresets."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    cfg = load_config("sac", "CDRA-Track-v0", tiny_recipe(tmp_path))
+    fast = make_train_env(cfg, seed=5)
+    slow = make_vec_env(cfg.env_id, n_envs=cfg.n_envs, seed=5, env_kwargs=cfg.env_kwargs, wrapper_class=cfg.wrap)
+    assert fast.observation_space == slow.observation_space
+    np.testing.assert_array_equal(fast.reset(), slow.reset())
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(120):  # 0.25 s references: an autoreset every 50 steps
+        action = rng.uniform(-1, 1, (cfg.n_envs, 3)).astype(np.float32)
+        a, b = fast.step(action), slow.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+        np.testing.assert_array_equal(a[2], b[2])
+        for ia, ib in zip(a[3], b[3], strict=True):
+            if "terminal_observation" in ib:
+                resets += 1
+                np.testing.assert_array_equal(ia["terminal_observation"], ib["terminal_observation"])
+    assert resets == 2 * cfg.n_envs
+
+
+def tiny_recipe(tmp: Path) -> Path:
+    from tests.conftest import tiny_recipe_file
+
+    return tiny_recipe_file(tmp, "sac")
+
+
+# ---------------------------------------------------------------------------- resume
+def test_an_interrupted_leaderboard_training_is_retrained_to_the_same_policy_and_recorded(tmp_path):
+    """A train job whose dir holds an interrupted attempt discards it and trains again from scratch:
+    the policy scores exactly as an uninterrupted run's, the attempt is recorded, its wall time counted."""
+    budget = lb.BUDGETS["tiny"]
+    scores = {}
+    for name in ("clean", "interrupted"):
+        out = tmp_path / name
+        train, evals = lb.plan(budget, out, ["sac"], ["rhombus"], 1)
+        (job,) = train
+        if name == "interrupted":
+            model_dir = Path(job["dir"])
+            model_dir.mkdir(parents=True)
+            (model_dir / "leaderboard_job.json").write_text(json.dumps(job))
+            (model_dir / "checkpoints").mkdir()
+            (model_dir / "checkpoints" / "rl_model_100_steps.zip").write_bytes(b"half a model")
+            (model_dir / ATTEMPT).write_text(json.dumps({"steps": 100, "wall_time_s": 7.5, "restarts": []}))
+        res = run_job(job)
+        assert res["status"] == "ok", res.get("reason")
+        assert not (Path(job["dir"]) / ATTEMPT).exists()
+        (ev,) = evals
+        scores[name] = (run_job(ev), res)
+    clean, interrupted = scores["clean"], scores["interrupted"]
+    assert clean[1]["restarts"] == [] and interrupted[1]["restarts"] == [{"steps": 100, "wall_time_s": 7.5}]
+    assert interrupted[1]["wall_time_s"] >= 7.5
+    assert interrupted[0]["mse"] == clean[0]["mse"] and interrupted[0]["rmse_mm"] == clean[0]["rmse_mm"]
+    assert interrupted[0]["training_wall_time_s"] >= 7.5
