@@ -127,6 +127,16 @@ BUDGETS: dict[str, Budget] = {
         cost="under an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
         "randomised plant; 444 evaluations)",
     ),
+    "standard": Budget(
+        "standard",
+        seeds=5,
+        train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
+        heldout_seeds=SUITES["full"].heldout_seeds,
+        heldout_duration=SUITES["full"].heldout_duration,
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
+        cost="about 3 hours on 2 workers, an estimate from the quick budget's training speeds (30 training runs at "
+        "rl-zoo's scale for continuous control: 1M env steps for PPO, 300k for SAC and TD3); not yet run",
+    ),
     "full": Budget(
         "full",
         seeds=10,
