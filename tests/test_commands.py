@@ -125,6 +125,11 @@ RECIPES: dict[str, Recipe] = {
                     "-conf", _tiny_hyperparams(t), "-n", "64", "-params", "learning_starts:32", "--eval-freq", "-1",
                     "--log-folder", f"{t}/zoo"]],
     ),
+    "rl_tune": Recipe(
+        ("python -m agents.rl.tune --algo sac --env CDRA-Track-v0 --trials 12 --timesteps 20000 --out runs/tune",),
+        lambda t: [["agents.rl.tune", "--algo", "sac", "--trials", "1", "--timesteps", "64", "--out", f"{t}/tune",
+                    "--conf", _tiny_hyperparams(t), "--docs", f"{t}/docs/rl_track_tuning.md"]],
+    ),
     "rl_sweep": Recipe(
         ("python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md",),
         lambda t: [["agents.rl.sweep", "--variants", _tiny_sweep("agents/rl/sweep.yaml", "base", t),

@@ -84,7 +84,8 @@ def test_a_recipe_the_trainer_cannot_honour_is_refused_naming_the_key(tmp_path):
     for key, value, match in (
         ("normalize", True, "normalize"),
         ("policy", "CnnPolicy", "MlpPolicy"),
-        ("policy_kwargs", "dict(net_arch=[8])", "mapping"),
+        ("policy_kwargs", "dict(net_arch=os.system)", "neither a literal"),
+        ("policy_kwargs", 7, "mapping"),
         ("env_wrapper", [{"gymnasium.wrappers.TimeLimit": {}}], "may name"),
         ("not_a_keyword", 1, "not_a_keyword"),
     ):
@@ -188,3 +189,26 @@ def test_an_interrupted_leaderboard_training_is_retrained_to_the_same_policy_and
     assert interrupted[1]["wall_time_s"] >= 7.5
     assert interrupted[0]["mse"] == clean[0]["mse"] and interrupted[0]["rmse_mm"] == clean[0]["rmse_mm"]
     assert interrupted[0]["training_wall_time_s"] >= 7.5
+
+
+# ---------------------------------------------------------------------------- tuning
+def test_a_tuned_trial_is_written_into_the_recipe_block_every_env_of_the_file_shares(tmp_path):
+    from agents.rl.tune import write_recipe
+
+    path = tmp_path / "ppo.yml"
+    path.write_text(recipe_file("ppo").read_text())
+    tuned = {
+        "learning_rate": 0.00123,
+        "gamma": 0.987,
+        "policy_kwargs": {"net_arch": {"pi": [64], "vf": [64]}, "activation_fn": "nn.ReLU"},
+    }
+    write_recipe("ppo", tuned, path)
+    for env_id in ("CDRA-Track-v0", "CDRA-Rhombus-Randomized-v0"):
+        cfg = load_config("ppo", env_id, path)
+        assert cfg.hyperparams["learning_rate"] == 0.00123 and cfg.hyperparams["gamma"] == 0.987
+        assert cfg.hyperparams["policy_kwargs"] == {"net_arch": {"pi": [64], "vf": [64]}, "activation_fn": "relu"}
+        assert cfg.hyperparams["n_epochs"] == load_config("ppo", env_id).hyperparams["n_epochs"]  # the rest kept
+        assert cfg.mdp() == load_config("ppo", env_id).mdp()  # tuning never touches the MDP
+    assert "# PPO recipes of the RL track" in path.read_text()  # the file's comments outside the block kept
+    text = yaml.safe_load(path.read_text())["_ppo"]["policy_kwargs"]
+    assert text == "dict(net_arch={'pi': [64], 'vf': [64]}, activation_fn=nn.ReLU)"  # rl-zoo's own string form

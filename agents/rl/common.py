@@ -10,6 +10,7 @@ the sweeps' base files and the shipped checkpoints' configs) are still read, wit
 
 from __future__ import annotations
 
+import ast
 import inspect
 import json
 from dataclasses import asdict, dataclass
@@ -314,10 +315,43 @@ def _load_entry(
             raise ValueError(f"{path}: {env_id}: only noise_type 'normal' with a noise_std is supported")
         hp["action_noise_std"] = float(noise_std)
     pk = hp.get("policy_kwargs")
-    if pk is not None and not isinstance(pk, dict):
-        raise ValueError(f"{path}: {env_id}.policy_kwargs must be a mapping (SB3's default activations), got {pk!r}")
+    if isinstance(pk, str):
+        try:
+            hp["policy_kwargs"] = parse_policy_kwargs(pk)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {env_id}: {exc}") from None
+    elif pk is not None and not isinstance(pk, dict):
+        raise ValueError(f"{path}: {env_id}.policy_kwargs must be a mapping or rl-zoo's dict(...) text, got {pk!r}")
     _check_sb3_keys(algo, hp, f"{path}: {env_id}")
     return TrainConfig(algo, env_id, env_kwargs, None, n_envs, hp, wrappers), n_timesteps, 0
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """rl-zoo's string form of ``policy_kwargs`` (``dict(net_arch=[64, 64], activation_fn=nn.ReLU)``)
+    read without eval: literals, and ``nn.<Name>`` for the activation, given by name (``relu``).
+    ValueError for anything else."""
+    names = {"ReLU": "relu", "Tanh": "tanh", "ELU": "elu", "LeakyReLU": "leaky_relu"}
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+    except SyntaxError as exc:
+        raise ValueError(f"policy_kwargs {text!r} does not parse ({exc.msg})") from None
+    if not (
+        isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args
+    ):
+        raise ValueError(f"policy_kwargs {text!r} is not dict(key=value, ...)")
+    out: dict[str, Any] = {}
+    for kw in node.keywords:
+        v = kw.value
+        if isinstance(v, ast.Attribute) and isinstance(v.value, ast.Name) and v.value.id == "nn" and v.attr in names:
+            out[kw.arg] = names[v.attr]
+            continue
+        try:
+            out[kw.arg] = ast.literal_eval(v)
+        except ValueError:
+            raise ValueError(
+                f"policy_kwargs {text!r}: {kw.arg} is neither a literal nor nn.{'/'.join(names)}"
+            ) from None
+    return out
 
 
 def _wrappers(spec: Any, path: Path, env_id: str) -> tuple[tuple[str, dict[str, Any]], ...]:
