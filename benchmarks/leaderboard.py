@@ -31,21 +31,18 @@ import sys
 import time
 from collections import Counter, defaultdict
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.rl.common import RL_MSE_TARGET, load_config
+from agents.rl.common import RL_MSE_TARGET
 from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores, summarize
 from benchmarks.jobs import (
     MODEL_SPEC,
-    RAND_TRAIN_ENV,
     RL_ALGOS,
     SAFETY_KEYS,
-    TRAIN_ENV,
     VARIANTS,
     die_with_parent,
     file_safe,
@@ -53,198 +50,26 @@ from benchmarks.jobs import (
     job_id,
     metrics_fault,
     number_fault,
-    outside_kind,
     read_episode,
     result_fault,
     run_job,
-    sb3_class,
     spec_diff,
-    spec_hash,
     write_json_atomic,
 )
 from benchmarks.leaderboard_html import render_html
-from cdra_gym.evaluation import EVAL_SEED, METRIC_KEYS, SUITES, TASK_WORLDS, is_heldout
+from benchmarks.leaderboard_plan import BUDGETS, TASKS, Budget, budget_scope, plan, rl_track
+from cdra_gym.evaluation import EVAL_SEED, METRIC_KEYS, TASK_WORLDS
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[1]
-TASKS = tuple(TASK_WORLDS)
-"""The paper's rhombus, circle and held-out references, in the paper's world and in every harder
-world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
-CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
-DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS)
-"""The board's agents: the reference controllers and the RL track's algorithms, every one of them
-trained in the same MDP (``agents/rl/hyperparams/``). The shipped checkpoints (``sac:shipped``...)
-were trained in other MDPs, each its own: ``--agents`` still runs them, the default board does not."""
 MSE_TARGET = RL_MSE_TARGET
 LOCK_NAME = ".leaderboard.lock"
 """The lock file in --out that one run at a time holds (fcntl.flock; the holder's pid inside)."""
 FIGURE_MANIFEST = ".leaderboard-figures.json"
 """The list of figures the leaderboard wrote into a figures dir (the only ones it deletes there)."""
 _RESULT_NAME = re.compile(r"^(train|eval)__[A-Za-z0-9._-]+\.json$")
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How much compute a leaderboard run spends."""
-
-    name: str
-    seeds: int
-    """Training seeds of each RL agent (the non-learning agents are deterministic: one run)."""
-    train_steps: dict[str, int]
-    """Env steps of RL training per run, by algorithm."""
-    heldout_seeds: tuple[int, ...]
-    """Seeds of the held-out CDRA-Track-v0 references (never the training draws)."""
-    heldout_duration: float
-    """Length of each held-out reference, in s."""
-    agents: tuple[str, ...] = DEFAULT_AGENTS
-    max_steps: int | None = None
-    """Cap on evaluation episode length in steps (only the test budget uses it: truncated tasks)."""
-    train_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """SB3 keyword overrides by algorithm (tiny runs only)."""
-    cost: str = ""
-    """The cost in words, an estimate (a run's measured wall time is in its own page, from its meta)."""
-
-
-BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(
-        "smoke",
-        seeds=1,
-        train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
-        heldout_seeds=SUITES["smoke"].heldout_seeds,
-        heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="about 10 minutes on 2 workers (123 jobs: every task in every world, 3 tiny trainings: it proves the "
-        "pipeline, not the policies)",
-    ),
-    "quick": Budget(
-        "quick",
-        seeds=5,
-        train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
-        heldout_seeds=SUITES["quick"].heldout_seeds,
-        heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="under an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
-        "randomised plant; 444 evaluations)",
-    ),
-    "standard": Budget(
-        "standard",
-        seeds=5,
-        train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
-        heldout_seeds=SUITES["full"].heldout_seeds,
-        heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="about 3 hours on 2 workers, an estimate from the quick budget's training speeds (30 training runs at "
-        "rl-zoo's scale for continuous control: 1M env steps for PPO, 300k for SAC and TD3); not yet run",
-    ),
-    "full": Budget(
-        "full",
-        seeds=10,
-        train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
-        heldout_seeds=SUITES["full"].heldout_seeds,
-        heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
-        cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
-        "rand): process-hours, meant for --backend ray on a cluster; not yet run",
-    ),
-    # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
-    "tiny": Budget(
-        "tiny",
-        seeds=1,
-        train_steps={"ppo": 128, "sac": 200, "td3": 200},
-        heldout_seeds=SUITES["tiny"].heldout_seeds,
-        heldout_duration=SUITES["tiny"].heldout_duration,
-        max_steps=SUITES["tiny"].max_steps,
-        train_overrides={
-            "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
-            "sac": {"learning_starts": 100, "batch_size": 32},
-            "td3": {"learning_starts": 100, "batch_size": 32},
-        },
-        cost="seconds (tests only)",
-    ),
-}
-
-
-# ---------------------------------------------------------------------------- planning
-def parse_agent(spec: str) -> tuple[str, str]:
-    """(name, variant) of an agent spec NAME or NAME:VARIANT; an outside agent (``module:factory``
-    or an SB3 model ``.zip``, see ``benchmarks.jobs.outside_kind``) is (spec, "outside") once its
-    module imports and its factory exists (or its model file exists). ValueError naming the valid ones."""
-    import agents
-
-    kind = outside_kind(spec)
-    if kind is not None:
-        _check_outside(spec, kind)
-        return spec, "outside"
-    name, _, variant = spec.partition(":")
-    if name not in agents.REGISTRY:
-        raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(agents.names())}")
-    if variant and (name not in RL_ALGOS or variant not in VARIANTS):
-        raise ValueError(
-            f"bad agent spec {spec!r}: only {', '.join(RL_ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
-        )
-    return name, variant or ("budget" if name in RL_ALGOS else "")
-
-
-def _check_outside(spec: str, kind: str) -> None:
-    """ValueError when an outside agent cannot be reached (before any job runs)."""
-    import importlib
-
-    if kind == "sb3":
-        if not Path(spec).is_file():
-            raise ValueError(f"--agents {spec}: no such model file")
-        sb3_class(Path(spec))
-        return
-    module, _, attr = spec.partition(":")
-    try:
-        found = importlib.import_module(module)
-    except ImportError as exc:
-        raise ValueError(f"--agents {spec}: cannot import {module!r} ({exc}); is it on PYTHONPATH?") from exc
-    if not callable(getattr(found, attr, None)):
-        raise ValueError(f"--agents {spec}: {module} has no callable {attr!r}")
-
-
-def plan(budget: Budget, out: Path, agents: list[str], tasks: list[str], seeds: int) -> tuple[list, list]:
-    """(train jobs, eval jobs) for the run; eval jobs of trained agents name their model dir."""
-    train, evals = {}, []
-    for spec in agents:
-        name, variant = parse_agent(spec)
-        learning = name in RL_ALGOS and variant != "shipped"
-        for seed in range(seeds) if learning else [0]:
-            for task in tasks:
-                if variant == "task" and task not in PAPER_TASKS:
-                    continue  # trained on a paper task: evaluated there only
-                job = {"kind": "eval", "agent": spec, "task": task, "seed": seed}
-                if learning:
-                    env_id = {"task": PAPER_TASKS.get(task), "rand": RAND_TRAIN_ENV}.get(variant, TRAIN_ENV)
-                    tj = train_job(budget, name, env_id, seed, out)
-                    train[job_id(tj)] = tj
-                    job["model_dir"] = tj["dir"]
-                    job["needs"] = job_id(tj)
-                if is_heldout(task):
-                    job["heldout_seeds"] = list(budget.heldout_seeds)
-                    job["heldout_duration"] = budget.heldout_duration
-                job["max_steps"] = budget.max_steps
-                evals.append(job)
-    return list(train.values()), evals
-
-
-def train_job(budget: Budget, algo: str, env_id: str, seed: int, out: Path) -> dict[str, Any]:
-    """The job training ``algo`` on ``env_id``: its whole spec (steps, overrides and the resolved
-    training config of agents/rl/hyperparams.yaml) and a model dir named with the spec's hash, so
-    that a run of another spec never trains into, or reuses, this one's model."""
-    overrides = budget.train_overrides.get(algo, {})
-    job = {
-        "kind": "train",
-        "algo": algo,
-        "env_id": env_id,
-        "seed": seed,
-        "steps": budget.train_steps[algo],
-        "overrides": overrides,
-        "config": load_config(algo, env_id, overrides=overrides or None).to_dict(),
-    }
-    job["dir"] = str(out / "models" / f"{algo}-{env_id}-s{seed}-{spec_hash(job)}")
-    return job
 
 
 # ---------------------------------------------------------------------------- the output dir
@@ -641,34 +466,6 @@ def _run(
             meta["resumed_with"] = command
             meta["command"] = old["meta"].get("command", command)
     return report(evals, trains, meta, out)
-
-
-def rl_track(train_jobs: list[dict]) -> dict[str, dict[str, Any]]:
-    """Per training env id: the MDP its RL agents learn (env arguments and wrappers), the same for
-    every algorithm (ValueError when two algorithms' recipes disagree on it)."""
-    track: dict[str, dict[str, Any]] = {}
-    for j in train_jobs:
-        cfg = j["config"]
-        mdp = {
-            "env_kwargs": cfg["env_kwargs"],
-            "wrappers": cfg.get("wrappers") or [],
-            "transform": cfg.get("transform"),
-        }
-        if track.setdefault(j["env_id"], mdp) != mdp:
-            raise ValueError(
-                f"the recipes disagree on the MDP of {j['env_id']}: {track[j['env_id']]} against {mdp} ({j['algo']})"
-            )
-    return track
-
-
-def budget_scope(budget: Budget) -> dict[str, Any]:
-    """The settings a budget fixes for every job, as a run's meta records them."""
-    return {
-        "heldout_seeds": list(budget.heldout_seeds),
-        "heldout_duration": budget.heldout_duration,
-        "max_steps": budget.max_steps,
-        "train_steps": budget.train_steps,
-    }
 
 
 def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_plan as lb_plan
 from benchmarks.aggregate import iqm, iqm_interval, summarize
 from benchmarks.jobs import job_id, write_json_atomic
 
@@ -67,13 +68,15 @@ def test_write_json_atomic_leaves_no_temporary_files(tmp_path):
 # ---------------------------------------------------------------------------- planning and CLI
 def test_unknown_agent_and_bad_variant_name_valid_ones(tmp_path):
     with pytest.raises(ValueError, match="valid agents: .*ik-pi"):
-        lb.plan(lb.BUDGETS["tiny"], tmp_path, ["nope"], ["rhombus"], 1)
+        lb_plan.plan(lb_plan.BUDGETS["tiny"], tmp_path, ["nope"], ["rhombus"], 1)
     with pytest.raises(ValueError, match="variant"):
-        lb.plan(lb.BUDGETS["tiny"], tmp_path, ["ik-pi:shipped"], ["rhombus"], 1)
+        lb_plan.plan(lb_plan.BUDGETS["tiny"], tmp_path, ["ik-pi:shipped"], ["rhombus"], 1)
 
 
 def test_plan_trains_once_per_algo_and_seed(tmp_path):
-    train, evals = lb.plan(lb.BUDGETS["tiny"], tmp_path, ["sac", "hold", "td3:task"], ["rhombus", "heldout"], 2)
+    train, evals = lb_plan.plan(
+        lb_plan.BUDGETS["tiny"], tmp_path, ["sac", "hold", "td3:task"], ["rhombus", "heldout"], 2
+    )
     ids = sorted(job_id(j) for j in train)
     assert ids == sorted(
         [f"train__sac__CDRA-Track-v0__s{s}" for s in (0, 1)] + [f"train__td3__CDRA-Rhombus-v0__s{s}" for s in (0, 1)]
@@ -110,7 +113,7 @@ def test_help_names_every_flag(capsys):
 def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
     out = tmp_path / "lb"
     agents = ["hold", "ik-pi", "sac", "td3:shipped", "nn-mpc"]
-    data = lb.run(lb.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], quiet=True)
+    data = lb.run(lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], quiet=True)
     rows = data["rows"]
     keys = {"agent", "task", "seed", "mse", "rmse_mm", "max_error_mm", "ms_per_step", "training_steps"}
     assert rows and all(keys <= set(r) for r in rows)
@@ -133,14 +136,14 @@ def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
     calls = []
     real = lb.run_job
     monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
-    again = lb.run(lb.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], resume=True, quiet=True)
+    again = lb.run(lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], resume=True, quiet=True)
     done_ok = {job_id({"kind": "eval", **r}) for r in rows}
     assert not done_ok & set(calls)  # finished jobs are skipped
     assert "train__sac__CDRA-Track-v0__s0" not in calls
     assert {r["agent"] for r in again["rows"]} == {r["agent"] for r in rows}
 
     calls.clear()
-    lb.run(lb.BUDGETS["tiny"], out, agents=["hold"], tasks=["circle"], quiet=True)
+    lb.run(lb_plan.BUDGETS["tiny"], out, agents=["hold"], tasks=["circle"], quiet=True)
     assert calls == ["eval__hold__circle__s0"]  # without --resume the job runs again
 
 
@@ -151,7 +154,7 @@ def test_two_tiny_jobs_on_local_ray(tmp_path):
 
     try:
         data = lb.run(
-            lb.BUDGETS["tiny"],
+            lb_plan.BUDGETS["tiny"],
             tmp_path,
             agents=["hold", "ik-pi"],
             tasks=["circle"],
@@ -191,11 +194,11 @@ def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
 
     assert task_env_id("circle-softcable") == "CDRA-Circle-SoftCable-v0"
     assert task_env_id("heldout-randomized") == "CDRA-Track-Randomized-v0"
-    assert {"rhombus-horizontal", "circle-randomized", "heldout-softcable"} <= set(lb.TASKS)
-    train, _ = lb.plan(lb.BUDGETS["tiny"], tmp_path, ["sac:rand"], ["rhombus", "heldout-horizontal"], 1)
+    assert {"rhombus-horizontal", "circle-randomized", "heldout-softcable"} <= set(lb_plan.TASKS)
+    train, _ = lb_plan.plan(lb_plan.BUDGETS["tiny"], tmp_path, ["sac:rand"], ["rhombus", "heldout-horizontal"], 1)
     assert [j["env_id"] for j in train] == ["CDRA-Track-Randomized-v0"]  # one policy for every task
     tasks = ["rhombus-horizontal", "heldout-randomized"]
-    data = lb.run(lb.BUDGETS["tiny"], tmp_path / "lb", agents=["hold", "ik-pi"], tasks=tasks, quiet=True)
+    data = lb.run(lb_plan.BUDGETS["tiny"], tmp_path / "lb", agents=["hold", "ik-pi"], tasks=tasks, quiet=True)
     rows = {(r["agent"], r["task"]): r for r in data["rows"]}
     assert set(rows) == {(a, t) for a in ("hold", "ik-pi") for t in tasks}
     for r in rows.values():

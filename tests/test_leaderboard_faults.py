@@ -18,9 +18,10 @@ import pytest
 
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_plan as lb_plan
 from benchmarks.jobs import job_id
 
-TINY = lb.BUDGETS["tiny"]
+TINY = lb_plan.BUDGETS["tiny"]
 REPO = lb.REPO
 
 
@@ -179,7 +180,7 @@ def test_resume_under_another_budget_reruns_every_job_whose_spec_changed(tmp_pat
     first = json.loads((out / "jobs" / "train__ppo__CDRA-Track-v0__s0.json").read_text())
     assert first["git_revision"] and first["job"]["steps"] == 128 and first["job"]["config"]["algo"] == "ppo"
     other = dataclasses.replace(TINY, name="tiny2", heldout_duration=0.3, train_steps={**TINY.train_steps, "ppo": 160})
-    monkeypatch.setitem(lb.BUDGETS, "tiny2", other)
+    monkeypatch.setitem(lb_plan.BUDGETS, "tiny2", other)
     calls = _count_calls(monkeypatch)
     capsys.readouterr()
     assert lb.main(["--budget", "tiny2", "--resume", *args]) == 0
@@ -215,7 +216,7 @@ def test_resume_reruns_a_training_whose_model_is_gone_and_its_evaluations(tmp_pa
 
 
 def test_a_model_dir_of_another_spec_is_never_trained_over(tmp_path):
-    train, _ = lb.plan(TINY, tmp_path, ["sac"], ["heldout"], 1)
+    train, _ = lb_plan.plan(TINY, tmp_path, ["sac"], ["heldout"], 1)
     job = train[0]
     jobs.claim_model_dir(job)
     with pytest.raises(ValueError, match="another spec .*steps"):
@@ -296,7 +297,7 @@ def test_a_damaged_stored_result_is_not_reused_and_its_file_and_fault_are_named(
     done, faults = lb.load_done(out)
     assert done == {} and list(faults) == [HOLD]
     assert faults[HOLD].startswith(f"{path}: ") and fault.format(out=out) in faults[HOLD]
-    _, evals = lb.plan(TINY, out, ["hold"], ["rhombus"], 1)
+    _, evals = lb_plan.plan(TINY, out, ["hold"], ["rhombus"], 1)
     assert lb.reusable([], evals, done, faults) == ({}, {HOLD: faults[HOLD]})
 
 
@@ -321,7 +322,7 @@ def test_resume_reruns_a_damaged_result_with_one_line_naming_it(tmp_path, finish
 
 def test_a_training_whose_result_is_damaged_is_rerun_with_its_evaluations(tmp_path):
     out = tmp_path / "lb"
-    (train,), evals = lb.plan(TINY, out, ["ppo"], ["heldout"], 1)
+    (train,), evals = lb_plan.plan(TINY, out, ["ppo"], ["heldout"], 1)
     tid = job_id(train)
     res = {"status": "ok", "job": train, "id": tid, "job_wall_time_s": 1.0, "git_revision": "abc"}
     res |= {"num_timesteps": 128, "wall_time_s": 1.0, "dir": train["dir"], "skipped_checkpoints": []}

@@ -13,9 +13,10 @@ import pytest
 
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_plan as lb_plan
 from benchmarks.jobs import job_id
 
-TINY = lb.BUDGETS["tiny"]
+TINY = lb_plan.BUDGETS["tiny"]
 AGENTS, TASKS = ["hold", "ik-pi"], ["rhombus"]
 
 
@@ -85,7 +86,7 @@ def test_a_run_with_a_failed_job_is_not_published_unless_forced(tmp_path, repo, 
     ],
 )
 def test_a_run_of_another_scope_is_refused_before_any_job_runs(tmp_path, repo, monkeypatch, capsys, change, reason):
-    monkeypatch.setitem(lb.BUDGETS, "tiny2", dataclasses.replace(TINY, name="tiny2"))
+    monkeypatch.setitem(lb_plan.BUDGETS, "tiny2", dataclasses.replace(TINY, name="tiny2"))
     calls: list[str] = []
     monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)))
     before = _snapshot(repo / "docs")

@@ -15,7 +15,7 @@ import yaml
 
 import cdra_gym
 from agents.rl.common import ALGOS, load_config, load_recipe, make_train_env, recipe_file
-from benchmarks import leaderboard as lb
+from benchmarks import leaderboard_plan as lb_plan
 from benchmarks.jobs import ATTEMPT, run_job
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.wrappers import TrackingErrorGain, wrapper_class
@@ -52,8 +52,8 @@ def test_the_error_gain_scales_the_error_and_preview_only_for_one_observation_or
 def _train_env_ids() -> set[str]:
     ids = set()
     for budget in ("smoke", "quick", "full"):
-        b = lb.BUDGETS[budget]
-        train, _ = lb.plan(b, Path("/nonexistent"), list(b.agents), list(lb.TASKS), 1)
+        b = lb_plan.BUDGETS[budget]
+        train, _ = lb_plan.plan(b, Path("/nonexistent"), list(b.agents), list(lb_plan.TASKS), 1)
         ids |= {j["env_id"] for j in train}
     return ids
 
@@ -70,13 +70,13 @@ def test_every_algorithm_learns_the_same_mdp_on_every_env_the_leaderboard_trains
         for algo in ALGOS:
             assert load_recipe(algo, env_id).n_timesteps >= 1
     # the leaderboard records the MDP once per training env, and refuses recipes that disagree
-    b = lb.BUDGETS["quick"]
-    train, _ = lb.plan(b, Path("/nonexistent"), list(b.agents), ["rhombus"], 1)
-    track = lb.rl_track(train)
+    b = lb_plan.BUDGETS["quick"]
+    train, _ = lb_plan.plan(b, Path("/nonexistent"), list(b.agents), ["rhombus"], 1)
+    track = lb_plan.rl_track(train)
     assert set(track) == {"CDRA-Track-v0", "CDRA-Track-Randomized-v0"}
     train[0]["config"] = {**train[0]["config"], "env_kwargs": {"action_mode": "rate"}}
     with pytest.raises(ValueError, match="disagree"):
-        lb.rl_track(train)
+        lb_plan.rl_track(train)
 
 
 def test_a_recipe_the_trainer_cannot_honour_is_refused_naming_the_key(tmp_path):
@@ -165,11 +165,11 @@ def tiny_recipe(tmp: Path) -> Path:
 def test_an_interrupted_leaderboard_training_is_retrained_to_the_same_policy_and_recorded(tmp_path):
     """A train job whose dir holds an interrupted attempt discards it and trains again from scratch:
     the policy scores exactly as an uninterrupted run's, the attempt is recorded, its wall time counted."""
-    budget = lb.BUDGETS["tiny"]
+    budget = lb_plan.BUDGETS["tiny"]
     scores = {}
     for name in ("clean", "interrupted"):
         out = tmp_path / name
-        train, evals = lb.plan(budget, out, ["sac"], ["rhombus"], 1)
+        train, evals = lb_plan.plan(budget, out, ["sac"], ["rhombus"], 1)
         (job,) = train
         if name == "interrupted":
             model_dir = Path(job["dir"])

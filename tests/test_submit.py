@@ -14,6 +14,7 @@ import gymnasium as gym
 import pytest
 
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_plan as lb_plan
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
 
@@ -72,7 +73,7 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     assert sorted(p.name for p in published.rglob("*")) == ["leaderboard", "leaderboard.json"]
 
     # a smoke board of hold alone takes it: rows, cells, figures and pages
-    lb.run(lb.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
+    lb.run(lb_plan.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
     smoke = tmp_path / "smoke-docs"
     lb.publish(tmp_path / "runs/board", smoke)
     done = _run(merge_cmd.replace("--docs docs", f"--docs {smoke}"), tmp_path)
@@ -101,7 +102,7 @@ def test_an_sb3_model_file_is_an_agent_of_the_board(tmp_path):
         lb.main(["--budget", "tiny", "--agents", str(path), "--tasks", "rhombus", "--out", str(tmp_path / "run")]) == 0
     )
     (row,) = json.loads((tmp_path / "run" / "leaderboard.json").read_text())["rows"]
-    assert row["agent"] == str(path) and row["steps"] == lb.BUDGETS["tiny"].max_steps
+    assert row["agent"] == str(path) and row["steps"] == lb_plan.BUDGETS["tiny"].max_steps
 
 
 @pytest.mark.parametrize(
