@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from agents.rl.common import RL_MSE_TARGET
-from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores, summarize
+from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores
 from benchmarks.jobs import (
     MODEL_SPEC,
     RL_ALGOS,
@@ -48,8 +48,6 @@ from benchmarks.jobs import (
     file_safe,
     is_model_dir,
     job_id,
-    metrics_fault,
-    number_fault,
     read_episode,
     result_fault,
     run_job,
@@ -58,7 +56,8 @@ from benchmarks.jobs import (
 )
 from benchmarks.leaderboard_html import render_html
 from benchmarks.leaderboard_plan import BUDGETS, TASKS, Budget, budget_scope, plan, rl_track
-from cdra_gym.evaluation import EVAL_SEED, METRIC_KEYS, TASK_WORLDS
+from benchmarks.leaderboard_record import ROW_KEYS, aggregate_cells, read_board
+from cdra_gym.evaluation import EVAL_SEED, TASK_WORLDS
 from cdra_gym.paper import TASKS as PAPER_TASKS
 from cdra_gym.paper import TRACKING_MSE as PAPER_MSE
 from cdra_gym.provenance import git_revision
@@ -479,11 +478,6 @@ def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
 
 
 # ---------------------------------------------------------------------------- report
-ROW_KEYS = ("action_mode", *METRIC_KEYS, "training_steps", "training_wall_time_s")
-"""The keys of a row: the protocol's metrics (``cdra_gym.evaluation.METRIC_KEYS``), the action mode
-and the policy's training."""
-
-
 def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures: Path | None = None) -> dict:
     """Write leaderboard.json, leaderboard.md and the figures from the job results."""
     rows = [
@@ -543,81 +537,6 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     (out / "leaderboard.md").write_text(render_markdown(data, fig_dir.name))
     (out / "leaderboard.html").write_text(render_html(data, fig_dir.name))
     return data
-
-
-def aggregate_cells(rows: list[dict]) -> list[dict[str, Any]]:
-    """Per (agent, task): the MSE over its seeds summarised (``benchmarks.aggregate.summarize``:
-    mean, std, rliable's IQM and interval; None where a single score has no interval)."""
-    by_cell: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for r in rows:
-        by_cell[(r["agent"], r["task"])].append(r["mse"])
-    cells = []
-    for (agent, task), scores in by_cell.items():
-        s = summarize(scores)
-        summary = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in vars(s).items()}
-        cells.append({"agent": agent, "task": task, "metric": "mse", **summary})
-    return cells
-
-
-_BOARD_LISTS = ("rows", "cells", "skipped", "failed")
-_META_TYPES: dict[str, tuple[type, ...]] = {
-    "budget": (str,),
-    "seeds": (int,),
-    "agents": (list,),
-    "tasks": (list,),
-    "wall_time_s": (int, float),
-    "date": (str,),
-    "git_revision": (str,),
-    "train_steps": (dict,),
-    "heldout_seeds": (list,),
-    "heldout_duration": (int, float),
-}
-"""The meta keys of a leaderboard record that its page and --resume read, and their JSON types."""
-
-
-def board_fault(data: Any) -> str | None:
-    """What is wrong with a leaderboard record (leaderboard.json as ``report`` writes it), None if
-    nothing: its lists, the meta its page reads, every row (a valid eval result's metrics)."""
-    if not isinstance(data, dict):
-        return f"a JSON {type(data).__name__}, not a leaderboard record"
-    for key in _BOARD_LISTS:
-        if not isinstance(data.get(key), list) or not all(isinstance(x, dict) for x in data[key]):
-            return f"{key!r} is not a list of records"
-    meta = data.get("meta")
-    if not isinstance(meta, dict):
-        return "no 'meta' record"
-    for key, types in _META_TYPES.items():
-        if not isinstance(meta.get(key), types) or isinstance(meta[key], bool):
-            return f"meta {key} is {meta.get(key)!r}"
-    for key in ("agents", "tasks"):
-        if not all(isinstance(x, str) for x in meta[key]):
-            return f"meta {key} is {meta[key]!r}, not a list of names"
-    if number_fault(meta["wall_time_s"]):
-        return f"meta wall_time_s is {number_fault(meta['wall_time_s'])}"
-    figs = data.get("figures")
-    if not (
-        isinstance(figs, dict) and isinstance(figs.get("episodes"), list) and isinstance(figs.get("overlays"), dict)
-    ):
-        return "no 'figures' record"
-    for i, row in enumerate(data["rows"]):
-        fault = metrics_fault(row, "eval")
-        if fault is None and not (isinstance(row.get("agent"), str) and isinstance(row.get("task"), str)):
-            fault = "no agent or task"
-        if fault is None and number_fault(row.get("seed"), integer=True):
-            fault = f"seed is {number_fault(row.get('seed'), integer=True)}"
-        if fault:
-            return f"row {i} ({row.get('agent')} on {row.get('task')}): {fault}"
-    return None
-
-
-def read_board(path: Path) -> tuple[dict | None, str | None]:
-    """(the leaderboard record in ``path``, None), or (None, what is wrong with it, naming ``path``)."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        return None, f"{path}: unreadable ({type(exc).__name__}: {exc})"
-    fault = board_fault(data)
-    return (None, f"{path}: {fault}") if fault else (data, None)
 
 
 def figure_files(figs: dict[str, Any]) -> list[str]:

@@ -71,7 +71,7 @@ def make_submission(run: Path, agent: str, name: str | None = None) -> dict[str,
 
 def check_submission(sub: Any, board: dict[str, Any], replace: bool = False) -> list[str]:
     """What is wrong with submission ``sub`` for the published ``board`` (empty when it can be merged)."""
-    from benchmarks.leaderboard import ROW_KEYS
+    from benchmarks.leaderboard_record import ROW_KEYS
     from cdra_gym.evaluation import TASK_WORLDS
 
     if not isinstance(sub, dict) or sub.get("format") != FORMAT:
@@ -119,7 +119,8 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard import aggregate_cells, install_board, our_figures, read_board
+    from benchmarks.leaderboard import install_board, our_figures
+    from benchmarks.leaderboard_record import aggregate_cells, read_board
 
     docs = Path(docs)
     target = docs / "leaderboard"

@@ -19,6 +19,7 @@ import pytest
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_record as lb_record
 from benchmarks.jobs import job_id
 
 TINY = lb_plan.BUDGETS["tiny"]
@@ -348,7 +349,7 @@ def test_a_training_whose_result_is_damaged_is_rerun_with_its_evaluations(tmp_pa
 def test_a_damaged_leaderboard_json_is_named_with_its_fault(tmp_path, board, fault):
     path = tmp_path / "leaderboard.json"
     path.write_text(board)
-    data, why = lb.read_board(path)
+    data, why = lb_record.read_board(path)
     assert data is None and why.startswith(f"{path}: {fault}")
 
 
@@ -372,7 +373,7 @@ def test_resume_over_a_damaged_leaderboard_json_says_so_and_writes_a_good_one(
     assert calls == []  # the job results are fine: reused
     err = capsys.readouterr().err
     assert f"{path}: {fault}: its wall time and command are not carried over" in err
-    data, why = lb.read_board(path)
+    data, why = lb_record.read_board(path)
     assert why is None and data["meta"]["reused"] == [HOLD] and "resumed_with" not in data["meta"]
     assert lb.main([*RESUME, str(out)]) == 0  # and the next --resume reads it
     assert json.loads(path.read_text())["meta"]["resumed_with"]

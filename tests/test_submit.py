@@ -15,6 +15,7 @@ import pytest
 
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_record as lb_record
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
 
@@ -121,7 +122,7 @@ def test_an_unreachable_outside_agent_is_refused_before_any_job(tmp_path, capsys
 
 
 def test_a_submission_with_bad_figures_is_refused_naming_each_fault():
-    row = {k: 0.0 for k in lb.ROW_KEYS} | {"agent": "x", "task": "rhombus", "seed": 0, "mse": -1.0}
+    row = {k: 0.0 for k in lb_record.ROW_KEYS} | {"agent": "x", "task": "rhombus", "seed": 0, "mse": -1.0}
     sub = {
         "format": "cdra-gym-leaderboard-submission/1",
         "agent": "x",
