@@ -41,7 +41,7 @@ class Page:
 
 
 PAGES: tuple[Page, ...] = (
-    Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard:render_page",
+    Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard_page:render_page",
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
     Page("leaderboard.html", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard_html:render_page",
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),

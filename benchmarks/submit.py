@@ -119,7 +119,8 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard import install_board, our_figures
+    from benchmarks.leaderboard import install_board
+    from benchmarks.leaderboard_page import our_figures
     from benchmarks.leaderboard_record import aggregate_cells, read_board
 
     docs = Path(docs)

@@ -14,6 +14,7 @@ import gymnasium as gym
 import pytest
 
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_page as lb_page
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_record as lb_record
 from benchmarks.submit import check_submission
@@ -83,7 +84,9 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     assert {r["agent"] for r in board["rows"]} == {"hold", "myagent:make"}
     assert {c["agent"] for c in board["cells"]} == {"hold", "myagent:make"}
     assert (smoke / "leaderboard/myagent-make_rhombus.png").is_file()
-    assert "myagent-make_rhombus.png" in json.loads((smoke / "leaderboard" / lb.FIGURE_MANIFEST).read_text())["files"]
+    assert (
+        "myagent-make_rhombus.png" in json.loads((smoke / "leaderboard" / lb_page.FIGURE_MANIFEST).read_text())["files"]
+    )
     for page in ("leaderboard.md", "leaderboard.html"):
         assert "myagent:make" in (smoke / page).read_text(), page
     # merged twice: refused unless --replace
