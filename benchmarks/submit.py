@@ -113,14 +113,14 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     """Add a checked submission to the board published in ``docs`` and re-render its pages; returns
     the new leaderboard.json data. ValueError listing the faults (nothing written then).
 
-    As ``benchmarks.leaderboard.publish`` does (``install_board``), every file is written beside its
-    place first and then moved there, a replaced agent's old figures removed last: a merge killed
-    while writing leaves the published pages and data as they were."""
+    As ``benchmarks.leaderboard_publish.publish`` does (``install_board``), every file is written
+    beside its place first and then moved there, a replaced agent's old figures removed last: a merge
+    killed while writing leaves the published pages and data as they were."""
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard import install_board
     from benchmarks.leaderboard_page import our_figures
+    from benchmarks.leaderboard_publish import install_board
     from benchmarks.leaderboard_record import aggregate_cells, read_board
 
     docs = Path(docs)

@@ -19,6 +19,7 @@ import pytest
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_publish as lb_publish
 import benchmarks.leaderboard_record as lb_record
 from benchmarks.jobs import job_id
 
@@ -441,7 +442,7 @@ def test_publish_replaces_only_the_leaderboard_figures_in_docs(tmp_path):
     target.mkdir(parents=True)
     (target / "plot.png").write_bytes(b"mine")
     (target / "hold_rhombus.png").write_bytes(b"an earlier publish")  # no manifest: known by its name
-    lb.publish(out, docs)
+    lb_publish.publish(out, docs)
     names = {p.name for p in target.iterdir()}
     assert names == {
         ".leaderboard-figures.json",

@@ -14,6 +14,7 @@ import pytest
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_publish as lb_publish
 from benchmarks.jobs import job_id
 
 TINY = lb_plan.BUDGETS["tiny"]
@@ -26,7 +27,7 @@ def board(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("board")
     out, docs = root / "run", root / "docs"
     lb.run(TINY, out, agents=AGENTS, tasks=TASKS, quiet=True)
-    lb.publish(out, docs)  # onto no board: nothing to compare with
+    lb_publish.publish(out, docs)  # onto no board: nothing to compare with
     return out, docs
 
 
@@ -108,31 +109,31 @@ def test_publish_anyway_needs_publish(tmp_path, capsys):
 def test_publish_refusals_name_every_difference(tmp_path, board):
     _, docs = board
     meta = json.loads((docs / "leaderboard" / "leaderboard.json").read_text())["meta"]
-    assert lb.publish_refusals(meta, [], docs) == []
-    assert lb.publish_refusals({**meta, "seeds": 3}, [], docs) == ["seeds 3 where the published board has 1"]
+    assert lb_publish.publish_refusals(meta, [], docs) == []
+    assert lb_publish.publish_refusals({**meta, "seeds": 3}, [], docs) == ["seeds 3 where the published board has 1"]
     other = {**meta, "max_steps": None, "heldout_duration": 20.0}
-    assert lb.publish_refusals(other, [], docs) == [
+    assert lb_publish.publish_refusals(other, [], docs) == [
         "heldout_duration 20.0 where the published board has 0.25",
         "max_steps None where the published board has 40",
     ]
     failed = [{"id": f"eval__x__s{i}"} for i in range(5)]
-    assert lb.publish_refusals(meta, failed, docs) == [
+    assert lb_publish.publish_refusals(meta, failed, docs) == [
         "5 job(s) did not finish ok (eval__x__s0, eval__x__s1, eval__x__s2, ...)"
     ]
-    assert lb.publish_refusals(meta, [], tmp_path / "nothing-published") == []
+    assert lb_publish.publish_refusals(meta, [], tmp_path / "nothing-published") == []
     merged = tmp_path / "merged"  # a board benchmarks.submit merged an outside agent into
     (merged / "leaderboard").mkdir(parents=True)
     board_data = json.loads((docs / "leaderboard" / "leaderboard.json").read_text())
     board_data["meta"] |= {"agents": [*meta["agents"], "mine:make"], "merged": [{"agent": "mine:make"}]}
     (merged / "leaderboard" / "leaderboard.json").write_text(json.dumps(board_data))
-    assert lb.publish_refusals(meta, [], merged) == [
+    assert lb_publish.publish_refusals(meta, [], merged) == [
         "it lacks 1 of the published board's agents (mine:make; merged by benchmarks.submit: mine:make, "
         "merge them again after)"
     ]
     broken = tmp_path / "docs"
     (broken / "leaderboard").mkdir(parents=True)
     (broken / "leaderboard" / "leaderboard.json").write_text("[]")
-    (why,) = lb.publish_refusals(meta, [], broken)
+    (why,) = lb_publish.publish_refusals(meta, [], broken)
     assert why.startswith("the published board is not a valid record") and "a JSON list" in why
 
 
@@ -151,16 +152,16 @@ def test_an_interrupted_publish_leaves_the_published_pages_and_data_as_they_were
 
     monkeypatch.setattr(reproduction, "render_page", killed)
     with pytest.raises(KeyboardInterrupt):
-        lb.publish(new, docs)
+        lb_publish.publish(new, docs)
     assert _snapshot(docs) == before  # nothing replaced, no temporary file left behind
     monkeypatch.undo()
 
-    stale = docs / "leaderboard" / f".all_rhombus.png.4242{lb._STAGED}"  # what a SIGKILL would leave
+    stale = docs / "leaderboard" / f".all_rhombus.png.4242{lb_publish._STAGED}"  # what a SIGKILL would leave
     stale.write_bytes(b"half a figure")
-    (line,) = lb.publish(new, docs)
+    (line,) = lb_publish.publish(new, docs)
     assert not stale.exists() and "replacing the board of tiny budget" in line
     assert (docs / "leaderboard" / "leaderboard.json").read_bytes() == (new / "leaderboard.json").read_bytes()
-    assert not list(docs.rglob(f"*{lb._STAGED}"))
+    assert not list(docs.rglob(f"*{lb_publish._STAGED}"))
 
 
 def test_a_hand_edited_run_record_is_never_published(tmp_path, board):
@@ -175,5 +176,5 @@ def test_a_hand_edited_run_record_is_never_published(tmp_path, board):
     with pytest.raises(
         ValueError, match=r"nothing published: .*leaderboard.json: row 0 \(hold on rhombus\): mse is -1.0"
     ):
-        lb.publish(edited, docs)
+        lb_publish.publish(edited, docs)
     assert _snapshot(docs) == before

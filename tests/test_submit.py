@@ -16,6 +16,7 @@ import pytest
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_page as lb_page
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_publish as lb_publish
 import benchmarks.leaderboard_record as lb_record
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
@@ -77,7 +78,7 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     # a smoke board of hold alone takes it: rows, cells, figures and pages
     lb.run(lb_plan.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
     smoke = tmp_path / "smoke-docs"
-    lb.publish(tmp_path / "runs/board", smoke)
+    lb_publish.publish(tmp_path / "runs/board", smoke)
     done = _run(merge_cmd.replace("--docs docs", f"--docs {smoke}"), tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     board = json.loads((smoke / "leaderboard/leaderboard.json").read_text())
