@@ -11,6 +11,7 @@ import pytest
 
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.aggregate import iqm, iqm_interval, summarize
 from benchmarks.jobs import job_id, write_json_atomic
 
@@ -113,7 +114,7 @@ def test_help_names_every_flag(capsys):
 def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
     out = tmp_path / "lb"
     agents = ["hold", "ik-pi", "sac", "td3:shipped", "nn-mpc"]
-    data = lb.run(lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], quiet=True)
+    data = lb_runner.run(lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], quiet=True)
     rows = data["rows"]
     keys = {"agent", "task", "seed", "mse", "rmse_mm", "max_error_mm", "ms_per_step", "training_steps"}
     assert rows and all(keys <= set(r) for r in rows)
@@ -134,16 +135,18 @@ def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
     assert mse[("ik-pi", "circle")] < mse[("hold", "circle")]
 
     calls = []
-    real = lb.run_job
-    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
-    again = lb.run(lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], resume=True, quiet=True)
+    real = lb_runner.run_job
+    monkeypatch.setattr(lb_runner, "run_job", lambda job: calls.append(job_id(job)) or real(job))
+    again = lb_runner.run(
+        lb_plan.BUDGETS["tiny"], out, agents=agents, tasks=["rhombus", "circle"], resume=True, quiet=True
+    )
     done_ok = {job_id({"kind": "eval", **r}) for r in rows}
     assert not done_ok & set(calls)  # finished jobs are skipped
     assert "train__sac__CDRA-Track-v0__s0" not in calls
     assert {r["agent"] for r in again["rows"]} == {r["agent"] for r in rows}
 
     calls.clear()
-    lb.run(lb_plan.BUDGETS["tiny"], out, agents=["hold"], tasks=["circle"], quiet=True)
+    lb_runner.run(lb_plan.BUDGETS["tiny"], out, agents=["hold"], tasks=["circle"], quiet=True)
     assert calls == ["eval__hold__circle__s0"]  # without --resume the job runs again
 
 
@@ -153,7 +156,7 @@ def test_two_tiny_jobs_on_local_ray(tmp_path):
     import ray
 
     try:
-        data = lb.run(
+        data = lb_runner.run(
             lb_plan.BUDGETS["tiny"],
             tmp_path,
             agents=["hold", "ik-pi"],
@@ -198,7 +201,7 @@ def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
     train, _ = lb_plan.plan(lb_plan.BUDGETS["tiny"], tmp_path, ["sac:rand"], ["rhombus", "heldout-horizontal"], 1)
     assert [j["env_id"] for j in train] == ["CDRA-Track-Randomized-v0"]  # one policy for every task
     tasks = ["rhombus-horizontal", "heldout-randomized"]
-    data = lb.run(lb_plan.BUDGETS["tiny"], tmp_path / "lb", agents=["hold", "ik-pi"], tasks=tasks, quiet=True)
+    data = lb_runner.run(lb_plan.BUDGETS["tiny"], tmp_path / "lb", agents=["hold", "ik-pi"], tasks=tasks, quiet=True)
     rows = {(r["agent"], r["task"]): r for r in data["rows"]}
     assert set(rows) == {(a, t) for a in ("hold", "ik-pi") for t in tasks}
     for r in rows.values():

@@ -21,6 +21,7 @@ import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_publish as lb_publish
 import benchmarks.leaderboard_record as lb_record
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.jobs import job_id
 
 TINY = lb_plan.BUDGETS["tiny"]
@@ -170,8 +171,8 @@ def test_a_config_whose_observation_does_not_fit_the_model_is_a_value_error(sac_
 # ---------------------------------------------------------------------------- --resume
 def _count_calls(monkeypatch) -> list[str]:
     calls: list[str] = []
-    real = lb.run_job
-    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)) or real(job))
+    real = lb_runner.run_job
+    monkeypatch.setattr(lb_runner, "run_job", lambda job: calls.append(job_id(job)) or real(job))
     return calls
 
 
@@ -207,11 +208,11 @@ def test_resume_under_another_budget_reruns_every_job_whose_spec_changed(tmp_pat
 
 def test_resume_reruns_a_training_whose_model_is_gone_and_its_evaluations(tmp_path, monkeypatch):
     out = tmp_path / "lb"
-    lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], quiet=True)
+    lb_runner.run(TINY, out, agents=["ppo"], tasks=["heldout"], quiet=True)
     (model_dir,) = (out / "models").iterdir()
     (model_dir / "model.zip").unlink()
     calls = _count_calls(monkeypatch)
-    data = lb.run(TINY, out, agents=["ppo"], tasks=["heldout"], resume=True, quiet=True)
+    data = lb_runner.run(TINY, out, agents=["ppo"], tasks=["heldout"], resume=True, quiet=True)
     assert calls == ["train__ppo__CDRA-Track-v0__s0", "eval__ppo__heldout__s0"]
     assert "no model" in data["meta"]["rerun"]["train__ppo__CDRA-Track-v0__s0"]
     assert "runs again" in data["meta"]["rerun"]["eval__ppo__heldout__s0"]
@@ -234,7 +235,7 @@ def test_a_model_dir_of_another_spec_is_never_trained_over(tmp_path):
 def finished(tmp_path_factory) -> Path:
     """A finished tiny run of hold on rhombus (copy it before editing)."""
     out = tmp_path_factory.mktemp("finished") / "lb"
-    lb.run(TINY, out, agents=["hold"], tasks=["rhombus"], quiet=True)
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["rhombus"], quiet=True)
     return out
 
 
@@ -296,11 +297,11 @@ def test_a_damaged_stored_result_is_not_reused_and_its_file_and_fault_are_named(
     shutil.copytree(finished, out)
     path = out / "jobs" / f"{HOLD}.json"
     damage(path)
-    done, faults = lb.load_done(out)
+    done, faults = lb_runner.load_done(out)
     assert done == {} and list(faults) == [HOLD]
     assert faults[HOLD].startswith(f"{path}: ") and fault.format(out=out) in faults[HOLD]
     _, evals = lb_plan.plan(TINY, out, ["hold"], ["rhombus"], 1)
-    assert lb.reusable([], evals, done, faults) == ({}, {HOLD: faults[HOLD]})
+    assert lb_runner.reusable([], evals, done, faults) == ({}, {HOLD: faults[HOLD]})
 
 
 @pytest.mark.parametrize("case", ["mse None", "mse garbage", "mse negative", "half an episode"])
@@ -329,12 +330,12 @@ def test_a_training_whose_result_is_damaged_is_rerun_with_its_evaluations(tmp_pa
     res = {"status": "ok", "job": train, "id": tid, "job_wall_time_s": 1.0, "git_revision": "abc"}
     res |= {"num_timesteps": 128, "wall_time_s": 1.0, "dir": train["dir"], "skipped_checkpoints": []}
     jobs.write_json_atomic(out / "jobs" / f"{tid}.json", res)
-    assert lb.load_done(out) == ({tid: json.loads(json.dumps(res))}, {})
+    assert lb_runner.load_done(out) == ({tid: json.loads(json.dumps(res))}, {})
     jobs.write_json_atomic(out / "jobs" / f"{tid}.json", {**res, "num_timesteps": "lots"})
-    done, faults = lb.load_done(out)
+    done, faults = lb_runner.load_done(out)
     assert faults == {tid: f"{out}/jobs/{tid}.json: num_timesteps is 'lots', not an int >= 0"}
     done["eval__ppo__heldout__s0"] = {"job": evals[0]}  # its evaluation finished ok
-    reused, rerun = lb.reusable([train], evals, done, faults)
+    reused, rerun = lb_runner.reusable([train], evals, done, faults)
     assert reused == {} and rerun == {tid: faults[tid], "eval__ppo__heldout__s0": f"its training {tid} runs again"}
 
 
@@ -390,19 +391,19 @@ def test_a_job_whose_result_is_not_valid_fails_instead_of_finishing_ok(monkeypat
 # ---------------------------------------------------------------------------- --workers
 def test_workers_are_capped_at_the_cpus_and_the_jobs(monkeypatch):
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
-    assert lb.cap_workers(2, 10) == (2, None)
-    assert lb.cap_workers(1000, 10) == (
+    assert lb_runner.cap_workers(2, 10) == (2, None)
+    assert lb_runner.cap_workers(1000, 10) == (
         2,
         "--workers 1000 capped to 2: 2 CPU(s) here, at most 10 job(s) to run at once",
     )
-    assert lb.cap_workers(2, 1)[0] == 1 and lb.cap_workers(1, 0) == (1, None)
+    assert lb_runner.cap_workers(2, 1)[0] == 1 and lb_runner.cap_workers(1, 0) == (1, None)
 
 
 def test_workers_1000_starts_no_more_workers_than_cpus_and_jobs(tmp_path, monkeypatch, capsys):
     started = []
-    real = lb._executor
+    real = lb_runner._executor
     monkeypatch.setattr(
-        lb, "_executor", lambda backend, workers, addr: started.append(workers) or real(backend, 1, addr)
+        lb_runner, "_executor", lambda backend, workers, addr: started.append(workers) or real(backend, 1, addr)
     )
     base = ["--budget", "tiny", "--agents", "hold", "ik-pi", "--tasks", "heldout", "--out", str(tmp_path / "lb")]
     assert lb.main([*base, "--workers", "1000"]) == 0
@@ -426,9 +427,9 @@ def test_a_fresh_run_deletes_only_what_the_leaderboard_wrote(tmp_path):
     notes.write_text("my notes")
     plot.write_bytes(b"my plot")
     mine.write_text('{"x": 1}')
-    lb.run(TINY, out, agents=["hold"], tasks=["circle"], quiet=True)
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["circle"], quiet=True)
     assert (out / "figures" / "hold_circle.png").exists() and (out / "jobs" / "eval__hold__circle__s0.json").exists()
-    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
     assert notes.read_text() == "my notes" and plot.read_bytes() == b"my plot" and mine.exists() and models.is_dir()
     assert not (out / "figures" / "hold_circle.png").exists()  # the earlier run's figure
     assert not (out / "jobs" / "eval__hold__circle__s0.json").exists()  # and its result
@@ -437,7 +438,7 @@ def test_a_fresh_run_deletes_only_what_the_leaderboard_wrote(tmp_path):
 
 def test_publish_replaces_only_the_leaderboard_figures_in_docs(tmp_path):
     out, docs = tmp_path / "lb", tmp_path / "docs"
-    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
     target = docs / "leaderboard"
     target.mkdir(parents=True)
     (target / "plot.png").write_bytes(b"mine")
@@ -459,9 +460,9 @@ def test_a_second_run_into_a_locked_out_stops_at_once_deleting_nothing(tmp_path,
     import fcntl
 
     out = tmp_path / "lb"
-    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
-    with open(out / lb.LOCK_NAME, "a+") as held:
+    with open(out / lb_runner.LOCK_NAME, "a+") as held:
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         held.truncate(0)
         held.write("4242\n")
@@ -473,8 +474,8 @@ def test_a_second_run_into_a_locked_out_stops_at_once_deleting_nothing(tmp_path,
         assert f"{out} is in use by another leaderboard run (pid 4242" in err
         assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
     # released: the next run goes ahead and writes its own pid
-    lb.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
-    assert (out / lb.LOCK_NAME).read_text().strip() == str(os.getpid())
+    lb_runner.run(TINY, out, agents=["hold"], tasks=["heldout"], quiet=True)
+    assert (out / lb_runner.LOCK_NAME).read_text().strip() == str(os.getpid())
 
 
 # ---------------------------------------------------------------------------- exit status
@@ -602,7 +603,7 @@ def test_pool_workers_end_when_the_leaderboard_is_killed(tmp_path):
         for w in workers:  # what the test started, should the fix fail
             if _alive(w) and _is_pool_worker(w):
                 os.kill(w, signal.SIGKILL)
-    with lb.lock_out(out):  # the killed run's lock went with it
+    with lb_runner.lock_out(out):  # the killed run's lock went with it
         pass
 
 

@@ -15,6 +15,7 @@ import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_publish as lb_publish
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.jobs import job_id
 
 TINY = lb_plan.BUDGETS["tiny"]
@@ -26,7 +27,7 @@ def board(tmp_path_factory) -> tuple[Path, Path]:
     """(a finished tiny run of hold and ik-pi on rhombus, a docs dir with that run published)."""
     root = tmp_path_factory.mktemp("board")
     out, docs = root / "run", root / "docs"
-    lb.run(TINY, out, agents=AGENTS, tasks=TASKS, quiet=True)
+    lb_runner.run(TINY, out, agents=AGENTS, tasks=TASKS, quiet=True)
     lb_publish.publish(out, docs)  # onto no board: nothing to compare with
     return out, docs
 
@@ -89,7 +90,7 @@ def test_a_run_with_a_failed_job_is_not_published_unless_forced(tmp_path, repo, 
 def test_a_run_of_another_scope_is_refused_before_any_job_runs(tmp_path, repo, monkeypatch, capsys, change, reason):
     monkeypatch.setitem(lb_plan.BUDGETS, "tiny2", dataclasses.replace(TINY, name="tiny2"))
     calls: list[str] = []
-    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)))
+    monkeypatch.setattr(lb_runner, "run_job", lambda job: calls.append(job_id(job)))
     before = _snapshot(repo / "docs")
     out = tmp_path / "lb"
     with pytest.raises(SystemExit) as exit_:
@@ -144,7 +145,7 @@ def test_an_interrupted_publish_leaves_the_published_pages_and_data_as_they_were
     docs = tmp_path / "docs"
     shutil.copytree(template, docs)
     new = tmp_path / "new"
-    lb.run(TINY, new, agents=AGENTS, tasks=TASKS, quiet=True)  # the same scope: another date and wall time
+    lb_runner.run(TINY, new, agents=AGENTS, tasks=TASKS, quiet=True)  # the same scope: another date and wall time
     before = _snapshot(docs)
 
     def killed(*args, **kwargs):

@@ -18,6 +18,7 @@ import benchmarks.leaderboard_page as lb_page
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_publish as lb_publish
 import benchmarks.leaderboard_record as lb_record
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
 
@@ -76,7 +77,7 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     assert sorted(p.name for p in published.rglob("*")) == ["leaderboard", "leaderboard.json"]
 
     # a smoke board of hold alone takes it: rows, cells, figures and pages
-    lb.run(lb_plan.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
+    lb_runner.run(lb_plan.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
     smoke = tmp_path / "smoke-docs"
     lb_publish.publish(tmp_path / "runs/board", smoke)
     done = _run(merge_cmd.replace("--docs docs", f"--docs {smoke}"), tmp_path)
