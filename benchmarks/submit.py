@@ -71,7 +71,7 @@ def make_submission(run: Path, agent: str, name: str | None = None) -> dict[str,
 
 def check_submission(sub: Any, board: dict[str, Any], replace: bool = False) -> list[str]:
     """What is wrong with submission ``sub`` for the published ``board`` (empty when it can be merged)."""
-    from benchmarks.leaderboard import ROW_KEYS
+    from benchmarks.leaderboard_record import ROW_KEYS
     from cdra_gym.evaluation import TASK_WORLDS
 
     if not isinstance(sub, dict) or sub.get("format") != FORMAT:
@@ -113,13 +113,15 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     """Add a checked submission to the board published in ``docs`` and re-render its pages; returns
     the new leaderboard.json data. ValueError listing the faults (nothing written then).
 
-    As ``benchmarks.leaderboard.publish`` does (``install_board``), every file is written beside its
-    place first and then moved there, a replaced agent's old figures removed last: a merge killed
-    while writing leaves the published pages and data as they were."""
+    As ``benchmarks.leaderboard_publish.publish`` does (``install_board``), every file is written
+    beside its place first and then moved there, a replaced agent's old figures removed last: a merge
+    killed while writing leaves the published pages and data as they were."""
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard import aggregate_cells, install_board, our_figures, read_board
+    from benchmarks.leaderboard_page import our_figures
+    from benchmarks.leaderboard_publish import install_board
+    from benchmarks.leaderboard_record import aggregate_cells, read_board
 
     docs = Path(docs)
     target = docs / "leaderboard"

@@ -13,9 +13,12 @@ import pytest
 
 import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_publish as lb_publish
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.jobs import job_id
 
-TINY = lb.BUDGETS["tiny"]
+TINY = lb_plan.BUDGETS["tiny"]
 AGENTS, TASKS = ["hold", "ik-pi"], ["rhombus"]
 
 
@@ -24,8 +27,8 @@ def board(tmp_path_factory) -> tuple[Path, Path]:
     """(a finished tiny run of hold and ik-pi on rhombus, a docs dir with that run published)."""
     root = tmp_path_factory.mktemp("board")
     out, docs = root / "run", root / "docs"
-    lb.run(TINY, out, agents=AGENTS, tasks=TASKS, quiet=True)
-    lb.publish(out, docs)  # onto no board: nothing to compare with
+    lb_runner.run(TINY, out, agents=AGENTS, tasks=TASKS, quiet=True)
+    lb_publish.publish(out, docs)  # onto no board: nothing to compare with
     return out, docs
 
 
@@ -85,9 +88,9 @@ def test_a_run_with_a_failed_job_is_not_published_unless_forced(tmp_path, repo, 
     ],
 )
 def test_a_run_of_another_scope_is_refused_before_any_job_runs(tmp_path, repo, monkeypatch, capsys, change, reason):
-    monkeypatch.setitem(lb.BUDGETS, "tiny2", dataclasses.replace(TINY, name="tiny2"))
+    monkeypatch.setitem(lb_plan.BUDGETS, "tiny2", dataclasses.replace(TINY, name="tiny2"))
     calls: list[str] = []
-    monkeypatch.setattr(lb, "run_job", lambda job: calls.append(job_id(job)))
+    monkeypatch.setattr(lb_runner, "run_job", lambda job: calls.append(job_id(job)))
     before = _snapshot(repo / "docs")
     out = tmp_path / "lb"
     with pytest.raises(SystemExit) as exit_:
@@ -107,31 +110,31 @@ def test_publish_anyway_needs_publish(tmp_path, capsys):
 def test_publish_refusals_name_every_difference(tmp_path, board):
     _, docs = board
     meta = json.loads((docs / "leaderboard" / "leaderboard.json").read_text())["meta"]
-    assert lb.publish_refusals(meta, [], docs) == []
-    assert lb.publish_refusals({**meta, "seeds": 3}, [], docs) == ["seeds 3 where the published board has 1"]
+    assert lb_publish.publish_refusals(meta, [], docs) == []
+    assert lb_publish.publish_refusals({**meta, "seeds": 3}, [], docs) == ["seeds 3 where the published board has 1"]
     other = {**meta, "max_steps": None, "heldout_duration": 20.0}
-    assert lb.publish_refusals(other, [], docs) == [
+    assert lb_publish.publish_refusals(other, [], docs) == [
         "heldout_duration 20.0 where the published board has 0.25",
         "max_steps None where the published board has 40",
     ]
     failed = [{"id": f"eval__x__s{i}"} for i in range(5)]
-    assert lb.publish_refusals(meta, failed, docs) == [
+    assert lb_publish.publish_refusals(meta, failed, docs) == [
         "5 job(s) did not finish ok (eval__x__s0, eval__x__s1, eval__x__s2, ...)"
     ]
-    assert lb.publish_refusals(meta, [], tmp_path / "nothing-published") == []
+    assert lb_publish.publish_refusals(meta, [], tmp_path / "nothing-published") == []
     merged = tmp_path / "merged"  # a board benchmarks.submit merged an outside agent into
     (merged / "leaderboard").mkdir(parents=True)
     board_data = json.loads((docs / "leaderboard" / "leaderboard.json").read_text())
     board_data["meta"] |= {"agents": [*meta["agents"], "mine:make"], "merged": [{"agent": "mine:make"}]}
     (merged / "leaderboard" / "leaderboard.json").write_text(json.dumps(board_data))
-    assert lb.publish_refusals(meta, [], merged) == [
+    assert lb_publish.publish_refusals(meta, [], merged) == [
         "it lacks 1 of the published board's agents (mine:make; merged by benchmarks.submit: mine:make, "
         "merge them again after)"
     ]
     broken = tmp_path / "docs"
     (broken / "leaderboard").mkdir(parents=True)
     (broken / "leaderboard" / "leaderboard.json").write_text("[]")
-    (why,) = lb.publish_refusals(meta, [], broken)
+    (why,) = lb_publish.publish_refusals(meta, [], broken)
     assert why.startswith("the published board is not a valid record") and "a JSON list" in why
 
 
@@ -142,7 +145,7 @@ def test_an_interrupted_publish_leaves_the_published_pages_and_data_as_they_were
     docs = tmp_path / "docs"
     shutil.copytree(template, docs)
     new = tmp_path / "new"
-    lb.run(TINY, new, agents=AGENTS, tasks=TASKS, quiet=True)  # the same scope: another date and wall time
+    lb_runner.run(TINY, new, agents=AGENTS, tasks=TASKS, quiet=True)  # the same scope: another date and wall time
     before = _snapshot(docs)
 
     def killed(*args, **kwargs):
@@ -150,16 +153,16 @@ def test_an_interrupted_publish_leaves_the_published_pages_and_data_as_they_were
 
     monkeypatch.setattr(reproduction, "render_page", killed)
     with pytest.raises(KeyboardInterrupt):
-        lb.publish(new, docs)
+        lb_publish.publish(new, docs)
     assert _snapshot(docs) == before  # nothing replaced, no temporary file left behind
     monkeypatch.undo()
 
-    stale = docs / "leaderboard" / f".all_rhombus.png.4242{lb._STAGED}"  # what a SIGKILL would leave
+    stale = docs / "leaderboard" / f".all_rhombus.png.4242{lb_publish._STAGED}"  # what a SIGKILL would leave
     stale.write_bytes(b"half a figure")
-    (line,) = lb.publish(new, docs)
+    (line,) = lb_publish.publish(new, docs)
     assert not stale.exists() and "replacing the board of tiny budget" in line
     assert (docs / "leaderboard" / "leaderboard.json").read_bytes() == (new / "leaderboard.json").read_bytes()
-    assert not list(docs.rglob(f"*{lb._STAGED}"))
+    assert not list(docs.rglob(f"*{lb_publish._STAGED}"))
 
 
 def test_a_hand_edited_run_record_is_never_published(tmp_path, board):
@@ -174,5 +177,5 @@ def test_a_hand_edited_run_record_is_never_published(tmp_path, board):
     with pytest.raises(
         ValueError, match=r"nothing published: .*leaderboard.json: row 0 \(hold on rhombus\): mse is -1.0"
     ):
-        lb.publish(edited, docs)
+        lb_publish.publish(edited, docs)
     assert _snapshot(docs) == before

@@ -14,6 +14,11 @@ import gymnasium as gym
 import pytest
 
 import benchmarks.leaderboard as lb
+import benchmarks.leaderboard_page as lb_page
+import benchmarks.leaderboard_plan as lb_plan
+import benchmarks.leaderboard_publish as lb_publish
+import benchmarks.leaderboard_record as lb_record
+import benchmarks.leaderboard_runner as lb_runner
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
 
@@ -72,16 +77,18 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     assert sorted(p.name for p in published.rglob("*")) == ["leaderboard", "leaderboard.json"]
 
     # a smoke board of hold alone takes it: rows, cells, figures and pages
-    lb.run(lb.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
+    lb_runner.run(lb_plan.BUDGETS["smoke"], tmp_path / "runs/board", agents=["hold"], tasks=["rhombus"], quiet=True)
     smoke = tmp_path / "smoke-docs"
-    lb.publish(tmp_path / "runs/board", smoke)
+    lb_publish.publish(tmp_path / "runs/board", smoke)
     done = _run(merge_cmd.replace("--docs docs", f"--docs {smoke}"), tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     board = json.loads((smoke / "leaderboard/leaderboard.json").read_text())
     assert {r["agent"] for r in board["rows"]} == {"hold", "myagent:make"}
     assert {c["agent"] for c in board["cells"]} == {"hold", "myagent:make"}
     assert (smoke / "leaderboard/myagent-make_rhombus.png").is_file()
-    assert "myagent-make_rhombus.png" in json.loads((smoke / "leaderboard" / lb.FIGURE_MANIFEST).read_text())["files"]
+    assert (
+        "myagent-make_rhombus.png" in json.loads((smoke / "leaderboard" / lb_page.FIGURE_MANIFEST).read_text())["files"]
+    )
     for page in ("leaderboard.md", "leaderboard.html"):
         assert "myagent:make" in (smoke / page).read_text(), page
     # merged twice: refused unless --replace
@@ -101,7 +108,7 @@ def test_an_sb3_model_file_is_an_agent_of_the_board(tmp_path):
         lb.main(["--budget", "tiny", "--agents", str(path), "--tasks", "rhombus", "--out", str(tmp_path / "run")]) == 0
     )
     (row,) = json.loads((tmp_path / "run" / "leaderboard.json").read_text())["rows"]
-    assert row["agent"] == str(path) and row["steps"] == lb.BUDGETS["tiny"].max_steps
+    assert row["agent"] == str(path) and row["steps"] == lb_plan.BUDGETS["tiny"].max_steps
 
 
 @pytest.mark.parametrize(
@@ -120,7 +127,7 @@ def test_an_unreachable_outside_agent_is_refused_before_any_job(tmp_path, capsys
 
 
 def test_a_submission_with_bad_figures_is_refused_naming_each_fault():
-    row = {k: 0.0 for k in lb.ROW_KEYS} | {"agent": "x", "task": "rhombus", "seed": 0, "mse": -1.0}
+    row = {k: 0.0 for k in lb_record.ROW_KEYS} | {"agent": "x", "task": "rhombus", "seed": 0, "mse": -1.0}
     sub = {
         "format": "cdra-gym-leaderboard-submission/1",
         "agent": "x",
