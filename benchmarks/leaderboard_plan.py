@@ -244,7 +244,7 @@ def plan(
 
 def train_job(budget: Budget, algo: str, env_id: str, seed: int, out: Path) -> TrainJob:
     """The job training ``algo`` on ``env_id``: its whole spec (steps, overrides and the resolved
-    training config of agents/rl/hyperparams.yaml) and a model dir named with the spec's hash, so
+    training config of its recipe, agents/rl/hyperparams/ALGO.yml) and a model dir named with the spec's hash, so
     that a run of another spec never trains into, or reuses, this one's model."""
     overrides = budget.train_overrides.get(algo, {})
     job = TrainJob(

@@ -1,10 +1,10 @@
-"""Train and evaluate variants of the RL setup side by side: the record behind the choices in
-``hyperparams.yaml``.
+"""Train and evaluate variants of the RL setup side by side: the record behind the choices that the
+RL track's recipes (``hyperparams/``) rest on, measured before the track was one MDP.
 
     python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md
 
 Each variant in ``sweep.yaml`` (the default ``--variants``) is a set of overrides of one env
-section of ``hyperparams.yaml``: ``env_kwargs``, ``transform`` and the algorithm's keywords. For
+section of its base file (``sweep_base.yaml``, the earlier nested recipe format): ``env_kwargs``, ``transform`` and the algorithm's keywords. For
 every variant the sweep writes ``OUT/<name>/hyperparams.yaml`` (the resolved file), trains with
 ``agents.rl.train`` into ``OUT/<name>/`` (resumable: a finished run is kept, an interrupted one
 continues from its checkpoint), evaluates the deterministic policy on the two paper tasks (env seed
