@@ -220,6 +220,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         lines.append("Target not judged: the episodes were truncated.")
     else:
         lines += _target_lines(cells, agents, meta["budget"])
+        lines += _hold_ratio_lines(cells, agents, tasks)
     lines += ["", *_score_lines(data["cells"], agents, tasks)]
     lines += [
         "",
@@ -378,6 +379,35 @@ def _revisions_note(meta: dict) -> str:
         return ""
     counts = ", ".join(f"{rev} ({n})" for rev, n in sorted(revs.items(), key=lambda kv: -kv[1]))
     return f" Jobs by the git revision that ran them (--resume reused earlier results): {counts}."
+
+
+HOLD_RATIO_TARGET = 100.0
+"""Target: in every world, the best pure RL agent's mean MSE at least this many times below hold's on every task."""
+
+
+def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[str]:
+    """Per world, how many times below ``hold``'s mean MSE the best pure RL agent's is, on its worst task."""
+    rl = [a for a in agents if a.partition(":")[0] in RL_ALGOS]
+    if not rl or "hold" not in agents:
+        return []
+    out = [
+        "",
+        f"Target: in every world, the best pure RL agent >= {HOLD_RATIO_TARGET:g}x below `hold`'s mean MSE on every "
+        "task (the best RL agent of each task; the world's worst task shown).",
+        "",
+    ]
+    for world in dict.fromkeys(TASK_WORLDS.get(t, (t, None))[1] for t in tasks):
+        ratios = {}
+        for t in (t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == world):
+            means = [np.mean([r["mse"] for r in cells[(a, t)]]) for a in rl if cells[(a, t)]]
+            if means and cells[("hold", t)]:
+                ratios[t] = np.mean([r["mse"] for r in cells[("hold", t)]]) / min(means)
+        if ratios:
+            worst = min(ratios, key=ratios.get)
+            verdict = "met" if ratios[worst] >= HOLD_RATIO_TARGET else "missed"
+            name = "the paper's world" if world is None else f"the {world} world"
+            out.append(f"- In {name}: {ratios[worst]:.3g}x on {worst}: {verdict}.")
+    return out
 
 
 def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:

@@ -77,8 +77,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
         agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
-        cost="under an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
-        "randomised plant; 444 evaluations)",
+        cost="56 minutes on 2 workers, measured on 2026-12-22 (30 training runs: 5 seeds x 3 algorithms on "
+        "CDRA-Track-v0 and on the randomised plant; 444 evaluations)",
     ),
     "standard": Budget(
         "standard",
