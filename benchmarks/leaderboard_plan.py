@@ -67,8 +67,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=SUITES["smoke"].heldout_seeds,
         heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="about 10 minutes on 2 workers (123 jobs: every task in every world, 3 tiny trainings: it proves the "
-        "pipeline, not the policies)",
+        cost="about 4 minutes on 2 workers, 196 s measured on 2026-12-22 (123 jobs: every task in every world, 3 tiny "
+        "trainings: it proves the pipeline, not the policies)",
     ),
     "quick": Budget(
         "quick",

@@ -7,7 +7,9 @@ rl-zoo's samplers (TPE) and median pruner, each trial trained for ``--timesteps`
 scored by rl-zoo on the same env id, unseeded, so on fresh references of the training
 distribution, never on the paper tasks or the leaderboard's held-out references (fixed seeds
 1001-1010 of CDRA-Track-v0). The study lives in ``OUT/<algo>-<env>.log`` (optuna's journal file),
-so an interrupted search continues where it stopped when run again.
+so an interrupted search continues where it stopped when run again (``--trials`` counts every trial of
+the study, earlier runs' too; a trial cut off by an interruption stays RUNNING in the journal and
+counts). Ctrl-C ends the search after rl-zoo's own handling and still stores what it found.
 
 When the search ends, its trials are stored as ``DOCS_DIR/<algo>-<env>.json`` (``--docs``, default
 ``docs/rl_track_tuning.md``; the JSON goes to the folder named like the page) and the page is
@@ -40,7 +42,8 @@ def zoo_command(algo: str, env_id: str, trials: int, timesteps: int, out: Path, 
     """The rl-zoo command line of one search (written into the study record)."""
     return [
         sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id, "--gym-packages", "cdra_gym",
-        "-conf", str(conf), "-optimize", "--n-trials", str(trials), "--n-jobs", str(jobs), "-n", str(timesteps),
+        "-conf", str(conf), "-optimize", "--n-trials", str(trials), "--max-total-trials", str(trials), "--n-jobs", str(jobs),
+        "-n", str(timesteps),
         "--sampler", "tpe", "--pruner", "median", "--n-evaluations", "2", "--eval-episodes", "4",
         "--n-startup-trials", str(min(5, trials)), "--storage", str(out / f"{study_name(algo, env_id)}.log"),
         "--study-name", study_name(algo, env_id), "--log-folder", str(out / "logs"), "--no-optim-plots",
@@ -214,9 +217,13 @@ def main(argv: list[str] | None = None) -> int:
         conf = args.conf or recipe_file(args.algo)
         args.out.mkdir(parents=True, exist_ok=True)
         cmd = zoo_command(args.algo, args.env, args.trials, args.timesteps, args.out, conf)
-        done = subprocess.run(cmd)
-        if done.returncode != 0:
-            print(f"rl-zoo's search exited {done.returncode}; nothing stored", file=sys.stderr)
+        proc = subprocess.Popen(cmd)
+        try:
+            returncode = proc.wait()
+        except KeyboardInterrupt:  # the same Ctrl-C ends rl-zoo's search, which then reports: store it
+            returncode = proc.wait()
+        if returncode != 0:
+            print(f"rl-zoo's search exited {returncode}; nothing stored", file=sys.stderr)
             return 1
         import optuna
         import rl_zoo3
