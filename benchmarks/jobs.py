@@ -28,11 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from agents.rl.common import ALGOS
+
 TRAIN_ENV = "CDRA-Track-v0"
 RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
 
 
-RL_ALGOS = ("ppo", "sac", "td3")
 SAFETY_KEYS = ("time_on_stop_s", "time_slack_s", "time_at_slip_s")
 """Per episode: time with a joint on its stop, with a cable slack, with a cable at its slip tension."""
 VARIANTS = ("budget", "shipped", "task", "rand")
@@ -307,7 +308,7 @@ def _make_agent(job: dict[str, Any]):
     if outside_kind(job["agent"]):
         return load_outside(job["agent"])
     name, _, variant = job["agent"].partition(":")
-    if name in RL_ALGOS:
+    if name in ALGOS:
         variant = variant or "budget"
         if variant == "shipped":
             return agents.make(name, label=job["agent"])

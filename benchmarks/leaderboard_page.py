@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl.common import RL_MSE_TARGET
+from agents.rl.common import ALGOS, RL_MSE_TARGET
 from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores
-from benchmarks.jobs import RL_ALGOS, SAFETY_KEYS, VARIANTS, file_safe, job_id
+from benchmarks.jobs import SAFETY_KEYS, VARIANTS, file_safe, job_id
 from benchmarks.leaderboard_plan import BUDGETS, TASKS
 from cdra_gym.evaluation import EVAL_SEED, TASK_WORLDS
 from cdra_gym.paper import TASKS as PAPER_TASKS
@@ -100,7 +100,7 @@ def make_figures(out: Path, rows: list[dict], trains: list[dict], fig_dir: Path)
             curves[f"{t['job']['algo']} ({t['job']['env_id']})"].append(Path(t["dir"]) / "learning_curve.csv")
     from agents.rl.policy import shipped_checkpoint
 
-    for algo in RL_ALGOS:
+    for algo in ALGOS:
         csv_path = shipped_checkpoint(algo).with_suffix(".curve.csv")
         if csv_path.exists():
             curves[f"{algo} (shipped)"].append(csv_path)
@@ -387,7 +387,7 @@ HOLD_RATIO_TARGET = 100.0
 
 def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[str]:
     """Per world, how many times below ``hold``'s mean MSE the best pure RL agent's is, on its worst task."""
-    rl = [a for a in agents if a.partition(":")[0] in RL_ALGOS]
+    rl = [a for a in agents if a.partition(":")[0] in ALGOS]
     if not rl or "hold" not in agents:
         return []
     out = [
@@ -411,7 +411,7 @@ def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[
 
 
 def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
-    rl = [a for a in agents if a.partition(":")[0] in RL_ALGOS]
+    rl = [a for a in agents if a.partition(":")[0] in ALGOS]
     if not rl:
         return []
     out = [

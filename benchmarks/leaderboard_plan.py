@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypedDict
 
-from agents.rl.common import load_config
+from agents.rl.common import ALGOS, load_config
 from benchmarks.jobs import (
     RAND_TRAIN_ENV,
-    RL_ALGOS,
     TRAIN_ENV,
     VARIANTS,
     job_id,
@@ -32,7 +31,7 @@ TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
 CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
-DEFAULT_AGENTS = (*CLASSICAL, *RL_ALGOS)
+DEFAULT_AGENTS = (*CLASSICAL, *ALGOS)
 """The board's agents: the reference controllers and the RL track's algorithms, every one of them
 trained in the same MDP (``agents/rl/hyperparams/``). The shipped checkpoints (``sac:shipped``...)
 were trained in other MDPs, each its own: ``--agents`` still runs them, the default board does not."""
@@ -76,7 +75,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in ALGOS)),
         cost="56 minutes on 2 workers, measured on 2026-12-22 (30 training runs: 5 seeds x 3 algorithms on "
         "CDRA-Track-v0 and on the randomised plant; 444 evaluations)",
     ),
@@ -86,7 +85,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in RL_ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in ALGOS)),
         cost="about 3 hours on 2 workers, an estimate from the quick budget's training speeds (30 training runs at "
         "rl-zoo's scale for continuous control: 1M env steps for PPO, 300k for SAC and TD3); not yet run",
     ),
@@ -96,7 +95,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in RL_ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in ALGOS)),
         cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
         "rand): process-hours, meant for --backend ray on a cluster; not yet run",
     ),
@@ -122,7 +121,7 @@ BUDGETS: dict[str, Budget] = {
 class _TrainJobSpec(TypedDict):
     kind: Literal["train"]
     algo: str
-    """One of ``benchmarks.jobs.RL_ALGOS``."""
+    """One of ``benchmarks.jobs.ALGOS``."""
     env_id: str
     """The registered env it trains on."""
     seed: int
@@ -189,11 +188,11 @@ def parse_agent(spec: str) -> tuple[str, str]:
     name, _, variant = spec.partition(":")
     if name not in agents.REGISTRY:
         raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(agents.names())}")
-    if variant and (name not in RL_ALGOS or variant not in VARIANTS):
+    if variant and (name not in ALGOS or variant not in VARIANTS):
         raise ValueError(
-            f"bad agent spec {spec!r}: only {', '.join(RL_ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
+            f"bad agent spec {spec!r}: only {', '.join(ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
         )
-    return name, variant or ("budget" if name in RL_ALGOS else "")
+    return name, variant or ("budget" if name in ALGOS else "")
 
 
 def _check_outside(spec: str, kind: str) -> None:
@@ -222,7 +221,7 @@ def plan(
     evals: list[EvalJob] = []
     for spec in agents:
         name, variant = parse_agent(spec)
-        learning = name in RL_ALGOS and variant != "shipped"
+        learning = name in ALGOS and variant != "shipped"
         for seed in range(seeds) if learning else [0]:
             for task in tasks:
                 if variant == "task" and task not in PAPER_TASKS:
