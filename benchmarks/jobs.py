@@ -126,12 +126,17 @@ _FACTORY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za
 def outside_kind(spec: str) -> str | None:
     """Whether an agent spec names an agent from outside the project: ``"factory"`` for
     ``module:factory`` (the module importable, ``factory()`` returning a policy of
-    ``cdra_gym.evaluation.as_agent``), ``"sb3"`` for the path of a stable-baselines3 model (``.zip``);
-    None for the built-in names (``agents.REGISTRY``, with their RL variants)."""
+    ``cdra_gym.evaluation.as_agent``), ``"sb3"`` for the path of a stable-baselines3 model (``.zip``),
+    ``"zoo"`` for an rl-baselines3-zoo run directory (``LOG/ALGO/ENV_N``, evaluated in its recipe's
+    action mode and wrappers: ``agents.rl.policy.zoo_config``); None for the built-in names
+    (``agents.REGISTRY``, with their RL variants)."""
     import agents
+    from agents.rl.policy import zoo_run
 
     if spec.endswith(".zip"):
         return "sb3"
+    if zoo_run(spec) is not None:
+        return "zoo"
     if _FACTORY.match(spec) and spec.partition(":")[0] not in agents.REGISTRY:
         return "factory"
     return None
@@ -168,8 +173,13 @@ def load_outside(spec: str) -> Any:
         if not path.is_file():
             raise FileNotFoundError(f"no stable-baselines3 model at {path}")
         return sb3_class(path).load(path, device="cpu")
+    if kind == "zoo":
+        from agents.rl.policy import SB3Agent, zoo_config
+
+        _, meta = zoo_config(spec)
+        return SB3Agent(meta["config"]["algo"], spec, name=spec)
     if kind != "factory":
-        raise ValueError(f"{spec!r} is not an outside agent (module:factory or a model .zip)")
+        raise ValueError(f"{spec!r} is not an outside agent (module:factory, an rl-zoo run directory or a model .zip)")
     module, _, attr = spec.partition(":")
     factory = getattr(importlib.import_module(module), attr, None)
     if not callable(factory):

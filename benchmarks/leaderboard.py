@@ -76,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         "(train on the evaluated paper task) or rand (train at the budget on CDRA-Track-Randomized-v0). "
         "An agent from outside the project: MODULE:FACTORY (MODULE importable, e.g. on PYTHONPATH; FACTORY() "
         "returns a callable obs -> action, an SB3 model or an object with reset(env) and act(obs, info); an "
-        "action_mode attribute picks the env's mode, default rate), or the path of a stable-baselines3 model "
+        "action_mode attribute picks the env's mode, default rate), an rl-zoo run directory (LOG/ALGO/ENV_N, "
+        "scored in its recipe's action mode inside its wrappers), or the path of a stable-baselines3 model "
         ".zip (scored in rate mode); see docs/submit.md",
     )
     ap.add_argument(

@@ -204,6 +204,11 @@ def _check_outside(spec: str, kind: str) -> None:
             raise ValueError(f"--agents {spec}: no such model file")
         sb3_class(Path(spec))
         return
+    if kind == "zoo":
+        from agents.rl.policy import zoo_config
+
+        zoo_config(spec)  # ValueError for a run the project cannot evaluate as trained
+        return
     module, _, attr = spec.partition(":")
     try:
         found = importlib.import_module(module)

@@ -212,3 +212,46 @@ def test_a_tuned_trial_is_written_into_the_recipe_block_every_env_of_the_file_sh
     assert "# PPO recipes of the RL track" in path.read_text()  # the file's comments outside the block kept
     text = yaml.safe_load(path.read_text())["_ppo"]["policy_kwargs"]
     assert text == "dict(net_arch={'pi': [64], 'vf': [64]}, activation_fn=nn.ReLU)"  # rl-zoo's own string form
+
+
+# ---------------------------------------------------------------------------- rl-zoo models on the board
+def test_a_model_rl_zoo_trained_on_a_recipe_is_scored_inside_the_recipe_wrappers(tmp_path):
+    """An rl-zoo run directory is an agent (agents.make and the leaderboard's --agents): it acts in the
+    recipe's action mode on the observation inside the recipe's wrappers, exactly as a hand-written
+    loop over the same model does."""
+    pytest.importorskip("rl_zoo3")
+    from stable_baselines3 import SAC
+
+    import agents
+    from benchmarks.jobs import load_outside, outside_kind
+    from cdra_gym.evaluation import evaluate
+
+    cmd = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--gym-packages",
+        "cdra_gym", "-conf", str(recipe_file("sac")), "-n", "160", "--log-folder", str(tmp_path), "--eval-freq",
+        "-1", "--seed", "3", "-params", "learning_starts:80",
+    ]  # fmt: skip
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "sac" / "CDRA-Track-v0_1"
+    agent = agents.make("sac", path=run)
+    assert agent.action_kwargs == {"action_mode": "acceleration", "accel_limit": 20.0}
+    assert agent.training_steps == 160
+    score = evaluate(agent, "CDRA-Rhombus-v0", max_steps=60)
+
+    model = SAC.load(run / "CDRA-Track-v0.zip", device="cpu")
+    env = TrackingErrorGain(gym.make("CDRA-Rhombus-v0", action_mode="acceleration"), gain=20.0)
+    obs, info = env.reset(seed=0)
+    errors = []
+    for _ in range(60):
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, _, _, info = env.step(action)
+        errors.append(info["ref_pos"] - info["ee_pos"])
+    assert score["mse"] == pytest.approx(float(np.mean(np.square(errors))), rel=1e-12)
+
+    assert outside_kind(str(run)) == "zoo"
+    assert load_outside(str(run)).action_kwargs == agent.action_kwargs
+    bad = run / "CDRA-Track-v0" / "config.yml"
+    bad.write_text(bad.read_text().replace("  - - n_envs", "  - - normalize\n    - true\n  - - n_envs"))
+    with pytest.raises(ValueError, match="normalize"):
+        agents.make("sac", path=run)

@@ -294,36 +294,45 @@ def _load_entry(
         raise ValueError(f"{path}: no hyperparameters for env {env_id!r}; have {', '.join(sorted(envs))}")
     if _is_nested(envs):
         return _load_nested(algo, env_id, path, envs[env_id], overrides)
-    hp = dict(envs[env_id])
-    hp.update(overrides or {})
-    bad = [k for k in _ZOO_UNSUPPORTED if k in hp]
+    cfg, n_timesteps = zoo_entry_config(algo, env_id, {**envs[env_id], **(overrides or {})}, f"{path}: {env_id}")
+    return cfg, n_timesteps, 0
+
+
+def zoo_entry_config(algo: str, env_id: str, entry: dict[str, Any], where: str) -> tuple[TrainConfig, int | None]:
+    """(config, n_timesteps or None) of one rl-zoo hyperparameter entry of ``algo`` on ``env_id``
+    (a recipe file's, or the ``config.yml`` rl-zoo saves beside a model); ValueError naming
+    ``where`` and the key for what the project cannot honour."""
+    hp = dict(entry)
+    bad = [k for k in _ZOO_UNSUPPORTED if hp.get(k)]
     if bad:
-        raise ValueError(f"{path}: {env_id} uses rl-zoo keys the project's trainer does not implement: {bad}")
+        raise ValueError(f"{where} uses rl-zoo keys the project's trainer does not implement: {bad}")
+    for key in _ZOO_UNSUPPORTED:  # present but off (normalize: false, as rl-zoo may save it)
+        hp.pop(key, None)
     policy = hp.pop("policy", "MlpPolicy")
     if policy != "MlpPolicy":
-        raise ValueError(f"{path}: {env_id}.policy must be MlpPolicy, got {policy!r}")
+        raise ValueError(f"{where}: policy must be MlpPolicy, got {policy!r}")
     n_timesteps = hp.pop("n_timesteps", None)
     n_timesteps = None if n_timesteps is None else int(float(n_timesteps))
     n_envs = int(hp.pop("n_envs", 1))
     if n_envs < 1:
-        raise ValueError(f"{path}: {env_id}.n_envs must be >= 1, got {n_envs}")
+        raise ValueError(f"{where}: n_envs must be >= 1, got {n_envs}")
     env_kwargs = dict(hp.pop("env_kwargs", None) or {})
-    wrappers = _wrappers(hp.pop("env_wrapper", None), path, env_id)
+    wrappers = _wrappers(hp.pop("env_wrapper", None), where)
     noise_type, noise_std = hp.pop("noise_type", None), hp.pop("noise_std", None)
     if noise_type is not None:
         if noise_type != "normal" or noise_std is None:
-            raise ValueError(f"{path}: {env_id}: only noise_type 'normal' with a noise_std is supported")
+            raise ValueError(f"{where}: only noise_type 'normal' with a noise_std is supported")
         hp["action_noise_std"] = float(noise_std)
     pk = hp.get("policy_kwargs")
     if isinstance(pk, str):
         try:
             hp["policy_kwargs"] = parse_policy_kwargs(pk)
         except ValueError as exc:
-            raise ValueError(f"{path}: {env_id}: {exc}") from None
+            raise ValueError(f"{where}: {exc}") from None
     elif pk is not None and not isinstance(pk, dict):
-        raise ValueError(f"{path}: {env_id}.policy_kwargs must be a mapping or rl-zoo's dict(...) text, got {pk!r}")
-    _check_sb3_keys(algo, hp, f"{path}: {env_id}")
-    return TrainConfig(algo, env_id, env_kwargs, None, n_envs, hp, wrappers), n_timesteps, 0
+        raise ValueError(f"{where}: policy_kwargs must be a mapping or rl-zoo's dict(...) text, got {pk!r}")
+    _check_sb3_keys(algo, hp, where)
+    return TrainConfig(algo, env_id, env_kwargs, None, n_envs, hp, wrappers), n_timesteps
 
 
 def parse_policy_kwargs(text: str) -> dict[str, Any]:
@@ -354,7 +363,7 @@ def parse_policy_kwargs(text: str) -> dict[str, Any]:
     return out
 
 
-def _wrappers(spec: Any, path: Path, env_id: str) -> tuple[tuple[str, dict[str, Any]], ...]:
+def _wrappers(spec: Any, where: str) -> tuple[tuple[str, dict[str, Any]], ...]:
     """An rl-zoo ``env_wrapper`` (a name, or a list of names and {name: kwargs}) as (name, kwargs)."""
     from cdra_gym.wrappers import wrapper_class
 
@@ -369,11 +378,11 @@ def _wrappers(spec: Any, path: Path, env_id: str) -> tuple[tuple[str, dict[str, 
             name, kwargs = next(iter(item.items()))
             kwargs = dict(kwargs or {})
         else:
-            raise ValueError(f"{path}: {env_id}.env_wrapper entries are names or {{name: kwargs}}, got {item!r}")
+            raise ValueError(f"{where}: env_wrapper entries are names or {{name: kwargs}}, got {item!r}")
         try:
             wrapper_class(name)
         except ValueError as exc:
-            raise ValueError(f"{path}: {env_id}.env_wrapper: {exc}") from None
+            raise ValueError(f"{where}: env_wrapper: {exc}") from None
         out.append((name, kwargs))
     return tuple(out)
 

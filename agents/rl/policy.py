@@ -1,7 +1,9 @@
 """Trained stable-baselines3 policies as agents: ``agents.make("sac", path=...)``.
 
 ``path`` is a training output directory (``model.zip`` + ``config.json``, as written by
-``agents.rl.train``) or a model ``.zip`` with its ``.json`` config beside it (the shipped
+``agents.rl.train``), a run directory of rl-baselines3-zoo (``LOG/ALGO/ENV_N/``, holding ``ENV.zip``
+and ``ENV/config.yml``: a model ``python -m rl_zoo3.train`` trained on a recipe, evaluated inside the
+same wrappers), or a model ``.zip`` with its ``.json`` config beside it (the shipped
 checkpoints in ``agents/rl/checkpoints/``: ``<algo>-<env id>.zip`` and ``.json``). Without
 ``path``, the shipped checkpoint trained on CDRA-Track-v0 is used; a missing one raises
 FileNotFoundError saying how to train it. A truncated or mismatched model or config raises
@@ -11,13 +13,14 @@ ValueError naming the file and what is wrong with it.
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class
+from agents.rl.common import ALGOS, PolicyTransform, TrainConfig, algo_class, zoo_entry_config
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT
 
 CHECKPOINTS = Path(__file__).with_name("checkpoints")
@@ -44,6 +47,64 @@ def resolve(path: Path | str) -> tuple[Path, Path]:
     return model, config
 
 
+ZOO_ORDERED_DICT = "tag:yaml.org,2002:python/object/apply:collections.OrderedDict"
+"""The tag rl-zoo's saved YAML (args.yml, config.yml) wraps its mappings in."""
+
+
+def _read_zoo_yaml(path: Path) -> dict[str, Any]:
+    """One of rl-zoo's saved YAML files, read safely: its OrderedDict tag becomes a dict, any other
+    Python tag is an error."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_constructor(ZOO_ORDERED_DICT, lambda loader, node: dict(loader.construct_sequence(node, deep=True)[0]))
+    try:
+        data = yaml.load(path.read_text(), Loader=Loader)  # noqa: S506 (a SafeLoader with one extra constructor)
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: not an rl-zoo record ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not an rl-zoo record (a {type(data).__name__})")
+    return data
+
+
+def zoo_run(path: Path | str) -> tuple[Path, Path] | None:
+    """(model zip, ENV/ folder) of an rl-zoo run directory, or None when ``path`` is not one."""
+    path = Path(path)
+    if not path.is_dir():
+        return None
+    for model in sorted(path.glob("*.zip")):
+        saved = path / model.stem
+        if (saved / "args.yml").is_file() and (saved / "config.yml").is_file():
+            return model, saved
+    return None
+
+
+def zoo_config(path: Path | str) -> tuple[Path, dict[str, Any]]:
+    """(model zip, meta as a config.json holds it) of an rl-zoo run directory: the algorithm and env
+    from its args.yml, the hyperparameters, env arguments and wrappers from its config.yml (the env
+    arguments of rl-zoo's --env-kwargs replace the recipe's, as rl-zoo does). ValueError for what
+    the project cannot evaluate as trained (VecNormalize, frame stacking, another policy)."""
+    found = zoo_run(path)
+    if found is None:
+        raise FileNotFoundError(f"{path} is not an rl-zoo run directory (ENV.zip beside ENV/args.yml and config.yml)")
+    model, saved = found
+    args = _read_zoo_yaml(saved / "args.yml")
+    config = _read_zoo_yaml(saved / "config.yml")
+    if args.get("env_kwargs"):
+        config["env_kwargs"] = args["env_kwargs"]
+    algo, env_id = str(args.get("algo")), str(args.get("env"))
+    cfg, _ = zoo_entry_config(algo, env_id, config, f"{saved / 'config.yml'}")
+    with zipfile.ZipFile(model) as z:
+        data = json.loads(z.read("data"))
+    return model, {
+        "config": cfg.to_dict(),
+        "seed": args.get("seed"),
+        "num_timesteps": int(data.get("num_timesteps", 0)),
+    }
+
+
 CONFIG_KEYS = ("algo", "env_id", "env_kwargs", "transform", "n_envs", "hyperparams")
 """What a config.json's "config" holds (TrainConfig.to_dict); env_kwargs carries the action mode."""
 
@@ -66,7 +127,6 @@ def read_config(path: Path) -> dict[str, Any]:
 def load_model(algo: str, path: Path):
     """The SB3 model of ``algo`` in the zip at ``path``; ValueError naming the file when it is not
     a zip (e.g. truncated) or not an SB3 model of that algorithm."""
-    import zipfile
 
     try:  # a truncated zip may still open, on the directory of the torch zip nested in it
         with zipfile.ZipFile(path) as z:
@@ -137,8 +197,12 @@ class SB3Agent:
         import torch
 
         torch.set_num_threads(1)
-        model_path, config_path = resolve(path)
-        meta = read_config(config_path)
+        if zoo_run(path) is not None:
+            model_path, meta = zoo_config(path)
+            config_path = Path(path)
+        else:
+            model_path, config_path = resolve(path)
+            meta = read_config(config_path)
         try:
             self.cfg = TrainConfig.from_dict(meta["config"])
         except (AttributeError, KeyError, TypeError, ValueError) as exc:
