@@ -55,6 +55,8 @@ PAGES: tuple[Page, ...] = (
                              "leaderboard/leaderboard.json"),
          "benchmarks.mpc_adaptive:render_page", "python -m benchmarks.mpc_adaptive"),
     Page("presets.md", ("presets.json",), "benchmarks.presets:render_page", "python -m benchmarks.presets"),
+    Page("rl_track_tuning.md", ("rl_track_tuning/sac-CDRA-Track-v0.json",), "agents.rl.tune:render_page",
+         "python -m agents.rl.tune --algo sac --env CDRA-Track-v0 --trials 12 --timesteps 20000 --out runs/tune"),
     Page("rl_tuning.md", ("rl_tuning/sweep.json",), "agents.rl.sweep:render_tuning_page",
          "python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md"),
     Page("rl_tuning_accel.md", ("rl_tuning_accel/sweep.json",), "agents.rl.sweep:render_tuning_accel_page",

@@ -129,6 +129,7 @@ RECIPES: dict[str, Recipe] = {
         ("python -m agents.rl.tune --algo sac --env CDRA-Track-v0 --trials 12 --timesteps 20000 --out runs/tune",),
         lambda t: [["agents.rl.tune", "--algo", "sac", "--trials", "1", "--timesteps", "64", "--out", f"{t}/tune",
                     "--conf", _tiny_hyperparams(t), "--docs", f"{t}/docs/rl_track_tuning.md"]],
+        ("rl_track_tuning.md",),
     ),
     "rl_sweep": Recipe(
         ("python -m agents.rl.sweep --out runs/sweep --docs docs/rl_tuning.md",),

@@ -139,8 +139,9 @@ def render_studies(store: Path) -> str:
         "optuna search (`rl_zoo3.train -optimize`: its samplers, TPE, the median pruner) over the RL track's recipe "
         "(`agents/rl/hyperparams/`), each trial trained for the study's env steps and scored by rl-zoo's mean "
         "evaluation return on fresh, unseeded references of the training env, never on the paper tasks or the "
-        "leaderboard's held-out references. The value is that mean return (higher is better; the reward is "
-        "-tracking_weight times the tracking error in m, per 5 ms step).",
+        "leaderboard's held-out references. The value is that mean return over rl-zoo's evaluation episodes "
+        "(higher is better; the reward is -tracking_weight (10) times the tracking error in m, per 5 ms step: "
+        "-4000 over a 5 s reference is a mean error of 0.4 m).",
     ]
     records = [json.loads(p.read_text()) for p in sorted(store.glob("*.json"))]
     if not records:
@@ -164,11 +165,18 @@ def render_studies(store: Path) -> str:
         ranked = sorted(rec["trials"], key=lambda t: (t["value"] is None, -(t["value"] or 0.0)))
         for t in ranked:
             value = "-" if t["value"] is None else f"{t['value']:.1f}"
+            state = "interrupted (RUNNING in the journal)" if t["state"] == "RUNNING" else t["state"]
             dur = "-" if t["duration_s"] is None else f"{t['duration_s']:.0f}"
             hp = ", ".join(f"{k}={v}" for k, v in t["hyperparams"].items())
-            lines.append(f"| {t['number']} | {t['state']} | {value} | {dur} | {hp} |")
+            lines.append(f"| {t['number']} | {state} | {value} | {dur} | {hp} |")
         if best is not None:
             lines += ["", f"Best: trial {best['number']}, value {best['value']:.1f}."]
+        lines += [
+            "",
+            "rl-zoo scores only the hyperparameters its samplers draw, so the recipe's own setting is not among "
+            "the trials: whether the best trial beats it is not measured here. Train times are wall times on a "
+            "shared machine.",
+        ]
     return "\n".join(lines) + "\n"
 
 
