@@ -79,8 +79,7 @@ def export_study(algo: str, env_id: str, out: Path, meta: dict[str, Any]) -> dic
 
 def _yamlable(hp: dict[str, Any]) -> dict[str, Any]:
     """rl-zoo's converted hyperparameters with the activation class as its rl-zoo name (``nn.ReLU``)."""
-    out = json.loads(json.dumps(hp, default=lambda x: f"nn.{x.__name__}"))
-    return out
+    return json.loads(json.dumps(hp, default=lambda x: f"nn.{x.__name__}"))
 
 
 def best_trial(record: dict[str, Any]) -> dict[str, Any] | None:
@@ -102,7 +101,7 @@ def write_recipe(algo: str, hyperparams: dict[str, Any], path: Path | None = Non
     lines = path.read_text().splitlines()
     head = lines.index(f"_{algo}: &{algo}")
     end = next((i for i in range(head + 1, len(lines)) if not lines[i].startswith(" ")), len(lines))
-    block = {k: v for k, v in _block_items(lines[head + 1 : end]).items()}
+    block = _block_items(lines[head + 1 : end])
     for key, value in hyperparams.items():
         block[key] = policy_kwargs_text(value) if key == "policy_kwargs" else value
     new = [f"  {k}: {json.dumps(v) if isinstance(v, str) else _scalar(v)}" for k, v in block.items()]
@@ -237,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         import rl_zoo3
 
         meta = {
-            "command": " ".join(["python", *cmd[1:]]),
+            "command": " ".join(["python", *cmd[1:]]).replace(f"{REPO}/", ""),
             "timesteps": args.timesteps,
             "rl_zoo3": rl_zoo3.__version__,
             "optuna": optuna.__version__,
