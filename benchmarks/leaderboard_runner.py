@@ -154,35 +154,33 @@ def reusable(
     reused: dict[str, dict] = {}
     rerun: dict[str, str] = {}
     faults = faults or {}
+
+    def stored(job: TrainJob | EvalJob) -> dict | None:
+        """The job's stored result if nothing so far forbids its reuse (else the reason goes to rerun)."""
+        jid = job_id(job)
+        if jid in faults:
+            rerun[jid] = faults[jid]
+        elif jid in done:
+            diff = spec_diff(done[jid].get("job"), job)
+            if not diff:
+                return done[jid]
+            rerun[jid] = f"spec changed ({', '.join(diff)})"
+        return None
+
     for job in train_jobs:
-        jid = job_id(job)
-        if jid in faults:
-            rerun[jid] = faults[jid]
+        if (res := stored(job)) is None:
             continue
-        if jid not in done:
-            continue
-        diff = spec_diff(done[jid].get("job"), job)
-        marker = Path(job["dir"]) / MODEL_SPEC
-        if diff:
-            rerun[jid] = f"spec changed ({', '.join(diff)})"
-        elif not (Path(job["dir"]) / "model.zip").exists() or not marker.exists():
-            rerun[jid] = f"no model in {job['dir']}"
+        if not (Path(job["dir"]) / "model.zip").exists() or not (Path(job["dir"]) / MODEL_SPEC).exists():
+            rerun[job_id(job)] = f"no model in {job['dir']}"
         else:
-            reused[jid] = {**done[jid], "dir": job["dir"]}
+            reused[job_id(job)] = {**res, "dir": job["dir"]}
     for job in eval_jobs:
-        jid = job_id(job)
-        if jid in faults:
-            rerun[jid] = faults[jid]
+        if (res := stored(job)) is None:
             continue
-        if jid not in done:
-            continue
-        diff = spec_diff(done[jid].get("job"), job)
-        if diff:
-            rerun[jid] = f"spec changed ({', '.join(diff)})"
-        elif job.get("needs") and job["needs"] not in reused:
-            rerun[jid] = f"its training {job['needs']} runs again"
+        if job.get("needs") and job["needs"] not in reused:
+            rerun[job_id(job)] = f"its training {job['needs']} runs again"
         else:
-            reused[jid] = done[jid]
+            reused[job_id(job)] = res
     return reused, rerun
 
 
