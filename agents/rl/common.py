@@ -204,6 +204,16 @@ class TrainConfig:
             env = wrapper_class(path)(env, **kwargs)
         return env
 
+    def observation_chain(self, env: gym.Env) -> list[gym.ObservationWrapper]:
+        """The config's wrappers built around ``env``, innermost first: applying each one's
+        ``observation`` in turn gives what the network sees (for one observation or a batch)."""
+        chain: list[gym.ObservationWrapper] = []
+        wrapped = self.wrap(env)
+        while isinstance(wrapped, gym.ObservationWrapper):
+            chain.insert(0, wrapped)
+            wrapped = wrapped.env
+        return chain
+
     def mdp(self) -> dict[str, Any]:
         """What defines the MDP the policy learns: the env id, its arguments and the wrappers."""
         return {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "wrappers": self.to_dict()["wrappers"]}
@@ -485,15 +495,8 @@ def _vec_observation_wrappers() -> type:
         wrapper's ``observation`` on every arm's observation, the terminal ones too."""
 
         def __init__(self, venv, cfg: TrainConfig) -> None:
-            import gymnasium as gym
-
-            template = cfg.wrap(gym.make(cfg.env_id, **cfg.env_kwargs))
-            self._chain = []
-            env = template
-            while isinstance(env, gym.ObservationWrapper):
-                self._chain.insert(0, env)
-                env = env.env
-            super().__init__(venv, observation_space=template.observation_space)
+            self._chain = cfg.observation_chain(gym.make(cfg.env_id, **cfg.env_kwargs))
+            super().__init__(venv, observation_space=self._chain[-1].observation_space)
 
         def _obs(self, obs: np.ndarray) -> np.ndarray:
             for w in self._chain:

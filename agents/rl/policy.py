@@ -245,16 +245,13 @@ class SB3Agent:
                     f"{self.transform.preview_length}), env gives {env.observation_space.shape}"
                 )
         else:
-            wrapped = self.cfg.wrap(env)  # ValueError when a wrapper does not fit the env
-            if wrapped.observation_space.shape != self.model.observation_space.shape:
+            self._chain = self.cfg.observation_chain(env)  # ValueError when a wrapper does not fit the env
+            shape = (self._chain[-1] if self._chain else env).observation_space.shape
+            if shape != self.model.observation_space.shape:
                 raise ValueError(
                     f"{self.name} takes observations of shape {self.model.observation_space.shape}, the env inside "
-                    f"its wrappers gives {wrapped.observation_space.shape}"
+                    f"its wrappers gives {shape}"
                 )
-            self._chain = []
-            while isinstance(wrapped, gym.ObservationWrapper):
-                self._chain.insert(0, wrapped)
-                wrapped = wrapped.env
         self._prev = np.zeros(3, np.float32)
         self._held, self._held_for = None, 0
 

@@ -231,7 +231,7 @@ def train(
     prior_wall = 0.0
     meta = _read_meta(meta_path) if resume else None
     if meta is not None:
-        if meta.get("finished") and meta.get("num_timesteps", 0) >= timesteps and (out / "model.zip").exists():
+        if finished_run(out, timesteps) is not None:
             return meta
         prior_wall = float(meta.get("wall_time_s", 0.0))
     elif resume:
