@@ -66,8 +66,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=SUITES["smoke"].heldout_seeds,
         heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="about 4 minutes on 2 workers, 196 s measured on 2026-12-22 (123 jobs: every task in every world, 3 tiny "
-        "trainings: it proves the pipeline, not the policies)",
+        cost="a few minutes on 2 workers (123 jobs: every task in every world, 3 tiny trainings: it proves the "
+        "pipeline, not the policies)",
     ),
     "quick": Budget(
         "quick",
@@ -76,8 +76,8 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
         agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in ALGOS)),
-        cost="56 minutes on 2 workers, measured on 2026-12-22 (30 training runs: 5 seeds x 3 algorithms on "
-        "CDRA-Track-v0 and on the randomised plant; 444 evaluations)",
+        cost="within an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
+        "randomised plant; 444 evaluations)",
     ),
     "standard": Budget(
         "standard",

@@ -100,7 +100,6 @@ def test_a_recipe_the_trainer_cannot_honour_is_refused_naming_the_key(tmp_path):
 def test_rl_zoo_trains_each_recipe_and_reads_what_the_project_trainer_reads(algo, tmp_path):
     """`python -m rl_zoo3.train --algo ALGO --env ID --gym-packages cdra_gym -conf agents/rl/hyperparams/ALGO.yml`
     on a tiny -n: it trains, and the hyperparameters it resolved are the project trainer's."""
-    pytest.importorskip("rl_zoo3")
     tiny = {
         "ppo": ["n_steps:16", "batch_size:32", "n_epochs:1"],
         "sac": ["learning_starts:50"],
@@ -219,7 +218,6 @@ def test_a_model_rl_zoo_trained_on_a_recipe_is_scored_inside_the_recipe_wrappers
     """An rl-zoo run directory is an agent (agents.make and the leaderboard's --agents): it acts in the
     recipe's action mode on the observation inside the recipe's wrappers, exactly as a hand-written
     loop over the same model does."""
-    pytest.importorskip("rl_zoo3")
     from stable_baselines3 import SAC
 
     import agents
