@@ -97,13 +97,14 @@ STEP_STEPS = 400
 
 
 def _step_params(k: float, zeta: float) -> ArmParams:
-    """No gravity, backlash or joint friction, and a slip tension too high to matter: the cables
-    are linear spring-dampers."""
+    """No gravity, backlash or joint friction, and a slip tension no stretch can reach (1e7 N m,
+    10 rad at k = 1e6 N m/rad, past ``ArmParams.max_cable_stretch``): the cables are linear
+    spring-dampers."""
     return ArmParams(
         gravity=0.0,
         backlash=0.0,
         joint_damping=0.0,
-        cable_max_tension=1e7,
+        cable_max_tension=1e8,
         cable_stiffness=k,
         cable_damping=_damping(k, zeta),
     )

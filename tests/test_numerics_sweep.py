@@ -125,14 +125,14 @@ def _project_sets() -> dict[str, dict]:
         box = world.randomize
         for corner in itertools.product(*((b[0], b[1]) for b in box.values())):
             sets[f"{name} {corner}"] = dict(zip(box, corner, strict=True))
-    # tests/test_cables.py's step responses: a 1e6 N m cap that the k = 1e6 cables reach only when
-    # a link is held about a radian from its pulley
+    # tests/test_cables.py's step responses: a 1e7 N m cap that no stretch of the k = 1e6 cables
+    # reaches (10 rad)
     for zeta in np.logspace(np.log10(0.05), np.log10(50.0), 13):
         sets[f"step k=1e6 zeta={zeta:.3g}"] = {
             "gravity": 0.0,
             "backlash": 0.0,
             "joint_damping": 0.0,
-            "cable_max_tension": 1e7,
+            "cable_max_tension": 1e8,
             "cable_stiffness": 1e6,
             "cable_damping": _damping(1e6, zeta),
         }
@@ -225,25 +225,31 @@ def _is_refused(fields: dict) -> bool:
     return False
 
 
+_SLIPPING_STIFF = {
+    "gravity": 0.0,
+    "backlash": 0.0,
+    "joint_damping": 0.0,
+    "cable_max_tension": 1e7,
+    "cable_stiffness": 1e6,
+    "cable_damping": _damping(1e6, 50.0),
+}
+"""A k = 1e6 N m/rad cable at damping ratio 50 with a 1e6 N m cap, which it reaches only when a link
+is held a radian from its pulley: at the default 2 pymunk steps it diverged at 3.2 s of bang-bang at
+the rate limit while ``ArmParams.step_numbers`` left that rare slip out (before ``max_cable_stretch``)."""
+
+
+def test_a_stiff_cable_that_can_slip_is_refused_at_construction_naming_the_slip_tension():
+    with pytest.raises(ValueError, match=r"cable_max_tension.*raise substeps to (\d+)"):
+        ArmSim(ArmParams(**_SLIPPING_STIFF))
+    with pytest.raises(ValueError, match="cable_max_tension"):
+        gym.make("CDRA-Rhombus-v0", params=_SLIPPING_STIFF)
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="accepted, not covered: a k = 1e6 cable with a 1e6 N m cap slips only when held far from "
-    "its pulley (ArmParams.step_numbers leaves that slip out) and then diverges",
-    strict=False,
-)
-def test_known_gap_a_rarely_slipping_stiff_cable_under_square_wave_rate_actions():
-    """tests/test_cables.py's k = 1e6 N m/rad cable at damping ratio 50 with a 1e6 N m cap: accepted
-    (the project uses it), it diverges within 4000 steps of bang-bang at the rate limit."""
-    p = ArmParams(
-        gravity=0.0,
-        backlash=0.0,
-        joint_damping=0.0,
-        cable_max_tension=1e7,
-        cable_stiffness=1e6,
-        cable_damping=_damping(1e6, 50.0),
-    )
-    sim = ArmSim(p)
-    state = sim.state()
-    for n in range(4000):
-        action = np.sign(np.sin(n / (7 + 13 * np.arange(3))))
-        state = sim.step(pulley_targets(action, "rate", state.pulley_angles, state.pulley_velocities, p))
+def test_the_substeps_the_refusal_names_hold_the_slipping_stiff_cable():
+    """The substeps the refusal names give 20 s of every sweep drive without divergence, the chain
+    whole and the stops hard, slips included (the square wave drives each cable to its cap)."""
+    with pytest.raises(ValueError, match=r"raise substeps to (\d+)") as err:
+        ArmSim(ArmParams(**_SLIPPING_STIFF))
+    substeps = int(re.search(r"raise substeps to (\d+)", str(err.value)).group(1))
+    assert _refused_or_runs({**_SLIPPING_STIFF, "substeps": substeps}, SWEEP_DRIVES) == "ran"

@@ -243,13 +243,11 @@ class ArmParams:
           with up to G = gravity * (the chain's weight times its lever about joint C). Past it the
           links sweep across their stops and deadband edges within one step: the Newton iteration
           runs out (``link_mass=1e-4``: 189 rad), gravity taken at the start of the step is far off
-          (``gravity=1e6``: 379 rad). F_slip is F for a
-          cable that slips in the ordinary run of the arm: its slip stretch F / k is below the
-          pulley's travel in one control step (pulley_rate_limit), or its slip speed F / c below the
-          pulleys' top speed (pulley_max_speed). A cable that slips only when a link is held far from
-          its pulley counts 0 (tests/test_cables.py's k = 1e6 N m/rad cables with a 1e6 N m cap,
-          which the project uses): that rare slip is not covered, and it can diverge when it comes
-          (tests/test_numerics_sweep.py, the known gap).
+          (``gravity=1e6``: 379 rad). F_slip is F for a cable that can slip at all: its slip
+          stretch F / k is below the largest stretch the arm can give it (``max_cable_stretch``: a
+          pulley at one end of its range, its link at the far joint limits), or its slip speed
+          F / c below the pulleys' top speed (pulley_max_speed). A cable that cannot reach its cap
+          counts 0.
         * ``inertia_change`` = kappa h pulley_max_speed <= ``MAX_INERTIA_CHANGE``: how much the mass
           matrix changes, relative to itself, over a step in which the links turn at the pulleys'
           top speed: the error of taking it at the start of the step (``payload_mass=20``: 1.75).
@@ -276,11 +274,18 @@ class ArmParams:
         return self.gravity * (m * length / 2 + (2 * m + self.payload_mass) * length)
 
     @property
+    def max_cable_stretch(self) -> float:
+        """The largest stretch of a cable past its deadband edge that the arm can reach, in rad:
+        pulley A at one end of its range and link A, whose absolute angle is the sum of three
+        joint angles, at the other end of the joint limits (pulley_range + 3 joint_limit -
+        backlash / 2)."""
+        return self.pulley_range + 3 * self.joint_limit - self.backlash / 2
+
+    @property
     def _slip_torque(self) -> float:
-        """The slip torque F where a cable slips in the ordinary run of the arm, else 0 (see
-        ``step_numbers``)."""
+        """The slip torque F where a cable can slip, else 0 (see ``step_numbers``)."""
         cap = self.cable_max_torque
-        slips = cap / self.cable_stiffness < self.pulley_rate_limit or cap / self.cable_damping < self.pulley_max_speed
+        slips = cap / self.cable_stiffness < self.max_cable_stretch or cap / self.cable_damping < self.pulley_max_speed
         return cap if slips else 0.0
 
     def _check_step_numbers(self, n: int) -> None:
