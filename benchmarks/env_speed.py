@@ -102,13 +102,23 @@ def _randomized_corners() -> list[dict]:
     ]
 
 
-def _slowest_corner(steps: int) -> tuple[dict, float]:
-    """The corner of the Randomized box whose env steps slowest (each timed briefly), and its name."""
-    timed = []
+CORNER_SCANS = 2
+"""How many times each corner is timed by the scan that picks the slowest one."""
+
+
+def _slowest_corner(steps: int) -> tuple[dict, dict[str, float]]:
+    """The corner of the Randomized box whose env steps slowest, and each corner's steps/s: every
+    corner timed ``CORNER_SCANS`` times over ``steps`` steps, each judged by its fastest timing (the
+    one the machine's load hit least)."""
+    scan: dict[str, float] = {}
     for pin in _randomized_corners():
-        timed.append((_time_env("CDRA-Rhombus-Randomized-v0", max(200, steps // 10), randomize=pin), pin))
-    speed, pin = min(timed, key=lambda t: t[0])
-    return {k: v[0] for k, v in pin.items()}, speed
+        best = max(_time_env(CORNER_ENV, steps, randomize=pin) for _ in range(CORNER_SCANS))
+        scan[json.dumps({k: v[0] for k, v in pin.items()})] = best
+    slowest = min(scan, key=scan.__getitem__)
+    return json.loads(slowest), scan
+
+
+CORNER_ENV = "CDRA-Rhombus-Randomized-v0"
 
 
 PREVIOUS = "86ddbde"
@@ -229,8 +239,10 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
     prev: dict[str, list[float]] = {i: [] for i in world_ids} if previous else {}
     batch: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
     pool: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
-    corners: list[tuple[dict, float]] = []
+    corner_speeds: list[float] = []
     machine_before = stored.machine()
+    corner_pin, corner_scan = _slowest_corner(max(200, steps // 10))
+    corner_box = {k: (v, v) for k, v in corner_pin.items()}
     try:
         for r in range(repeats):  # interleaved, so that the machine's load hits every entry alike
             for name, fn in singles.items():
@@ -243,12 +255,11 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
                 p = _time_envpool(n, batch_steps)
                 if p is not None:
                     pool[str(n)].append(p)
-            corners.append(_slowest_corner(steps))
+            corner_speeds.append(_time_env(CORNER_ENV, steps, randomize=corner_box))
             print(f"repeat {r + 1}/{repeats} done", flush=True)
     finally:
         if previous:
             previous.close()
-    corner_pin, _ = min(corners, key=lambda c: c[1])
     return {
         "settings": {"steps": steps, "repeats": repeats, "baseline": baseline, "batch_steps": batch_steps},
         "git_revision": git_revision(),
@@ -256,7 +267,12 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
         "machine": {**machine_before, "load_average_1min_after": stored.machine()["load_average_1min"]},
         "single": samples,
         "previous": prev,
-        "randomized_slowest_corner": {"params": corner_pin, "steps_per_s": [c[1] for c in corners]},
+        "randomized_slowest_corner": {
+            "params": corner_pin,
+            "steps_per_s": corner_speeds,
+            "scan_steps": max(200, steps // 10),
+            "scan_steps_per_s": corner_scan,
+        },
         "batch": batch,
         "envpool": {k: v for k, v in pool.items() if v},
         "split_us": _split(steps),
@@ -305,8 +321,12 @@ def render(data: dict) -> str:
     pin = ", ".join(f"{k}={v:g}" for k, v in corner["params"].items())
     lines += [
         "",
-        f"The Randomized world's slowest corner of its box ({pin}, CDRA-Rhombus-Randomized-v0 pinned there): "
-        f"{corner_speed:,.0f} steps/s (median over the repeats of the slowest of the 16 corners).",
+        f"The Randomized world's slowest corner of its box ({pin}, {CORNER_ENV} pinned there): "
+        f"{corner_speed:,.0f} steps/s, timed as every env above ({data['settings']['steps']} steps, one "
+        f"episode, in each repeat). The corner was picked by a scan of the {len(corner['scan_steps_per_s'])} "
+        f"corners, each timed {CORNER_SCANS} times over its first {corner['scan_steps']} steps: from "
+        f"{min(corner['scan_steps_per_s'].values()):,.0f} to {max(corner['scan_steps_per_s'].values()):,.0f} "
+        "steps/s.",
         "",
         "## Batched: one compiled call steps every arm",
         "",

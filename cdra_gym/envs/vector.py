@@ -105,6 +105,8 @@ class CDRAVectorEnv(VectorEnv):
         self._pool = SpacePool()
         self._groups_version = -1
         self._groups: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._grouped = np.zeros(n, dtype=np.bool_)
+        """Which arms the groups step (rebuilt with them)."""
         for i, e in enumerate(self.envs):
             rows = slice(i, i + 1)
             e._bind_rows(
@@ -165,12 +167,13 @@ class CDRAVectorEnv(VectorEnv):
         a = action_array(actions, "actions")
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
-        over = self._ti[:, K.I_T] >= self._ti[:, K.I_LEN] - 1
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
-            for i in np.flatnonzero(self._needs_reset):
-                self.envs[i].reset()
+            if self._needs_reset.any():
+                for i in np.flatnonzero(self._needs_reset):
+                    self.envs[i].reset()
             active = ~self._needs_reset
         else:
+            over = self._ti[:, K.I_T] >= self._ti[:, K.I_LEN] - 1
             if over.any():
                 i = int(np.flatnonzero(over)[0])
                 raise RuntimeError(f"arm {i}'s episode was truncated; reset it (reset_mask) before step()")
@@ -251,9 +254,9 @@ class CDRAVectorEnv(VectorEnv):
                 np.array(starts, dtype=np.int64),
             )
             self._groups_version = self._pool.version
-        grouped = np.zeros(self.num_envs, dtype=np.bool_)
-        grouped[self._groups[1]] = True
-        if not np.array_equal(grouped, active):
+            self._grouped = np.zeros(self.num_envs, dtype=np.bool_)
+            self._grouped[self._groups[1]] = True
+        if not np.array_equal(self._grouped, active):
             raise RuntimeError("an arm in a shared pymunk space is not stepped, or a stepped arm is in none")
         return self._groups
 
@@ -271,8 +274,9 @@ class CDRAVectorEnv(VectorEnv):
         out["step"] = self._ti[:, K.I_T].copy()
         out["reward_track"] = terms[:, K.R_TRACK].copy()
         out["reward_smooth"] = terms[:, K.R_SMOOTH].copy()
-        for key in list(out):
-            out["_" + key] = np.ones(n, dtype=np.bool_)  # a mask of its own: no two entries share memory
+        masks = np.ones((len(out), n), dtype=np.bool_)  # a row of its own per key: no two entries overlap
+        for key, mask in zip(list(out), masks, strict=True):
+            out["_" + key] = mask
         return out
 
 
