@@ -11,6 +11,7 @@ from gymnasium.envs.registration import register
 
 from cdra_gym.envs.presets import TASKS, WORLDS, entry_name, env_id
 from cdra_gym.physics import ArmParams, ArmSim
+from cdra_gym.tasks import TITLES
 
 __version__ = "0.4.0"
 
@@ -20,7 +21,7 @@ for _task in TASKS:
     register(
         id=env_id(_task),
         entry_point=f"cdra_gym.envs.cdra_env:{TASKS[_task].__name__}",
-        vector_entry_point=f"cdra_gym.envs.vector:{_task.lower()}",
+        vector_entry_point=f"cdra_gym.envs.vector:{TITLES[_task].name}",
     )
 for _world in WORLDS:
     for _task in TASKS:

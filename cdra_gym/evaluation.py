@@ -39,13 +39,12 @@ import numpy as np
 
 import cdra_gym  # noqa: F401  (registers the envs)
 from cdra_gym.envs.presets import WORLDS, env_id
+from cdra_gym.tasks import EVALUATION_TASKS, HELDOUT
 
 EVAL_SEED = 0
 """Env seed of every evaluation episode (held-out reference i meets seed EVAL_SEED + i)."""
-HELDOUT = "heldout"
-"""The task of the held-out random references (run on the Track env of a world)."""
-_BASE_TASKS = {"rhombus": "Rhombus", "circle": "Circle", HELDOUT: "Track"}
-"""Leaderboard task -> the task part of its env id."""
+_BASE_TASKS = {name: t.title for name, t in EVALUATION_TASKS.items()}
+"""Leaderboard task -> the task part of its env id (``cdra_gym.tasks``)."""
 TASK_WORLDS: dict[str, tuple[str, str | None]] = {
     **{base: (base, None) for base in _BASE_TASKS},
     **{f"{base}-{world.lower()}": (base, world) for world in WORLDS for base in _BASE_TASKS},

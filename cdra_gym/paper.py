@@ -5,8 +5,10 @@ benchmarks."""
 from __future__ import annotations
 
 from cdra_gym.envs.presets import env_id
+from cdra_gym.tasks import PAPER_TASKS
+from cdra_gym.tasks import TASKS as _ALL_TASKS
 
-TASKS: dict[str, str] = {"rhombus": env_id("Rhombus"), "circle": env_id("Circle")}
+TASKS: dict[str, str] = {name: env_id(_ALL_TASKS[name].title) for name in PAPER_TASKS}
 """The paper's two tracking tasks (section 3.1) and the ids they are registered under."""
 
 TRACKING_MSE: dict[str, float] = {"rhombus": 1e-4, "circle": 4.99e-5}

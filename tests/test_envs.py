@@ -539,3 +539,24 @@ def test_the_reference_cannot_be_written_through_the_env():
     with pytest.raises(ValueError, match="read-only"):
         env.unwrapped.reference[5] += 1.0
     assert np.array_equal(env.unwrapped.reference, before)
+
+
+def test_every_layer_reads_the_one_task_vocabulary():
+    """The ids, the paper's tasks and the evaluation's tasks are generated from ``cdra_gym.tasks``."""
+    from cdra_gym import ENV_IDS, evaluation, paper
+    from cdra_gym.envs import presets
+    from cdra_gym.tasks import EVALUATION_TASKS, HELDOUT, PAPER_TASKS, TASKS, task
+
+    titles = [t.title for t in TASKS.values()]
+    assert list(presets.TASKS) == titles
+    assert set(ENV_IDS) == {presets.env_id(t, w) for t in titles for w in (None, *presets.WORLDS)}
+    assert {type(gym.make(presets.env_id(t.title)).unwrapped).__name__ for t in TASKS.values()} == {
+        t.env_class for t in TASKS.values()
+    }
+    assert tuple(paper.TASKS) == PAPER_TASKS
+    assert evaluation.TASK_WORLDS.keys() == {
+        name if w is None else f"{name}-{w.lower()}" for name in EVALUATION_TASKS for w in (None, *presets.WORLDS)
+    }
+    assert evaluation.task_env_id(HELDOUT) == "CDRA-Track-v0"
+    with pytest.raises(ValueError, match="rhombus, circle, track"):
+        task("square")

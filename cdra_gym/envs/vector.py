@@ -306,9 +306,15 @@ def _task_entry(task: str) -> Callable[..., CDRAVectorEnv]:
     return entry
 
 
-rhombus = _task_entry("Rhombus")
-circle = _task_entry("Circle")
-track = _task_entry("Track")
+def _register_task_entries() -> None:
+    # one vector entry point per task, a module attribute named as the task (rhombus, circle, track)
+    from cdra_gym.tasks import TASKS
+
+    for t in TASKS.values():
+        globals()[t.name] = _task_entry(t.title)
+
+
+_register_task_entries()
 
 
 def _preset_entry(task: str, world: str) -> Callable[..., CDRAVectorEnv]:
