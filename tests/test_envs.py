@@ -560,3 +560,30 @@ def test_every_layer_reads_the_one_task_vocabulary():
     assert evaluation.task_env_id(HELDOUT) == "CDRA-Track-v0"
     with pytest.raises(ValueError, match="rhombus, circle, track"):
         task("square")
+
+
+def test_the_env_takes_its_plant_as_an_argument():
+    """``plant`` builds each episode's plant: the same task, observation and reward drive it, and a
+    pymunk ArmSim built by the argument gives the env's own episode bit for bit."""
+    from cdra_gym.physics import ArmSim
+
+    built = []
+
+    def plant(params, joint_angles, pulley_angles):
+        sim = ArmSim(params, joint_angles=joint_angles, pulley_angles=pulley_angles)
+        built.append(sim)
+        return sim
+
+    own, given = gym.make("CDRA-Circle-v0"), gym.make("CDRA-Circle-v0", plant=plant)
+    rng = np.random.default_rng(0)
+    for env in (own, given):
+        env.reset(seed=0)
+    for a in rng.uniform(-1, 1, (50, 3)):
+        o1, r1, *_ = own.step(a)
+        o2, r2, *_ = given.step(a)
+        assert np.array_equal(o1, o2) and r1 == r2
+    assert len(built) == 1 and given.unwrapped.sim is built[0]
+    with pytest.raises(ValueError, match="plant must be None or a callable"):
+        gym.make("CDRA-Circle-v0", plant="pymunk")
+    with pytest.raises(ValueError, match="render_mode"):
+        gym.make("CDRA-Circle-v0", plant=plant, render_mode="rgb_array")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -240,6 +240,7 @@ _DOC_COMMON = """
     | smooth_weight | 0.01 | weight of the action-change term |
     | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
     | randomize | None | dict of ArmParams field -> (low, high) drawn uniformly, or (low, high, "log") log-uniformly, on every reset (not control_dt, substeps, solver_iterations) |
+    | plant | None | builds each episode's plant on reset: plant(params, joint_angles, pulley_angles) -> a ``cdra_gym.physics.Plant`` at rest there (a surrogate network, say); None: the pymunk ArmSim. The reference then need not lie in the arm's workspace, and there is no render mode |
 """
 
 _DOC_HISTORY = """
@@ -276,7 +277,9 @@ _DOC_HISTORY = """
       ``randomize`` leaves; a field given in ``params`` on a Randomized id is no longer drawn (it
       was drawn over the user's value); a ``randomize`` that is not a dict raises on a preset id as
       on the others (before, a TypeError); each of the vector env's info masks is an array of its
-      own; ``env.unwrapped.start_joint_angles`` is the pose a reset starts the arm at.
+      own; ``env.unwrapped.start_joint_angles`` is the pose a reset starts the arm at; the
+      ``plant`` argument drives another plant through the same task (a surrogate network needs no
+      subclass of the env).
 """
 
 
@@ -311,7 +314,16 @@ class CDRAEnv(gym.Env):
         smooth_weight: float = 0.01,
         init_noise: float = 0.0,
         randomize: Mapping[str, tuple[float, float]] | None = None,
+        plant: Callable[[ArmParams, np.ndarray, np.ndarray], Plant] | None = None,
     ) -> None:
+        if plant is not None and not callable(plant):
+            raise ValueError(
+                f"plant must be None or a callable (params, joint_angles, pulley_angles) -> Plant, got {plant!r}"
+            )
+        if plant is not None and render_mode is not None:
+            raise ValueError("render_mode draws the pymunk plant: give none with a plant of your own")
+        self.plant = plant
+        """What builds each episode's plant (None: the pymunk ArmSim)."""
         self.base_params = ArmParams.from_any(params)
         self.params = self.base_params
         check_action_mode(action_mode)
@@ -591,7 +603,8 @@ class CDRAEnv(gym.Env):
     def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
         if self._fixed_reference is None:
             raise ValueError("CDRAEnv needs a reference; use CDRA-Track-v0 for random references")
-        _check_reachable(self._fixed_reference, self.params)
+        if self.plant is None:  # a plant of the user's reaches what its model reaches
+            _check_reachable(self._fixed_reference, self.params)
         return self._fixed_reference
 
     def _start_joint_angles(self) -> np.ndarray:
@@ -600,8 +613,9 @@ class CDRAEnv(gym.Env):
 
     def _make_plant(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> Plant:
         """The plant of an episode, built on every reset with ``self.params`` at rest at these
-        angles (rad): the pymunk ArmSim, in this env's rows. Override it to drive another Plant
-        (a surrogate)."""
+        angles (rad): the ``plant`` argument's, or the pymunk ArmSim in this env's rows."""
+        if self.plant is not None:
+            return self.plant(self.params, joint_angles, pulley_angles)
         return ArmSim.in_rows(
             self._plant_rows, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles, pool=self._pool
         )
