@@ -37,6 +37,10 @@ from cdra_gym.physics.sim import FUNCTIONS
 from cdra_gym.provenance import git_revision
 
 BATCH_SIZES = (1, 16, 64, 256, 1024)
+CLOCK = time.process_time
+"""The clock of every step timing: the process's CPU time, which the machine's other load does not
+stretch (the timed code runs on one thread); the first-run cost is wall time, as a user waits it."""
+
 GOALS = {"single": 1.5, "single_stretch": 2.0, "corner": 0.5, "batch_256": 8.0, "batch_256_stretch": 10.0}
 """The targets of issue 20, as ratios to Reacher-v5's single-env steps/s."""
 
@@ -46,12 +50,12 @@ def _time_env(env_id: str, steps: int, **kwargs) -> float:
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(steps)]
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    elapsed = time.perf_counter() - t0
+    elapsed = CLOCK() - t0
     env.close()
     return steps / elapsed
 
@@ -63,10 +67,10 @@ def _time_batch(env_id: str, n: int, arm_steps: int) -> float:
     rng = np.random.default_rng(0)
     steps = max(20, arm_steps // n)
     actions = rng.uniform(-1, 1, (steps, n, 3)).astype(np.float32)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for a in actions:
         envs.step(a)
-    elapsed = time.perf_counter() - t0
+    elapsed = CLOCK() - t0
     envs.close()
     return n * steps / elapsed
 
@@ -88,10 +92,10 @@ def _time_envpool(n: int, arm_steps: int) -> float | None:
     env.reset()
     steps = max(20, arm_steps // n)
     act = np.zeros((n, *env.action_space.shape), dtype=np.float32)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for _ in range(steps):
         env.step(act)
-    return n * steps / (time.perf_counter() - t0)
+    return n * steps / (CLOCK() - t0)
 
 
 def _randomized_corners() -> list[dict]:
@@ -130,11 +134,11 @@ steps = int(sys.argv[1]); out = {}
 for env_id in sys.argv[2:]:
     env = gym.make(env_id); env.reset(seed=0); env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(steps)]
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for a in acts:
         _, _, te, tr, _ = env.step(a)
         if te or tr: env.reset()
-    out[env_id] = steps / (time.perf_counter() - t0)
+    out[env_id] = steps / (time.process_time() - t0)
 print(json.dumps(out))
 """
 
@@ -191,10 +195,10 @@ def _split(steps: int) -> dict[str, float]:
         u._ti[0, _kernels.I_T] = 1
 
     def timed(fn: Callable[[], object]) -> float:
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for _ in range(steps):
             fn()
-        return (time.perf_counter() - t0) / steps * 1e6
+        return (CLOCK() - t0) / steps * 1e6
 
     return {
         "gym.make step": timed(lambda: (env.step(a), rewind())),
@@ -261,7 +265,13 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
         if previous:
             previous.close()
     return {
-        "settings": {"steps": steps, "repeats": repeats, "baseline": baseline, "batch_steps": batch_steps},
+        "settings": {
+            "steps": steps,
+            "repeats": repeats,
+            "baseline": baseline,
+            "batch_steps": batch_steps,
+            "clock": CLOCK.__name__,
+        },
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
         "machine": {**machine_before, "load_average_1min_after": stored.machine()["load_average_1min"]},
@@ -302,8 +312,14 @@ def render(data: dict) -> str:
         f"Random actions, median of {st['repeats']} interleaved timings ({st['steps']} steps per single-env timing, "
         f"{st['batch_steps']} arm-steps per batched one), one process on one core, on {mc['processor']} (Python "
         f"{mc['python']}, {mc['cpus']} CPUs; 1-minute load average {mc['load_average_1min']:.2f} before, "
-        f"{mc['load_average_1min_after']:.2f} after): absolute figures move with the machine's other load; the "
-        "ratios, measured side by side, are the ones to read.",
+        f"{mc['load_average_1min_after']:.2f} after): "
+        + (
+            "steps per second of the process's CPU time (`time.process_time`), which the machine's other load "
+            "does not stretch as it stretches wall time, though it still slows them through shared caches; "
+            if st.get("clock") == "process_time"
+            else "absolute figures move with the machine's other load; "
+        )
+        + "the ratios, measured side by side, are the ones to read.",
         "",
         "## Single env through gym.make",
         "",
