@@ -20,7 +20,7 @@ __version__ = "0.4.0"
 for _task in TASKS:
     register(
         id=env_id(_task),
-        entry_point=f"cdra_gym.envs.cdra_env:{TASKS[_task].__name__}",
+        entry_point=f"cdra_gym.envs.tracking:{TASKS[_task].__name__}",
         vector_entry_point=f"cdra_gym.envs.vector:{TITLES[_task].name}",
     )
 for _world in WORLDS:

@@ -3,7 +3,7 @@
 A task is what the end effector follows. Its ``name`` ("rhombus", "circle", "track") is the word the
 agents, the evaluation, the controllers' runs and the leaderboard use; its ``title`` ("Rhombus") is
 the task part of its registered ids (``CDRA-Rhombus-v0``, ``CDRA-Rhombus-<World>-v0``), and
-``env_class`` the class in ``cdra_gym.envs.cdra_env`` that holds it. The evaluation adds one word of
+``env_class`` the class in ``cdra_gym.envs.tracking`` that holds it. The evaluation adds one word of
 its own, ``HELDOUT``: references of the track task drawn from seeds no training run sees.
 
 >>> from cdra_gym.tasks import TASKS, PAPER_TASKS, EVALUATION_TASKS
@@ -31,7 +31,7 @@ class Task:
     title: str
     """The task part of its registered ids, CDRA-<title>-v0."""
     env_class: str
-    """The env class in ``cdra_gym.envs.cdra_env`` that holds it."""
+    """The env class in ``cdra_gym.envs.tracking`` that holds it."""
     paper: bool
     """One of the paper's two tracking tasks (section 3.1)."""
     summary: str

@@ -7,7 +7,6 @@ observation, the reward and rendering.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -17,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from cdra_gym.envs import references as refs
+from cdra_gym.envs._docs import DOC_COMMON, DOC_HISTORY
 from cdra_gym.envs._kernels import (
     I_EE,
     I_ERR,
@@ -52,6 +52,7 @@ from cdra_gym.envs._kernels import (
     observe,
     reward_terms,
 )
+from cdra_gym.envs.randomize import box_corners, check_randomize, draw
 from cdra_gym.envs.rendering import Frame, Renderer
 from cdra_gym.physics import (
     ACTION_MODES,
@@ -85,20 +86,12 @@ __all__ = [
     "ACTION_MODES",
     "DEFAULT_ACCEL_LIMIT",
     "OBS_GROUPS",
-    "RANDOMIZE_SCALES",
     "CDRAEnv",
-    "CircleEnv",
-    "RhombusEnv",
-    "TrackEnv",
     "action_array",
     "observation_layout",
 ]
 
 _ACTIVE = np.ones(1, dtype=np.bool_)
-
-RANDOMIZE_SCALES = ("uniform", "log")
-"""How a ``randomize`` range is drawn: (low, high) or (low, high, "uniform") uniformly, and
-(low, high, "log") log-uniformly (uniform in log(value); low > 0), for a field spanning decades."""
 
 OBS_GROUPS = (
     "ee",
@@ -124,165 +117,6 @@ def observation_layout(preview_length: int) -> dict[str, slice]:
     return out
 
 
-_DOC_COMMON = """
-    ## Action Space
-
-    ``Box(-1, 1, (3,), float32)``, one entry per pulley (C, B, A). Values outside [-1, 1] are
-    clipped; a NaN or infinite action, one of the wrong shape, a complex one, a masked array with
-    masked entries or one that is not numbers raises ``ValueError``.
-
-    | action_mode | meaning of a_i |
-    |---|---|
-    | ``"rate"`` (default) | move pulley i by a_i * pulley_rate_limit (pi/16 rad per 5 ms step, Table 3) |
-    | ``"position"`` | command pulley i to a_i * pulley_range (rad), reached at the rate limit |
-    | ``"acceleration"`` | change pulley i's speed by a_i * accel_limit * dt (rad/s), the speed staying within the rate limit |
-
-    That map is ``cdra_gym.physics.pulley_targets``, and the plant moves each pulley towards its
-    target as ``cdra_gym.physics.realised_pulley_angles`` says. Its inverse is
-    ``env.unwrapped.action_for(pulley_angles)``: the action that brings the pulleys closest to the
-    given angles on this step, in the env's mode (``cdra_gym.physics.action_for``);
-    ``env.unwrapped.pulley_targets_for(action)`` gives the targets an action commands.
-
-    In ``"acceleration"`` mode the pulleys start at rest and their commanded speed is their speed
-    over the last step (in the observation): it stops at the pulley range. A bounded pulley
-    acceleration keeps the links on their cables (a pulley that jumps in speed throws its link
-    into the backlash), whatever the policy does.
-
-    The pulley angle always stays within +-pulley_range (pi, Table 1).
-
-    ## Observation Space
-
-    ``Box(float32)`` with finite bounds; values are clipped to them (only joint speeds during hard
-    impacts can reach the bound). K = ``preview_length``, s = ``preview_stride``. Entries the
-    plant does not model (NaN in its state and in ``info``: the joint angles, joint speeds and
-    deflection of a surrogate plant) are 0 in the observation, so that it stays in the space.
-    The bounds follow ``params``; with ``randomize`` each is the largest over the corners of the
-    randomised box, so that no plant a reset can draw is clipped. P = max(2.5, reach + 0.1), the
-    reach being 4 link_length.
-
-    | index | entry | unit | bound |
-    |---|---|---|---|
-    | 0-1 | end-effector position x, y | m | +-P |
-    | 2-3 | current reference r_t | m | +-P |
-    | 4-5 | tracking error r_t - ee | m | +-2P |
-    | 6 .. 5+2K | preview r_{t+ks} - ee for k = 1..K (x, y pairs) | m | +-2P |
-    | +3 | pulley angles C, B, A | rad | +-pulley_range |
-    | +3 | pulley speeds over the last step | rad/s | +-pulley_rate_limit / dt |
-    | +3 | relative joint angles C, B, A | rad | +-(joint_limit + 0.1) |
-    | +3 | joint speeds | rad/s | +-50 |
-    | +3 | cable deflection: pulley angle minus absolute link angle | rad | +-(pulley_range + 3 joint_limit + 0.1) |
-
-    The preview repeats the last reference point past the end.
-
-    ## Rewards
-
-    ``reward = reward_track + reward_smooth`` with
-
-    * ``reward_track = -tracking_weight * ||r_{t+1} - ee_{t+1}||`` (error in m),
-    * ``reward_smooth = -smooth_weight * ||a_t - a_{t-1}||^2`` (a in action units; a_{-1} = 0).
-
-    Each term is in ``info``; the reward equals their sum exactly.
-
-    ## Starting State
-
-    At rest with the end effector on the reference's first point: the joint angles come from the
-    inverse kinematics (the home pose, all joints 0, for the paper tasks; the pose a random
-    CDRA-Track-v0 reference was drawn from) and the pulleys sit at
-    the angles that hold that pose with the backlash taken up against gravity;
-    ``env.unwrapped.start_joint_angles`` is that pose (noise included). Opt-in and seeded
-    from ``np_random``: ``init_noise`` adds uniform noise (rad) to the joint angles, and
-    ``randomize`` draws ArmParams fields on every reset, each from its range: ``(low, high)``
-    uniformly, ``(low, high, "log")`` log-uniformly (``RANDOMIZE_SCALES``). ``reset`` takes no
-    ``options``: a non-empty dict raises ``ValueError`` naming its keys.
-
-    ## Episode End
-
-    Never terminated. Truncated when the reference ends, after ``len(env.unwrapped.reference) - 1``
-    steps (paper tasks: 20 s, 4000 steps at the default 5 ms control_dt, 8000 at 2.5 ms); a step
-    after that raises ``RuntimeError`` until reset(). A diverged simulation raises
-    ``FloatingPointError``. The reference is the only source of the episode length: the ids register
-    no ``max_episode_steps`` (``env.spec.max_episode_steps`` is None, and ``gym.make`` adds no
-    ``TimeLimit``), so the end of the task comes as ``truncated``, which SB3 and other libraries
-    treat as a time-out. ``gym.make(id, max_episode_steps=n)`` still cuts episodes shorter.
-
-    ## Info
-
-    After every reset and step, fresh arrays: ``ee_pos``, ``ref_pos`` (m), ``tracking_error`` (m,
-    the norm), ``pulley_angles``, ``joint_angles`` (relative), ``link_angles`` (absolute) (rad),
-    ``joint_velocities`` (rad/s), ``cable_tension`` (N, signed: positive turns the link
-    counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track`` and
-    ``reward_smooth`` (0 after reset).
-
-    Safety figures, boolean arrays of shape (3,) (joints or cables C, B, A), over the last pymunk
-    step of the control step, as ``cable_tension`` is (``cdra_gym.physics.ArmState``):
-
-    | key | True when |
-    |---|---|
-    | ``joint_on_stop`` | the joint's stop pushed on it, or abs(joint angle) >= joint_limit - 1e-9 rad |
-    | ``cable_slack`` | neither side of the cable's deadband pulled: the whole cable carried no force (cable_tension exactly 0) |
-    | ``cable_at_slip`` | the cable pulled with its slip force F = cable_max_tension (the spring at its cap) |
-
-    Under gravity a held link rests on one edge of its deadband, so the other side is always
-    slack; ``cable_slack`` means both are. After reset (no step yet) every cable is slack, as its
-    tension is 0. A surrogate plant, which models neither cables nor stops, reports False.
-
-    ## Arguments
-
-    | argument | default | meaning |
-    |---|---|---|
-    | params | None | an ArmParams, or a dict of field overrides (None: Table 1 defaults) |
-    | action_mode | "rate" | "rate", "position" or "acceleration" (see Action Space) |
-    | accel_limit | 20.0 | pulley acceleration (rad/s^2) at a_i = 1 in "acceleration" mode |
-    | render_mode | None | None, "human" or "rgb_array" |
-    | preview_length | 10 | K, number of future reference points in the observation |
-    | preview_stride | 10 | s, steps between preview points (10 steps = 50 ms) |
-    | tracking_weight | 10.0 | weight of the tracking term, per m |
-    | smooth_weight | 0.01 | weight of the action-change term |
-    | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
-    | randomize | None | dict of ArmParams field -> (low, high) drawn uniformly, or (low, high, "log") log-uniformly, on every reset (not control_dt, substeps, solver_iterations) |
-    | plant | None | builds each episode's plant on reset: plant(params, joint_angles, pulley_angles) -> a ``cdra_gym.physics.Plant`` at rest there (a surrogate network, say); None: the pymunk ArmSim. The reference then need not lie in the arm's workspace, and there is no render mode |
-"""
-
-_DOC_HISTORY = """
-    ## Version History
-
-    * v0: initial release.
-    * v0, plant revision (cdra-gym 0.2.0): the cables are spring-dampers with the elasto-backlash
-      law for any stiffness and damping (a soft cable rings; before, every cable was the paper's
-      stiff overdamped limit); the mechanical energy never exceeds its start plus the pulleys' work,
-      with any payload; a backlash wider than 2 x pulley_range and cables the numerics cannot hold
-      raise ValueError. Results at the paper's parameters moved too (docs/leaderboard.md has them
-      as now measured). The ids keep their names.
-    * v0, cdra-gym 0.2.1: every task also registered in the Horizontal, SoftCable and Randomized
-      worlds of ``cdra_gym.envs.presets`` (CDRA-<Task>-<World>-v0, all in ``cdra_gym.ENV_IDS``);
-      ``randomize`` takes log-uniform ranges and refuses control_dt, substeps and
-      solver_iterations; ``info`` gains the safety flags ``joint_on_stop``, ``cable_slack`` and
-      ``cable_at_slip``; with ``randomize`` (or a longer link) the observation bounds cover every
-      plant a reset can draw (before, a randomised joint limit or pulley speed was clipped without
-      notice); a fixed reference is checked point by point at reset; a step after truncation raises
-      ``RuntimeError``.
-    * v0, cdra-gym 0.3.0: the ids register no ``max_episode_steps``; the reference alone sets the
-      episode length, so a paper task at another control_dt lasts its full 20 s (before, a
-      ``TimeLimit`` of 4000 steps stopped it after 10 s at control_dt 0.0025).
-    * v0, cdra-gym 0.4.0: a loaded arm starts whole at any pose (before, a payload with link A
-      inclined started torn: CDRA-Track-Randomized-v0 17 to 146 mm off its reference's first
-      point); parameters the numerics cannot hold (``ArmParams.step_numbers``) raise ValueError at
-      construction; the plant and the step are compiled (the same results to the bit, from every
-      start the old code built whole); every id has a native vector env
-      (``gym.make_vec(id, N, vectorization_mode="vector_entry_point")``).
-    * v0, after cdra-gym 0.4.0: arguments that were changed or dropped without a word raise
-      ValueError: a complex action, a masked one with masked entries, ``reset(options=...)`` with
-      any key (the vector env takes only ``reset_mask``), ``substeps`` above 1000, ``task`` or
-      ``world`` on a preset id, an ArmParams instance on a world that draws fields the user's
-      ``randomize`` leaves; a field given in ``params`` on a Randomized id is no longer drawn (it
-      was drawn over the user's value); a ``randomize`` that is not a dict raises on a preset id as
-      on the others (before, a TypeError); each of the vector env's info masks is an array of its
-      own; ``env.unwrapped.start_joint_angles`` is the pose a reset starts the arm at; the
-      ``plant`` argument drives another plant through the same task (a surrogate network needs no
-      subclass of the env).
-"""
-
-
 class CDRAEnv(gym.Env):
     __doc__ = (
         """End-effector tracking with the planar cable-driven arm (base class of all CDRA envs).
@@ -295,8 +129,8 @@ class CDRAEnv(gym.Env):
     The end effector, the tip of link A, must follow a reference given one point per 5 ms control
     step. The subclasses fix the reference: CDRA-Rhombus-v0, CDRA-Circle-v0, CDRA-Track-v0.
 """
-        + _DOC_COMMON
-        + _DOC_HISTORY
+        + DOC_COMMON
+        + DOC_HISTORY
     )
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}
@@ -344,7 +178,7 @@ class CDRAEnv(gym.Env):
             raise ValueError(f"accel_limit must be finite and > 0 rad/s^2, got {accel_limit!r}")
         self.accel_limit = float(accel_limit)
         self.base_params.pymunk_steps  # noqa: B018 -- a cable the numerics cannot hold raises here
-        self.randomize = _check_randomize(randomize, self.base_params)
+        self.randomize = check_randomize(randomize, self.base_params)
         self.action_mode = action_mode
         self.render_mode = render_mode
         self.preview_length = int(preview_length)
@@ -357,7 +191,7 @@ class CDRAEnv(gym.Env):
 
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         # every plant a reset can draw stays inside the bounds: the largest over the randomised box
-        high = np.max([_obs_high(p, self.preview_length) for p in _box_corners(self.base_params, self.randomize)], 0)
+        high = np.max([_obs_high(p, self.preview_length) for p in box_corners(self.base_params, self.randomize)], 0)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
         self._preview_offsets = (np.arange(1, self.preview_length + 1) * self.preview_stride).astype(np.int64)
@@ -476,7 +310,7 @@ class CDRAEnv(gym.Env):
         rng = self.np_random
         self.params = self.base_params
         if self.randomize:
-            self.params = self.base_params.replace(**_draw(self.randomize, rng))
+            self.params = self.base_params.replace(**draw(self.randomize, rng))
         self._reference = self._make_reference(rng)
         q = self._start_joint_angles()
         if self.init_noise > 0:
@@ -690,122 +524,6 @@ class CDRAEnv(gym.Env):
         return self._info_dict(terms.get("reward_track", 0.0), terms.get("reward_smooth", 0.0))
 
 
-class RhombusEnv(CDRAEnv):
-    __doc__ = (
-        """The paper's rhombus (section 3.1): CDRA-Rhombus-v0.
-
-    ## Description
-
-    From rest at (1.6, 0) through (1.4, 0.4), (1.2, 0), (1.4, -0.4) back to (1.6, 0) m, at constant
-    speed along each side, in 20 s (4000 steps). See CDRAEnv for the arm.
-
-    >>> import gymnasium as gym, cdra_gym
-    >>> env = gym.make("CDRA-Rhombus-v0")
-    >>> obs, info = env.reset(seed=0)
-    >>> info["ee_pos"].round(3).tolist(), env.unwrapped.reference.shape
-    ([1.6, 0.0], (4001, 2))
-"""
-        + _DOC_COMMON
-        + _DOC_HISTORY
-    )
-
-    def __init__(self, **kwargs: Any) -> None:
-        params = ArmParams.from_any(kwargs.pop("params", None))
-        super().__init__(reference=refs.rhombus(params.control_dt), params=params, **kwargs)
-
-
-class CircleEnv(CDRAEnv):
-    __doc__ = (
-        """The paper's circle (section 3.2): CDRA-Circle-v0.
-
-    ## Description
-
-    Radius 0.15 m about (1.45, 0), one counter-clockwise turn from (1.6, 0) in 20 s (4000 steps).
-    See CDRAEnv for the arm.
-
-    >>> import gymnasium as gym, cdra_gym
-    >>> env = gym.make("CDRA-Circle-v0")
-    >>> obs, info = env.reset(seed=0)
-    >>> obs.shape, env.action_space.shape
-    ((41,), (3,))
-"""
-        + _DOC_COMMON
-        + _DOC_HISTORY
-    )
-
-    def __init__(self, **kwargs: Any) -> None:
-        params = ArmParams.from_any(kwargs.pop("params", None))
-        super().__init__(reference=refs.circle(params.control_dt), params=params, **kwargs)
-
-
-class TrackEnv(CDRAEnv):
-    __doc__ = (
-        """Any reference: CDRA-Track-v0.
-
-    ## Description
-
-    ``reference`` takes an (N, 2) array of end-effector targets in m, one per control step (a wrong
-    shape or non-finite values raise ``ValueError``; any point outside the workspace raises it at
-    reset, naming the point). Without it, every reset draws a smooth random reference of
-    ``duration`` seconds (at least one control step) from ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
-    generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None), ``duration`` (10.0 s) and
-    ``amplitude`` (0.6: the random joint angles stay within amplitude * joint_limit; 1.0 covers
-    the whole workspace, the paper tasks' corners included; up to 2.0, clipped at the joint
-    limits, so that the reference dwells on the workspace boundary).
-
-    >>> import gymnasium as gym, cdra_gym
-    >>> env = gym.make("CDRA-Track-v0")
-    >>> _, info = env.reset(seed=1)
-    >>> env.unwrapped.reference.shape
-    (2001, 2)
-"""
-        + _DOC_COMMON.replace(
-            "    | params | None |",
-            "    | reference | None | (N, 2) targets in m; None draws a random one on each reset |\n"
-            "    | duration | 10.0 | length of a random reference, in s |\n"
-            "    | amplitude | 0.6 | bound of a random reference's joint angles, as a fraction of joint_limit (at most 2; "
-            "above 1 clipped at the limits) |\n"
-            "    | params | None |",
-        )
-        + _DOC_HISTORY
-    )
-
-    def __init__(
-        self,
-        reference: np.ndarray | None = None,
-        duration: float = 10.0,
-        amplitude: float = 0.6,
-        **kwargs: Any,
-    ) -> None:
-        if not math.isfinite(duration) or duration <= 0:
-            raise ValueError(f"duration must be > 0 s, got {duration!r}")
-        if not math.isfinite(amplitude) or not 0 < amplitude <= refs.MAX_AMPLITUDE:
-            raise ValueError(f"amplitude must be in (0, {refs.MAX_AMPLITUDE:g}], got {amplitude!r}")
-        self.duration = float(duration)
-        self.amplitude = float(amplitude)
-        super().__init__(reference=reference, **kwargs)
-        if reference is None and refs.n_points(self.duration, self.base_params.control_dt) < 2:
-            raise ValueError(
-                f"duration must last at least one control step ({self.base_params.control_dt:g} s), got {duration!r}"
-            )
-
-    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
-        if self._fixed_reference is not None:
-            return super()._make_reference(rng)
-        ref, q = refs.random_reference(
-            rng, self.params, duration=self.duration, amplitude=self.amplitude, return_joint_angles=True
-        )
-        self._random_q0 = q[0]
-        return ref
-
-    def _start_joint_angles(self) -> np.ndarray:
-        # A random reference starts from the pose it was drawn from (near the joint limits the
-        # inverse kinematics may not find that pose, and the pose sets the starting branch).
-        if self._fixed_reference is None:
-            return self._random_q0.copy()
-        return super()._start_joint_angles()
-
-
 def action_array(action: Any, name: str = "action") -> np.ndarray:
     """``action`` as a float64 array; ValueError naming ``name`` for a complex action (its imaginary
     part would be dropped), a masked one with masked entries (the mask would be) and one that is not
@@ -822,73 +540,6 @@ def action_array(action: Any, name: str = "action") -> np.ndarray:
         return np.asarray(action, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be numbers, got {action!r}") from None
-
-
-_NOT_RANDOMIZABLE = {
-    "control_dt": "it sets the reference's sampling and the episode length; make one env per control step",
-    "substeps": "it is an integer setting of the numerics, not a physical parameter",
-    "solver_iterations": "it is an integer setting of the numerics, not a physical parameter",
-}
-
-
-def _draw(randomize: Mapping[str, tuple[float, float, str]], rng: np.random.Generator) -> dict[str, float]:
-    """One draw of each randomised field, in the order of ``randomize`` (one generator call each)."""
-    out = {}
-    for name, (lo, hi, scale) in randomize.items():
-        if scale == "log":
-            # clipped: exp(log(x)) may round just past the range it was checked at
-            out[name] = min(max(math.exp(rng.uniform(math.log(lo), math.log(hi))), lo), hi)
-        else:
-            out[name] = float(rng.uniform(lo, hi))
-    return out
-
-
-def _check_randomize(
-    randomize: Mapping[str, tuple[float, float]] | None, params: ArmParams
-) -> dict[str, tuple[float, float]]:
-    if randomize is None:
-        return {}
-    if not isinstance(randomize, Mapping):
-        raise ValueError(
-            f"randomize must be a dict of ArmParams field -> (low, high), got {type(randomize).__name__} {randomize!r}"
-        )
-    out = {}
-    for name, bounds in randomize.items():
-        if name in _NOT_RANDOMIZABLE:
-            raise ValueError(f"randomize[{name!r}]: {name} cannot be randomised: {_NOT_RANDOMIZABLE[name]}")
-        bounds = tuple(bounds) if isinstance(bounds, (tuple, list)) else bounds
-        scale = "uniform"
-        if isinstance(bounds, tuple) and len(bounds) == 3:
-            bounds, scale = bounds[:2], bounds[2]
-            if scale not in RANDOMIZE_SCALES:
-                raise ValueError(
-                    f"randomize[{name!r}]: the third entry must be one of {RANDOMIZE_SCALES}, got {scale!r}"
-                )
-        try:
-            lo, hi = (float(b) for b in bounds)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"randomize[{name!r}] must be a (low, high) pair or a (low, high, 'log') triple, got {bounds!r}"
-            ) from None
-        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-            raise ValueError(f"randomize[{name!r}] must be finite with low <= high, got {bounds!r}")
-        if scale == "log" and lo <= 0:
-            raise ValueError(f"randomize[{name!r}]: a log-uniform range needs low > 0, got {bounds!r}")
-        params.replace(**{name: lo})  # unknown field or invalid value -> ValueError naming it
-        params.replace(**{name: hi})
-        out[name] = (lo, hi, scale)
-    # every corner of the box must be a plant the numerics can hold (the pymunk steps a cable needs
-    # rise with stiffness and payload and fall with damping, so the corners bound the box)
-    for draw in _box_corners(params, out):
-        draw.pymunk_steps  # noqa: B018 -- raises ValueError for a cable the numerics cannot hold
-    return out
-
-
-def _box_corners(params: ArmParams, box: Mapping[str, tuple]) -> list[ArmParams]:
-    """The plants at the corners of a randomisation box, (low, high[, scale]) per field (just
-    ``params`` without one)."""
-    corners = itertools.product(*((b[0], b[1]) for b in box.values()))
-    return [params.replace(**dict(zip(box, c, strict=True))) for c in corners]
 
 
 def _obs_high(p: ArmParams, preview_length: int) -> np.ndarray:

@@ -40,14 +40,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from cdra_gym.envs import cdra_env
+from cdra_gym.envs import tracking
 from cdra_gym.envs.cdra_env import CDRAEnv
 from cdra_gym.physics import ArmParams
 from cdra_gym.tasks import TITLES
 
 __all__ = ["TASKS", "WORLDS", "World", "entry_name", "env_id", "make", "refuse_task_and_world"]
 
-TASKS: dict[str, type[CDRAEnv]] = {title: getattr(cdra_env, t.env_class) for title, t in TITLES.items()}
+TASKS: dict[str, type[CDRAEnv]] = {title: getattr(tracking, t.env_class) for title, t in TITLES.items()}
 """The task part of an id (CDRA-<Task>-v0) and the env class that holds it (``cdra_gym.tasks``)."""
 
 

@@ -1,0 +1,132 @@
+"""The tasks' envs: the paper's rhombus and circle, and any reference (``cdra_gym.tasks`` names
+them; each fixes CDRAEnv's reference)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from cdra_gym.envs import references as refs
+from cdra_gym.envs._docs import DOC_COMMON, DOC_HISTORY
+from cdra_gym.envs.cdra_env import CDRAEnv
+from cdra_gym.physics import ArmParams
+
+__all__ = ["CircleEnv", "RhombusEnv", "TrackEnv"]
+
+
+class RhombusEnv(CDRAEnv):
+    __doc__ = (
+        """The paper's rhombus (section 3.1): CDRA-Rhombus-v0.
+
+    ## Description
+
+    From rest at (1.6, 0) through (1.4, 0.4), (1.2, 0), (1.4, -0.4) back to (1.6, 0) m, at constant
+    speed along each side, in 20 s (4000 steps). See CDRAEnv for the arm.
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Rhombus-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> info["ee_pos"].round(3).tolist(), env.unwrapped.reference.shape
+    ([1.6, 0.0], (4001, 2))
+"""
+        + DOC_COMMON
+        + DOC_HISTORY
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        params = ArmParams.from_any(kwargs.pop("params", None))
+        super().__init__(reference=refs.rhombus(params.control_dt), params=params, **kwargs)
+
+
+class CircleEnv(CDRAEnv):
+    __doc__ = (
+        """The paper's circle (section 3.2): CDRA-Circle-v0.
+
+    ## Description
+
+    Radius 0.15 m about (1.45, 0), one counter-clockwise turn from (1.6, 0) in 20 s (4000 steps).
+    See CDRAEnv for the arm.
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Circle-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, env.action_space.shape
+    ((41,), (3,))
+"""
+        + DOC_COMMON
+        + DOC_HISTORY
+    )
+
+    def __init__(self, **kwargs: Any) -> None:
+        params = ArmParams.from_any(kwargs.pop("params", None))
+        super().__init__(reference=refs.circle(params.control_dt), params=params, **kwargs)
+
+
+class TrackEnv(CDRAEnv):
+    __doc__ = (
+        """Any reference: CDRA-Track-v0.
+
+    ## Description
+
+    ``reference`` takes an (N, 2) array of end-effector targets in m, one per control step (a wrong
+    shape or non-finite values raise ``ValueError``; any point outside the workspace raises it at
+    reset, naming the point). Without it, every reset draws a smooth random reference of
+    ``duration`` seconds (at least one control step) from ``np_random`` (see ``cdra_gym.envs.references.random_reference``), for training policies that
+    generalise. Extra arguments beyond CDRAEnv's: ``reference`` (None), ``duration`` (10.0 s) and
+    ``amplitude`` (0.6: the random joint angles stay within amplitude * joint_limit; 1.0 covers
+    the whole workspace, the paper tasks' corners included; up to 2.0, clipped at the joint
+    limits, so that the reference dwells on the workspace boundary).
+
+    >>> import gymnasium as gym, cdra_gym
+    >>> env = gym.make("CDRA-Track-v0")
+    >>> _, info = env.reset(seed=1)
+    >>> env.unwrapped.reference.shape
+    (2001, 2)
+"""
+        + DOC_COMMON.replace(
+            "    | params | None |",
+            "    | reference | None | (N, 2) targets in m; None draws a random one on each reset |\n"
+            "    | duration | 10.0 | length of a random reference, in s |\n"
+            "    | amplitude | 0.6 | bound of a random reference's joint angles, as a fraction of joint_limit (at most 2; "
+            "above 1 clipped at the limits) |\n"
+            "    | params | None |",
+        )
+        + DOC_HISTORY
+    )
+
+    def __init__(
+        self,
+        reference: np.ndarray | None = None,
+        duration: float = 10.0,
+        amplitude: float = 0.6,
+        **kwargs: Any,
+    ) -> None:
+        if not math.isfinite(duration) or duration <= 0:
+            raise ValueError(f"duration must be > 0 s, got {duration!r}")
+        if not math.isfinite(amplitude) or not 0 < amplitude <= refs.MAX_AMPLITUDE:
+            raise ValueError(f"amplitude must be in (0, {refs.MAX_AMPLITUDE:g}], got {amplitude!r}")
+        self.duration = float(duration)
+        self.amplitude = float(amplitude)
+        super().__init__(reference=reference, **kwargs)
+        if reference is None and refs.n_points(self.duration, self.base_params.control_dt) < 2:
+            raise ValueError(
+                f"duration must last at least one control step ({self.base_params.control_dt:g} s), got {duration!r}"
+            )
+
+    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
+        if self._fixed_reference is not None:
+            return super()._make_reference(rng)
+        ref, q = refs.random_reference(
+            rng, self.params, duration=self.duration, amplitude=self.amplitude, return_joint_angles=True
+        )
+        self._random_q0 = q[0]
+        return ref
+
+    def _start_joint_angles(self) -> np.ndarray:
+        # A random reference starts from the pose it was drawn from (near the joint limits the
+        # inverse kinematics may not find that pose, and the pose sets the starting branch).
+        if self._fixed_reference is None:
+            return self._random_q0.copy()
+        return super()._start_joint_angles()
