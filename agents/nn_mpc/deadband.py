@@ -46,15 +46,12 @@ import numpy as np
 from agents.classical import InverseDeadband, JointPath, unwrapped_cdra
 from agents.nn_mpc.qp import CondensedMPC, QPSettings, StepData
 from agents.surrogates import ChainSurrogate, DeadbandSurrogate, check_params, fitted_params, load_surrogate
+from agents.sysid.metrics import DEFAULT_HORIZON
 from cdra_gym.physics import JOINTS, ArmParams
 from cdra_gym.physics.actuation import realised_pulley_angles
 
 TRUST_LEVELS = (1.0, 0.5, 0.25, 0.1)
 """Fractions of ``deviation`` the QP may use, one prebuilt QP each."""
-
-DEFAULT_HORIZON = 20
-"""Np of the deadband NN-MPC: 0.1 s at the 5 ms step, the span over which ``python -m agents.sysid``
-also scores the deadband surrogate's predictions from the measured state."""
 
 
 class DeadbandMPCAgent:

@@ -21,17 +21,17 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from agents.nn_mpc.deadband import DEFAULT_HORIZON
 from agents.surrogates import save_surrogate
 from agents.sysid import data as sysid_data
 from agents.sysid.chain import chain_free_run, fit_chain
 from agents.sysid.deadband import deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
 from agents.sysid.dynamic import fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
-from agents.sysid.metrics import fit_metrics
+from agents.sysid.metrics import DEFAULT_HORIZON, fit_metrics
 from agents.sysid.predictability import horizon_curve, plant_sensitivity
 from agents.sysid.replay import REFERENCES, replay
 from agents.sysid.report import figures, markdown, page_text, predictability_figure, world_section
 from agents.sysid.static import divide_random, fit_static
+from cdra_gym import jsonio
 from cdra_gym.physics import ArmParams, forward_kinematics
 
 EXPERIMENTS = ((10, (0.70, 0.15, 0.15)), (20, (0.80, 0.10, 0.10)), (20, (0.70, 0.15, 0.15)))
@@ -760,9 +760,9 @@ def main(argv: list[str] | None = None) -> dict:
         # figures, then the metrics they belong to, then the page rendered from those
         for name in metrics["figures"]:
             replace_file(stored / name, (out / "figures" / name).read_bytes())
-        replace_file(stored / "metrics.json", (json.dumps(metrics, indent=1, default=_json) + "\n").encode())
+        replace_file(stored / "metrics.json", (jsonio.dumps(metrics, indent=1) + "\n").encode())
         render_page(args.docs)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=_json) + "\n")
+    (out / "metrics.json").write_text(jsonio.dumps(metrics, indent=1) + "\n")
     stages.update(stages.total - stages.n)
     stages.close()
     if show:
@@ -770,14 +770,6 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"{'met' if t['met'] else 'NOT MET'}: {t['target']}: {t['measured']}")
         print(f"wrote {out / 'metrics.json'}, {out / 'report.md'}, {models_dir}")
     return metrics
-
-
-def _json(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(type(obj).__name__)
 
 
 if __name__ == "__main__":

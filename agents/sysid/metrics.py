@@ -33,3 +33,9 @@ def fit_metrics(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
     for i, name in enumerate("xy"[: pred.shape[1]]):
         out[f"r_{name}"] = float(np.corrcoef(pred[:, i], target[:, i])[0, 1])
     return out
+
+
+DEFAULT_HORIZON = 20
+"""Steps ahead from the measured state over which the state-space surrogates are scored
+(``test_horizon`` in a run's metrics): 0.1 s at the 5 ms step, the prediction horizon Np of the
+deadband NN-MPC (``agents.nn_mpc.deadband`` plans over it)."""
