@@ -64,7 +64,7 @@ PAGES: tuple[Page, ...] = (
     Page("physics_measurements.md", ("physics_measurements.json",), "benchmarks.physics_checks:render_page",
          "python -m benchmarks.physics_checks"),
     Page("benchmarks.md", ("benchmarks.json",), "benchmarks.env_speed:render_page", "python -m benchmarks.env_speed"),
-    Page("sysid.md", ("sysid/metrics.json", "sysid/horizontal/metrics.json"), "agents.sysid.report:page_text",
+    Page("sysid.md", ("sysid/metrics.json", "sysid/horizontal/metrics.json"), "benchmarks.reports.sysid:page_text",
          "python -m agents.sysid --out DIR --docs docs; python -m agents.sysid --params '{\"gravity\": 0}' "
          "--world horizontal --out DIR --docs docs"),
 )  # fmt: skip

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 
@@ -313,7 +314,7 @@ def test_shipped_defaults_load_and_fit_the_home_pose():
 
 # ------------------------------------------------------------------------------ CLI
 def test_cli_tiny_budget(tmp_path, capsys):
-    from agents.sysid.__main__ import main
+    from agents.sysid.cli import main
 
     out = tmp_path / "run"
     metrics = main(
@@ -351,7 +352,7 @@ def test_cli_tiny_budget(tmp_path, capsys):
 
 
 def test_cli_help_documents_every_option(capsys):
-    from agents.sysid.__main__ import parse_args
+    from agents.sysid.cli import parse_args
 
     with pytest.raises(SystemExit):
         parse_args(["--help"])
@@ -371,6 +372,33 @@ def test_cli_help_documents_every_option(capsys):
         "--no-predictability",
     ):
         assert opt in text
+
+
+def test_data_flags_are_the_chirp_config_fields(capsys):
+    from agents.sysid.cli import DATA_FLAGS, chirp_config, parse_args
+    from agents.sysid.flags import field_docs
+
+    names = [f.name for f in dataclasses.fields(ChirpConfig)]
+    off = [f.name for f in dataclasses.fields(ChirpConfig) if f.metadata.get("flag", f.name) is None]
+    assert sorted([n for flag in DATA_FLAGS for n in flag.fields] + off) == sorted(names)  # each field once
+    assert [flag.option for flag in DATA_FLAGS] == [
+        "--mode", "--records", "--duration", "--amplitude", "--f-start", "--f-end", "--hold", "--flip-time"
+    ]  # fmt: skip
+    assert chirp_config(parse_args(["--out", "x"])) == ChirpConfig()
+    flags = ["--records", "5", "--amplitude", "0.5", "0.9", "--f-end", "0.3", "0.35", "--hold", "load"]
+    assert chirp_config(parse_args(["--out", "x", *flags, "--flip-time", "0.5", "--mode", "pulley"])) == ChirpConfig(
+        n_records=5, amplitude_min=0.5, amplitude_max=0.9, f_end_min=0.3, f_end_max=0.35, hold="load",
+        flip_time=0.5, mode="pulley",
+    )  # fmt: skip
+    docs = field_docs(ChirpConfig)
+    assert (
+        set(docs) == set(names)
+        and docs["n_records"] == "Number of independent records, each from rest in the home pose."
+    )
+    with pytest.raises(SystemExit):
+        parse_args(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert docs["n_records"] in text and "MAX: Largest chirp amplitude" in text
 
 
 @pytest.mark.parametrize(
@@ -407,7 +435,7 @@ def test_cli_help_documents_every_option(capsys):
     ],
 )
 def test_cli_refuses_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, flags, named):
-    from agents.sysid import __main__ as cli
+    from agents.sysid import cli
 
     def no_work(*args, **kwargs):
         raise AssertionError("the run started before its flags were checked")
@@ -422,7 +450,7 @@ def test_cli_refuses_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, f
 
 
 def test_cli_refuses_an_output_path_that_is_a_file_and_an_empty_render(tmp_path, capsys):
-    from agents.sysid.__main__ import main
+    from agents.sysid.cli import main
 
     (tmp_path / "file").write_text("")
     for flags, named in (

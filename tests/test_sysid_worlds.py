@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents.surrogates import DeadbandSurrogate, MapMinMax, TanhNet, load_surrogate, save_surrogate
-from agents.sysid.__main__ import parse_args, parse_params
+from agents.sysid.cli import parse_args, parse_params
 from agents.sysid.data import ChirpConfig, edge_sides, generate, hold_side, smooth_steps
 from cdra_gym.physics import ArmParams
 
@@ -120,7 +120,7 @@ def test_deadband_save_load_roundtrip(tmp_path):
 
 
 def test_tiny_horizontal_run_writes_the_documented_keys(tmp_path):
-    from agents.sysid.__main__ import main
+    from agents.sysid.cli import main
 
     out, docs = tmp_path / "run", tmp_path / "docs"
     main(

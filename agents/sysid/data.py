@@ -19,15 +19,22 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from agents.classical import InverseDeadband
-from cdra_gym.physics import ArmBatch, ArmParams, absolute_angles, holding_pulley_angles
+from cdra_gym.physics import ArmBatch, ArmParams, absolute_angles, forward_kinematics, holding_pulley_angles
 from cdra_gym.provenance import git_revision
 
 STATE_FIELDS = ("ee_pos", "pulley_angles", "joint_angles", "joint_velocities", "link_angles", "cable_tension")
 """ArmState fields recorded per sample (arrays keyed by these names in a Dataset)."""
 
 
+MODES = ("joint", "pulley")
+"""The values of ``ChirpConfig.mode``."""
+
 HOLDS = ("auto", "load", "acceleration", "feedback")
 """The values of ``ChirpConfig.hold``."""
+
+NOT_A_FLAG = {"flag": None}
+"""Field metadata: the field is no flag of ``python -m agents.sysid`` (``agents.sysid.flags``), its
+default is what every run uses."""
 
 
 @dataclass(frozen=True)
@@ -41,29 +48,32 @@ class ChirpConfig:
     the part of the MPC's range |u| <= pi/3 that holds the arm in the tasks' workspace. The band
     (0.02-0.1 Hz rising or falling to 0.2-0.4 Hz) keeps the cables loaded; docs/sysid.md gives the
     measurements behind these choices.
+
+    Each field is a flag of ``python -m agents.sysid`` (``agents.sysid.flags``: its docstring is the
+    help, a ``_min``/``_max`` pair is one flag taking MIN MAX) unless its metadata says otherwise.
     """
 
-    mode: str = "joint"
+    mode: str = field(default="joint", metadata={"choices": MODES})
     """"joint": a chirp per joint, mapped to the pulleys through the cable coupling and the holding
     offset (each pulley's signal is the sum of the chirps of the joints inboard of its link);
     "pulley": an independent chirp per pulley, the paper's literal setting (docs/sysid.md measures
     why it is not the default: it drives the joints into their stops and slackens the cables)."""
-    n_records: int = 10
+    n_records: int = field(default=10, metadata={"flag": "records"})
     """Number of independent records, each from rest in the home pose."""
-    record_duration: float = 8.0
+    record_duration: float = field(default=8.0, metadata={"flag": "duration"})
     """Length of each record, in s."""
     amplitude_min: float = 0.6
     """Smallest chirp amplitude, as a fraction of joint_limit ("joint") or of pi/2 ("pulley"),
     drawn uniformly per chirp and record."""
     amplitude_max: float = 1.0
     """Largest chirp amplitude, same unit as amplitude_min."""
-    centre_spread: float = 0.15
+    centre_spread: float = field(default=0.15, metadata=NOT_A_FLAG)
     """Each chirp is centred on the home pose (joint 0 / its holding angle) plus a uniform draw in
     +-centre_spread, in rad."""
-    link_angle_max: float = 1.15
+    link_angle_max: float = field(default=1.15, metadata=NOT_A_FLAG)
     """"joint" mode: absolute link angles are clipped to +-link_angle_max (rad) so that no link
     passes the vertical, where gravity would flip it to the other side of its deadband."""
-    joint_margin: float = 0.06
+    joint_margin: float = field(default=0.06, metadata=NOT_A_FLAG)
     """"joint" mode: commanded joint angles stay joint_margin (rad) inside the limits; a command
     right at a stop lets the stop push the outer link off its cable (across the deadband)."""
     f_start_min: float = 0.02
@@ -75,9 +85,9 @@ class ChirpConfig:
     f_end_max: float = 0.4
     """High end of the band's fast edge, in Hz (at 0.5 Hz a few records already see a link leave its
     cable for a moment; at 0.6-0.8 Hz many do, see docs/sysid.md)."""
-    ramp: float = 1.5
+    ramp: float = field(default=1.5, metadata=NOT_A_FLAG)
     """Half-cosine fade-in from rest at the start of each record, in s."""
-    hold: str = "auto"
+    hold: str = field(default="auto", metadata={"choices": HOLDS})
     """"joint" mode: which edge of its deadband each pulley holds its link on. "load": against the
     load (``holding_pulley_angles``), the side gravity keeps taken up; "acceleration": the edge that
     accelerates the link the way its target accelerates (link angle + backlash/2 while the target's
@@ -91,7 +101,7 @@ class ChirpConfig:
     the record by 10 cm within seconds: no free run can follow it, ``agents.sysid.predictability``);
     "auto": "load" under gravity, "acceleration" without it (each link then lands on the edge that
     takes it along its target, so its replay stays within mm at 1e-4 rad: docs/sysid.md)."""
-    reversal_hysteresis: float = 0.05
+    reversal_hysteresis: float = field(default=0.05, metadata=NOT_A_FLAG)
     """"acceleration" hold: a link target's speed must move this far (rad/s) back from its last
     extreme before its pulley changes edge, so that a target at constant speed does not flip the
     pulley back and forth."""
@@ -119,7 +129,7 @@ class ChirpConfig:
             raise ValueError("chirp bands need 0 < f_*_min <= f_*_max")
         if self.hold not in HOLDS:
             raise ValueError(f"ChirpConfig.hold must be one of {HOLDS}, got {self.hold!r}")
-        if self.mode not in ("joint", "pulley"):
+        if self.mode not in MODES:
             raise ValueError(f"ChirpConfig.mode must be 'joint' or 'pulley', got {self.mode!r}")
         if self.joint_margin < 0 or self.link_angle_max <= 0:
             raise ValueError("ChirpConfig.joint_margin must be >= 0 and link_angle_max > 0")
@@ -338,3 +348,30 @@ def generate(
         metadata=metadata,
         state0={k: np.array(v) for k, v in rest.items() if k not in ("ee_pos", "pulley_angles")},
     )
+
+
+def edge_fractions(ds: Dataset) -> dict[str, list[float]]:
+    """Per cable C, B, A, the fraction of samples engaged on each edge of its deadband: "minus"
+    (link angle = pulley angle - backlash/2, the cable pulling the link counter-clockwise, tension
+    > 0) and "plus" (link angle = pulley angle + backlash/2, tension < 0)."""
+    t = ds.extra["cable_tension"]
+    return {"minus": np.mean(t > 1e-6, axis=0).tolist(), "plus": np.mean(t < -1e-6, axis=0).tolist()}
+
+
+def data_stats(ds: Dataset, params: ArmParams) -> dict:
+    """Coverage and how static the data are (cables loaded, stops, the physics-only static map)."""
+    phi = ds.u - params.backlash / 2
+    q = np.diff(np.concatenate([np.zeros((len(phi), 1)), phi], axis=1), axis=1)
+    err = (forward_kinematics(q, params) - ds.y) ** 2
+    return {
+        "n_samples": int(len(ds.u)),
+        "u_min": ds.u.min(axis=0).tolist(),
+        "u_max": ds.u.max(axis=0).tolist(),
+        "y_min": ds.y.min(axis=0).tolist(),
+        "y_max": ds.y.max(axis=0).tolist(),
+        "slack_fraction": float(np.mean(np.any(np.abs(ds.extra["cable_tension"]) < 1e-6, axis=1))),
+        "stop_fraction": float(np.mean(np.any(np.abs(ds.extra["joint_angles"]) > params.joint_limit - 1e-3, axis=1))),
+        "physics_static_mse": float(np.mean(err)),
+        "physics_static_mse_per_record": [float(np.mean(err[ds.record == r])) for r in range(ds.n_records)],
+        "edge_fraction": edge_fractions(ds),
+    }

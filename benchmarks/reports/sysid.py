@@ -1,156 +1,16 @@
-"""Figures and the Markdown report of a sysid run (the paper's Figs. 3, 4, 6, 7 and Table 2)."""
+"""The system identification page, docs/sysid.md, and a run's report.md, rendered from the stored
+metrics.json of ``python -m agents.sysid`` alone: the paper's world (Table 2 beside the paper's, LM
+against Adam, the dynamic surrogates, the replays, the targets), then a section per other world."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from cdra_gym.paper import TABLE2 as PAPER_TABLE2  # noqa: E402
-
-
-def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynamic: dict, replays: dict) -> list[str]:
-    """Write the PNGs into ``out`` and return their file names."""
-    out.mkdir(parents=True, exist_ok=True)
-    names = []
-    dt = data.metadata["dt"]
-    rec0 = data.record == 0
-    t = np.arange(int(rec0.sum())) * dt
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    for i, n in enumerate("CBA"):
-        ax.plot(t, data.u[rec0, i], lw=1, label=f"pulley {n}")
-    ax.set(xlabel="time (s)", ylabel="pulley angle (rad)", title="Input signals (record 0)")
-    ax.legend(loc="upper right", fontsize=8)
-    names.append(_save(fig, out / "inputs.png"))
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
-    ax.plot(t, data.y[rec0, 0], lw=1, label="x")
-    ax.plot(t, data.y[rec0, 1], lw=1, label="y")
-    ax.set(xlabel="time (s)", ylabel="end effector (m)", title="Output positions (record 0)")
-    ax.legend(loc="upper right", fontsize=8)
-    names.append(_save(fig, out / "outputs.png"))
-
-    fig, ax = plt.subplots(figsize=(5, 5))
-    ax.plot(data.y[:, 0], data.y[:, 1], ",", alpha=0.5, label="chirp data")
-    for name, rep in replays.items():
-        ax.plot(rep["reference"][:, 0], rep["reference"][:, 1], lw=1.5, label=name)
-    ax.set(xlabel="x (m)", ylabel="y (m)", title="Workspace covered", aspect="equal")
-    ax.legend(fontsize=8)
-    names.append(_save(fig, out / "workspace.png"))
-
-    pred = best_model.predict(data.u_ident)
-    err = pred - data.y_ident
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    bins = np.linspace(np.percentile(err, 0.5), np.percentile(err, 99.5), 41)
-    for part, idx in split.parts().items():
-        ax.hist(err[idx].ravel(), bins=bins, histtype="step", label=part)
-    ax.set(xlabel="error = output - target (m)", ylabel="count", title=f"Error histogram, {best}")
-    ax.legend(fontsize=8)
-    names.append(_save(fig, out / "error_histogram.png"))
-
-    fig, axes = plt.subplots(2, 2, figsize=(7, 7))
-    parts = {**split.parts(), "all": np.arange(len(pred))}
-    for ax, (part, idx) in zip(axes.ravel(), parts.items(), strict=True):
-        tt, oo = data.y_ident[idx].ravel(), pred[idx].ravel()
-        r = np.corrcoef(tt, oo)[0, 1]
-        ax.plot(tt, oo, ".", ms=1, alpha=0.4)
-        lim = [min(tt.min(), oo.min()), max(tt.max(), oo.max())]
-        ax.plot(lim, lim, "k--", lw=0.8)
-        ax.set(title=f"{part}: R = {r:.8f}", xlabel="target (m)", ylabel="output (m)")
-    fig.suptitle(f"Regression, {best}")
-    names.append(_save(fig, out / "regression.png"))
-
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    tr = np.arange(len(dynamic["trace_plant"])) * dt
-    for i, c in enumerate("xy"):
-        axes[i].plot(tr, dynamic["trace_plant"][:, i], "k", lw=1.2, label="plant")
-        axes[i].plot(tr, dynamic["trace_static"][:, i], lw=1, label="static")
-        axes[i].plot(tr, dynamic["trace_dynamic"][:, i], "--", lw=1, label="dynamic, free run")
-        axes[i].set_ylabel(f"{c} (m)")
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("time (s)")
-    axes[0].set_title("Held-out record: plant and surrogates")
-    names.append(_save(fig, out / "free_run.png"))
-
-    if replays:
-        fig, axes = plt.subplots(1, len(replays), figsize=(5 * len(replays), 4.5), squeeze=False)
-        for ax, (name, rep) in zip(axes[0], replays.items(), strict=True):
-            ax.plot(rep["reference"][:, 0], rep["reference"][:, 1], "k:", lw=1, label="reference")
-            ax.plot(rep["plant"][:, 0], rep["plant"][:, 1], "k", lw=1.2, label="plant")
-            ax.plot(rep["static"][:, 0], rep["static"][:, 1], lw=1, label="static")
-            ax.plot(rep["dynamic"][:, 0], rep["dynamic"][:, 1], "--", lw=1, label="dynamic")
-            ax.set(title=f"{name}, open loop", xlabel="x (m)", ylabel="y (m)", aspect="equal")
-            ax.legend(fontsize=8)
-        names.append(_save(fig, out / "replay.png"))
-
-    if "deadband" in dynamic:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        tr = np.arange(1, len(dynamic["deadband_plant"]) + 1) * dt
-        for i, c in enumerate("xy"):
-            axes[i].plot(tr, dynamic["deadband_plant"][:, i], "k", lw=1.2, label="plant")
-            axes[i].plot(tr, dynamic["deadband_static"][:, i], lw=1, label="static")
-            axes[i].plot(tr, dynamic["deadband"][:, i], "--", lw=1, label="deadband model, free run")
-            if "chain" in dynamic:
-                axes[i].plot(tr, dynamic["chain"][:, i], ":", lw=1.5, label="chain model, free run")
-            axes[i].set_ylabel(f"{c} (m)")
-        axes[0].legend(fontsize=8)
-        axes[1].set_xlabel("time (s)")
-        axes[0].set_title("Held-out record from rest: plant, static map and the state-space models")
-        names.append(_save(fig, out / "free_run_deadband.png"))
-    return names
-
-
-def predictability_figure(out: Path, pred: dict, dt: float) -> str:
-    """predictability.png from a run's ``metrics["predictability"]``: left, the plant's own replays
-    with input noise, their mean departure from the records over time; right, the dynamic model's
-    free run from the measured state against the static map, by horizon."""
-    out.mkdir(parents=True, exist_ok=True)
-    has_curve = bool(pred.get("horizon_curve"))
-    fig, axes = plt.subplots(1, 2 if has_curve else 1, figsize=(11 if has_curve else 6, 4), squeeze=False)
-    ax = axes[0, 0]
-    static_rms = float(np.sqrt(pred["static_on_test_records"]["mse"]))
-    for level in pred["levels"]:
-        if level["eps"] > 0:
-            d = np.asarray(level["mean_departure_m"])
-            ax.semilogy(
-                np.arange(1, len(d) + 1) * pred["curve_every"] * dt,
-                np.maximum(d, 1e-9),
-                lw=1,
-                label=f"input noise {level['eps']:g} rad",
-            )
-    ax.axhline(static_rms, color="k", ls="--", lw=1, label="static map's RMS error (held-out records)")
-    ax.set(
-        xlabel="time from rest (s)", ylabel="mean |replay - record| (m)", title="The plant replayed with noisy inputs"
-    )
-    ax.legend(fontsize=8)
-    if has_curve:
-        ax = axes[0, 1]
-        hz = np.array([c["horizon"] for c in pred["horizon_curve"]]) * dt
-        model = [c["model"]["mse"] for c in pred["horizon_curve"]]
-        static = np.array([c["static"]["mse"] for c in pred["horizon_curve"]])
-        ax.loglog(hz, model, "o-", label="deadband model, free run from the measured state")
-        if pred.get("horizon_curve_chain"):
-            hc = np.array([c["horizon"] for c in pred["horizon_curve_chain"]]) * dt
-            ax.loglog(hc, [c["model"]["mse"] for c in pred["horizon_curve_chain"]], "^-", label="chain model, same")
-        ax.loglog(hz, static, "s-", label="static map, same samples")
-        ax.loglog(hz, static / 5, "k:", lw=1, label="static / 5")
-        ax.set(xlabel="horizon (s)", ylabel="MSE (m^2)", title="Free run by horizon (held-out records)")
-        ax.legend(fontsize=8)
-    return _save(fig, out / "predictability.png")
-
-
-def _save(fig: plt.Figure, path: Path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path.name
+from cdra_gym.paper import TABLE2 as PAPER_TABLE2
+from cdra_gym.physics import ArmParams
 
 
 def _idx(offset: int) -> str:
@@ -422,8 +282,6 @@ def _hold_text(hold: str, exc: dict, backlash_deg: float) -> str:
 def world_section(metrics: dict, fig_dir: str) -> str:
     """The section of a world other than the paper's, every figure from ``metrics`` (a stored
     metrics.json of ``python -m agents.sysid --params ...``)."""
-    from cdra_gym.physics import ArmParams
-
     world, params = metrics["world"], metrics["arm_params"]
     paper = ArmParams().to_dict()
     changed = {k: v for k, v in params.items() if v != paper[k]}
@@ -666,17 +524,29 @@ def predictability_section(metrics: dict, fig_dir: str, heading: str) -> list[st
     return lines
 
 
+def run_report(metrics: dict, fig_dir: str) -> str:
+    """The report of one run (its OUT/report.md): the whole page for the paper's world, the world's
+    section for another."""
+    return (markdown if metrics["world"] == "paper" else world_section)(metrics, fig_dir)
+
+
+def stored_metrics(docs: Path) -> list[Path]:
+    """The metrics.json files DOCS/sysid.md is rendered from: the paper's world's, then every other
+    world's (DOCS/sysid/*/metrics.json, by name)."""
+    main_json = docs / "sysid" / "metrics.json"
+    return [main_json] * main_json.is_file() + sorted((docs / "sysid").glob("*/metrics.json"))
+
+
 def page_text(docs: Path) -> str:
     """DOCS/sysid.md from the stored metrics alone: the paper's world, then every other world stored
     under DOCS/sysid/*/metrics.json (by name)."""
-    main_json = docs / "sysid" / "metrics.json"
-    worlds = sorted((docs / "sysid").glob("*/metrics.json"))
-    if not main_json.is_file() and not worlds:
+    stored = stored_metrics(docs)
+    if not stored:
         raise FileNotFoundError(f"no metrics stored under {docs / 'sysid'}: run python -m agents.sysid --docs {docs}")
-    if main_json.is_file():
-        text = markdown(json.loads(main_json.read_text()), "sysid")
+    if stored[0].parent == docs / "sysid":
+        text = markdown(json.loads(stored.pop(0).read_text()), "sysid")
     else:
         text = "# System identification: chirp data and neural surrogates\n"
-    for js in worlds:
+    for js in stored:
         text += "\n" + world_section(json.loads(js.read_text()), f"sysid/{js.parent.name}")
     return text
