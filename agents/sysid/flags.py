@@ -23,6 +23,7 @@ class Flag:
     dest: str
     """Its attribute in the parsed namespace."""
     fields: tuple[str, ...]
+    """The config fields it sets: one, or the ``_min`` and ``_max`` of a pair."""
 
     @property
     def option(self) -> str:

@@ -40,16 +40,17 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from agents.surrogates import save_surrogate
+from agents.surrogates import ChainSurrogate, DeadbandSurrogate, DynamicSurrogate, StaticSurrogate, save_surrogate
 from agents.sysid import data as sysid_data
 from agents.sysid.chain import chain_free_run, fit_chain
 from agents.sysid.deadband import StateRecord, deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
 from agents.sysid.dynamic import Record, fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
 from agents.sysid.figures import figures, predictability_figure
+from agents.sysid.lm import TrainResult
 from agents.sysid.metrics import DEFAULT_HORIZON, fit_metrics
 from agents.sysid.predictability import horizon_curve, plant_sensitivity
 from agents.sysid.replay import REFERENCES, replay
-from agents.sysid.static import divide_random, fit_static
+from agents.sysid.static import Split, divide_random, fit_static
 from agents.sysid.timing import surrogate_timing
 from cdra_gym.physics import ArmParams
 
@@ -92,15 +93,15 @@ class Run:
     """Records used for fitting; the rest are held out of every fit."""
     u_id: np.ndarray | None = None
     y_id: np.ndarray | None = None
-    static: dict[str, tuple[Any, Any, Any]] = field(default_factory=dict)
+    static: dict[str, tuple[StaticSurrogate, Split, TrainResult]] = field(default_factory=dict)
     """Per static experiment: (model, split, training result)."""
     best: str = ""
-    adam: Any = None
-    dynamic: Any = None
+    """The static experiment the later stages build on (the 20-neuron one with the lower validation MSE)."""
+    dynamic: DynamicSurrogate | None = None
     state_records: tuple[list[StateRecord], list[StateRecord], list[StateRecord]] = ([], [], [])
     """The records with their measured states: train, validation, test."""
-    deadband: Any = None
-    chain: Any = None
+    deadband: DeadbandSurrogate | None = None
+    chain: ChainSurrogate | None = None
     trace: dict[str, np.ndarray] = field(default_factory=dict)
     """The held-out record through the plant and each model, for the figures."""
     replays: dict[str, dict] = field(default_factory=dict)
@@ -122,7 +123,7 @@ class Run:
         return self.records[self.n_id :]
 
     @property
-    def best_model(self) -> Any:
+    def best_model(self) -> StaticSurrogate:
         return self.static[self.best][0]
 
 
@@ -133,7 +134,7 @@ class Stage:
 
     name: str
     fn: Callable[[Run], Run]
-    steps: Callable[[argparse.Namespace], int] = lambda args: 1  # noqa: E731
+    steps: Callable[[argparse.Namespace], int] = lambda args: 1
 
 
 # ---------------------------------------------------------------- data
@@ -574,6 +575,5 @@ def run(
         ctx = stage.fn(ctx)
         done += stage.steps(args)
         bar.update(done - bar.n)
-    bar.update(bar.total - bar.n)
     bar.close()
     return ctx
