@@ -2,7 +2,8 @@
 
 Joint angles q = (q_C, q_B, q_A) are relative: q_C is link C against the base link D, q_B is
 link B against link C, q_A is link A against link B. The absolute angle of link i is the sum of
-the joint angles up to it, phi = COUPLING @ q. With pulley and idler radii equal, cable i takes up
+the joint angles up to it, phi = COUPLING @ q. The chain's equations (the end effector and
+its Jacobian, the mass matrix, gravity) live in ``cdra_gym.physics.chain``. With pulley and idler radii equal, cable i takes up
 r * phi_i when the arm moves, so pulley i acts on phi_i through the elasto-backlash.
 """
 
@@ -13,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from cdra_gym.physics.chain import Chain, joint_jacobian, pivots, tip
 from cdra_gym.physics.params import ArmParams
 
 COUPLING = np.tril(np.ones((3, 3)))
@@ -30,33 +32,19 @@ def absolute_angles(q: np.ndarray) -> np.ndarray:
 def forward_kinematics(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
     """End-effector position (m) for joint angles q (rad); q may have shape (3,) or (N, 3)."""
     p = params or ArmParams()
-    phi = absolute_angles(q)
-    length = p.link_length
-    x = length + length * np.cos(phi).sum(axis=-1)
-    y = length * np.sin(phi).sum(axis=-1)
-    return np.stack([x, y], axis=-1)
+    return tip(absolute_angles(q), p.link_length)
 
 
 def joint_positions(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
     """Positions (m) of the base, the pivots of C, B, A and the end effector: shape (5, 2)."""
     p = params or ArmParams()
-    phi = absolute_angles(q)
-    pts = [np.zeros(2), np.array([p.link_length, 0.0])]
-    for a in phi:
-        pts.append(pts[-1] + p.link_length * np.array([np.cos(a), np.sin(a)]))
-    return np.array(pts)
+    return pivots(absolute_angles(q), p.link_length)
 
 
 def jacobian(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
     """d(ee)/dq, shape (2, 3)."""
     p = params or ArmParams()
-    phi = absolute_angles(q)
-    s = p.link_length * np.sin(phi)
-    c = p.link_length * np.cos(phi)
-    # column j: sum over links i >= j
-    jx = -np.cumsum(s[::-1])[::-1]
-    jy = np.cumsum(c[::-1])[::-1]
-    return np.stack([jx, jy])
+    return joint_jacobian(absolute_angles(q), p.link_length)
 
 
 def inverse_kinematics(
@@ -120,9 +108,8 @@ def reach_residuals(points: np.ndarray, params: ArmParams | None = None) -> np.n
     q = np.zeros((len(pts), 3))
     for _ in range(60):
         phi = np.cumsum(q, axis=1)
-        s, c = length * np.sin(phi), length * np.cos(phi)
-        err = pts - np.stack([length + c.sum(axis=1), s.sum(axis=1)], axis=1)
-        jac = np.stack([-np.cumsum(s[:, ::-1], axis=1)[:, ::-1], np.cumsum(c[:, ::-1], axis=1)[:, ::-1]], axis=1)
+        err = pts - tip(phi, length)
+        jac = joint_jacobian(phi, length)
         jjt = jac @ jac.transpose(0, 2, 1) + 1e-5 * np.eye(2)
         q = np.clip(q + (jac.transpose(0, 2, 1) @ np.linalg.solve(jjt, err[..., None]))[..., 0], -lim, lim)
     res = np.linalg.norm(pts - forward_kinematics(q, p), axis=1)
@@ -155,12 +142,7 @@ def gravity_torques(q: np.ndarray, params: ArmParams | None = None) -> np.ndarra
     Each cable must supply minus this to hold the arm still: it is what the pulleys carry.
     """
     p = params or ArmParams()
-    phi = absolute_angles(q)
-    m = np.full(3, p.link_mass)
-    # mass outboard of each link's pivot that it carries through its far end
-    outboard = np.array([2 * p.link_mass + p.payload_mass, p.link_mass + p.payload_mass, p.payload_mass])
-    lever = m * p.link_length / 2 + outboard * p.link_length
-    return -p.gravity * lever * np.cos(phi)
+    return Chain.of_arm(p).gravity_torques(absolute_angles(q), p.gravity)
 
 
 def holding_pulley_angles(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:

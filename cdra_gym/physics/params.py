@@ -10,11 +10,13 @@ import dataclasses
 import functools
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+
+from cdra_gym.physics.chain import Chain
 
 N_LINKS_MOVING = 3  # links C, B, A; link D is the fixed base
 N_PULLEYS = 3
@@ -269,9 +271,8 @@ class ArmParams:
     @property
     def gravity_torque(self) -> float:
         """Largest gravity torque on a link's absolute angle, in N m: on link C's, the weight of the
-        links and the payload times their lever about joint C with the arm level."""
-        m, length = self.link_mass, self.link_length
-        return self.gravity * (m * length / 2 + (2 * m + self.payload_mass) * length)
+        links and the payload times their lever about joint C with the arm level (``Chain.levers``)."""
+        return float(self.gravity * Chain.of_arm(self).levers[0])
 
     @property
     def max_cable_stretch(self) -> float:
@@ -362,28 +363,13 @@ class ArmParams:
                 kappa = max(kappa, float(np.abs(np.linalg.eigvalsh(inv @ d @ inv.T)).max()))
         return kappa
 
-    def _mass_matrices(self):
+    def _mass_matrices(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The chain's mass matrix in absolute link angles and its derivatives along the joint angles
-        of B and A, (M, dM/dq_B, dM/dq_A), on a 9 x 9 grid of the joint range."""
-        m, half, length = self.link_mass, self.link_length / 2, self.link_length
-        mp = self.payload_mass
-        m2 = m + mp
-        xc = mp * half / m2
-        reach = (half, half, half + xc)
-        moments = (self.link_moment, self.link_moment, self.link_moment + m * xc**2 + mp * (half - xc) ** 2)
-        masses = (m, m, m2)
-        d0 = masses[0] * reach[0] ** 2 + (masses[1] + m2) * length**2 + moments[0]
-        d1 = masses[1] * reach[1] ** 2 + m2 * length**2 + moments[1]
-        d2 = m2 * reach[2] ** 2 + moments[2]
-        k01, k02 = (masses[1] * reach[1] + m2 * length) * length, m2 * reach[2] * length
+        of B and A, (M, dM/dq_B, dM/dq_A), on a 9 x 9 grid of the joint range (``Chain``)."""
+        chain = Chain.of_arm(self)
         grid = np.linspace(-self.joint_limit, self.joint_limit, 9)
         for qb, qa in itertools.product(grid, grid):
-            c01, c02, c12 = k01 * math.cos(qb), k02 * math.cos(qb + qa), k02 * math.cos(qa)
-            s01, s02, s12 = -k01 * math.sin(qb), -k02 * math.sin(qb + qa), -k02 * math.sin(qa)
-            mm = np.array([[d0, c01, c02], [c01, d1, c12], [c02, c12, d2]])
-            d_b = np.array([[0.0, s01, s02], [s01, 0.0, 0.0], [s02, 0.0, 0.0]])
-            d_a = np.array([[0.0, 0.0, s02], [0.0, 0.0, s12], [s02, s12, 0.0]])
-            yield mm, d_b, d_a
+            yield chain.joint_mass_terms(qb, qa)
 
     @property
     def cable_max_torque(self) -> float:

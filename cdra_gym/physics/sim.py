@@ -30,6 +30,7 @@ import numpy as np
 import pymunk
 
 from cdra_gym.physics import _chipmunk, kernels
+from cdra_gym.physics.chain import ArmBodies, Chain
 from cdra_gym.physics.kernels import (
     C_BETA,
     C_C,
@@ -307,16 +308,10 @@ class ArmSim:
         prev_anchor = (length, 0.0)
         pivot = np.array([length, 0.0])
         pivot_vel = np.zeros(2)
+        bodies = ArmBodies.of(p)  # the point payload at the tip of link A is one rigid body with it
         for i in range(3):
-            mass, moment, cog = p.link_mass, p.link_moment, (0.0, 0.0)
-            if i == 2 and p.payload_mass > 0:
-                # point payload at the tip of link A: one rigid body with the link, its centre of
-                # gravity shifted towards the tip and its moment about that centre
-                mass = p.link_mass + p.payload_mass
-                xc = p.payload_mass * half / mass
-                moment = p.link_moment + p.link_mass * xc**2 + p.payload_mass * (half - xc) ** 2
-                cog = (xc, 0.0)
-            body = pymunk.Body(mass, moment)
+            cog = (bodies.offsets[i], 0.0)
+            body = pymunk.Body(bodies.masses[i], bodies.moments[i])
             body.center_of_gravity = cog
             direction = np.array([math.cos(phi[i]), math.sin(phi[i])])
             normal = np.array([-direction[1], direction[0]])
@@ -352,27 +347,17 @@ class ArmSim:
             pool.enter(self)  # added to the shared space when the batch next steps it
         self._space = space
         self._links = links
-        reach = [half + b.center_of_gravity.x for b in links]
-        masses = [b.mass for b in links]
-        moments = [b.moment for b in links]
-        metric = _chain_metric(masses, reach, moments, length)
-        m0, m1, m2 = masses
-        r0, r1, r2 = reach
+        metric = Chain.of_arm(p).metric
         cst = self._consts[0]
         cst[C_METRIC : C_METRIC + 6] = metric
-        # gravity torque on phi_i is -g * lever_i * cos(phi_i): the mass it carries times its reach
-        cst[C_LEVER : C_LEVER + 3] = (
-            p.gravity * (m0 * r0 + (m1 + m2) * length),
-            p.gravity * (m1 * r1 + m2 * length),
-            p.gravity * m2 * r2,
-        )
+        cst[C_LEVER : C_LEVER + 3] = bodies.gravity_row(p.gravity)
         cst[C_BETA], cst[C_K], cst[C_C] = p.joint_damping, p.cable_stiffness, p.cable_damping
         cst[C_CAP], cst[C_EDGE], cst[C_LIM] = p.cable_max_torque, p.backlash / 2, p.joint_limit
         # a stop's damper, so large against the chain's inertia that the stop is rigid
         cst[C_STOP] = 1e6 * metric[0] / p.sim_dt
-        cst[C_REACH : C_REACH + 3] = reach
-        cst[C_MASS : C_MASS + 3] = masses
-        cst[C_MOMENT : C_MOMENT + 3] = moments
+        cst[C_REACH : C_REACH + 3] = bodies.reach
+        cst[C_MASS : C_MASS + 3] = bodies.masses
+        cst[C_MOMENT : C_MOMENT + 3] = bodies.moments
         cst[C_LENGTH], cst[C_HALF], cst[C_DT] = length, half, p.control_dt
         cst[C_RATE], cst[C_RANGE], cst[C_STEPS] = p.pulley_rate_limit, p.pulley_range, self._steps
         self._ptrs[0] = [_chipmunk.address(space), *(_chipmunk.address(b) for b in links)]
@@ -459,24 +444,6 @@ class SpacePool:
     def changing(self) -> bool:
         """Some arm waits to join or to leave."""
         return bool(self._pending or self._leaving)
-
-
-def _chain_metric(
-    masses: list[float], reach: list[float], moments: list[float], length: float
-) -> tuple[float, float, float, float, float, float]:
-    """The constant parts of the chain's mass matrix in absolute link angles: M_ii and the
-    coefficients K_ij of M_ij = K_ij cos(phi_i - phi_j), as (M_00, M_11, M_22, K_01, K_02, K_12)."""
-    m0, m1, m2 = masses
-    r0, r1, r2 = reach
-    i0, i1, i2 = moments
-    return (
-        m0 * r0**2 + (m1 + m2) * length**2 + i0,
-        m1 * r1**2 + m2 * length**2 + i1,
-        m2 * r2**2 + i2,
-        (m1 * r1 + m2 * length) * length,
-        m2 * r2 * length,
-        m2 * r2 * length,
-    )
 
 
 def _vec3(x: np.ndarray, name: str) -> np.ndarray:
