@@ -8,12 +8,10 @@ so with no gravity only ratios matter and all of them can be identified from rec
 * ``payload``: the point mass at the tip of link A / m;
 * ``damping``: the joint friction coefficient / (m L^2), in 1/s.
 
-With phi the absolute link angles, the mass matrix is M_ij = K_ij cos(phi_i - phi_j) + inertia
-delta_ij, with K_ij = sum over the bodies outboard of both links of (lever of i) (lever of j)
-(levers 1 for a link inboard of the body, 1/2 for the body's own centre, 1 for the payload); the
-free motion is M a = -h - damping D^T D omega - (g / L) s cos(phi), with h_i = sum_j K_ij
-sin(phi_i - phi_j) omega_j^2 the centripetal terms, D the joint difference map (q = D phi) and s_i
-the mass outboard of link i's pivot times its lever (zero torque where there is no gravity).
+The equations are the plant's (``cdra_gym.physics.chain``), with the chain in these units
+(``Chain.in_link_units``): with phi the absolute link angles, M a = -h - damping D^T D omega + Q,
+M the mass matrix, h the centripetal terms, Q gravity (with g / L for g; none without gravity) and
+D the joint difference map (q = D phi).
 """
 
 from __future__ import annotations
@@ -25,23 +23,10 @@ import numpy as np
 
 from agents.surrogates.link_state import LinkState
 from cdra_gym.physics import JOINTS, ArmParams
+from cdra_gym.physics.chain import Chain
 
 _ROWS = np.vstack([np.eye(3), JOINTS])
 """Contact rows: the three cables act on the absolute angles, the three stops on the joint angles."""
-
-
-def lever_matrix(payload: float) -> tuple[np.ndarray, np.ndarray]:
-    """(K (3, 3), s (3,)) of the chain in units of m and L, for a payload of ``payload`` m at the
-    tip of link A (see the module's docstring)."""
-    k = np.zeros((3, 3))
-    s = np.zeros(3)
-    for body in range(3):  # link C, B, A, each of mass 1 with its centre at lever 1/2
-        lever = np.array([1.0 if i < body else (0.5 if i == body else 0.0) for i in range(3)])
-        k += np.outer(lever, lever)
-        s += lever
-    k += payload * np.ones((3, 3))
-    s += payload
-    return k, s
 
 
 class ChainSurrogate(LinkState):
@@ -96,7 +81,7 @@ class ChainSurrogate(LinkState):
         )
         self.iterations = int(iterations)
         self.metadata = dict(metadata or {})
-        self._k, self._s = lever_matrix(self.payload)
+        self.chain = Chain.in_link_units(self.inertia, self.payload)
         self._friction = self.damping * (JOINTS.T @ JOINTS)
 
     @classmethod
@@ -121,15 +106,13 @@ class ChainSurrogate(LinkState):
     # -------------------------------------------------------------------- dynamics
     def mass_matrix(self, phi: np.ndarray) -> np.ndarray:
         """M (..., 3, 3) at absolute link angles phi (..., 3), in units of m L^2."""
-        d = phi[..., :, None] - phi[..., None, :]
-        return self._k * np.cos(d) + self.inertia * np.eye(3)
+        return self.chain.mass_matrix(phi)
 
     def acceleration(self, phi: np.ndarray, w: np.ndarray, m_inv: np.ndarray) -> np.ndarray:
         """The free chain's angular accelerations (..., 3) (rad/s^2)."""
-        d = phi[..., :, None] - phi[..., None, :]
-        force = -np.einsum("...ij,...j->...i", self._k * np.sin(d), w * w) - w @ self._friction.T
+        force = -self.chain.centripetal(phi, w) - w @ self._friction.T
         if self.gravity:
-            force = force - (self.gravity / self.link_length) * self._s * np.cos(phi)
+            force = force + self.chain.gravity_torques(phi, self.gravity / self.link_length)
         return np.einsum("...ij,...j->...i", m_inv, force)
 
     def step_batch(self, phi: np.ndarray, w: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

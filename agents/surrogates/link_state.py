@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cdra_gym.physics.chain import tip, tip_jacobian
+
 
 class LinkState:
     """State ``x`` (6,): the absolute link angles phi (rad) and speeds omega (rad/s), C, B, A; the
@@ -20,12 +22,8 @@ class LinkState:
 
     def output(self, x: np.ndarray) -> np.ndarray:
         """End effector (m), (2,) for x (6,) or (..., 2) for states (..., 6)."""
-        phi = np.asarray(x, dtype=float)[..., :3]
-        ll = self.link_length
-        return np.stack([ll + ll * np.cos(phi).sum(axis=-1), ll * np.sin(phi).sum(axis=-1)], axis=-1)
+        return tip(np.asarray(x, dtype=float)[..., :3], self.link_length)
 
     def output_jacobian(self, x: np.ndarray) -> np.ndarray:
         """d y / d x (2, 6) at x (6,)."""
-        phi = np.asarray(x, dtype=float)[:3]
-        ll = self.link_length
-        return np.hstack([np.vstack([-ll * np.sin(phi), ll * np.cos(phi)]), np.zeros((2, 3))])
+        return np.hstack([tip_jacobian(np.asarray(x, dtype=float)[:3], self.link_length), np.zeros((2, 3))])

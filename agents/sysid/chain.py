@@ -18,9 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.surrogates.chain import ChainSurrogate, lever_matrix
+from agents.surrogates.chain import ChainSurrogate
 from agents.sysid.deadband import StateRecord
 from cdra_gym.physics import JOINTS, ArmParams
+from cdra_gym.physics.chain import Chain
+
+PER_PAYLOAD = Chain(np.ones((3, 3)), np.zeros(3), np.ones(3), 1.0)
+"""What one unit of payload adds to the chain in link units (``Chain.in_link_units``: K grows by
+payload 1 1^T, the levers by payload 1)."""
 
 
 def free_samples(records: list[StateRecord], params: ArmParams, margin: float = 0.01) -> tuple[np.ndarray, ...]:
@@ -49,18 +54,10 @@ def fit_chain(
     phi, w, a = free_samples(records, params, margin)
     if len(phi) < 10:
         raise ValueError(f"only {len(phi)} samples with every link free: the data cannot identify the chain")
-    k0, s0 = lever_matrix(0.0)
-    d = phi[:, :, None] - phi[:, None, :]
-    c, s = np.cos(d), np.sin(d)
     g = params.gravity / params.link_length
-    known = np.einsum("nij,nj->ni", k0 * c, a) + np.einsum("nij,nj->ni", k0 * s, w * w) + g * s0 * np.cos(phi)
+    known = Chain.in_link_units(0.0, 0.0).inverse_dynamics(phi, w, a, g)
     cols = np.stack(
-        [
-            a,
-            np.einsum("nij,nj->ni", c, a) + np.einsum("nij,nj->ni", s, w * w) + g * np.cos(phi),
-            w @ (JOINTS.T @ JOINTS).T,
-        ],
-        axis=-1,
+        [a, PER_PAYLOAD.inverse_dynamics(phi, w, a, g), w @ (JOINTS.T @ JOINTS).T], axis=-1
     )  # (n, 3 equations, 3 unknowns)
     lhs, rhs = cols.reshape(-1, 3), -known.reshape(-1)
     scale = np.linalg.norm(lhs, axis=0)

@@ -17,11 +17,13 @@ import numpy as np
 import torch
 
 from agents.surrogates import DeadbandSurrogate, MapMinMax
+from agents.surrogates.deadband import deadband_step, net_inputs
 from agents.sysid.dynamic import DynamicResult
 from agents.sysid.lm import TanhMLP
 from agents.sysid.metrics import fit_metrics
 from agents.sysid.static import to_surrogate
 from cdra_gym.physics import ArmParams
+from cdra_gym.physics.chain import tip
 
 StateRecord = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(u (T, 3), y (T, 2), x (T, 6)): pulley angles, end effector and measured state (link angles,
@@ -46,8 +48,7 @@ def state_records(ds: Any) -> list[StateRecord]:
 
 def features(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The net's inputs (q, omega, u - phi) for states x (N, 6) and pulley angles u (N, 3)."""
-    phi = x[:, :3]
-    return np.hstack([np.diff(phi, axis=1, prepend=0.0), x[:, 3:], u - phi])
+    return net_inputs(x[:, :3], x[:, 3:], u)
 
 
 def free_run(model: DeadbandSurrogate, rec: StateRecord) -> np.ndarray:
@@ -123,25 +124,18 @@ def fit_deadband(
         net.output_layer.weight.zero_()
         physics = DeadbandSurrogate.for_params(to_surrogate(net, fx, fy), params)
         net.output_layer.weight.copy_(torch.as_tensor(start.w2))
-    half, lim, dt, ll = params.backlash / 2, params.joint_limit, params.control_dt, params.link_length
+    ll = params.link_length
 
     def rollout(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        # x (B, 6), u (B, W, 3) -> phi (B, W, 3)
+        # x (B, 6), u (B, W, 3) -> phi (B, W, 3): the surrogate's own step, on tensors
         out = []
         for j in range(u.shape[1]):
             phi, w, uj = x[:, :3], x[:, 3:], u[:, j]
-            q = torch.diff(phi, dim=1, prepend=torch.zeros_like(phi[:, :1]))
-            z = torch.cat([q, w, uj - phi], dim=1)
-            w_f = w + (net((z - gx_min) * gx_gain - 1.0)) / g_gain
-            phi_p = torch.maximum(torch.minimum(phi + dt * w_f, uj + half), uj - half)
-            q_p = torch.diff(phi_p, dim=1, prepend=torch.zeros_like(phi_p[:, :1]))
-            phi_n = torch.cumsum(torch.clamp(q_p, -lim, lim), dim=1)
-            x = torch.cat([phi_n, (phi_n - phi) / dt], dim=1)
+            w_f = w + (net((net_inputs(phi, w, uj) - gx_min) * gx_gain - 1.0)) / g_gain
+            _, _, phi_n, w_n = deadband_step(phi, w_f, uj, params.backlash, params.joint_limit, params.control_dt)
+            x = torch.cat([phi_n, w_n], dim=1)
             out.append(phi_n)
         return torch.stack(out, dim=1)
-
-    def ee(phi: torch.Tensor) -> torch.Tensor:
-        return torch.stack([ll + ll * torch.cos(phi).sum(-1), ll * torch.sin(phi).sum(-1)], dim=-1)
 
     def model_now() -> DeadbandSurrogate:
         return DeadbandSurrogate.for_params(to_surrogate(net, fx, fy), params)
@@ -166,7 +160,7 @@ def fit_deadband(
             ys.append(y[k + 1 : k + window + 1])
             phis.append(x[k + 1 : k + window + 1, :3])
         phi_pred = rollout(torch.stack(x0s), torch.stack(us))
-        loss = torch.mean((ee(phi_pred) - torch.stack(ys)) ** 2) + ll**2 * torch.mean(
+        loss = torch.mean((tip(phi_pred, ll) - torch.stack(ys)) ** 2) + ll**2 * torch.mean(
             (phi_pred - torch.stack(phis)) ** 2
         )
         opt.zero_grad()

@@ -38,7 +38,8 @@ if TYPE_CHECKING:
 
 def namespace(x: Any) -> Any:
     """The array module of ``x``: torch for a torch tensor, else numpy. Only functions that both
-    spell alike are used on it (cos, sin, stack, concat, cumsum, minimum, maximum, clip, asarray)."""
+    spell alike are used on it, with positional arguments (cos, sin, stack, concat, cumsum, diff,
+    minimum, maximum, clip, zeros_like)."""
     if type(x).__module__.startswith("torch"):
         return sys.modules["torch"]
     return np
@@ -180,6 +181,12 @@ class Chain:
     def gravity_torques(self, phi: np.ndarray, gravity: float) -> np.ndarray:
         """Q (..., 3), gravity's generalised torque on the absolute link angles phi (..., 3)."""
         return -gravity * self.levers * np.cos(phi)
+
+    def inverse_dynamics(self, phi: np.ndarray, w: np.ndarray, a: np.ndarray, gravity: float) -> np.ndarray:
+        """M a + h - Q (..., 3): the generalised force the free chain needs for the accelerations a
+        at angles phi and speeds w (each (..., 3)); zero along its own motion."""
+        m_a = np.einsum("...ij,...j->...i", self.mass_matrix(phi), a)
+        return m_a + self.centripetal(phi, w) - self.gravity_torques(phi, gravity)
 
     def _with_cosines(self, cosines: np.ndarray) -> np.ndarray:
         # M = K o C + diag(I) with C_ij = cos(phi_i - phi_j)
