@@ -1,12 +1,13 @@
 """Identification of the rigid-chain surrogate (``agents.surrogates.ChainSurrogate``).
 
 Where no cable holds a link and no joint is at its stop, the recorded motion obeys the free chain's
-equations, which are linear in the three unknown ratios (inertia, payload, damping; see
-``agents.surrogates.chain``): with the measured angles phi_k, the step-mean speeds omega_k and
-a_k = (omega_{k+1} - omega_k) / dt (the model's own semi-implicit Euler step),
+equations (``cdra_gym.physics.chain`` in link units, ``Chain.in_link_units``), which are linear in
+the three unknown ratios (inertia, payload, damping): with the measured angles phi_k, the step-mean
+speeds omega_k and a_k = (omega_{k+1} - omega_k) / dt (the model's own semi-implicit Euler step),
+and F(chain) = M a + h - Q the force the chain needs for a_k (``Chain.inverse_dynamics``),
 
-    (K0 cos) a + h0 + (g/L) s0 cos(phi)                         [known]
-    + inertia a + payload ((cos) a + h1 + (g/L) cos(phi)) + damping D^T D omega = 0
+    F(the bare links)                                            [known]
+    + inertia a + payload F(PER_PAYLOAD) + damping D^T D omega = 0
 
 three equations per sample, solved by least squares over the identification records' free samples
 (those whose link stays ``margin`` inside its deadband and its stops over both steps).

@@ -49,9 +49,8 @@ REACH_SPEED = 200.0
 MAX_ELEMENTS = 12  # both sides of three cables and three joints
 
 # ---------------------------------------------------------------------- row layouts
-# consts: the chain's mass metric (M_00, M_11, M_22, K_01, K_02, K_12: ``chain.Chain.metric``), gravity
-# levers (g s_i: ``chain.ArmBodies.gravity_row``), the element laws, each body's centre-of-gravity reach,
-# mass and moment (``chain.ArmBodies``), and the geometry and servo
+# consts: the chain's mass metric and gravity levers (``chain.Chain.metric``, ``ArmBodies.gravity_row``),
+# the element laws, each body's centre-of-gravity reach, mass and moment, and the geometry and servo
 C_METRIC = 0
 C_LEVER = 6
 C_BETA, C_K, C_C, C_CAP, C_EDGE, C_LIM, C_STOP = range(9, 16)
@@ -256,8 +255,7 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
 
         M(phi1) (omega' - omega) = h (Q(phi1, omega) + tau(omega')),
 
-    with Q gravity, the centripetal terms and the joint friction (the equations of
-    ``cdra_gym.physics.chain``, evaluated inline from the constant row), is solved for omega' by
+    with Q gravity, the centripetal terms (``cdra_gym.physics.chain``) and the joint friction, is solved for omega' by
     Newton's method (tau_i depends on omega'_i alone, piecewise linearly and monotonically, so
     the solution is unique). The damper's implicit treatment is what keeps a stiff, heavily
     damped cable stable at a step far longer than its microsecond inertial mode: the link then
