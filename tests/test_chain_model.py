@@ -159,3 +159,31 @@ def test_the_deadband_step_gives_the_same_bits_on_numpy_and_torch():
     assert np.all(np.abs(np.diff(phi_n, prepend=0.0)) <= p.joint_limit + 1e-12)
     free = np.all(np.abs(q_p) < p.joint_limit, axis=1)
     assert free.sum() > 10 and np.all(np.abs(phi_n[free] - u[free]) <= p.backlash / 2 + 1e-12)
+
+
+def test_the_deadband_surrogates_jacobians_are_its_steps_derivative_by_autograd():
+    # the hand-written Jacobians of DeadbandSurrogate against torch's derivative of the same step
+    # (net_inputs, the net from its stored weights, deadband_step), free links and engaged ones alike
+    from agents.surrogates import load_surrogate
+
+    model = load_surrogate(kind="deadband")
+    g = model.net.torch_function()
+    args = (model.backlash, model.joint_limit, model.dt)
+
+    def step(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        phi, w = x[:3], x[3:]
+        _, _, phi_n, w_n = deadband_step(phi, w + g(net_inputs(phi, w, u)), u, *args)
+        return torch.cat([phi_n, w_n])
+
+    rng = np.random.default_rng(4)
+    engaged = 0
+    for _ in range(20):
+        x = np.concatenate([rng.uniform(-0.6, 0.6, 3), rng.normal(0.0, 2.0, 3)])
+        u = x[:3] + rng.uniform(-1.0, 1.0, 3) * model.backlash
+        x_n, a_mat, b_mat = model.step_and_jacobians(x, u)
+        jx, ju = torch.autograd.functional.jacobian(step, (torch.as_tensor(x), torch.as_tensor(u)))
+        np.testing.assert_allclose(x_n, step(torch.as_tensor(x), torch.as_tensor(u)).numpy(), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a_mat, jx.numpy(), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(b_mat, ju.numpy(), rtol=1e-9, atol=1e-9)
+        engaged += int(np.any(np.abs(x_n[:3] - u) >= model.backlash / 2 - 1e-12))
+    assert 3 <= engaged <= 17
