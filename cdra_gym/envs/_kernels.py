@@ -16,6 +16,7 @@ import math
 import numba
 import numpy as np
 
+from cdra_gym.physics import _jitcache
 from cdra_gym.physics.actuation import ACTION_MODES, target_of
 from cdra_gym.physics.kernels import (
     C_DT,
@@ -191,3 +192,6 @@ def env_step(
         observe(st, f, i, refs[k], high[k], offsets, obs[k])
         info_row(st, cst, f, i, refs[k], info[k])
     return diverged
+
+
+_jitcache.refresh(__name__)  # a cache compiled from other kernel sources is flushed (see _jitcache)

@@ -28,6 +28,8 @@ from numba import types
 from numba.extending import intrinsic
 from pymunk._chipmunk_cffi import ffi, lib
 
+from cdra_gym.physics import _jitcache
+
 PYMUNK_VERSIONS = ("7.",)
 """pymunk releases whose internals this module was checked against (``self_test`` runs on any)."""
 
@@ -211,3 +213,6 @@ def self_test() -> None:
             f"(angle, position, velocity, spin after a step: {out.tolist()} against {expected.tolist()}); "
             f"it was checked with pymunk {', '.join(PYMUNK_VERSIONS)}x"
         )
+
+
+_jitcache.refresh(__name__)  # a cache compiled from other kernel sources is flushed (see _jitcache)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from cdra_gym.physics import _jitcache
 from cdra_gym.physics.params import ArmParams
 
 ACTION_MODES = ("rate", "position", "acceleration")
@@ -156,3 +157,6 @@ def action_for(
     else:
         a = want / params.pulley_range
     return np.clip(a, -1.0, 1.0)
+
+
+_jitcache.refresh(__name__)  # a cache compiled from other kernel sources is flushed (see _jitcache)

@@ -20,6 +20,7 @@ import math
 import numba
 import numpy as np
 
+from cdra_gym.physics import _jitcache
 from cdra_gym.physics._chipmunk import (
     GET_ANGLE,
     GET_POSITION,
@@ -166,16 +167,8 @@ def _slope_along(t, lines, n_lines, g0, curvature, h):
     """The derivative of the line search's function along d at t, and its rate of change past t."""
     pull, rate = 0.0, 0.0
     for k in range(n_lines):
-        gx, gd, s, v_edge, e1, alpha, c, cap = (
-            lines[k, 0],
-            lines[k, 1],
-            lines[k, 2],
-            lines[k, 3],
-            lines[k, 4],
-            lines[k, 5],
-            lines[k, 6],
-            lines[k, 7],
-        )
+        row = lines[k]
+        gx, gd, s, v_edge, e1, alpha, c, cap = row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7]
         f, region = _pull(e1 + h * (s * (gx + t * gd) - v_edge), alpha, c, cap, h)
         if region == 1:
             rate += c * gd * gd
@@ -202,14 +195,8 @@ def _line_search(x, d, r, mass, tau, eg, el, n, h, lines, kinks):
             continue
         gx = eg[k, 0] * x[0] + eg[k, 1] * x[1] + eg[k, 2] * x[2]
         s, v_edge, e1, alpha, c, cap = el[k, 0], el[k, 1], el[k, 2], el[k, 3], el[k, 4], el[k, 5]
-        lines[n_lines, 0] = gx
-        lines[n_lines, 1] = gd
-        lines[n_lines, 2] = s
-        lines[n_lines, 3] = v_edge
-        lines[n_lines, 4] = e1
-        lines[n_lines, 5] = alpha
-        lines[n_lines, 6] = c
-        lines[n_lines, 7] = cap
+        row = lines[n_lines]
+        row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7] = gx, gd, s, v_edge, e1, alpha, c, cap
         n_lines += 1
         # speeds where e2 = 0, where the force leaves 0 and where it reaches the cap
         for which in range(3):
@@ -607,3 +594,6 @@ def step_arms(fn, ptrs, consts, states, targets, active):
     for a in range(ptrs.shape[0]):
         if active[a]:
             step_one(fn, ptrs[a], consts[a], states[a], targets[a], work, work[14])
+
+
+_jitcache.refresh(__name__)  # a cache compiled from other kernel sources is flushed (see _jitcache)
