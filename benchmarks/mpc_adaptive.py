@@ -30,9 +30,19 @@ import numpy as np
 
 import agents
 import cdra_gym
-from agents.nn_mpc.adaptive import AdaptiveBacklashAgent, WorldAdaptiveAgent
+from agents.nn_mpc.adaptive import AdaptiveBacklashAgent, make_adaptive
 from agents.nn_mpc.estimator import ESTIMATED_FIELDS
 from benchmarks.pages import replace_text
+from benchmarks.reports.mpc_adaptive import (
+    BACKLASH_FLOOR,
+    BACKLASH_TOL,
+    CONVERGE_S,
+    PAYLOAD_TOL,
+    SECTIONS,
+    load_sections,
+    read_leaderboard,
+    render,
+)
 from cdra_gym.envs.presets import WORLDS
 from cdra_gym.evaluation import SUITES, heldout_references, run_episode, run_task, task_env_id
 from cdra_gym.physics import ArmParams
@@ -41,33 +51,7 @@ from cdra_gym.provenance import git_revision
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 OUT = DOCS / "mpc" / "adaptive"
-SECTIONS = ("randomized", "track", "corners", "worlds", "speed")
 BOX = dict(WORLDS["Randomized"].randomize)
-TARGET_TASK = 1e-4
-"""Target: MSE (m^2) on the rhombus and the circle in the Randomized world, for every draw."""
-STRETCH_TASK = 1e-5
-TARGET_HELDOUT = 2e-4
-"""Target: MSE (m^2) on every held-out random reference."""
-TARGET_MS = 5.0
-"""Target: median controller time per step, ms."""
-BACKLASH_TOL = 0.10
-"""Target: backlash within 10% ..."""
-BACKLASH_FLOOR = 0.005
-"""... or within 5 mrad where 10% of it is less (a backlash of 0 has no relative error)."""
-PAYLOAD_TOL = 0.05
-"""Target: payload within 0.05 kg ..."""
-CONVERGE_S = 5.0
-"""... within 5 s of motion."""
-WORLD_TARGETS = {
-    "rhombus": 1e-5,
-    "circle": 5e-6,
-    "rhombus-horizontal": 1e-4,
-    "circle-horizontal": 1e-4,
-    "rhombus-softcable": 1e-4,
-    "circle-softcable": 1e-4,
-}
-"""The other worlds' targets (docs/mpc.md: the paper tasks' issue targets, the horizontal world's,
-and the robustness sweep's 1e-4 floor for the soft cable)."""
 CORNER_PICK: set[int] | None = None
 """Corners this process measures (``--corners``; None: all of the budget's)."""
 ESTIMATE_EVERY = 10
@@ -84,21 +68,11 @@ def _agent_factories(prior: dict[str, float] | None = None) -> dict[str, Callabl
     return {
         "nn-mpc": lambda: agents.make("nn-mpc"),
         "nn-mpc-adaptive": lambda: agents.make("nn-mpc-adaptive", prior=prior),
-        "nn-mpc-adaptive (measured shift)": lambda: WorldAdaptiveAgent(shift="measured", prior=prior),
-        "nn-mpc-adaptive (no shift)": lambda: WorldAdaptiveAgent(shift="none", prior=prior),
+        "nn-mpc-adaptive (measured shift)": lambda: make_adaptive(shift="measured", prior=prior),
+        "nn-mpc-adaptive (no shift)": lambda: make_adaptive(shift="none", prior=prior),
         "ik-bc": lambda: agents.make("ik-bc"),
         "ik-bc-adaptive": lambda: AdaptiveBacklashAgent(prior=prior),
     }
-
-
-AGENT_NOTES = {
-    "nn-mpc": "today's default: the static surrogate shifted by the nominal ArmParams (reads the env's draw for its bounds only)",
-    "nn-mpc-adaptive": "the NN-MPC with the surrogate's input shift from the online estimate (agents.nn_mpc.adaptive)",
-    "nn-mpc-adaptive (measured shift)": "the same, the shift from the measured deflection itself (no parameters)",
-    "nn-mpc-adaptive (no shift)": "the same controller blind to the plant: no shift, the estimator only sets the disturbance gain",
-    "ik-bc": "inverse kinematics behind the inverse deadband, its take-up measured step by step",
-    "ik-bc-adaptive": "ik-bc with each cable's take-up from the same online estimate",
-}
 
 
 @dataclass(frozen=True)
@@ -384,55 +358,10 @@ def measure(section: str, budget: Budget) -> dict[str, Any]:
     }
 
 
-# ----------------------------------------------------------------------------- rendering
-def _fmt(x: float | None) -> str:
-    if x is None:
-        return "-"
-    return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
-
-
-def _prov(d: dict[str, Any]) -> str:
-    """A section's budget, git revision and date, as the page states them."""
-    return f"budget `{d['budget']['name']}`, git {d['git_revision'][:12]}, {d['date']}"
-
-
-def _load(out: Path) -> dict[str, Any]:
-    """Each section's JSON; a section measured in parts (``--tag``: ``corners-a.json``, ...) merged."""
-    data: dict[str, Any] = {}
-    for s in SECTIONS:
-        parts = sorted(out.glob(f"{s}.json")) + sorted(out.glob(f"{s}-*.json"))
-        for path in parts:
-            d = json.loads(path.read_text())
-            part = {
-                "file": path.name,
-                "git_revision": d["git_revision"],
-                "date": d["date"],
-                "wall_time_s": d["wall_time_s"],
-            }
-            part["rows"] = len(d["results"])
-            if s not in data:
-                d["parts"] = [part]
-                data[s] = d
-            else:
-                data[s]["results"].update(d["results"])  # a later part's rows replace an earlier one's
-                data[s]["parts"].append(part)
-        if s in data and s == "corners":
-            res = data[s]["results"]
-            data[s]["results"] = dict(sorted(res.items(), key=lambda kv: int(kv[0].split("|")[0])))
-    return data
-
-
-def _leaderboard(docs: Path) -> dict[tuple[str, str], float]:
-    path = docs / "leaderboard" / "leaderboard.json"
-    if not path.exists():
-        return {}
-    rows = json.loads(path.read_text())["rows"]
-    return {(r["agent"], r["task"]): r["mse"] for r in rows if r.get("seed", 0) == 0}
-
-
+# ----------------------------------------------------------------------------- figure
 def make_figure(out: Path) -> Path | None:
     """The estimates' error over time (corners and Track-Randomized episodes of nn-mpc-adaptive)."""
-    data = _load(out)
+    data = load_sections(out)
     runs = []
     for sec in ("corners", "track"):
         for key, rec in data.get(sec, {}).get("results", {}).items():
@@ -466,301 +395,6 @@ def make_figure(out: Path) -> Path | None:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
-
-
-def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) -> str:
-    """The page from the sections' JSON (``data``: section -> its file), the published board's
-    figures (``board``) and the results dir relative to docs/ (``rel``)."""
-    lines = [
-        "# The adaptive NN-MPC: learning the plant it is on",
-        "",
-        "Generated by `python -m benchmarks.mpc_adaptive` from the JSON files in "
-        f"`{rel}/` (one per section; `--render-only` rebuilds this page); do not edit by hand.",
-        "",
-        "In the Randomized world every reset draws a payload (0-0.5 kg), a cable stiffness (1e3-1e5 N m/rad, "
-        "log-uniform), a cable damping (10-1e3 N m s/rad, log-uniform) and a backlash (0-pi/2 rad). "
-        "`nn-mpc-adaptive` (`agents.nn_mpc.adaptive`) reads none of them from the env: it knows the arm's "
-        "geometry, limits and gravity, and `CableEstimator` (`agents.nn_mpc.estimator`) learns each cable's "
-        "backlash, the cable stiffness and damping and the payload from the measured pulley and link angles "
-        "while the arm tracks (least squares on the elasto-backlash law's static balance, with a prior). "
-        "The NN-MPC keeps the static surrogate fitted on the paper's plant and evaluates it at the pulley "
-        "angles shifted by the difference between the take-up the estimated plant needs to hold the measured "
-        "pose and the take-up of the fitted plant.",
-        "",
-        "The agents:",
-        "",
-    ]
-    for name, note in AGENT_NOTES.items():
-        lines.append(f"- `{name}`: {note}")
-    lines.append("")
-    lines += _summary(data)
-    if "randomized" in data:
-        d = data["randomized"]
-        res = d["results"]
-        lines += [
-            "## The Randomized world's leaderboard tasks",
-            "",
-            f"`cdra_gym.evaluation.run_task`, the board's protocol (env seed 0; held-out references of suite "
-            f"`{d['budget']['suite']}`, reference i on env seed i, so each meets its own plant); budget "
-            f"`{d['budget']['name']}`, git {d['git_revision'][:12]}, {d['date']}. Targets: "
-            f"{_fmt(TARGET_TASK)} m^2 on the rhombus and the circle (stretch {_fmt(STRETCH_TASK)}), "
-            f"{_fmt(TARGET_HELDOUT)} on every held-out reference. `board` is the published leaderboard's MSE. "
-            "The ms/step columns of this page were measured while the sections ran side by side on 2 CPUs shared "
-            "with other work: the time-per-step section, with the agents in lockstep, is the comparison.",
-            "",
-            "| agent | task | MSE (m^2) | target | board | max error (mm) | per held-out reference | ms/step median | on stop (s) | slack (s) | at slip (s) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for key, r in res.items():
-            task, name = key.split("|")
-            heldout = task.startswith("heldout")
-            per = r.get("per_reference")
-            if heldout:
-                ok = per is not None and all(x <= TARGET_HELDOUT for x in per)
-            else:
-                ok = r["mse"] <= TARGET_TASK
-            verdict = "met" if ok else "missed"
-            lines.append(
-                f"| {name} | {task} | {_fmt(r['mse'])} | {verdict} | {_fmt(board.get((name, task)))} | "
-                f"{r['max_error_mm']:.1f} | {', '.join(_fmt(x) for x in per) if per else '-'} | "
-                f"{r['ms_per_step']:.2f} | {_fmt(r.get('time_on_stop_s'))} | {_fmt(r.get('time_slack_s'))} | "
-                f"{_fmt(r.get('time_at_slip_s'))} |"
-            )
-        lines.append("")
-    if "track" in data:
-        d = data["track"]
-        lines += [
-            "## CDRA-Track-Randomized-v0",
-            "",
-            f"Seeds {', '.join(str(s) for s in d['budget']['track_seeds'])}: each a new plant and a new random "
-            f"reference ({_prov(d)}). `safeguard`: the step at which the agent's "
-            "safeguard took over, if it did.",
-            "",
-            "| seed | plant (payload kg, k N m/rad, c N m s/rad, backlash rad) | agent | MSE (m^2) | max error (mm) | safeguard |",
-            "|---|---|---|---|---|---|",
-        ]
-        for key, r in d["results"].items():
-            seed, name = key.split("|")
-            p = r["plant"]
-            plant = (
-                f"{p['payload_mass']:.2f}, {p['cable_stiffness']:.3g}, {p['cable_damping']:.3g}, {p['backlash']:.3f}"
-            )
-            fb = "-" if r.get("fallback_step") is None else f"step {r['fallback_step']}"
-            lines.append(f"| {seed} | {plant} | {name} | {_fmt(r['mse'])} | {r['max_error_mm']:.1f} | {fb} |")
-        lines.append("")
-    if "corners" in data:
-        d = data["corners"]
-        res = d["results"]
-        lines += [
-            "## Fixed plants at the corners of the box",
-            "",
-            "Each corner's plant fixed (`params=`), env seed 0; `heldout` is the first held-out reference "
-            f"({_prov(d)}). Target as above: {_fmt(TARGET_TASK)} m^2 on the paper tasks, "
-            f"{_fmt(TARGET_HELDOUT)} on the reference.",
-            "",
-        ]
-        names = list(d["budget"]["corner_tasks"])
-        cols = [(n, t) for n in names for t in d["budget"]["corner_tasks"][n]]
-        lines.append(
-            "| corner | payload (kg) | k (N m/rad) | c (N m s/rad) | backlash (rad) | "
-            + " | ".join(f"{n} {t}" for n, t in cols)
-            + " |"
-        )
-        lines.append("|---" * (5 + len(cols)) + "|")
-        worst: dict[tuple[str, str], float] = {}
-        for i in sorted({int(k.split("|")[0]) for k in res}):
-            first = next(r for k, r in res.items() if k.split("|")[0] == str(i))
-            p = first["plant"]
-            cells = []
-            for n, t in cols:
-                r = res.get(f"{i}|{t}|{n}")
-                if r is None:
-                    cells.append("-")
-                    continue
-                worst[(n, t)] = max(worst.get((n, t), 0.0), r["mse"])
-                cells.append(_fmt(r["mse"]))
-            lines.append(
-                f"| {i} | {p['payload_mass']:g} | {p['cable_stiffness']:g} | {p['cable_damping']:g} | "
-                f"{p['backlash']:.3g} | " + " | ".join(cells) + " |"
-            )
-        lines += ["", "Worst corner per column:", ""]
-        for (n, t), w in worst.items():
-            target = TARGET_HELDOUT if t == "heldout" else TARGET_TASK
-            lines.append(f"- {n}, {t}: {_fmt(w)} ({'met' if w <= target else 'missed'}: target {_fmt(target)})")
-        lines.append("")
-        lines += _estimate_section(data, rel)
-    if "worlds" in data:
-        d = data["worlds"]
-        lines += [
-            "## The other worlds",
-            "",
-            "`nn-mpc-adaptive` on the paper's world, Horizontal and SoftCable (where gravity is 0 it runs the "
-            "deadband NN-MPC, as `nn-mpc` does), beside the published board's `nn-mpc`; targets from docs/mpc.md "
-            f"(the paper tasks' issue targets, the horizontal world's, the robustness sweep's floor 1e-4 for the "
-            f"soft cable); {_prov(d)}.",
-            "",
-            "| task | nn-mpc-adaptive MSE | board nn-mpc MSE | target | verdict | max error (mm) | ms/step median |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for task, r in d["results"].items():
-            target = WORLD_TARGETS.get(task)
-            ref = board.get(("nn-mpc", task))
-            if target is not None:
-                verdict = "met" if r["mse"] <= target else "missed"
-            else:
-                verdict = "no worse" if ref is not None and r["mse"] <= 1.1 * ref else "worse" if ref else "-"
-            lines.append(
-                f"| {task} | {_fmt(r['mse'])} | {_fmt(ref)} | {_fmt(target)} | {verdict} | "
-                f"{r['max_error_mm']:.1f} | {r['ms_per_step']:.2f} |"
-            )
-        lines.append("")
-    if "speed" in data:
-        d = data["speed"]
-        res = d["results"]
-        lines += [
-            "## Time per step",
-            "",
-            f"The agents in lockstep on copies of each Randomized paper task, {res['steps']} steps, alternating "
-            f"step by step (load average {res['load_average']:.1f} at the start on this machine's 2 CPUs; single "
-            f"runs, noisy; {_prov(d)}). Target: median <= {TARGET_MS:g} ms.",
-            "",
-            "| task | agent | median ms | p99 ms | max ms |",
-            "|---|---|---|---|---|",
-        ]
-        for key, r in res.items():
-            if "|" not in key:
-                continue
-            task, name = key.split("|")
-            lines.append(f"| {task} | {name} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} |")
-        lines.append("")
-    lines += [
-        "## Provenance",
-        "",
-        "Each file of the results dir: the git revision whose code measured it, the date and wall time "
-        "(a later part's rows replace an earlier one's of the same key).",
-        "",
-        "| file | rows | git | date | wall time (s) |",
-        "|---|---|---|---|---|",
-    ]
-    for sec in data.values():
-        for part in sec.get("parts", []):
-            lines.append(
-                f"| `{part['file']}` | {part['rows']} | {part['git_revision'][:12]} | {part['date']} | "
-                f"{part['wall_time_s']:.0f} |"
-            )
-    lines.append("")
-    return "\n".join(lines)
-
-
-def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str] | None:
-    """The worst MSE of ``agent`` over every Randomized plant this page measured (the leaderboard
-    tasks, Track-Randomized, the corners): the paper tasks (``heldout`` False) or each random
-    reference (True), with where it was."""
-    found: list[tuple[float, str]] = []
-    for key, r in data.get("randomized", {}).get("results", {}).items():
-        task, name = key.split("|")
-        if name != agent or task.startswith("heldout") != heldout:
-            continue
-        found += (
-            [(x, f"{task} reference {i}") for i, x in enumerate(r["per_reference"])] if heldout else [(r["mse"], task)]
-        )
-    if heldout:
-        for key, r in data.get("track", {}).get("results", {}).items():
-            seed, name = key.split("|")
-            if name == agent:
-                found.append((r["mse"], f"Track-Randomized seed {seed}"))
-    for key, r in data.get("corners", {}).get("results", {}).items():
-        i, task, name = key.split("|")
-        if name == agent and (task == "heldout") == heldout:
-            found.append((r["mse"], f"corner {i} {task}"))
-    return max(found) if found else None
-
-
-def _summary(data: dict[str, Any]) -> list[str]:
-    """The targets against the worst case of each agent, from the sections' data."""
-    rows = []
-    for agent in ("nn-mpc", "nn-mpc-adaptive", "ik-bc", "ik-bc-adaptive"):
-        paper, ref = _worst(data, agent, False), _worst(data, agent, True)
-        if paper is None and ref is None:
-            continue
-
-        def cell(w: tuple[float, str] | None, target: float) -> str:
-            if w is None:
-                return "-"
-            return f"{_fmt(w[0])} ({w[1]}; {'met' if w[0] <= target else 'missed'})"
-
-        rows.append(f"| {agent} | {cell(paper, TARGET_TASK)} | {cell(ref, TARGET_HELDOUT)} |")
-    if not rows:
-        return []
-    return [
-        "## Against the targets",
-        "",
-        f"The worst MSE over every Randomized plant measured below (the leaderboard tasks, the Track-Randomized "
-        f"seeds, the 16 corners; an agent is scored where it ran): targets {_fmt(TARGET_TASK)} m^2 on the "
-        f"paper tasks and {_fmt(TARGET_HELDOUT)} on each random reference, for every draw.",
-        "",
-        "| agent | worst paper task | worst random reference |",
-        "|---|---|---|",
-        *rows,
-        "",
-    ]
-
-
-def _estimate_section(data: dict[str, Any], rel: str) -> list[str]:
-    res = data["corners"]["results"]
-    rows = [(k, r) for k, r in res.items() if k.endswith("|nn-mpc-adaptive") and r.get("estimates")]
-    if not rows:
-        return []
-    lines = [
-        "## The estimates",
-        "",
-        f"nn-mpc-adaptive's estimates at the corners, against the plant's values. Targets: backlash within "
-        f"{BACKLASH_TOL:.0%} (or {BACKLASH_FLOOR * 1e3:g} mrad where that is less) and payload within "
-        f"{PAYLOAD_TOL:g} kg within {CONVERGE_S:g} s of motion. `settled`: the time from which the error stays within "
-        "the tolerance to the episode's end (`never`: it does not). The payload shows in the deflection only "
-        "through its stretch of the cables, m g L / k: 0.05 kg stretches a k = 1e5 N m/rad cable by 6e-6 rad, "
-        "below what the regression resolves, so at the stiff corners the payload is not identifiable from "
-        "these measurements (nor does it move the arm there).",
-        "",
-        f"![estimate errors over time]({rel}/estimates.png)",
-        "",
-        "| corner | task | k (N m/rad) | payload (kg) | backlash error at 5 s (rad) | settled (s) | payload error at 5 s (kg) | settled (s) | k estimate / k at 5 s |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    counts = {"b": [0, 0], "m_soft": [0, 0], "m_stiff": [0, 0]}
-    for key, r in rows:
-        i, task, _ = key.split("|")
-        e = r["estimates"]
-        p = r["plant"]
-
-        def s(x: float | None) -> str:
-            return "never" if x is None else f"{x:.2f}"
-
-        lines.append(
-            f"| {i} | {task} | {p['cable_stiffness']:g} | {p['payload_mass']:g} | {_fmt(e['at_5s']['backlash_error'])} | "
-            f"{s(e['backlash_settled_s'])} | {_fmt(e['at_5s']['payload_error'])} | {s(e['payload_settled_s'])} | "
-            f"{e['at_5s']['stiffness_ratio']:.3g} |"
-        )
-        counts["b"][1] += 1
-        counts["b"][0] += e["backlash_settled_s"] is not None and e["backlash_settled_s"] <= CONVERGE_S
-        key_m = "m_soft" if p["cable_stiffness"] < 1e4 else "m_stiff"
-        counts[key_m][1] += 1
-        counts[key_m][0] += e["payload_settled_s"] is not None and e["payload_settled_s"] <= CONVERGE_S
-    lines += [
-        "",
-        f"Backlash settled within {CONVERGE_S:g} s in {counts['b'][0]} of {counts['b'][1]} runs; payload in "
-        f"{counts['m_soft'][0]} of {counts['m_soft'][1]} runs on the soft cable (k = 1e3) and "
-        f"{counts['m_stiff'][0]} of {counts['m_stiff'][1]} on the stiff one (k = 1e5). The damping enters the "
-        "regression through the deflection's rate and is reported, not scored: in these tasks the links move "
-        "with their pulleys and the damper's force hardly shows.",
-        "",
-    ]
-    return lines
-
-
-def render_page(docs: Path) -> str:
-    """docs/mpc_adaptive.md from the JSON files in docs/mpc/adaptive/ alone."""
-    return render(_load(docs / "mpc" / "adaptive"), _leaderboard(docs), "mpc/adaptive")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -822,7 +456,7 @@ def main(argv: list[str] | None = None) -> None:
     page = args.page or (DOCS / "mpc_adaptive.md" if default_out else args.out / "mpc_adaptive.md")
     rel = Path(os.path.relpath(args.out.resolve(), page.parent.resolve())).as_posix()
     # the board beside the page (docs/leaderboard/leaderboard.json), as render_page reads it
-    replace_text(page, render(_load(args.out), _leaderboard(page.parent), rel))
+    replace_text(page, render(load_sections(args.out), read_leaderboard(page.parent), rel))
 
 
 if __name__ == "__main__":

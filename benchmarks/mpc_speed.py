@@ -5,7 +5,7 @@ step, first the fast agent acts on its env, then the cvxpy agent on its own), so
 machine load; it also times the surrogate's Jacobian analytically and with torch autograd, and
 solves the same recorded QPs with both paths to check the first move. It stores what it measured in
 docs/mpc/speed.json and writes docs/mpc.md rendered from the data stored beside it
-(``benchmarks.mpc_report.page_text``: its table between the ``mpc_speed`` markers, after the report's
+(``benchmarks.reports.mpc.page_text``: its table between the ``mpc_speed`` markers, after the report's
 section; ``--render-only``: from the stored files, without measuring). ``--doc PAGE`` writes the page
 PAGE and its data in mpc/ beside it instead, and nothing else.
 """
@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from benchmarks.pages import replace_text
+from benchmarks.reports.mpc import SPEED, page_text, render_speed
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
-START, END = "<!-- mpc_speed:start -->", "<!-- mpc_speed:end -->"
-DATA_NAME = "speed.json"
+DATA_NAME = SPEED
 """What the benchmark measured, stored in docs/mpc/ beside the page's other data."""
 
 
@@ -165,65 +165,6 @@ def measure(tasks: list[str], steps: int) -> dict[str, Any]:
     }
 
 
-def render(data: dict[str, Any]) -> str:
-    """The section, from the stored measurement alone."""
-    results, jac, steps, machine = data["results"], data["jacobian"], data["steps"], data["machine"]
-    lines = [
-        START,
-        "## Controller time per step (`python -m benchmarks.mpc_speed`)",
-        "",
-        f"Both agents (static shipped surrogate, default preset) run in lockstep on two copies of each task "
-        f"for {steps} steps, alternating step by step, so both see the same load. Controller time = "
-        "linearisation + input target + QP + bookkeeping (the `act` call). Measured on "
-        f"{machine['cpus']} CPUs with a load average of {machine['load_1min']:.1f} at the start, Python "
-        f"{machine['python']}: single runs are noisy, medians are the figures to compare.",
-        "",
-        "| task | path | median ms | p99 ms | max ms | solver failures | QP only, median ms |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for task, r in results.items():
-        for k, label in (("daqp", "hand-condensed + DAQP (default)"), ("cvxpy", "cvxpy DPP + OSQP (polished)")):
-            lines.append(
-                f"| {task} | {label} | {r[k]['median']:.3f} | {r[k]['p99']:.3f} | {r[k]['max']:.2f} | "
-                f"{r[k]['failures']} | {r['qp_only'][k]:.3f} |"
-            )
-    lines += [
-        "",
-        "Targets: default agent median <= 1 ms and p99 <= 5 ms; cvxpy path median <= 5 ms.",
-        "",
-        "Same QP through both paths (recorded every 25th step of the fast agent's run): largest first-move "
-        "difference "
-        + ", ".join(f"{t}: {r['first_move_max_diff']:.1e} rad over {r['n_checked']} QPs" for t, r in results.items())
-        + " (the test asks for 1e-5).",
-        "",
-        "Jacobian of the 3-20-2 static surrogate at one point (median of 2000 calls):",
-        "",
-        "| method | median ms |",
-        "|---|---|",
-    ]
-    for k, v in jac.items():
-        if k.startswith("max"):
-            continue
-        lines.append(f"| {k} | {v:.4f} |")
-    lines += ["", f"The analytic Jacobian is used (agreement with torch: {jac['max |analytic - torch|']:.1e})."]
-    if data.get("horizontal"):
-        lines += [
-            "",
-            "The horizontal world (gravity 0): the default `nn-mpc` there (`DeadbandMPCAgent`: the inverse "
-            "deadband's plan rolled out on the deadband surrogate, its Jacobians along the horizon, the QP) beside "
-            f"ik-bc, in lockstep on two copies of each horizontal task for {steps} steps:",
-            "",
-            "| task | agent | median ms | p99 ms | max ms |",
-            "|---|---|---|---|---|",
-        ]
-        for task, r in data["horizontal"].items():
-            for name, t in r.items():
-                lines.append(f"| {task} | {name} | {t['median']:.3f} | {t['p99']:.3f} | {t['max']:.2f} |")
-        lines += ["", "Targets for nn-mpc there: median <= 5 ms (the sample time) and p99 <= 10 ms."]
-    lines.append(END)
-    return "\n".join(lines) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent), >= 1")
@@ -252,10 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         data = measure(args.tasks, args.steps)
         replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
-    from benchmarks.mpc_report import page_text
-
     replace_text(args.doc, page_text(data_dir(args.doc)))
-    print(render(data))
+    print(render_speed(data))
     return 0
 
 

@@ -17,7 +17,8 @@ from agents.nn_mpc.controller import _cvxpy_options
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.predictors import DynamicPredictor
 from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
-from benchmarks.mpc_report import FIG_DIR, TARGET_MSE
+from benchmarks.mpc_report import FIG_DIR
+from benchmarks.reports.mpc import TARGET_MSE, render_page
 from cdra_gym import paper
 from cdra_gym.envs.cdra_env import observation_layout
 from cdra_gym.evaluation import run_episode
@@ -507,7 +508,7 @@ def test_a_randomised_env_sets_the_gain_by_the_slowest_corner_of_its_box():
     corners = [ArmParams(cable_stiffness=50.0, cable_damping=c) for c in (0.5, 1e3)]
     gains = [MPCConfig().estimator_gain(p) for p in corners]
     # the slowest corner sets it: here the heavily damped one, which creeps (slow root ~ k / c)
-    assert agent.disturbance_gain == pytest.approx(min(gains)) and gains[1] < gains[0]
+    assert agent.active.disturbance_gain == pytest.approx(min(gains)) and gains[1] < gains[0]
 
 
 def test_a_soft_cable_no_longer_drives_the_arm_away():
@@ -631,7 +632,7 @@ def test_mpc_report_renders_from_the_data_beside_its_doc(tmp_path):
     published = _files(FIG_DIR.parent)
     assert mpc_report.main(["--render-only", "--doc", str(docs / "mpc.md")]) == 0
     assert "| 0 | " in (text := (docs / "mpc.md").read_text()) and "987.6" in text
-    assert text == mpc_report.render_page(docs)
+    assert text == render_page(docs)
     assert _files(FIG_DIR.parent) == published
 
 

@@ -179,7 +179,7 @@ def test_cli_every_section_on_a_tiny_budget(tmp_path):
 
 
 def test_the_committed_page_is_rendered_from_its_json():
-    from benchmarks.mpc_adaptive import render_page
+    from benchmarks.reports.mpc_adaptive import render_page
 
     docs = REPO / "docs"
     if not (docs / "mpc" / "adaptive").is_dir():

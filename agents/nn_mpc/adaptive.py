@@ -38,9 +38,10 @@ import gymnasium as gym
 import numpy as np
 
 from agents.classical import BacklashAgent
-from agents.nn_mpc import WorldMPCAgent
-from agents.nn_mpc.controller import NNMPCAgent
+from agents.nn_mpc.controller import KnownPlant, NNMPCAgent, corners_around
 from agents.nn_mpc.estimator import ESTIMATED_FIELDS, CableEstimator, EstimatorConfig
+from agents.nn_mpc.safeguard import Safeguard
+from agents.nn_mpc.worlds import WorldMPCAgent
 from agents.surrogates import fitted_params
 from cdra_gym.physics import ArmParams, gravity_torques, holding_pulley_angles
 
@@ -75,37 +76,6 @@ def known_params(env: gym.Env, prior: dict[str, float] | None = None) -> ArmPara
     return ArmParams(**known)
 
 
-def box_corners(env: gym.Env, params: ArmParams) -> list[ArmParams]:
-    """The corners of the env's randomisation box around ``params`` (empty without a box)."""
-    import itertools
-
-    box = getattr(env.unwrapped, "randomize", None) or {}
-    if not box:
-        return []
-    corners = itertools.product(*((b[0], b[1]) for b in box.values()))
-    return [params.replace(**dict(zip(box, c, strict=True))) for c in corners]
-
-
-class PlantView:
-    """The env as an adaptive agent sees it: the env's own attributes (reference, action map,
-    action mode, randomisation box), but ``params`` and ``base_params`` are the agent's own
-    assumption, never the env's."""
-
-    def __init__(self, env: gym.Env, params: ArmParams) -> None:
-        self._env = env.unwrapped
-        self.params = params
-        self.base_params = params
-
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(self._env, name)
-
-    @property
-    def unwrapped(self) -> PlantView:
-        return self
-
-
 def fitted_take_up(q: np.ndarray, fitted: ArmParams) -> np.ndarray:
     """Signed take-up u - phi (rad) that holds the joints ``q`` on the plant a surrogate was fitted
     on (``holding_offset``'s convention: the loaded side's half backlash plus the stretch)."""
@@ -120,7 +90,9 @@ def _sides(q: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- NN-MPC
 class AdaptiveMPCAgent(NNMPCAgent):
-    """NN-MPC with online identification of the cables and the payload (module docstring).
+    """NN-MPC with online identification of the cables and the payload (module docstring): the
+    NN-MPC's parts on ``known_params``, with its input shift and disturbance gain from the estimate
+    and the adaptive ik-bc behind its safeguard.
 
     Args:
         shift: "estimate", "measured" or "none" (module docstring).
@@ -141,38 +113,49 @@ class AdaptiveMPCAgent(NNMPCAgent):
     ) -> None:
         if shift not in SHIFTS:
             raise ValueError(f"shift must be one of {SHIFTS}, got {shift!r}")
-        overrides.setdefault("fallback_error", 0.2)
-        fallback = overrides.pop("fallback_error")
-        super().__init__(name=name, fallback_error=None, **overrides)
+        super().__init__(name=name, **overrides)
         self.shift_mode = shift
         self.prior = dict(prior or {})
         self.estimator_config = estimator or EstimatorConfig()
         self.adapt_gain = bool(adapt_gain)
-        self.fallback_error = fallback
         self.estimator: CableEstimator | None = None
 
-    def reset(self, env: gym.Env) -> None:
-        """Assume ``known_params`` (never the env's drawn params), build the QP, start the estimator."""
+    def known_plant(self, env: gym.Env) -> KnownPlant:
+        """``known_params`` (never the env's drawn params), and the corners of the env's box around them."""
         assumed = known_params(env, self.prior)
-        self.view = PlantView(env, assumed)
-        super().reset(self.view)
-        self.assumed = assumed
+        return KnownPlant(params=assumed, nominal=assumed, corners=corners_around(env.unwrapped, assumed))
+
+    def reset(self, env: gym.Env) -> None:
+        """Assemble the NN-MPC on ``known_params``, start the estimator (shared with the safeguard's ik-bc)."""
+        self.estimator = None
+        super().reset(env)
+        assumed = self.assumed = self.params
         self._fitted_surrogate = fitted_params(self.surrogate) or assumed
         self.estimator = CableEstimator(assumed, self.estimator_config)
-        self._corners = box_corners(env, assumed)
-        self._gain_cap = self.config.estimator_gain(self._corners) if self._corners else None
-        self._backup: AdaptiveBacklashAgent | None = None
-        if self.fallback_error is not None:
-            self._backup = AdaptiveBacklashAgent(prior=self.prior, estimator=self.estimator_config)
-            self._backup.reset(env)
-            self._backup.estimator = self.estimator  # one estimate for both laws
-        self.fallback_step = None
+        if self.safeguard is not None:
+            self.safeguard.backup.share(self.estimator)  # one estimate for both laws
+        box = env.unwrapped.randomize
+        self._gain_cap = self.config.estimator_gain(corners_around(env.unwrapped, assumed)) if box else None
         self._steps = 0
         self._u_rest_fitted = holding_pulley_angles(np.zeros(3), self._fitted_surrogate)
         self._estimate_log: list[dict[str, Any]] = []
 
+    def _make_safeguard(self, env: gym.Env) -> Safeguard | None:
+        """The hand-over to the adaptive ik-bc past ``fallback_error``: its own moves, no take-over."""
+        if self.config.fallback_error is None:
+            return None
+        guard = Safeguard(
+            self.config.fallback_error,
+            AdaptiveBacklashAgent(prior=self.prior, estimator=self.estimator_config),
+            take_over=False,
+            bounded=False,
+        )
+        guard.reset(env)
+        return guard
+
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """Update the estimate, then the MPC's move (after the safeguard tripped, adaptive ik-bc's)."""
+        """Update the estimate (and from it the gain and the rest pose), then the NN-MPC's move
+        (after the safeguard tripped, adaptive ik-bc's)."""
         if self.estimator is None:
             raise RuntimeError("call reset(env) before act()")
         est = self.estimator.update(info)
@@ -183,16 +166,11 @@ class AdaptiveMPCAgent(NNMPCAgent):
             if est.cable_damping <= 0:
                 plant = plant.replace(cable_damping=self.assumed.cable_damping)
             gain = self.config.estimator_gain(plant)
-            self.disturbance_gain = gain if self._gain_cap is None else min(gain, self._gain_cap)
+            self.disturbance.gain = gain if self._gain_cap is None else min(gain, self._gain_cap)
         self._steps += 1
-        if self._backup is not None:
-            if self.fallback_step is None and info["tracking_error"] > self.fallback_error:
-                self.fallback_step = int(info["step"])
-            if self.fallback_step is not None:
-                return self._backup.act(obs, info, update=False)
         if self._started:
             self._u_rest = self._u_rest_fitted + self._shift_at(np.zeros(3))
-        return self._mpc_act(info)
+        return super().act(obs, info)
 
     def _shift(self, info: dict[str, Any]) -> np.ndarray:
         q = np.asarray(info.get("joint_angles", np.full(3, np.nan)), float)
@@ -210,7 +188,6 @@ class AdaptiveMPCAgent(NNMPCAgent):
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
-        out["fallback_step"] = self.fallback_step
         out["estimate"] = self.estimator.estimate.to_dict() if self.estimator is not None else None
         out["shift"] = self.shift_mode
         return out
@@ -244,18 +221,26 @@ class AdaptiveBacklashAgent(BacklashAgent):
         self.estimator: CableEstimator | None = None
 
     def reset(self, env: gym.Env) -> None:
+        """Assume ``known_params`` (never the env's drawn params); start a new estimator."""
         assumed = known_params(env, self.prior)
-        super().reset(PlantView(env, assumed))
+        self._fixed_params = assumed  # the plant BacklashAgent.reset inverts
+        super().reset(env)
         self.assumed = assumed
         self.estimator = CableEstimator(assumed, self.estimator_config)
+        self._updates = True
         self._estimate_log: list[dict[str, Any]] = []
 
-    def act(self, obs: np.ndarray, info: dict[str, Any], update: bool = True) -> np.ndarray:
-        """The inverse deadband's pulley action on the estimated take-up; ``update=False`` when
-        another agent updates the shared estimator."""
+    def share(self, estimator: CableEstimator) -> None:
+        """Act on ``estimator``, which another agent updates every step (until the next reset)."""
+        self.estimator = estimator
+        self._updates = False
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The inverse deadband's pulley action on the estimated take-up (the estimate updated
+        first, unless it is shared)."""
         if self.estimator is None:
             raise RuntimeError("call reset(env) before act()")
-        if update:
+        if self._updates:
             est = self.estimator.update(info)
             self._estimate_log.append(est.to_dict())
         q = np.asarray(info["joint_angles"], float)
@@ -286,23 +271,10 @@ class AdaptiveBacklashAgent(BacklashAgent):
 
 
 # ----------------------------------------------------------------------------- by world
-class WorldAdaptiveAgent(WorldMPCAgent):
-    """``AdaptiveMPCAgent`` wherever gravity loads the cables; where it does not (gravity 0, as the
-    deadband surrogate was fitted: the Horizontal world) the deadband NN-MPC, as ``nn-mpc`` does,
-    on ``known_params`` too. Chosen on every reset from the known gravity. ``active`` is the agent
-    in use; its attributes are reachable through this one."""
-
-    name = "nn-mpc-adaptive"
-
-    def __init__(self, **kwargs: Any) -> None:
-        self._route_to(AdaptiveMPCAgent(**kwargs))
-
-    def reset(self, env: gym.Env) -> None:
-        assumed = known_params(env, self._static.prior)
-        agent = self._pick(assumed.gravity)
-        agent.reset(env if agent is self._static else PlantView(env, assumed))
-
-
-def make_adaptive(**kwargs: Any) -> WorldAdaptiveAgent:
-    """``agents.make("nn-mpc-adaptive")``: ``WorldAdaptiveAgent`` (``AdaptiveMPCAgent``'s arguments)."""
-    return WorldAdaptiveAgent(**kwargs)
+def make_adaptive(**kwargs: Any) -> WorldMPCAgent:
+    """``agents.make("nn-mpc-adaptive")``: ``AdaptiveMPCAgent`` (its arguments) wherever gravity
+    loads the cables; where it does not (gravity 0, as the deadband surrogate was fitted: the
+    Horizontal world) the deadband NN-MPC, as ``nn-mpc`` does, on ``known_params`` too. Chosen on
+    every reset from the known gravity (``agents.nn_mpc.worlds``)."""
+    static = AdaptiveMPCAgent(**kwargs)
+    return WorldMPCAgent(static, name="nn-mpc-adaptive", known=lambda env: known_params(env, static.prior))

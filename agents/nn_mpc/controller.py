@@ -10,7 +10,6 @@ previous plan after it, and the failure is counted.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -18,9 +17,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.nn_mpc.predictors import AffineRLS, ReferenceInverse, make_predictor
-from agents.nn_mpc.qp import TABLE3, CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, make_qp
-from agents.surrogates import fitted_params
+from agents.classical import IKPIAgent
+from agents.nn_mpc.disturbance import OutputDisturbance
+from agents.nn_mpc.predictors import AffineRLS, Predictor, make_predictor
+from agents.nn_mpc.qp import TABLE3, CondensedMPC, CvxpyMPC, QPSettings, StepData, make_qp
+from agents.nn_mpc.safeguard import Safeguard
+from agents.nn_mpc.target import InputTarget, NominalTarget, ReferenceInverse, ReferenceTarget
+from agents.surrogates import fitted_params, load_surrogate
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")
@@ -164,14 +167,51 @@ class MPCConfig:
         )
 
 
+@dataclass(frozen=True)
+class KnownPlant:
+    """What the NN-MPC knows of the plant an env presents, read at reset."""
+
+    params: ArmParams
+    """The plant its QP bounds, rest pose and surrogate check are read from (the nominal agent: the
+    env's ``params``, which only the bounds and the rest pose read; the adaptive one: its assumption)."""
+    nominal: ArmParams
+    """The configured plant the model's input shift is computed for (``holding_offset``)."""
+    corners: list[ArmParams]
+    """Every plant a reset may present (the corners of the env's randomisation box, or the nominal
+    alone): the disturbance estimator's gain is the slowest one's."""
+
+    @classmethod
+    def of(cls, env: Any) -> KnownPlant:
+        """The env's own description: its params, its configured base_params and its box's corners."""
+        return cls(params=env.params, nominal=env.base_params, corners=env.box_corners)
+
+
+def corners_around(env: Any, params: ArmParams) -> list[ArmParams]:
+    """The corners of the env's randomisation box (``box_corners``) around ``params``: each corner's
+    drawn fields, every other field from ``params``."""
+    box = env.randomize or {}
+    return [params.replace(**{name: getattr(corner, name) for name in box}) for corner in env.box_corners]
+
+
 class NNMPCAgent:
-    """The NN-MPC reference controller, an Agent (``reset(env)``, ``act(obs, info)``).
+    """The NN-MPC reference controller, an Agent (``reset(env)``, ``act(obs, info)``), assembled
+    from its parts at every reset:
+
+    * a **predictor** (``agents.nn_mpc.predictors``: the surrogate linearised at the measured
+      inputs, static or NARX, with an optional online correction);
+    * the **output-disturbance estimator** (``agents.nn_mpc.disturbance``), its gain from the
+      slowest plant the env may present;
+    * an **input target** (``agents.nn_mpc.target``: the inverted reference or the nominal inputs);
+    * the **QP** (``agents.nn_mpc.qp``: condensed DAQP or cvxpy), built once per settings;
+    * a **safeguard** (``agents.nn_mpc.safeguard``): past ``fallback_error`` the ik-pi law.
 
     Args:
         surrogate: a surrogate object (``kind`` "static" or "dynamic", see ``agents.surrogates``), a
             path to a saved one, or None for the shipped default static surrogate.
         config: the MPC settings (``MPCConfig``); keyword overrides may be given instead.
         name: the agent's name in results.
+        static_surrogate: the static surrogate the input target inverts when ``surrogate`` is
+            dynamic (None: the shipped one, loaded when needed).
         **overrides: MPCConfig fields, e.g. ``preset="paper"``, ``backend="cvxpy"``.
 
     It acts in every action mode: the planned move becomes an action through the env's inverse map
@@ -198,96 +238,99 @@ class NNMPCAgent:
         self.static_surrogate = static_surrogate
         self.surrogate = surrogate if _is_surrogate(surrogate) else None
         self._qp: CondensedMPC | CvxpyMPC | None = None
-        self._last_data: StepData | None = None
         self._qp_key: tuple | None = None
-        self.env: gym.Env | None = None
+        self._last_data: StepData | None = None
+        self.env: Any = None
+        self.safeguard: Safeguard | None = None
         self.failures = 0
         self.failure_steps: list[int] = []
-        self._plan: np.ndarray | None = None
 
     # ------------------------------------------------------------------ Agent API
     def reset(self, env: gym.Env) -> None:
-        """Read the env's params, action mode and reference; build the QP (once per settings)."""
+        """Read what the env tells of its plant, assemble the parts for it, start the episode."""
         base = env.unwrapped
-        for attr in ("params", "action_mode", "reference", "reference_window", "action_for", "pulley_targets_for"):
+        for attr in _ENV_API:
             if not hasattr(base, attr):
                 raise ValueError(f"NNMPCAgent needs an env with .{attr} (a CDRA env), got {type(base).__name__}")
+        self._check_action_mode(base)
         self.env = base
-        self.params: ArmParams = base.params
+        plant = self.known_plant(env)
+        self.params = plant.params
         self.action_mode = base.action_mode
-        if self.action_mode == "acceleration":
-            limit = getattr(base, "accel_limit", None)
-            bound = self.config.accel_bound
-            if limit is None or bound is None or bound > limit:
-                raise ValueError(
-                    f"NNMPCAgent in action_mode 'acceleration' needs accel_bound <= the env's accel_limit "
-                    f"({limit!r} rad/s^2) so that its moves are realised, got accel_bound={bound!r}"
-                )
         if self.surrogate is None:
-            self.surrogate = _load(self._surrogate_spec, base.params)
+            self.surrogate = _load(self._surrogate_spec, plant.params)
         self.settings = self.config.qp_settings(self.params)
-        self.disturbance_gain = self.config.estimator_gain(_plants(base))
-        self._nominal = getattr(base, "base_params", base.params)  # a randomised env's draw stays unknown
-        self._fitted = None
-        if self.config.params_shift and getattr(self.surrogate, "kind", None) == "static":
-            fitted = fitted_params(self.surrogate)
-            self._fitted = None if fitted == self._nominal else fitted  # no shift to compute
-        self._fallback = None
-        if self.config.fallback_error is not None:
-            from agents.classical import IKPIAgent
-
-            self._fallback = IKPIAgent()
-            self._fallback.reset(env)  # from the pose the env started the arm at (a surrogate plant too)
-        self.fallback_step: int | None = None
+        self.disturbance = OutputDisturbance(self.config.estimator_gain(plant.corners))
+        self._nominal = plant.nominal  # a randomised env's draw stays unknown
+        self._fitted = self._fitted_plant()
+        self.safeguard = self._make_safeguard(env)
         online = AffineRLS(self.config.rls_forgetting) if self.config.online_update == "rls" else None
-        self.predictor = make_predictor(self.surrogate, online)
-        self.inverse = None
-        if self.config.input_target == "reference":
-            static = self.surrogate if getattr(self.surrogate, "kind", None) == "static" else self._static_for_target()
-            max_step = None if self.config.target_speed is None else self.config.target_speed * self.params.control_dt
-            self.inverse = ReferenceInverse(
-                static,
-                self.settings.u_min,
-                self.settings.u_max,
-                null_gain=self.config.centring_gain,
-                max_step=max_step,
-                joint_bound=self.settings.joint_bound,
-            )
-        key = (self.settings, self.config.backend, self.predictor.na, self.predictor.nb)
-        if self._qp is None or self._qp_key != key:
-            kwargs: dict[str, Any] = {}
-            if self.config.backend == "cvxpy":
-                kwargs = {
-                    "solver": self.config.cvxpy_solver,
-                    "solver_options": _cvxpy_options(self.config.cvxpy_solver),
-                }
-            self._qp = make_qp(self.settings, self.config.backend, na=self.predictor.na, nb=self.predictor.nb, **kwargs)
-            self._qp_key = key
+        self.predictor: Predictor = make_predictor(self.surrogate, online)
+        self.target = self._make_target()
+        self._qp = self._make_qp()
         self.failures = 0
         self.failure_steps = []
-        self._plan = None
+        self._plan: np.ndarray | None = None
         self._last_data = None
-        self._u_nominal: np.ndarray | None = None
-        self._d = np.zeros(2)
-        self._d_started = False
         self._started = False
         self._log: dict[str, list] = {"disturbance": [], "slack": [], "du": []}
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The first move of the optimal plan, as an action in the env's action space (after the
-        safeguard tripped, the ik-pi law's action)."""
+        safeguard tripped, the backup's action)."""
         if self.env is None:
             raise RuntimeError("call reset(env) before act()")
-        if self._fallback is not None:
-            if self.fallback_step is None and info["tracking_error"] > self.config.fallback_error:
-                self.fallback_step = int(info["step"])
-                q = np.asarray(info["joint_angles"], float)
-                if np.all(np.isfinite(q)):
-                    self._fallback.take_over(self.env, q)  # from the pose the arm is in
-            if self.fallback_step is not None:
-                return self._fallback_act(info, self._fallback.act(obs, info))
+        if self.safeguard is not None and self.safeguard.engaged(info):
+            action = self.safeguard.act(obs, info)
+            return self._bounded(info, action) if self.safeguard.bounded else action
         return self._mpc_act(info)
 
+    # ------------------------------------------------------------------ the parts
+    def known_plant(self, env: gym.Env) -> KnownPlant:
+        """What the agent takes the plant to be: the env's own description (``KnownPlant.of``)."""
+        return KnownPlant.of(env.unwrapped)
+
+    def _fitted_plant(self) -> ArmParams | None:
+        """The plant a static surrogate was fitted on, where the input shift is to correct for it
+        (``params_shift``; None: no shift)."""
+        if not (self.config.params_shift and getattr(self.surrogate, "kind", None) == "static"):
+            return None
+        fitted = fitted_params(self.surrogate)
+        return None if fitted == self._nominal else fitted  # no shift to compute
+
+    def _make_safeguard(self, env: gym.Env) -> Safeguard | None:
+        """The hand-over to ik-pi past ``fallback_error`` (None: never), reset for ``env``."""
+        if self.config.fallback_error is None:
+            return None
+        guard = Safeguard(self.config.fallback_error, IKPIAgent())
+        guard.reset(env)  # from the pose the env started the arm at (a surrogate plant too)
+        return guard
+
+    def _make_target(self) -> InputTarget:
+        """The input target of ``input_target``: the inverted reference (on the static surrogate,
+        the prediction model's or ``static_surrogate``) or the nominal inputs."""
+        if self.config.input_target != "reference":
+            return NominalTarget()
+        static = self.surrogate if getattr(self.surrogate, "kind", None) == "static" else self._static_for_target()
+        max_step = None if self.config.target_speed is None else self.config.target_speed * self.params.control_dt
+        s = self.settings
+        inverse = ReferenceInverse(
+            static, s.u_min, s.u_max, null_gain=self.config.centring_gain, max_step=max_step, joint_bound=s.joint_bound
+        )
+        return ReferenceTarget(inverse)
+
+    def _make_qp(self) -> CondensedMPC | CvxpyMPC:
+        """The QP for the settings and the predictor's orders (the last one again where they are unchanged)."""
+        key = (self.settings, self.config.backend, self.predictor.na, self.predictor.nb)
+        if self._qp is not None and self._qp_key == key:
+            return self._qp
+        kwargs: dict[str, Any] = {}
+        if self.config.backend == "cvxpy":
+            kwargs = {"solver": self.config.cvxpy_solver, "solver_options": _cvxpy_options(self.config.cvxpy_solver)}
+        self._qp_key = key
+        return make_qp(self.settings, self.config.backend, na=self.predictor.na, nb=self.predictor.nb, **kwargs)
+
+    # ------------------------------------------------------------------ one step
     def _shift(self, info: dict[str, Any]) -> np.ndarray:
         """The model's input shift at the measured pose (0 without params_shift, for a dynamic
         surrogate, or where the plant does not report its joints)."""
@@ -296,16 +339,13 @@ class NNMPCAgent:
             return np.zeros(3)
         return holding_offset(q, self._nominal, self._fitted)
 
-    def _fallback_act(self, info: dict[str, Any], backup: np.ndarray) -> np.ndarray:
-        """The ik-pi law's move, within the rate, input and acceleration bounds of the MPC's own."""
-        s = self.settings
-        u = np.asarray(info["pulley_angles"], float)
-        du = np.clip(self.env.pulley_targets_for(backup) - u, -s.du_max, s.du_max)
-        if s.ddu_max is not None:
-            du = np.clip(du, self._du_prev - s.ddu_max, self._du_prev + s.ddu_max)
-        du = np.clip(u + du, s.u_min, s.u_max) - u
-        self._du_prev = du
-        return self._to_action(u, du)
+    def _start(self, y: np.ndarray, u: np.ndarray, info: dict[str, Any]) -> None:
+        """The first step: the predictor, the rest pose and the input target start at the measurement."""
+        self.predictor.reset(y, u)
+        self._u_rest = holding_pulley_angles(np.zeros(3), self.params)  # all joints 0
+        self._du_prev = np.zeros(3)  # at rest
+        self.target.reset(u, self._u_rest, self._shift(info))
+        self._started = True
 
     def _mpc_act(self, info: dict[str, Any]) -> np.ndarray:
         y = np.asarray(info["ee_pos"], float)
@@ -313,53 +353,49 @@ class NNMPCAgent:
         t = int(info["step"])
         s = self.settings
         if not self._started:
-            self.predictor.reset(y, u)
-            self._u_nominal = u.copy()  # Table 3: input target "nominal", the operating point at reset
-            self._u_rest = holding_pulley_angles(np.zeros(3), self.params)  # all joints 0
-            self._du_prev = np.zeros(3)  # at rest
-            shift0 = self._shift(info)
-            if self.inverse is not None:
-                self.inverse.reset(u - shift0, rest=self._u_rest - shift0)
-            self._started = True
+            self._start(y, u, info)
         shift = self._shift(info)
         um = u - shift  # where the fitted model holds the pose the plant holds at u
         y_model = self.predictor.observe(y, um)
-        if t == 0 or not self._d_started:
-            self._d = y - y_model  # the estimator starts at the first measurement
-            self._d_started = True
-        else:
-            self._d += self.disturbance_gain * (y - y_model - self._d)
+        d = self.disturbance.update(y, y_model, restart=t == 0)
         free, a_mats, b_mats = self.predictor.linearise(s.prediction_horizon, y_model, um)
         ref = self.env.reference_window(s.prediction_horizon, start=t + 1)
-        if self.inverse is not None:
-            u_target = self.inverse.window(ref, t + 1) + shift
-        else:
-            u_target = np.tile(self._u_nominal, (s.prediction_horizon, 1))
         data = StepData(
-            y_free=free + self._d,
+            y_free=free + d,
             A=a_mats,
             B=b_mats,
             reference=ref,
             u_prev=u,
-            u_nominal=u_target,
+            u_nominal=self.target.window(ref, t + 1, shift),
             u_rest=self._u_rest,
             du_prev=self._du_prev,
         )
         self._last_data = data
-        res = self._solve(data)
+        res = self._qp.solve(data)
         if res.ok:
             plan = res.moves
         else:
             self.failures += 1
             self.failure_steps.append(t)
-            plan = self._fallback_plan(u)
+            plan = self._fallback_plan()
         du = np.clip(plan[0], -s.du_max, s.du_max)
         du = np.clip(u + du, s.u_min, s.u_max) - u  # never leave the input bounds, even on fallback
         self._plan = plan
         self._du_prev = du
-        self._log["disturbance"].append(self._d.copy())
+        self._log["disturbance"].append(d.copy())
         self._log["slack"].append(res.slack if res.ok else np.nan)
         self._log["du"].append(du)
+        return self._to_action(u, du)
+
+    def _bounded(self, info: dict[str, Any], backup: np.ndarray) -> np.ndarray:
+        """The backup's move, within the rate, input and acceleration bounds of the MPC's own."""
+        s = self.settings
+        u = np.asarray(info["pulley_angles"], float)
+        du = np.clip(self.env.pulley_targets_for(backup) - u, -s.du_max, s.du_max)
+        if s.ddu_max is not None:
+            du = np.clip(du, self._du_prev - s.ddu_max, self._du_prev + s.ddu_max)
+        du = np.clip(u + du, s.u_min, s.u_max) - u
+        self._du_prev = du
         return self._to_action(u, du)
 
     # ------------------------------------------------------------------ reporting
@@ -374,6 +410,16 @@ class NNMPCAgent:
     def last_step_data(self) -> StepData | None:
         """The QP data of the last MPC step (None before the first, or while the safeguard acts)."""
         return self._last_data
+
+    @property
+    def disturbance_gain(self) -> float:
+        """The disturbance estimator's gain this step."""
+        return self.disturbance.gain
+
+    @property
+    def fallback_step(self) -> int | None:
+        """The step at which the safeguard took the arm (None: it did not)."""
+        return None if self.safeguard is None else self.safeguard.step
 
     def stats(self) -> dict[str, Any]:
         """Solver failures, their steps, the largest slack (m) and disturbance estimate (m)."""
@@ -390,8 +436,16 @@ class NNMPCAgent:
         }
 
     # ------------------------------------------------------------------ helpers
-    def _solve(self, data: StepData) -> QPResult:
-        return self._qp.solve(data)
+    def _check_action_mode(self, env: Any) -> None:
+        if env.action_mode != "acceleration":
+            return
+        limit = getattr(env, "accel_limit", None)
+        bound = self.config.accel_bound
+        if limit is None or bound is None or bound > limit:
+            raise ValueError(
+                f"NNMPCAgent in action_mode 'acceleration' needs accel_bound <= the env's accel_limit "
+                f"({limit!r} rad/s^2) so that its moves are realised, got accel_bound={bound!r}"
+            )
 
     def _static_for_target(self) -> Any:
         """The static surrogate that feeds the input target when the prediction model is dynamic."""
@@ -399,7 +453,7 @@ class NNMPCAgent:
             self.static_surrogate = _load(None, self.params)
         return self.static_surrogate
 
-    def _fallback_plan(self, u: np.ndarray) -> np.ndarray:
+    def _fallback_plan(self) -> np.ndarray:
         """The previous plan shifted by one step (its last move repeated as zero), or hold; its
         first move is the move last applied, so the pulley speeds do not jump: the previous plan's
         next move may differ from its first by several rad/s, which throws the links off their
@@ -443,13 +497,18 @@ def holding_offset(q: np.ndarray, plant: ArmParams, fitted: ArmParams) -> np.nda
     return needed(plant, side) - needed(fitted, side_fitted)
 
 
-def _plants(env: Any) -> list[ArmParams]:
-    """The plants an env can present: its ArmParams, or every corner of its randomisation box
-    (the box is the env's public configuration, not the draw of the episode)."""
-    box = getattr(env, "randomize", None) or {}
-    base = getattr(env, "base_params", env.params)
-    corners = itertools.product(*((b[0], b[1]) for b in box.values()))  # (low, high[, scale])
-    return [base.replace(**dict(zip(box, c, strict=True))) for c in corners]
+_ENV_API = (
+    "base_params",
+    "box_corners",
+    "randomize",
+    "action_mode",
+    "reference",
+    "reference_window",
+    "action_for",
+    "pulley_targets_for",
+)
+"""What the agent reads of any env (a CDRA env's public API; ``params``, the episode's draw, only
+``KnownPlant.of`` reads)."""
 
 
 def _cvxpy_options(solver: str) -> dict[str, Any]:
@@ -466,13 +525,7 @@ def _is_surrogate(obj: Any) -> bool:
 
 
 def _load(spec: Any, params: ArmParams) -> Any:
-    """A surrogate from a path or None (the shipped default), via agents.surrogates."""
-    try:
-        from agents.surrogates import load_surrogate
-    except ImportError as exc:  # the system-identification module is missing
-        raise ImportError(
-            "the NN-MPC needs agents.surrogates (load_surrogate) for its default surrogate; pass a surrogate object instead"
-        ) from exc
+    """A surrogate from a path, or the shipped static one for None (checked against ``params``)."""
     if spec is None:
         return load_surrogate(None, kind="static", params=params)
     return load_surrogate(spec, kind=None, params=params)  # a file says its own kind

@@ -28,7 +28,8 @@ may deviate less from the nominal plan, and not at all once the error passes ten
 ``model_tolerance`` (``stats()["nominal_steps"]``).
 
 The surrogate is picked by world: ``load_surrogate(kind="deadband")`` gives the shipped one, fitted
-at ``gravity=0`` (its ArmParams are in its metadata).
+at ``gravity=0`` (its ArmParams are in its metadata); ``agents.nn_mpc.worlds`` runs this agent in
+that world.
 """
 
 from __future__ import annotations
@@ -134,11 +135,12 @@ class DeadbandMPCAgent:
         self._env = None
 
     # ------------------------------------------------------------------ episode
-    def reset(self, env: gym.Env) -> None:
-        """Read the reference and nominal params of the (unwrapped) env; build the QP."""
+    def reset(self, env: gym.Env, params: ArmParams | None = None) -> None:
+        """Read the reference of the (unwrapped) env; build the QP for the plant ``params`` (default:
+        the ``params`` given at construction, else the env's configured ``base_params``)."""
         base = unwrapped_cdra(env)
         self._env = base
-        p = self.params = self._fixed_params or base.base_params
+        p = self.params = params or self._fixed_params or base.base_params
         fitted = fitted_params(self.surrogate)
         self.mismatch = check_params(fitted, p, "the deadband surrogate") if fitted is not None else []
         self.law = InverseDeadband(p, **self._law_settings)

@@ -16,12 +16,31 @@ uses: ``kind``, and ``predict``/``jacobian`` (static) or ``na``, ``nb``, ``step`
 
 from __future__ import annotations
 
-import math
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from cdra_gym.physics.kinematics import COUPLING
+# ----------------------------------------------------------------------------- the protocol
+
+
+class Predictor(Protocol):
+    """What the NN-MPC asks of its prediction model, each step: take in the measurement, then give
+    the QP its step data. ``na`` and ``nb`` are the orders of the linear model the QP is built for
+    (``agents.nn_mpc.qp``: A_1..A_na, B_0..B_{nb-1})."""
+
+    na: int
+    nb: int
+
+    def reset(self, y0: np.ndarray, u0: np.ndarray) -> None:
+        """Start an episode at the measured output y0 (m) and inputs u0 (rad)."""
+
+    def observe(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Take in the measurement (y_t, u_t); return the model's estimate of y_t (m), which the
+        disturbance estimator compares with the measurement."""
+
+    def linearise(self, horizon: int, y_model: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(free response (horizon, 2) without the disturbance, A (na, 2, 2), B (nb, 2, 3)) at u_t."""
+
 
 # ----------------------------------------------------------------------------- online update
 
@@ -211,115 +230,3 @@ def make_predictor(surrogate: Any, online: AffineRLS | None = None) -> StaticPre
     if kind == "dynamic":
         return DynamicPredictor(surrogate, online)
     raise ValueError(f"surrogate kind must be 'static' or 'dynamic', got {kind!r}")
-
-
-# ----------------------------------------------------------------------------- input target
-
-
-class ReferenceInverse:
-    """Inputs that put a static surrogate on the reference: the MPC's input target u_ref(t+j).
-
-    Each new reference point is inverted by damped Gauss-Newton (Levenberg-Marquardt) warm-started
-    from the previous point's solution, so the sequence is continuous and resolves the arm's
-    redundancy (3 pulleys, 2 coordinates) smoothly; the window is shifted one point per step, so a
-    step costs one inversion. Starting from the stretched home pose (a kinematic singularity where
-    bending the arm has no first-order effect on the end effector), this target is what lets a
-    controller linearised at u_t see that it must bend the arm.
-
-    Args:
-        surrogate: a static surrogate (``predict``, ``jacobian``).
-        u_min, u_max: input bounds, rad.
-        damping: LM damping towards the previous solution, rad^-2 relative to m^2.
-        iterations: largest number of Gauss-Newton steps per point.
-        tol: stop when the residual is below this, m.
-        null_gain: gain of the pull towards the rest pose's joint angles (differences of neighbouring
-            pulley angles, by the cable coupling), taken in the null space of the Jacobian at every
-            iteration: the solution is the one with the joints nearest mid-range, and the end
-            effector does not move for it. Without it the redundancy drifts; a weak pull (0.02 per
-            point) was seen to let a joint run into its stop on the circle.
-        max_step: largest change of the target between consecutive points, rad (None: no limit).
-            A reference that leaves the stretched home pose at an angle asks for joint speeds that
-            grow without bound at the start (the bend goes as the square root of the distance from
-            the boundary); a cable acts only at the edges of its deadband, so a link thrown upwards coasts inside its
-            backlash until gravity stops it. Limiting the target's speed keeps the arm on its cables.
-        joint_bound: keep the joint angles estimated from the pulleys within this, rad (None: no bound).
-    """
-
-    def __init__(
-        self,
-        surrogate: Any,
-        u_min: float,
-        u_max: float,
-        damping: float = 1e-4,
-        iterations: int = 12,
-        tol: float = 1e-7,
-        null_gain: float = 0.5,
-        max_step: float | None = None,
-        joint_bound: float | None = None,
-    ) -> None:
-        if getattr(surrogate, "kind", None) != "static":
-            raise ValueError("ReferenceInverse needs a static surrogate")
-        self.surrogate = surrogate
-        self.u_min, self.u_max = float(u_min), float(u_max)
-        self.damping = float(damping)
-        self.iterations = int(iterations)
-        self.tol = float(tol)
-        self.null_gain = float(null_gain)
-        self.max_step = None if max_step is None else float(max_step)
-        self.joint_bound = None if joint_bound is None else float(joint_bound)
-        # joint angles are differences of neighbouring pulley angles (the cable coupling): pulling
-        # them towards the rest pose's centres the joints, rather than turning the arm back home
-        diff = np.linalg.inv(COUPLING)
-        self._diff = diff
-        self._centring = diff.T @ diff / np.linalg.eigvalsh(diff.T @ diff).max()  # unit largest gain
-        self._rest = np.zeros(3)
-        self._cache: dict[int, np.ndarray] = {}
-
-    def reset(self, u0: np.ndarray, rest: np.ndarray | None = None) -> None:
-        """Start a new window at the inputs u0 (rad); ``rest``: the pulley angles with all joints 0."""
-        self._rest = np.asarray(u0 if rest is None else rest, float).copy()
-        self._cache = {-1: np.asarray(u0, float).copy()}
-        self._last = -1
-
-    def invert(self, r: np.ndarray, u_start: np.ndarray) -> np.ndarray:
-        """Inputs u (rad) with f(u) ~ r (m), from u_start, within the bounds: Gauss-Newton on the
-        residual plus, in the Jacobian's null space, a pull towards the rest pose's joint angles."""
-        u = np.asarray(u_start, float).copy()
-        mu_eye = self.damping * np.eye(2)
-        tiny = 1e-12 * np.eye(2)
-        eye3 = np.eye(3)
-        pull_gain = self.null_gain * self._centring
-        lo, hi = self.u_min, self.u_max
-        for _ in range(self.iterations):
-            y, jac = value_and_jacobian(self.surrogate, u)
-            e = r - y
-            res = math.hypot(e[0], e[1])
-            jjt = jac @ jac.T
-            # the pull uses the exact null space (undamped), so that it does not move the output
-            pull = (eye3 - jac.T @ _inv2(jjt + tiny) @ jac) @ (pull_gain @ (self._rest - u))
-            if res < self.tol and abs(pull).max() < 1e-4:  # 0.1 mrad: the target is a soft preference
-                break
-            u = np.minimum(np.maximum(u + jac.T @ (_inv2(jjt + mu_eye) @ e) + pull, lo), hi)
-            if self.joint_bound is not None:
-                q = self._diff @ (u - self._rest)
-                if abs(q).max() > self.joint_bound:
-                    q = np.minimum(np.maximum(q, -self.joint_bound), self.joint_bound)
-                    u = np.minimum(np.maximum(self._rest + COUPLING @ q, lo), hi)
-        return u
-
-    def window(self, reference: np.ndarray, first: int) -> np.ndarray:
-        """Input targets (len(reference), 3) for reference points first, first + 1, ... (indices)."""
-        out = np.empty((len(reference), 3))
-        for k, r in enumerate(reference):
-            idx = first + k
-            if idx not in self._cache:
-                prev = self._cache.get(idx - 1, self._cache[self._last])
-                u_new = self.invert(np.asarray(r, float), prev)
-                if self.max_step is not None:
-                    u_new = prev + np.clip(u_new - prev, -self.max_step, self.max_step)
-                self._cache[idx] = u_new
-                self._last = max(self._last, idx)
-            out[k] = self._cache[idx]
-        for old in [i for i in self._cache if i < first - 1]:
-            del self._cache[old]
-        return out

@@ -567,6 +567,14 @@ class CDRAEnv(gym.Env):
         return self._start_q.copy()
 
     @property
+    def box_corners(self) -> list[ArmParams]:
+        """The plants at the corners of the ``randomize`` box around ``base_params`` (each drawn field
+        at its low or high end; ``[base_params]`` without a box): the range of plants a reset may
+        draw, public configuration rather than the episode's draw (a controller tuned for the slowest
+        of them reads it)."""
+        return _box_corners(self.base_params, self.randomize)
+
+    @property
     def _pulley_speed(self) -> np.ndarray:
         """The pulley speed over the last step (rad/s), (after - before) / control_dt, which the
         acceleration mode integrates."""
