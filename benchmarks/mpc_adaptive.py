@@ -4,7 +4,7 @@ Randomized box, the estimates' error over time, the other worlds, and the time p
 
 Every section writes its own JSON under ``--out`` (default docs/mpc/adaptive/), so sections can run
 in separate processes and be re-run alone; ``--render-only`` rebuilds docs/mpc_adaptive.md and the
-figure from those files (``render_page(docs)`` is the page).
+figure from those files (the page is ``benchmarks.reports.mpc_adaptive.render_page(docs)``).
 
     python -m benchmarks.mpc_adaptive [--budget full|tiny] [--sections randomized,track,...]
         [--out docs/mpc/adaptive] [--page docs/mpc_adaptive.md] [--render-only]

@@ -4,7 +4,7 @@ random references.
 ``python -m benchmarks.mpc_report`` runs every closed loop below once (deterministic: seed 0, the
 shipped surrogates) and stores its data (results.json) and figures in docs/mpc/; ``python -m
 benchmarks.mpc_speed`` stores the timing beside them (speed.json). Each then writes docs/mpc.md whole,
-rendered from the data stored there (``page_text``): this section between the ``mpc_report``
+rendered from the data stored there (``benchmarks.reports.mpc.page_text``): this section between the ``mpc_report``
 markers, then the timing section. ``--doc PAGE`` writes PAGE and mpc/ beside it instead, and nothing else;
 ``--steps N`` cuts every closed loop to N steps (a smoke run: the page states the lengths it ran).
 

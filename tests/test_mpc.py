@@ -333,7 +333,10 @@ def test_shipped_nn_mpc_meets_its_tracking_target_on_the_paper_tasks(task):
 def test_shipped_nn_mpc_full_episodes_give_the_figures_docs_mpc_reports(task, surrogate):
     """The whole 20 s episode on the physics plant (default preset) with each shipped surrogate:
     the MSE, the largest error and the step count stored in docs/mpc/results.json (the figures of
-    docs/mpc.md) come out again, and they meet the target."""
+    docs/mpc.md) come out again, and they meet the target. Within 1e-6: the stored runs were measured
+    at an earlier revision whose floating-point sums differ in the last digits (1e-8 at most, the
+    circle's largest error); a change of the controller's behaviour moves them by far more (the
+    leaderboard's rows, measured at today's code, are compared exactly below)."""
     from agents.nn_mpc.run import RunSpec, run
     from agents.surrogates import load_surrogate
 
@@ -342,10 +345,44 @@ def test_shipped_nn_mpc_full_episodes_give_the_figures_docs_mpc_reports(task, su
         RunSpec(task=task), surrogate=load_surrogate(None, kind=surrogate), static_surrogate=load_surrogate(None)
     )
     assert m["steps"] == stored["steps"] == 4000
-    assert m["mse"] == pytest.approx(stored["mse"], rel=1e-3)
-    assert m["max_error_mm"] == pytest.approx(stored["max_error_mm"], rel=1e-3)
+    for key in ("mse", "max_error_mm", "max_abs_pulley_rad", "max_slack_m"):
+        assert m[key] == pytest.approx(stored[key], rel=1e-6), key
     assert m["mse"] <= TARGET_MSE[task]
     assert m["solver_failures"] == stored["solver_failures"] == 0
+
+
+PUBLISHED_BOARD = FIG_DIR.parent / "leaderboard" / "leaderboard.json"
+SCORED = ("mse", "rmse_mm", "max_error_mm", "steps", "time_on_stop_s", "time_slack_s", "time_at_slip_s")
+"""The published row's figures a rerun must give exactly (not the times per step, which are measured)."""
+
+
+@pytest.mark.parametrize(
+    ("name", "task"),
+    [
+        ("nn-mpc-adaptive", "rhombus-randomized"),
+        pytest.param("nn-mpc", "rhombus", marks=pytest.mark.slow),
+        pytest.param("nn-mpc-paper", "circle", marks=pytest.mark.slow),
+        pytest.param("nn-mpc", "rhombus-horizontal", marks=pytest.mark.slow),
+        pytest.param("nn-mpc-adaptive", "circle-softcable", marks=pytest.mark.slow),
+    ],
+)
+def test_the_nn_mpc_agents_score_their_published_leaderboard_rows_exactly(name, task):
+    """A whole leaderboard episode of each NN-MPC gives the published board's row bit for bit: the
+    composed agent (predictor, estimator, input target, QP, safeguard; the world's agent picked on
+    reset) acts as the agent that was scored. The Randomized world's adaptive run is the default check
+    (it holds every part: the drawn plant, the box's corners, the cable estimate)."""
+    from agents import make
+    from cdra_gym.evaluation import evaluate_task
+
+    row = next(
+        r
+        for r in json.loads(PUBLISHED_BOARD.read_text())["rows"]
+        if r["agent"] == name and r["task"] == task and r["seed"] == 0
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the static surrogate fitted on other ArmParams: the point here
+        scores = evaluate_task(make(name), task)  # a paper task: the same episode in every suite
+    assert {k: scores[k] for k in SCORED} == {k: row[k] for k in SCORED}
 
 
 def test_physics_plant_short_circle_in_every_action_mode():

@@ -37,36 +37,39 @@ margin measured on cables of damping ratio 0.1 to 50, docs/mpc.md)."""
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """NN-MPC settings (Table 3 unless said otherwise: those defaults are ``TABLE3``'s, the QP
-    settings of ``agents.nn_mpc.qp``). Bounds of None are read from ``ArmParams``."""
+    """NN-MPC settings, by the part they set: the QP (horizons, bounds, weights, backend), the input
+    target, the disturbance estimator, the safeguard and the predictor. Table 3's settings are
+    ``TABLE3``'s (the QP settings of ``agents.nn_mpc.qp``, their one home); bounds of None are read
+    from the plant's ``ArmParams``. docs/mpc.md holds the measurements behind each choice."""
 
     preset: str = "default"
     """"paper": |u| <= joint_limit (pi/3, Table 3's input bound); "default": |u| <= pulley_range (pi),
     the bound the pulleys really have (with gravity the links hang pi/6 below their pulleys, so the
     tasks need pulley angles beyond pi/3; docs/mpc.md measures it)."""
     prediction_horizon: int = TABLE3.prediction_horizon
-    """Np (Table 3)."""
+    """Np: steps of predicted output the QP scores against the reference (Table 3)."""
     control_horizon: int = TABLE3.control_horizon
-    """Nc (Table 3)."""
+    """Nc: free moves of the plan; the inputs are held after it (Table 3)."""
     u_bound: float | None = None
     """|u| bound in rad; None: from the preset and ArmParams."""
     du_bound: float | None = None
     """|du| bound per step in rad; None: ArmParams.pulley_rate_limit (pi/16, Table 3)."""
     y_bound: float = TABLE3.y_max
-    """Soft |y| bound, m (Table 3)."""
+    """Soft bound of each end-effector coordinate, |y| <= y_bound + slack, m (Table 3)."""
     output_weight: float = TABLE3.output_weight
-    """Table 3."""
+    """w_y: weight of the squared distance of the predicted end effector from the reference, per m^2
+    (Table 3)."""
     input_weight: float = TABLE3.input_weight
-    """Table 3; the input target is the pulley angles at reset (the nominal operating point)."""
+    """w_u: weight of the squared distance of the planned inputs from the input target
+    (``input_target``), per rad^2 (Table 3)."""
     rate_weight: float = TABLE3.rate_weight
-    """Table 3."""
+    """w_du: weight of the squared moves of the plan, per rad^2 (Table 3)."""
     slack_weight: float = TABLE3.slack_weight
-    """Weight of the soft output bound's slack, per m^2."""
+    """rho: weight of the squared slack of the soft output bound, per m^2."""
     accel_bound: float | None = DEFAULT_ACCEL_LIMIT
-    """Largest pulley acceleration of the applied move, rad/s^2 (None: none; Table 3 has none). The
-    cables act only at the edges of their deadband, and their damping (1e3 N m s/rad) turns a sudden pulley speed into a torque
-    impulse: a jump of 2.7 rad/s in one step was measured to throw the arm off all three cables at
-    the rhombus' start."""
+    """Largest change of pulley speed between the last applied move and the next, rad/s^2 (None:
+    none; Table 3 has none): the cables' dampers turn a sudden pulley speed into a torque impulse
+    that throws the links off their cables (docs/mpc.md)."""
     joint_constraints: bool = True
     """Bound the joint angles estimated from the pulley angles by ArmParams.joint_limit (the tasks
     need joints at their stops; without the bound the pulleys wind past a stopped link and the
@@ -91,15 +94,13 @@ class MPCConfig:
     estimator closes a loop around the surrogate, which has no cable dynamics, and a loop faster than
     the slowest cable mode settles pumps that mode into a growing oscillation (docs/mpc.md)."""
     max_disturbance_gain: float = 0.03
-    """Upper bound of the plant-derived gain (a 170 ms time constant): 0.1 made the paper's rhombus
-    diverge on a stiffer cable (1e6 N m/rad, damping ratio 50) at the vertex where the joints sit on
-    their stops (docs/mpc.md)."""
+    """Largest plant-derived gain (0.03: a 170 ms time constant at the 5 ms step); a faster estimator
+    winds the pulleys against links held by their stops on a stiff, heavily damped cable (docs/mpc.md)."""
     fallback_error: float | None = 0.2
-    """Safeguard: once the measured end-effector error exceeds this (m), the agent hands the arm to
-    the ik-pi law (``agents.classical.IKPIAgent``, taking over from the measured pose) for the rest
-    of the episode, its moves held to ``accel_bound`` so that the handover does not jerk the cables;
-    None: never. 0.2 m lies above the start transients of a soft cable with a
-    heavy payload (the arm sags onto its cables) and below a diverging loop (docs/mpc.md)."""
+    """Safeguard threshold, m: once the measured end-effector error exceeds it, the safeguard's
+    backup law (``agents.nn_mpc.safeguard``; ik-pi here, from the measured pose, its moves held to the
+    MPC's bounds) acts for the rest of the episode; None: never. It lies above the start transients
+    of a soft cable with a heavy payload and below a diverging loop (docs/mpc.md)."""
     params_shift: bool = True
     """Correct a static surrogate for the plant's ArmParams where they differ from those it was fitted
     on: the pulley angles that hold the measured pose differ by the change of the backlash taken up

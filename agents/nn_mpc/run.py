@@ -14,6 +14,7 @@ from agents.figures import episode_figures
 from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
 from agents.nn_mpc.plant import SurrogatePlantEnv
 from agents.nn_mpc.qp import TABLE3
+from agents.surrogates import load_surrogate
 from cdra_gym.envs import references as refs
 from cdra_gym.envs.presets import env_id
 from cdra_gym.evaluation import Episode, run_episode
@@ -70,7 +71,7 @@ def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> t
     """Run one closed loop; returns (metrics, episode). ``surrogate`` None loads the shipped default."""
     agent = NNMPCAgent(surrogate=surrogate, config=spec.config, static_surrogate=static_surrogate)
     if spec.plant == "surrogate" and agent.surrogate is None:
-        agent.surrogate = _default_surrogate()
+        agent.surrogate = load_surrogate(None, kind="static")
     env = make_env(spec, agent.surrogate)
     ep = run_episode(env, agent, seed=spec.seed, max_steps=spec.steps)
     m = ep.metrics()
@@ -108,9 +109,3 @@ def write_outputs(out: Path, metrics: dict[str, Any], ep: Episode, title: str = 
     if metrics["config"].get("u_bound") is not None:
         bounds["u_bound"] = metrics["config"]["u_bound"]
     episode_figures(ep, out, title=title, u_bounds=bounds)
-
-
-def _default_surrogate() -> Any:
-    from agents.surrogates import load_surrogate
-
-    return load_surrogate(None, kind="static")

@@ -56,9 +56,10 @@ class Safeguard:
         """Whether the backup has the arm at this step (it keeps it once it took it)."""
         if self.step is None and info["tracking_error"] > self.threshold:
             self.step = int(info["step"])
-            q = np.asarray(info["joint_angles"], float)
-            if self.take_over and np.all(np.isfinite(q)):
-                self.backup.take_over(self._env, q)  # type: ignore[attr-defined]  # from the pose the arm is in
+            if self.take_over:
+                q = np.asarray(info["joint_angles"], float)
+                if np.all(np.isfinite(q)):
+                    self.backup.take_over(self._env, q)  # from the pose the arm is in
         return self.step is not None
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
