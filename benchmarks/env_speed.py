@@ -37,6 +37,10 @@ from cdra_gym.physics.sim import FUNCTIONS
 from cdra_gym.provenance import git_revision
 
 BATCH_SIZES = (1, 16, 64, 256, 1024)
+CLOCK = time.process_time
+"""The clock of every step timing: the process's CPU time, which the machine's other load does not
+stretch (the timed code runs on one thread); the first-run cost is wall time, as a user waits it."""
+
 GOALS = {"single": 1.5, "single_stretch": 2.0, "corner": 0.5, "batch_256": 8.0, "batch_256_stretch": 10.0}
 """The targets of issue 20, as ratios to Reacher-v5's single-env steps/s."""
 
@@ -46,12 +50,12 @@ def _time_env(env_id: str, steps: int, **kwargs) -> float:
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(steps)]
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    elapsed = time.perf_counter() - t0
+    elapsed = CLOCK() - t0
     env.close()
     return steps / elapsed
 
@@ -63,10 +67,10 @@ def _time_batch(env_id: str, n: int, arm_steps: int) -> float:
     rng = np.random.default_rng(0)
     steps = max(20, arm_steps // n)
     actions = rng.uniform(-1, 1, (steps, n, 3)).astype(np.float32)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for a in actions:
         envs.step(a)
-    elapsed = time.perf_counter() - t0
+    elapsed = CLOCK() - t0
     envs.close()
     return n * steps / elapsed
 
@@ -88,10 +92,10 @@ def _time_envpool(n: int, arm_steps: int) -> float | None:
     env.reset()
     steps = max(20, arm_steps // n)
     act = np.zeros((n, *env.action_space.shape), dtype=np.float32)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for _ in range(steps):
         env.step(act)
-    return n * steps / (time.perf_counter() - t0)
+    return n * steps / (CLOCK() - t0)
 
 
 def _randomized_corners() -> list[dict]:
@@ -102,13 +106,23 @@ def _randomized_corners() -> list[dict]:
     ]
 
 
-def _slowest_corner(steps: int) -> tuple[dict, float]:
-    """The corner of the Randomized box whose env steps slowest (each timed briefly), and its name."""
-    timed = []
+CORNER_SCANS = 2
+"""How many times each corner is timed by the scan that picks the slowest one."""
+
+
+def _slowest_corner(steps: int) -> tuple[dict, dict[str, float]]:
+    """The corner of the Randomized box whose env steps slowest, and each corner's steps/s: every
+    corner timed ``CORNER_SCANS`` times over ``steps`` steps, each judged by its fastest timing (the
+    one the machine's load hit least)."""
+    scan: dict[str, float] = {}
     for pin in _randomized_corners():
-        timed.append((_time_env("CDRA-Rhombus-Randomized-v0", max(200, steps // 10), randomize=pin), pin))
-    speed, pin = min(timed, key=lambda t: t[0])
-    return {k: v[0] for k, v in pin.items()}, speed
+        best = max(_time_env(CORNER_ENV, steps, randomize=pin) for _ in range(CORNER_SCANS))
+        scan[json.dumps({k: v[0] for k, v in pin.items()})] = best
+    slowest = min(scan, key=scan.__getitem__)
+    return json.loads(slowest), scan
+
+
+CORNER_ENV = "CDRA-Rhombus-Randomized-v0"
 
 
 PREVIOUS = "86ddbde"
@@ -120,11 +134,11 @@ steps = int(sys.argv[1]); out = {}
 for env_id in sys.argv[2:]:
     env = gym.make(env_id); env.reset(seed=0); env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(steps)]
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for a in acts:
         _, _, te, tr, _ = env.step(a)
         if te or tr: env.reset()
-    out[env_id] = steps / (time.perf_counter() - t0)
+    out[env_id] = steps / (time.process_time() - t0)
 print(json.dumps(out))
 """
 
@@ -181,10 +195,10 @@ def _split(steps: int) -> dict[str, float]:
         u._ti[0, _kernels.I_T] = 1
 
     def timed(fn: Callable[[], object]) -> float:
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         for _ in range(steps):
             fn()
-        return (time.perf_counter() - t0) / steps * 1e6
+        return (CLOCK() - t0) / steps * 1e6
 
     return {
         "gym.make step": timed(lambda: (env.step(a), rewind())),
@@ -229,8 +243,10 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
     prev: dict[str, list[float]] = {i: [] for i in world_ids} if previous else {}
     batch: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
     pool: dict[str, list[float]] = {str(n): [] for n in BATCH_SIZES}
-    corners: list[tuple[dict, float]] = []
+    corner_speeds: list[float] = []
     machine_before = stored.machine()
+    corner_pin, corner_scan = _slowest_corner(max(200, steps // 10))
+    corner_box = {k: (v, v) for k, v in corner_pin.items()}
     try:
         for r in range(repeats):  # interleaved, so that the machine's load hits every entry alike
             for name, fn in singles.items():
@@ -243,20 +259,30 @@ def measure(steps: int = 4000, repeats: int = 5, baseline: str = PREVIOUS, batch
                 p = _time_envpool(n, batch_steps)
                 if p is not None:
                     pool[str(n)].append(p)
-            corners.append(_slowest_corner(steps))
+            corner_speeds.append(_time_env(CORNER_ENV, steps, randomize=corner_box))
             print(f"repeat {r + 1}/{repeats} done", flush=True)
     finally:
         if previous:
             previous.close()
-    corner_pin, _ = min(corners, key=lambda c: c[1])
     return {
-        "settings": {"steps": steps, "repeats": repeats, "baseline": baseline, "batch_steps": batch_steps},
+        "settings": {
+            "steps": steps,
+            "repeats": repeats,
+            "baseline": baseline,
+            "batch_steps": batch_steps,
+            "clock": CLOCK.__name__,
+        },
         "git_revision": git_revision(),
         "cdra_gym": cdra_gym.__version__,
         "machine": {**machine_before, "load_average_1min_after": stored.machine()["load_average_1min"]},
         "single": samples,
         "previous": prev,
-        "randomized_slowest_corner": {"params": corner_pin, "steps_per_s": [c[1] for c in corners]},
+        "randomized_slowest_corner": {
+            "params": corner_pin,
+            "steps_per_s": corner_speeds,
+            "scan_steps": max(200, steps // 10),
+            "scan_steps_per_s": corner_scan,
+        },
         "batch": batch,
         "envpool": {k: v for k, v in pool.items() if v},
         "split_us": _split(steps),
@@ -286,8 +312,14 @@ def render(data: dict) -> str:
         f"Random actions, median of {st['repeats']} interleaved timings ({st['steps']} steps per single-env timing, "
         f"{st['batch_steps']} arm-steps per batched one), one process on one core, on {mc['processor']} (Python "
         f"{mc['python']}, {mc['cpus']} CPUs; 1-minute load average {mc['load_average_1min']:.2f} before, "
-        f"{mc['load_average_1min_after']:.2f} after): absolute figures move with the machine's other load; the "
-        "ratios, measured side by side, are the ones to read.",
+        f"{mc['load_average_1min_after']:.2f} after): "
+        + (
+            "steps per second of the process's CPU time (`time.process_time`), which the machine's other load "
+            "does not stretch as it stretches wall time, though it still slows them through shared caches; "
+            if st.get("clock") == "process_time"
+            else "absolute figures move with the machine's other load; "
+        )
+        + "the ratios, measured side by side, are the ones to read.",
         "",
         "## Single env through gym.make",
         "",
@@ -305,8 +337,12 @@ def render(data: dict) -> str:
     pin = ", ".join(f"{k}={v:g}" for k, v in corner["params"].items())
     lines += [
         "",
-        f"The Randomized world's slowest corner of its box ({pin}, CDRA-Rhombus-Randomized-v0 pinned there): "
-        f"{corner_speed:,.0f} steps/s (median over the repeats of the slowest of the 16 corners).",
+        f"The Randomized world's slowest corner of its box ({pin}, {CORNER_ENV} pinned there): "
+        f"{corner_speed:,.0f} steps/s, timed as every env above ({data['settings']['steps']} steps, one "
+        f"episode, in each repeat). The corner was picked by a scan of the {len(corner['scan_steps_per_s'])} "
+        f"corners, each timed {CORNER_SCANS} times over its first {corner['scan_steps']} steps: from "
+        f"{min(corner['scan_steps_per_s'].values()):,.0f} to {max(corner['scan_steps_per_s'].values()):,.0f} "
+        "steps/s.",
         "",
         "## Batched: one compiled call steps every arm",
         "",

@@ -11,6 +11,7 @@ from gymnasium.envs.registration import register
 
 from cdra_gym.envs.presets import TASKS, WORLDS, entry_name, env_id
 from cdra_gym.physics import ArmParams, ArmSim
+from cdra_gym.tasks import TITLES
 
 __version__ = "0.4.0"
 
@@ -19,8 +20,8 @@ __version__ = "0.4.0"
 for _task in TASKS:
     register(
         id=env_id(_task),
-        entry_point=f"cdra_gym.envs.cdra_env:{TASKS[_task].__name__}",
-        vector_entry_point=f"cdra_gym.envs.vector:{_task.lower()}",
+        entry_point=f"cdra_gym.envs.tracking:{TASKS[_task].__name__}",
+        vector_entry_point=f"cdra_gym.envs.vector:{TITLES[_task].name}",
     )
 for _world in WORLDS:
     for _task in TASKS:

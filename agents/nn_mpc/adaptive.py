@@ -38,11 +38,12 @@ import gymnasium as gym
 import numpy as np
 
 from agents.classical import BacklashAgent
-from agents.nn_mpc.controller import KnownPlant, NNMPCAgent, corners_around
+from agents.nn_mpc.controller import KnownPlant, NNMPCAgent
 from agents.nn_mpc.estimator import ESTIMATED_FIELDS, CableEstimator, EstimatorConfig
 from agents.nn_mpc.safeguard import Safeguard
 from agents.nn_mpc.worlds import WorldMPCAgent
 from agents.surrogates import fitted_params
+from cdra_gym.envs.randomize import box_corners
 from cdra_gym.physics import ArmParams, gravity_torques, holding_pulley_angles
 
 SHIFTS = ("estimate", "measured", "none")
@@ -123,7 +124,7 @@ class AdaptiveMPCAgent(NNMPCAgent):
     def known_plant(self, env: gym.Env) -> KnownPlant:
         """``known_params`` (never the env's drawn params), and the corners of the env's box around them."""
         assumed = known_params(env, self.prior)
-        return KnownPlant(params=assumed, nominal=assumed, corners=corners_around(env.unwrapped, assumed))
+        return KnownPlant(params=assumed, nominal=assumed, corners=box_corners(assumed, env.unwrapped.randomize))
 
     def reset(self, env: gym.Env) -> None:
         """Assemble the NN-MPC on ``known_params``, start the estimator (shared with the safeguard's ik-bc)."""
@@ -135,7 +136,7 @@ class AdaptiveMPCAgent(NNMPCAgent):
         if self.safeguard is not None:
             self.safeguard.backup.share(self.estimator)  # one estimate for both laws
         box = env.unwrapped.randomize
-        self._gain_cap = self.config.estimator_gain(corners_around(env.unwrapped, assumed)) if box else None
+        self._gain_cap = self.config.estimator_gain(box_corners(assumed, box)) if box else None
         self._steps = 0
         self._u_rest_fitted = holding_pulley_angles(np.zeros(3), self._fitted_surrogate)
         self._estimate_log: list[dict[str, Any]] = []

@@ -24,6 +24,7 @@ from agents.nn_mpc.qp import TABLE3, CondensedMPC, CvxpyMPC, QPSettings, StepDat
 from agents.nn_mpc.safeguard import Safeguard
 from agents.nn_mpc.target import InputTarget, NominalTarget, ReferenceInverse, ReferenceTarget
 from agents.surrogates import fitted_params, load_surrogate
+from cdra_gym.envs.randomize import box_corners
 from cdra_gym.physics import DEFAULT_ACCEL_LIMIT, ArmParams, gravity_torques, holding_pulley_angles
 
 PRESETS = ("default", "paper")
@@ -183,15 +184,9 @@ class KnownPlant:
 
     @classmethod
     def of(cls, env: Any) -> KnownPlant:
-        """The env's own description: its params, its configured base_params and its box's corners."""
-        return cls(params=env.params, nominal=env.base_params, corners=env.box_corners)
-
-
-def corners_around(env: Any, params: ArmParams) -> list[ArmParams]:
-    """The corners of the env's randomisation box (``box_corners``) around ``params``: each corner's
-    drawn fields, every other field from ``params``."""
-    box = env.randomize or {}
-    return [params.replace(**{name: getattr(corner, name) for name in box}) for corner in env.box_corners]
+        """The env's own description: its params, its configured base_params and the corners of its
+        randomisation box around them (the box is the env's public configuration, not the draw)."""
+        return cls(params=env.params, nominal=env.base_params, corners=box_corners(env.base_params, env.randomize))
 
 
 class NNMPCAgent:
@@ -500,7 +495,6 @@ def holding_offset(q: np.ndarray, plant: ArmParams, fitted: ArmParams) -> np.nda
 
 _ENV_API = (
     "base_params",
-    "box_corners",
     "randomize",
     "action_mode",
     "reference",
