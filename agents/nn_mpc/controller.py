@@ -1,11 +1,15 @@
 """The NN-MPC agent (the paper's section 2.4): linearise the surrogate, solve the QP, act.
 
-Every 5 ms step: read the measured end effector y_t and pulley angles u_t from ``info``, update the
-output-disturbance estimate d = y_t - model(y_t) (offset-free feedback, MATLAB MPC's default), build
-the QP of Eq. (2) with Table 3's settings around u_t, solve it (hand-condensed DAQP by default, or
-the cvxpy DPP formulation), and return the first move as an action in the env's action space. A
-failed or infeasible solve never stops the loop: the last applied move is repeated, the shifted
-previous plan after it, and the failure is counted.
+Every 5 ms step: read the measured end effector y_t and pulley angles u_t from ``info``; the
+predictor evaluates the surrogate there (``agents.nn_mpc.predictors``) and the output-disturbance
+estimate d = y_t - model(y_t) follows (``disturbance``: offset-free feedback, MATLAB MPC's default);
+the input target gives the inputs the input weight pulls towards (``target``); the QP of Eq. (2)
+with Table 3's settings around u_t is solved (``qp``: hand-condensed DAQP by default, or the cvxpy
+DPP formulation), and its first move is returned as an action in the env's action space. A failed
+or infeasible solve never stops the loop: the last applied move is repeated, the shifted previous
+plan after it, and the failure is counted. Past ``fallback_error`` the safeguard's backup law acts
+(``safeguard``). ``MPCConfig`` sets every part; ``NNMPCAgent.reset`` assembles them for the plant
+the env describes (``KnownPlant``).
 """
 
 from __future__ import annotations
