@@ -47,6 +47,10 @@ from cdra_gym.envs.presets import WORLDS
 from cdra_gym.evaluation import SUITES, heldout_references, run_episode, run_task, task_env_id
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
+from cdra_gym.tasks import EVALUATION_TASKS, HELDOUT
+
+EVALUATED = tuple(EVALUATION_TASKS)
+"""The tasks of a world an agent is scored on: the paper's two and the held-out references."""
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
@@ -105,20 +109,10 @@ BUDGETS = {
         track_agents=("nn-mpc", "nn-mpc-adaptive", "ik-bc-adaptive"),
         corners=None,
         corner_tasks={
-            "nn-mpc-adaptive": ("rhombus", "circle", "heldout"),
+            "nn-mpc-adaptive": EVALUATED,
             "ik-bc-adaptive": ("rhombus",),
         },
-        world_tasks=(
-            "rhombus",
-            "circle",
-            "heldout",
-            "rhombus-horizontal",
-            "circle-horizontal",
-            "heldout-horizontal",
-            "rhombus-softcable",
-            "circle-softcable",
-            "heldout-softcable",
-        ),
+        world_tasks=tuple(f"{t}{w}" for w in ("", "-horizontal", "-softcable") for t in EVALUATED),
         speed_steps=1000,
     ),
     "tiny": Budget(
@@ -279,7 +273,7 @@ def measure_corners(b: Budget) -> dict[str, Any]:
             for task in tasks:
                 kw: dict[str, Any] = {"params": corner}
                 env_id = task_env_id(task)
-                if task == "heldout":
+                if task == HELDOUT:
                     kw["reference"] = ref
                 rec = _run(factories[name](), env_id, 0, b.max_steps, **kw)
                 out[f"{i}|{task}|{name}"] = rec

@@ -31,6 +31,7 @@ from benchmarks.mpc_speed import DOC, data_dir
 from benchmarks.pages import replace_text
 from benchmarks.reports.mpc import HORIZONTAL_AGENTS, RESULTS, load_results, num_text, page_text, rad_text, render
 from cdra_gym.paper import TASKS as PAPER_TASKS
+from cdra_gym.tasks import TASKS
 
 FIG_DIR = data_dir(DOC)
 """The published data and figures of docs/mpc.md."""
@@ -117,11 +118,10 @@ def _ik_pi(task: str, params: dict[str, Any], steps: int | None = None) -> dict[
 def reach_needed(task: str) -> dict[str, float]:
     """Pulley angles that hold each reference point (IK within the joint limits, warm-started; the
     links hang backlash/2 below their pulleys): the largest |u| and the share of points beyond pi/3."""
-    from cdra_gym.envs import references as refs
     from cdra_gym.physics import ArmParams, path_holding_angles
 
     p = ArmParams()
-    ref = refs.rhombus(p.control_dt) if task == "rhombus" else refs.circle(p.control_dt)
+    ref = TASKS[task].reference(p)
     _, u = path_holding_angles(ref[1::10], p, strict=True)
     reached = np.all(np.isfinite(u), axis=1)
     missed, u = int(np.sum(~reached)), u[reached]
@@ -235,9 +235,9 @@ def measure_horizontal(fig_dir: Path = FIG_DIR, steps: int | None = None) -> dic
     rows: dict[tuple, dict[str, Any]] = {}
     for change, params in HORIZONTAL_CHANGES.items():
         names = list(HORIZONTAL_AGENTS) if change == "none" else ["nn-mpc", "ik-bc"]
-        for task in ("rhombus", "circle"):
+        for task in PAPER_TASKS:
             for name in names:
-                env = gym.make(env_id(task.capitalize(), "Horizontal"), params=params)
+                env = gym.make(env_id(TASKS[task].title, "Horizontal"), params=params)
                 agent = _horizontal_agent(name)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # the surrogate fitted on other ArmParams: the point here
@@ -263,7 +263,7 @@ def measure(fig_dir: Path, tracks: int, skip_robustness: bool, steps: int | None
     dynamic = load_surrogate(None, kind="dynamic")
     res: dict[str, Any] = {"design": _design_values(), "paper": {}, "reach": {}, "robust": {}, "track": {}}
     loop = {"fig_dir": fig_dir, "steps": steps}
-    for task in ("rhombus", "circle"):
+    for task in PAPER_TASKS:
         res["reach"][task] = reach_needed(task)
         for plant in ("physics", "surrogate"):
             for preset in ("default", "paper"):
@@ -282,7 +282,7 @@ def measure(fig_dir: Path, tracks: int, skip_robustness: bool, steps: int | None
                 )
         res["sweep"] = {}
         for name, change in SWEEP.items():
-            for task in ("rhombus", "circle"):
+            for task in PAPER_TASKS:
                 res["sweep"][(name, task, "nn-mpc")] = _run(task, "physics", static, static, params=change, **loop)
                 res["sweep"][(name, task, "ik-pi")] = _ik_pi(task, change, steps)
                 if name in OLD_LOOP_CASES:

@@ -24,6 +24,7 @@ import numpy as np
 
 from benchmarks.pages import replace_text
 from benchmarks.reports.mpc import SPEED, page_text, render_speed
+from cdra_gym.tasks import PAPER_TASKS
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "mpc.md"
 DATA_NAME = SPEED
@@ -71,10 +72,10 @@ def lockstep(task: str, steps: int, surrogate: Any) -> dict[str, Any]:
 
     import cdra_gym  # noqa: F401
     from agents.nn_mpc import make_default
-    from cdra_gym.paper import TASKS as PAPER_TASKS
+    from cdra_gym.paper import TASKS as PAPER_IDS
 
     agents = {"daqp": make_default(surrogate=surrogate), "cvxpy": make_default(surrogate=surrogate, backend="cvxpy")}
-    envs = {k: gym.make(PAPER_TASKS[task]) for k in agents}
+    envs = {k: gym.make(PAPER_IDS[task]) for k in agents}
     state = {}
     for k, env in envs.items():
         obs, info = env.reset(seed=0)
@@ -168,7 +169,7 @@ def measure(tasks: list[str], steps: int) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent), >= 1")
-    ap.add_argument("--tasks", nargs="+", default=["rhombus", "circle"], choices=["rhombus", "circle"])
+    ap.add_argument("--tasks", nargs="+", default=list(PAPER_TASKS), choices=list(PAPER_TASKS))
     ap.add_argument(
         "--doc",
         type=Path,

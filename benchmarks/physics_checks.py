@@ -20,8 +20,8 @@ from tqdm import tqdm
 import cdra_gym
 from benchmarks import stored
 from benchmarks.pages import page_path_problem
-from cdra_gym.envs import references
 from cdra_gym.physics import ArmParams, ArmSim, path_holding_angles
+from cdra_gym.tasks import PAPER_TASKS, TASKS
 
 SWEEP_AMPLITUDE = 0.6  # rad, pulley C about the home hold
 SWEEP_STEPS = 2000
@@ -160,7 +160,7 @@ def measure(substeps: list[int], steps: int | None = None) -> dict:
         width, gap = backlash_sweep(gravity, steps=protocol["sweep_steps"])
         data["backlash_sweep"].append({"gravity": gravity, "loop_width_rad": width, "ee_gap_m": gap})
     data["convergence"] = []
-    tasks = {"rhombus": references.rhombus(), "circle": references.circle()}
+    tasks = {name: TASKS[name].reference(ArmParams()) for name in PAPER_TASKS}
     tasks = {name: ref[: cap(len(ref) - 1) + 1] for name, ref in tasks.items()}
     for name, ref in tqdm(tasks.items(), desc="convergence"):
         fine = feedforward_run(ref, ArmParams(substeps=REFERENCE_SUBSTEPS))

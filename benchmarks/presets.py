@@ -25,6 +25,7 @@ from cdra_gym.envs.presets import WORLDS, env_id
 from cdra_gym.evaluation import run_episode
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
+from cdra_gym.tasks import PAPER_TASKS, TASKS
 
 REPO = Path(__file__).resolve().parents[1]
 MOVE_STEPS = 500  # ik-pi along the rhombus's first side for 2.5 s, at 89 mm/s ...
@@ -79,7 +80,7 @@ def ik_pi(world: str | None, steps: int | None = None) -> list[dict]:
     """ik-pi on the rhombus and the circle in ``world`` (None: the default), with the safety figures
     (``steps``: the first steps of each episode only)."""
     rows = []
-    for task in ("Rhombus", "Circle"):
+    for task in (TASKS[name].title for name in PAPER_TASKS):
         seeds = RANDOMIZED_SEEDS if world and WORLDS[world].randomize else [0]
         for seed in seeds:
             env, agent = gym.make(env_id(task, world)), agents.make("ik-pi")

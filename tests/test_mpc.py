@@ -14,7 +14,7 @@ import pytest
 import cdra_gym  # noqa: F401  (registers the envs)
 from agents.nn_mpc import MPCConfig, NNMPCAgent, make_default, make_paper
 from agents.nn_mpc.controller import _cvxpy_options
-from agents.nn_mpc.plant import SurrogatePlantEnv
+from agents.nn_mpc.plant import surrogate_env
 from agents.nn_mpc.predictors import DynamicPredictor
 from agents.nn_mpc.qp import CondensedMPC, CvxpyMPC, QPResult, QPSettings, StepData, forced_response
 from benchmarks.mpc_report import FIG_DIR
@@ -251,7 +251,7 @@ def test_linear_plant_offset_free_and_bounds_exact(backend):
     plant = LinearStatic(m_true, np.array([1.6, 0.0]), u0)
     model = LinearStatic(0.7 * m_true + 0.05, np.array([1.58, 0.02]), u0)  # wrong gain and offset
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.45, 0.30]), 400)
-    env = SurrogatePlantEnv(plant, ref, params=p)
+    env = surrogate_env(plant, ref, params=p)
     agent = NNMPCAgent(
         model,
         backend=backend,
@@ -278,7 +278,7 @@ def test_input_bound_holds_when_the_target_is_out_of_reach():
     m = np.array([[-0.3, -0.2, -0.1], [1.2, 0.8, 0.4]])
     plant = LinearStatic(m, np.array([1.6, 0.0]), u0)
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.6, 3.0]), 200)  # needs u >> bound
-    env = SurrogatePlantEnv(plant, ref, params=p)
+    env = surrogate_env(plant, ref, params=p)
     ep = run_episode(
         env, make_paper(surrogate=plant, accel_bound=None, joint_constraints=False, fallback_error=None), seed=0
     )
@@ -423,7 +423,7 @@ def test_surrogate_plant_moves_the_pulleys_as_the_physics_env(mode):
     p = ArmParams()
     # an acceleration limit high enough that the pulleys reach their rate limit and range
     physics = gym.make("CDRA-Circle-v0", action_mode=mode, accel_limit=1000.0).unwrapped
-    surrogate = SurrogatePlantEnv(KinematicStatic(p), physics.reference, params=p, action_mode=mode, accel_limit=1000.0)
+    surrogate = surrogate_env(KinematicStatic(p), physics.reference, params=p, action_mode=mode, accel_limit=1000.0)
     _, info_p = physics.reset(seed=0)
     obs, info_s = surrogate.reset(seed=0)
     np.testing.assert_array_equal(info_s["pulley_angles"], info_p["pulley_angles"])
@@ -447,7 +447,7 @@ def test_dynamic_surrogate_plant_starts_at_rest():
     m = np.array([[0.2, -0.4, 0.1], [0.9, 0.5, 0.3]])
     model = LinearNARX(0.6, m, np.array([0.5, 0.0]))
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.5, 0.1]), 50)
-    env = SurrogatePlantEnv(model, ref, action_mode="acceleration")
+    env = surrogate_env(model, ref, action_mode="acceleration")
     _, info = env.reset(seed=0)
     y0 = info["ee_pos"]
     np.testing.assert_allclose(model.step(y0[None], np.tile(info["pulley_angles"], (2, 1))), y0, atol=1e-12)
@@ -461,7 +461,7 @@ def test_surrogate_plant_env_passes_gymnasiums_passive_checks():
     from gymnasium.utils import passive_env_checker as checker
 
     ref = _constant_reference(np.array([1.6, 0.0]), np.array([1.5, 0.1]), 50)
-    env = SurrogatePlantEnv(KinematicStatic(), ref, action_mode="acceleration")
+    env = surrogate_env(KinematicStatic(), ref, action_mode="acceleration")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checkers warn, about an observation out of its space say
         checker.env_reset_passive_checker(env, seed=0)
@@ -471,7 +471,7 @@ def test_surrogate_plant_env_passes_gymnasiums_passive_checks():
 
 def test_surrogate_plant_env_checks_its_surrogate():
     with pytest.raises(ValueError, match="kind"):
-        SurrogatePlantEnv(object(), np.zeros((3, 2)) + [1.5, 0.0])
+        surrogate_env(object(), np.zeros((3, 2)) + [1.5, 0.0])
 
 
 def test_agent_rejects_a_non_cdra_env():

@@ -123,9 +123,9 @@ class _Static:
 
 
 def test_a_surrogate_plant_reports_no_safety_events():
-    from agents.nn_mpc.plant import SurrogatePlantEnv
+    from agents.nn_mpc.plant import surrogate_env
 
-    env = SurrogatePlantEnv(_Static(), np.tile([1.6, 0.0], (20, 1)))
+    env = surrogate_env(_Static(), np.tile([1.6, 0.0], (20, 1)))
     _, info = env.reset(seed=0)
     *_, info = env.step(np.ones(3))
     for key in SAFETY_KEYS:

@@ -14,7 +14,8 @@ import sys
 from pathlib import Path
 
 from agents.nn_mpc.controller import BACKENDS, ONLINE_UPDATES, PRESETS, MPCConfig
-from agents.nn_mpc.run import PLANTS, TASKS, RunSpec, run, write_outputs
+from agents.nn_mpc.run import PLANTS, RunSpec, run, write_outputs
+from cdra_gym.tasks import TASKS
 
 
 def _param(text: str) -> tuple[str, int | float]:

@@ -2,15 +2,16 @@
 
 ``SurrogatePlant`` has ArmSim's ``reset``/``step``/``state`` contract (``cdra_gym.physics.Plant``):
 the pulleys move as ``cdra_gym.physics.realised_pulley_angles`` says and the end effector comes from
-the network. ``SurrogatePlantEnv`` is a CDRAEnv that drives it, so it has the CDRA envs' action
-modes, observation, reward, reference, ``reference_window``, ``action_for`` and info keys, and the
-same agent and evaluation loop run on it. States the network does not model (joint angles and
+the network. ``surrogate_env`` is a CDRAEnv that drives it (its ``plant`` argument), so it has the
+CDRA envs' action modes, observation, reward, reference, ``reference_window``, ``action_for`` and
+info keys, and the same agent and evaluation loop run on it. States the network does not model (joint angles and
 speeds, link angles, cable tensions) are NaN in the ArmState and in ``info``, and 0 in the
 observation; its safety flags (``joint_on_stop``, ``cable_slack``, ``cable_at_slip``) are False.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -106,8 +107,22 @@ class SurrogatePlant:
         )
 
 
-class SurrogatePlantEnv(CDRAEnv):
-    """Track ``reference`` with a surrogate network as the plant (a CDRAEnv driving SurrogatePlant).
+def _surrogate_plant(
+    surrogate: Any, params: ArmParams, joint_angles: np.ndarray, pulley_angles: np.ndarray
+) -> SurrogatePlant:
+    return SurrogatePlant(surrogate, params, joint_angles=joint_angles, pulley_angles=pulley_angles)
+
+
+def surrogate_env(
+    surrogate: Any,
+    reference: np.ndarray,
+    params: ArmParams | None = None,
+    action_mode: str = "rate",
+    **kwargs: Any,
+) -> CDRAEnv:
+    """Track ``reference`` with a surrogate network as the plant: a CDRAEnv whose ``plant`` argument
+    builds a SurrogatePlant on every reset (the reference need not lie in the arm's workspace: the
+    surrogate reaches what its model reaches).
 
     Args:
         surrogate: static (y = f(u)) or dynamic (NARX, fed its own outputs) surrogate.
@@ -117,25 +132,7 @@ class SurrogatePlantEnv(CDRAEnv):
         **kwargs: any other CDRAEnv argument (accel_limit, preview_length, the reward weights...);
             no render modes.
     """
-
-    metadata = {"render_modes": [], "render_fps": 200}
-
-    def __init__(
-        self,
-        surrogate: Any,
-        reference: np.ndarray,
-        params: ArmParams | None = None,
-        action_mode: str = "rate",
-        **kwargs: Any,
-    ) -> None:
-        if getattr(surrogate, "kind", None) not in ("static", "dynamic"):
-            raise ValueError("surrogate must have kind 'static' or 'dynamic'")
-        self.surrogate = surrogate
-        super().__init__(reference=reference, params=params, action_mode=action_mode, **kwargs)
-
-    def _make_reference(self, rng: np.random.Generator) -> np.ndarray:
-        # the surrogate is the plant: it reaches what its model reaches, not the arm's workspace
-        return self._fixed_reference
-
-    def _make_plant(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> SurrogatePlant:
-        return SurrogatePlant(self.surrogate, self.params, joint_angles=joint_angles, pulley_angles=pulley_angles)
+    if getattr(surrogate, "kind", None) not in ("static", "dynamic"):
+        raise ValueError("surrogate must have kind 'static' or 'dynamic'")
+    plant = functools.partial(_surrogate_plant, surrogate)
+    return CDRAEnv(reference=reference, params=params, action_mode=action_mode, plant=plant, **kwargs)

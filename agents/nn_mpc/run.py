@@ -12,16 +12,15 @@ import numpy as np
 
 from agents.figures import episode_figures
 from agents.nn_mpc.controller import MPCConfig, NNMPCAgent
-from agents.nn_mpc.plant import SurrogatePlantEnv
+from agents.nn_mpc.plant import surrogate_env
 from agents.nn_mpc.qp import TABLE3
 from agents.surrogates import load_surrogate
-from cdra_gym.envs import references as refs
 from cdra_gym.envs.presets import env_id
 from cdra_gym.evaluation import Episode, run_episode
 from cdra_gym.physics import ArmParams
 from cdra_gym.provenance import git_revision
+from cdra_gym.tasks import TASKS
 
-TASKS = ("rhombus", "circle", "track")
 PLANTS = ("physics", "surrogate")
 
 
@@ -46,7 +45,7 @@ class RunSpec:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+            raise ValueError(f"task must be one of {tuple(TASKS)}, got {self.task!r}")
         if self.plant not in PLANTS:
             raise ValueError(f"plant must be one of {PLANTS}, got {self.plant!r}")
         if self.steps is not None and self.steps < 1:
@@ -56,15 +55,11 @@ class RunSpec:
 def make_env(spec: RunSpec, surrogate: Any) -> gym.Env:
     """The env of a run: the physics env for the task, or the surrogate plant on its reference."""
     params = ArmParams().replace(**spec.params)
+    task = TASKS[spec.task]
     if spec.plant == "physics":
-        return gym.make(env_id(spec.task.capitalize()), params=params, action_mode=spec.action_mode)
-    if spec.task == "rhombus":
-        ref = refs.rhombus(params.control_dt)
-    elif spec.task == "circle":
-        ref = refs.circle(params.control_dt)
-    else:
-        ref = refs.random_reference(np.random.default_rng(spec.seed), params)
-    return SurrogatePlantEnv(surrogate, ref, params=params, action_mode=spec.action_mode)
+        return gym.make(env_id(task.title), params=params, action_mode=spec.action_mode)
+    ref = task.reference(params, np.random.default_rng(spec.seed))
+    return surrogate_env(surrogate, ref, params=params, action_mode=spec.action_mode)
 
 
 def run(spec: RunSpec, surrogate: Any = None, static_surrogate: Any = None) -> tuple[dict[str, Any], Episode]:

@@ -6,10 +6,11 @@ import numpy as np
 
 from agents.surrogates import DynamicSurrogate, StaticSurrogate
 from agents.sysid.metrics import fit_metrics
-from cdra_gym.envs.references import circle, rhombus
 from cdra_gym.physics import ArmParams, ArmSim, forward_kinematics, inverse_kinematics, path_holding_angles
+from cdra_gym.tasks import PAPER_TASKS, TASKS
 
-REFERENCES = {"rhombus": rhombus, "circle": circle}
+REFERENCES = {name: TASKS[name] for name in PAPER_TASKS}
+"""The paper's tasks whose references the surrogates replay open loop (``cdra_gym.tasks``)."""
 IK_TOLERANCE = 5e-5
 """m: a replay point is held to within 0.05 mm, far below the gaps reported (mm); near the stretched
 pose (1.6, 0) damped least squares converges slowly, and a tighter tolerance costs seconds."""
@@ -46,7 +47,7 @@ def replay(
     """Drive the plant open loop with the holding angles of reference ``name`` (the plant applies
     its rate limit), and feed the same applied pulley angles to both surrogates (the dynamic one in
     free run from the rest state). Returns the traces and the gaps (metrics) between them."""
-    ref = REFERENCES[name](params.control_dt)
+    ref = REFERENCES[name].reference(params)
     if steps is not None:
         ref = ref[: steps + 1]
     q, u_cmd, nudged = reference_pulley_angles(ref, params)

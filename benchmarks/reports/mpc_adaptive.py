@@ -8,6 +8,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from cdra_gym.tasks import HELDOUT
+
 SECTIONS = ("randomized", "track", "corners", "worlds", "speed")
 """The page's sections, one JSON file each (or several parts, ``SECTION-TAG.json``)."""
 
@@ -138,7 +140,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
         ]
         for key, r in res.items():
             task, name = key.split("|")
-            heldout = task.startswith("heldout")
+            heldout = task.startswith(HELDOUT)
             per = r.get("per_reference")
             if heldout:
                 ok = per is not None and all(x <= TARGET_HELDOUT for x in per)
@@ -210,7 +212,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
             )
         lines += ["", "Worst corner per column:", ""]
         for (n, t), w in worst.items():
-            target = TARGET_HELDOUT if t == "heldout" else TARGET_TASK
+            target = TARGET_HELDOUT if t == HELDOUT else TARGET_TASK
             lines.append(f"- {n}, {t}: {_fmt(w)} ({'met' if w <= target else 'missed'}: target {_fmt(target)})")
         lines.append("")
         lines += _estimate_section(data, rel)
@@ -284,7 +286,7 @@ def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str]
     found: list[tuple[float, str]] = []
     for key, r in data.get("randomized", {}).get("results", {}).items():
         task, name = key.split("|")
-        if name != agent or task.startswith("heldout") != heldout:
+        if name != agent or task.startswith(HELDOUT) != heldout:
             continue
         found += (
             [(x, f"{task} reference {i}") for i, x in enumerate(r["per_reference"])] if heldout else [(r["mse"], task)]
@@ -296,7 +298,7 @@ def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str]
                 found.append((r["mse"], f"Track-Randomized seed {seed}"))
     for key, r in data.get("corners", {}).get("results", {}).items():
         i, task, name = key.split("|")
-        if name == agent and (task == "heldout") == heldout:
+        if name == agent and (task == HELDOUT) == heldout:
             found.append((r["mse"], f"corner {i} {task}"))
     return max(found) if found else None
 
