@@ -165,7 +165,7 @@ def test_numpy_scalar_params_are_accepted_as_plain_numbers():
 
 # ---------------------------------------------------------------------------- the NN-MPC command
 def _nn_mpc_main(argv: list[str]) -> int:
-    from agents.nn_mpc.__main__ import main
+    from agents.nn_mpc.cli import main
 
     return main(argv)
 
@@ -178,7 +178,7 @@ def test_nn_mpc_cli_refuses_zero_steps(capsys):
 
 
 def test_nn_mpc_cli_refuses_an_out_file_before_the_run(tmp_path, capsys, monkeypatch):
-    import agents.nn_mpc.__main__ as cli
+    import agents.nn_mpc.cli as cli
 
     monkeypatch.setattr(cli, "run", lambda *a, **k: pytest.fail("the run started before --out was checked"))
     target = tmp_path / "a_file"

@@ -483,7 +483,7 @@ def test_agent_rejects_a_non_cdra_env():
 
 
 def test_cli_end_to_end(tmp_path):
-    from agents.nn_mpc.__main__ import main
+    from agents.nn_mpc.cli import main
 
     out = tmp_path / "run"
     assert main(["--task", "rhombus", "--steps", "40", "--out", str(out)]) == 0
@@ -507,7 +507,7 @@ def test_cli_end_to_end(tmp_path):
     ],
 )
 def test_cli_refuses_a_bad_flag_before_any_work(tmp_path, capsys, monkeypatch, flags, named):
-    from agents.nn_mpc import __main__ as cli
+    from agents.nn_mpc import cli
 
     def no_work(*args, **kwargs):
         raise AssertionError("the closed loop started before its flags were checked")

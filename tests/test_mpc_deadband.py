@@ -125,7 +125,7 @@ def test_deadband_mpc_falls_back_to_its_nominal_where_its_model_errs():
 
 
 def test_the_nn_mpc_command_refuses_a_deadband_surrogate_with_a_clear_error(tmp_path, capsys):
-    from agents.nn_mpc.__main__ import main
+    from agents.nn_mpc.cli import main
     from agents.surrogates import DEFAULT_FILES
 
     with pytest.raises(SystemExit) as exit_:
