@@ -95,7 +95,7 @@ def install_board(docs: Path, data: dict[str, Any], figures: dict[str, Path], fi
     Every file is written beside its place first and then moved there (os.replace), the figures
     before the pages that show them; the figures of the earlier board not in ``final`` (the figure
     names the board ends with) are removed last. Returns the earlier board's figure names."""
-    from benchmarks.reproduction import render_page as render_reproduction
+    from benchmarks.reports.reproduction import render_page as render_reproduction
 
     target = docs / "leaderboard"
     for d in (docs, target):  # what a killed publish or merge staged

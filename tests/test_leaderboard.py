@@ -172,7 +172,7 @@ def test_two_tiny_jobs_on_local_ray(tmp_path):
 
 
 def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
-    from benchmarks.reproduction import NOT_YET, write_reproduction
+    from benchmarks.reports.reproduction import NOT_YET, write_reproduction
 
     docs = tmp_path / "docs"
     text = write_reproduction(docs, leaderboard=None).read_text()

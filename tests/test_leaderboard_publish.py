@@ -139,7 +139,7 @@ def test_publish_refusals_name_every_difference(tmp_path, board):
 
 
 def test_an_interrupted_publish_leaves_the_published_pages_and_data_as_they_were(tmp_path, board, monkeypatch):
-    import benchmarks.reproduction as reproduction
+    import benchmarks.reports.reproduction as reproduction
 
     _, template = board
     docs = tmp_path / "docs"

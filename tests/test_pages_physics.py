@@ -7,13 +7,16 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import env_speed, physics_checks
+from benchmarks import env_speed
+from benchmarks.reports import env_speed as env_speed_page
+from benchmarks.reports import physics_measurements
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.mark.parametrize(
-    ("page", "render"), [("physics_measurements.md", physics_checks.render), ("benchmarks.md", env_speed.render)]
+    ("page", "render"),
+    [("physics_measurements.md", physics_measurements.render), ("benchmarks.md", env_speed_page.render)],
 )
 def test_page_is_its_json_rendered(page, render):
     data = json.loads((DOCS / page).with_suffix(".json").read_text())
@@ -30,7 +33,7 @@ def test_render_only_rebuilds_the_page_without_measuring(tmp_path):
 def test_the_machine_the_speed_page_names_is_the_one_its_json_recorded():
     data = json.loads((DOCS / "benchmarks.json").read_text())
     data["machine"] = {**data["machine"], "cpus": 96, "processor": "elsewhere"}
-    text = env_speed.render(data)
+    text = env_speed_page.render(data)
     assert "96 CPUs" in text and "on elsewhere" in text and "2-core" not in text
 
 
