@@ -124,7 +124,23 @@ def render(data: dict) -> str:
                 f"- Floor, no world slower than the previous revision ({st['baseline']}): the slowest ratio is "
                 f"{worst:.1f}x ({_verdict(worst, 1.0)})."
             )
+    lines += ["", *TRIED]
     return "\n".join(lines) + "\n"
+
+
+TRIED = (
+    "## What was tried for the batch",
+    "",
+    "One compiled call steps every arm, and the arms that take the same pymunk step share one pymunk space,",
+    "so that one `cpSpaceStep` moves them all. Python's part of a vector step was cut (the info masks in one",
+    'allocation, the truncation check only in the modes that need it); numba\'s `error_model="numpy"` (no',
+    "division checks) made no difference that showed and was dropped. A profile of 256 arms (perf, one run,",
+    "not stored here) put a third of the time in Chipmunk (its impulses over the solver's 10 iterations), a",
+    "third in the compiled cable solve and projection, an eighth in sin and cos: all fixed to the bit by the",
+    "recorded trajectories (`tests/test_trajectories.py`). Beyond that lies changing the integrator (fewer",
+    "solver iterations, a cheaper projection), which would move every stored result: not done.",
+)
+"""What was tried against the batch's target, as the page says it (prose, not a measurement)."""
 
 
 def render_page(docs: Path) -> str:
