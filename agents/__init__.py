@@ -23,6 +23,7 @@ REGISTRY: dict[str, str] = {
     "ppo": "agents.rl.policy:make_ppo",
     "sac": "agents.rl.policy:make_sac",
     "td3": "agents.rl.policy:make_td3",
+    "residual-sac": "agents.rl.residual:make_residual_sac",
 }
 
 

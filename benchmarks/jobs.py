@@ -2,8 +2,8 @@
 dict in and a plain dict out (picklable, so a process pool or a Ray task can run it).
 
 Evaluation protocol (stated in every leaderboard.md): deterministic policies; every agent meets
-the same env seed and the same references, in its own action mode (an RL policy in the one it was
-trained in, the classical agents in "rate"); metrics from ``info`` through ``cdra_gym.evaluation``
+the same env seed and the same references, in its own action mode (an RL policy, residual ones too,
+in the one it was trained in, the classical agents in "rate"); metrics from ``info`` through ``cdra_gym.evaluation``
 (MSE in m^2 as the paper's Eq. 3 over both coordinates, RMSE and max error in mm, controller time
 per step in ms).
 """
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl.common import ALGOS
+from agents.rl.common import LEARNERS
 
 TRAIN_ENV = "CDRA-Track-v0"
 RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
@@ -174,10 +174,11 @@ def load_outside(spec: str) -> Any:
             raise FileNotFoundError(f"no stable-baselines3 model at {path}")
         return sb3_class(path).load(path, device="cpu")
     if kind == "zoo":
-        from agents.rl.policy import SB3Agent, zoo_config
+        from agents.rl.policy import zoo_config
+        from agents.rl.residual import load_policy
 
         _, meta = zoo_config(spec)
-        return SB3Agent(meta["config"]["algo"], spec, name=spec)
+        return load_policy(meta["config"]["algo"], spec, name=spec)  # a residual run with its base
     if kind != "factory":
         raise ValueError(f"{spec!r} is not an outside agent (module:factory, an rl-zoo run directory or a model .zip)")
     module, _, attr = spec.partition(":")
@@ -318,7 +319,7 @@ def _make_agent(job: dict[str, Any]):
     if outside_kind(job["agent"]):
         return load_outside(job["agent"])
     name, _, variant = job["agent"].partition(":")
-    if name in ALGOS:
+    if name in LEARNERS:
         variant = variant or "budget"
         if variant == "shipped":
             return agents.make(name, label=job["agent"])

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypedDict
 
-from agents.rl.common import ALGOS, load_config
+from agents.rl.common import ALGOS, LEARNERS, RESIDUAL_LEARNERS, RESIDUAL_WRAPPER, learner_algo, load_config
 from benchmarks.jobs import (
     RAND_TRAIN_ENV,
     TRAIN_ENV,
@@ -31,9 +31,10 @@ TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
 CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
-DEFAULT_AGENTS = (*CLASSICAL, *ALGOS)
-"""The board's agents: the reference controllers and the RL track's algorithms, every one of them
-trained in the same MDP (``agents/rl/hyperparams/``). The shipped checkpoints (``sac:shipped``...)
+DEFAULT_AGENTS = (*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS)
+"""The board's agents: the reference controllers, the RL track's algorithms and its residual
+learner (``residual-sac``: SAC's correction on top of ik-bc, ``agents.rl.residual``), every one of
+them trained in the same MDP (``agents/rl/hyperparams/``). The shipped checkpoints (``sac:shipped``...)
 were trained in other MDPs, each its own: ``--agents`` still runs them, the default board does not."""
 
 
@@ -45,7 +46,7 @@ class Budget:
     seeds: int
     """Training seeds of each RL agent (the non-learning agents are deterministic: one run)."""
     train_steps: dict[str, int]
-    """Env steps of RL training per run, by algorithm."""
+    """Env steps of RL training per run, by algorithm (a residual learner trains its algorithm's)."""
     heldout_seeds: tuple[int, ...]
     """Seeds of the held-out CDRA-Track-v0 references (never the training draws)."""
     heldout_duration: float
@@ -54,7 +55,7 @@ class Budget:
     max_steps: int | None = None
     """Cap on evaluation episode length in steps (only the test budget uses it: truncated tasks)."""
     train_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """SB3 keyword overrides by algorithm (tiny runs only)."""
+    """SB3 keyword overrides by algorithm (tiny runs only; a residual learner takes its algorithm's)."""
     cost: str = ""
     """The cost in words, an estimate (a run's measured wall time is in its own page, from its meta)."""
 
@@ -75,7 +76,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
         cost="within an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
         "randomised plant; 444 evaluations)",
     ),
@@ -85,7 +86,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
         cost="about 3 hours on 2 workers, an estimate from the quick budget's training speeds (30 training runs at "
         "rl-zoo's scale for continuous control: 1M env steps for PPO, 300k for SAC and TD3); not yet run",
     ),
@@ -95,7 +96,7 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in ALGOS)),
+        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in LEARNERS)),
         cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
         "rand): process-hours, meant for --backend ray on a cluster; not yet run",
     ),
@@ -121,7 +122,7 @@ BUDGETS: dict[str, Budget] = {
 class _TrainJobSpec(TypedDict):
     kind: Literal["train"]
     algo: str
-    """One of ``benchmarks.jobs.ALGOS``."""
+    """One of ``agents.rl.common.LEARNERS`` (an SB3 algorithm, or a residual learner)."""
     env_id: str
     """The registered env it trains on."""
     seed: int
@@ -188,11 +189,13 @@ def parse_agent(spec: str) -> tuple[str, str]:
     name, _, variant = spec.partition(":")
     if name not in agents.REGISTRY:
         raise ValueError(f"unknown agent {name!r}; valid agents: {', '.join(agents.names())}")
-    if variant and (name not in ALGOS or variant not in VARIANTS):
+    if variant and (name not in LEARNERS or variant not in VARIANTS):
         raise ValueError(
-            f"bad agent spec {spec!r}: only {', '.join(ALGOS)} take a variant, one of {', '.join(VARIANTS)}"
+            f"bad agent spec {spec!r}: only {', '.join(LEARNERS)} take a variant, one of {', '.join(VARIANTS)}"
         )
-    return name, variant or ("budget" if name in ALGOS else "")
+    if name in RESIDUAL_LEARNERS and variant == "shipped":
+        raise ValueError(f"bad agent spec {spec!r}: {name} has no shipped checkpoint")
+    return name, variant or ("budget" if name in LEARNERS else "")
 
 
 def _check_outside(spec: str, kind: str) -> None:
@@ -226,7 +229,7 @@ def plan(
     evals: list[EvalJob] = []
     for spec in agents:
         name, variant = parse_agent(spec)
-        learning = name in ALGOS and variant != "shipped"
+        learning = name in LEARNERS and variant != "shipped"
         for seed in range(seeds) if learning else [0]:
             for task in tasks:
                 if variant == "task" and task not in PAPER_TASKS:
@@ -247,16 +250,17 @@ def plan(
 
 
 def train_job(budget: Budget, algo: str, env_id: str, seed: int, out: Path) -> TrainJob:
-    """The job training ``algo`` on ``env_id``: its whole spec (steps, overrides and the resolved
-    training config of its recipe, agents/rl/hyperparams/ALGO.yml) and a model dir named with the spec's hash, so
-    that a run of another spec never trains into, or reuses, this one's model."""
-    overrides = budget.train_overrides.get(algo, {})
+    """The job training ``algo`` (one of ``LEARNERS``) on ``env_id``: its whole spec (steps,
+    overrides and the resolved training config of its recipe, agents/rl/hyperparams/ALGO.yml) and a
+    model dir named with the spec's hash, so that a run of another spec never trains into, or
+    reuses, this one's model. A residual learner trains as long as its algorithm does."""
+    overrides = budget.train_overrides.get(learner_algo(algo), {})
     job = TrainJob(
         kind="train",
         algo=algo,
         env_id=env_id,
         seed=seed,
-        steps=budget.train_steps[algo],
+        steps=budget.train_steps[learner_algo(algo)],
         overrides=overrides,
         config=load_config(algo, env_id, overrides=overrides or None).to_dict(),
         dir="",  # spec_hash leaves the model paths out
@@ -267,13 +271,15 @@ def train_job(budget: Budget, algo: str, env_id: str, seed: int, out: Path) -> T
 
 def rl_track(train_jobs: list[TrainJob]) -> dict[str, dict[str, Any]]:
     """Per training env id: the MDP its RL agents learn (env arguments and wrappers), the same for
-    every algorithm (ValueError when two algorithms' recipes disagree on it)."""
+    every algorithm (ValueError when two algorithms' recipes disagree on it). A residual learner's
+    MDP is the same one with the base controller acting under the policy (its residual wrapper,
+    left out here): the rest must agree too."""
     track: dict[str, dict[str, Any]] = {}
     for j in train_jobs:
         cfg = j["config"]
         mdp = {
             "env_kwargs": cfg["env_kwargs"],
-            "wrappers": cfg.get("wrappers") or [],
+            "wrappers": [w for w in cfg.get("wrappers") or [] if w[0] != RESIDUAL_WRAPPER],
             "transform": cfg.get("transform"),
         }
         if track.setdefault(j["env_id"], mdp) != mdp:

@@ -44,11 +44,11 @@ def _tiny_sweep(shipped: str, variant: str, tmp: Path) -> str:
     return str(path)
 
 
-def _tiny_hyperparams(tmp: Path) -> str:
-    """agents/rl/hyperparams/sac.yml with 2 envs and 0.25 s training references (as the conftest fixture)."""
+def _tiny_hyperparams(tmp: Path, algo: str = "sac") -> str:
+    """agents/rl/hyperparams/ALGO.yml with 2 envs and 0.25 s training references (as the conftest fixture)."""
     from tests.conftest import tiny_recipe_file
 
-    return str(tiny_recipe_file(tmp, "sac"))
+    return str(tiny_recipe_file(tmp, algo))
 
 
 @dataclass(frozen=True)
@@ -117,6 +117,12 @@ RECIPES: dict[str, Recipe] = {
         ("python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac",),
         lambda t: [["agents.rl.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--timesteps", "64",
                     "--hyperparams", _tiny_hyperparams(t), "--out", f"{t}/sac", "--no-progress"]],
+    ),
+    "rl_train_residual": Recipe(
+        ("python -m agents.rl.train --algo residual-sac --env CDRA-Track-v0 --out runs/residual-sac",),
+        lambda t: [["agents.rl.train", "--algo", "residual-sac", "--env", "CDRA-Track-v0", "--timesteps", "64",
+                    "--hyperparams", _tiny_hyperparams(t, "residual-sac"), "--out", f"{t}/residual-sac",
+                    "--no-progress"]],
     ),
     "rl_zoo": Recipe(
         ("python -m rl_zoo3.train --algo sac --env CDRA-Track-v0 --gym-packages cdra_gym "

@@ -4,7 +4,9 @@ env and the network, so that a loaded policy sees exactly what it was trained on
 The RL track's recipes are ``agents/rl/hyperparams/{ppo,sac,td3}.yml``, in rl-baselines3-zoo's own
 format (one file per algorithm, keyed by env id): the MDP is the registered env with the entry's
 ``env_kwargs`` and the public wrappers of its ``env_wrapper`` (``cdra_gym.wrappers``), the same for
-every algorithm. Files in the earlier format (env id, then algorithm, with a ``transform`` section:
+every algorithm. ``agents/rl/hyperparams/residual-sac.yml`` holds the residual learner's recipes
+(``agents.rl.residual``): the same MDP, with the base controller's action under the policy's
+correction (``RESIDUAL_WRAPPER``, first in its ``env_wrapper``). Files in the earlier format (env id, then algorithm, with a ``transform`` section:
 the sweeps' base files and the shipped checkpoints' configs) are still read, with their
 ``PolicyTransform``."""
 
@@ -26,6 +28,15 @@ from cdra_gym.physics import pulley_targets
 HYPERPARAMS = Path(__file__).with_name("hyperparams")
 """The directory of the RL track's recipes, one rl-zoo file per algorithm (``recipe_file``)."""
 ALGOS = ("ppo", "sac", "td3")
+"""The stable-baselines3 algorithms of the RL track (the pure learners)."""
+RESIDUAL_LEARNERS: dict[str, str] = {"residual-sac": "sac"}
+"""Residual learners (a correction on top of a base controller, ``agents.rl.residual``) -> their
+SB3 algorithm; each has its recipe file ``agents/rl/hyperparams/<name>.yml``."""
+LEARNERS = (*ALGOS, *RESIDUAL_LEARNERS)
+"""Everything ``agents.rl.train --algo`` trains: the algorithms and the residual learners."""
+RESIDUAL_WRAPPER = "agents.rl.residual.ResidualAction"
+"""How a recipe's ``env_wrapper`` names the residual wrapper (rl-zoo imports it by this path); it
+comes first, so that the base controller sees the env's raw observation."""
 RL_MSE_TARGET = 1e-3
 """Issue target: the best RL baseline reaches MSE <= 1e-3 m^2 on both paper tasks at the quick budget."""
 
@@ -174,8 +185,8 @@ class TrainConfig:
     hyperparams: dict[str, Any]
     """Keyword arguments of the stable-baselines3 class, as in the YAML (activation by name)."""
     wrappers: tuple[tuple[str, dict[str, Any]], ...] = ()
-    """The recipe's ``env_wrapper``: (import path in ``cdra_gym.wrappers.WRAPPERS``, keyword
-    arguments), innermost first."""
+    """The recipe's ``env_wrapper``: (import path in ``cdra_gym.wrappers.WRAPPERS``, or
+    ``RESIDUAL_WRAPPER`` first; keyword arguments), innermost first."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -198,17 +209,24 @@ class TrainConfig:
 
     def wrap(self, env: gym.Env) -> gym.Env:
         """``env`` inside the config's wrappers (innermost first)."""
-        from cdra_gym.wrappers import wrapper_class
-
         for path, kwargs in self.wrappers:
-            env = wrapper_class(path)(env, **kwargs)
+            env = _wrapper_class(path)(env, **kwargs)
         return env
 
+    @property
+    def residual(self) -> dict[str, Any] | None:
+        """The keyword arguments of the residual wrapper (base, scale), None for a pure learner."""
+        return next((dict(kw) for path, kw in self.wrappers if path == RESIDUAL_WRAPPER), None)
+
     def observation_chain(self, env: gym.Env) -> list[gym.ObservationWrapper]:
-        """The config's wrappers built around ``env``, innermost first: applying each one's
-        ``observation`` in turn gives what the network sees (for one observation or a batch)."""
+        """The config's observation wrappers built around ``env``, innermost first: applying each
+        one's ``observation`` in turn gives what the network sees (for one observation or a batch).
+        The residual wrapper, innermost and leaving the observation as it is, is not built."""
         chain: list[gym.ObservationWrapper] = []
-        wrapped = self.wrap(env)
+        wrapped = env
+        for path, kwargs in self.wrappers:
+            if path != RESIDUAL_WRAPPER:
+                wrapped = _wrapper_class(path)(wrapped, **kwargs)
         while isinstance(wrapped, gym.ObservationWrapper):
             chain.insert(0, wrapped)
             wrapped = wrapped.env
@@ -217,6 +235,16 @@ class TrainConfig:
     def mdp(self) -> dict[str, Any]:
         """What defines the MDP the policy learns: the env id, its arguments and the wrappers."""
         return {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "wrappers": self.to_dict()["wrappers"]}
+
+
+def learner_algo(learner: str) -> str:
+    """The SB3 algorithm of a learner of ``LEARNERS`` (``residual-sac``: ``sac``); ValueError for
+    another name."""
+    if learner in ALGOS:
+        return learner
+    if learner in RESIDUAL_LEARNERS:
+        return RESIDUAL_LEARNERS[learner]
+    raise ValueError(f"unknown algo {learner!r}; valid: {', '.join(LEARNERS)}")
 
 
 def algo_class(algo: str) -> type:
@@ -240,8 +268,8 @@ class Recipe:
 
 
 def recipe_file(algo: str) -> Path:
-    """The rl-zoo recipe file of ``algo`` (``agents/rl/hyperparams/<algo>.yml``)."""
-    algo_class(algo)  # ValueError for an unknown algo
+    """The rl-zoo recipe file of ``algo``, one of ``LEARNERS`` (``agents/rl/hyperparams/<algo>.yml``)."""
+    learner_algo(algo)  # ValueError for an unknown algo
     return HYPERPARAMS / f"{algo}.yml"
 
 
@@ -250,7 +278,9 @@ def load_config(
 ) -> TrainConfig:
     """The training configuration of ``algo`` on ``env_id`` from its recipe file (safe_load only).
 
-    ``path`` None reads ``recipe_file(algo)``; a file in the earlier nested format (env id, then
+    ``algo`` is one of ``LEARNERS``: a residual learner's config has its SB3 algorithm and the
+    residual wrapper (ValueError without it). ``path`` None reads ``recipe_file(algo)``; a file in
+    the earlier nested format (env id, then
     algorithm) is read as that format. ``overrides`` replaces top-level SB3 keywords (e.g.
     ``{"learning_starts": 100}`` in tests). Unknown env ids, algorithms or keywords raise ValueError
     naming them. The entry's ``n_timesteps`` and ``seed`` are not part of the config (see
@@ -299,12 +329,18 @@ def _load_entry(
 ) -> tuple[TrainConfig, int | None, int | None]:
     """(config, n_timesteps or None, seed or None) of one entry of a recipe file."""
     path = recipe_file(algo) if path is None else Path(path)
+    sb3_algo = learner_algo(algo)
     envs = _read_yaml(path)
     if env_id not in envs:
         raise ValueError(f"{path}: no hyperparameters for env {env_id!r}; have {', '.join(sorted(envs))}")
     if _is_nested(envs):
+        if algo != sb3_algo:
+            raise ValueError(f"{path}: {algo} has recipes in rl-zoo's format only")
         return _load_nested(algo, env_id, path, envs[env_id], overrides)
-    cfg, n_timesteps = zoo_entry_config(algo, env_id, {**envs[env_id], **(overrides or {})}, f"{path}: {env_id}")
+    where = f"{path}: {env_id}"
+    cfg, n_timesteps = zoo_entry_config(sb3_algo, env_id, {**envs[env_id], **(overrides or {})}, where)
+    if algo in RESIDUAL_LEARNERS and cfg.residual is None:
+        raise ValueError(f"{where}: {algo} needs {RESIDUAL_WRAPPER} first in its env_wrapper")
     return cfg, n_timesteps, 0
 
 
@@ -373,10 +409,24 @@ def parse_policy_kwargs(text: str) -> dict[str, Any]:
     return out
 
 
-def _wrappers(spec: Any, where: str) -> tuple[tuple[str, dict[str, Any]], ...]:
-    """An rl-zoo ``env_wrapper`` (a name, or a list of names and {name: kwargs}) as (name, kwargs)."""
+def _wrapper_class(path: str) -> type[gym.Wrapper]:
+    """The wrapper a recipe names: one of ``cdra_gym.wrappers.WRAPPERS`` or ``RESIDUAL_WRAPPER``;
+    ValueError naming the valid ones."""
     from cdra_gym.wrappers import wrapper_class
 
+    if path == RESIDUAL_WRAPPER:
+        from agents.rl.residual import ResidualAction
+
+        return ResidualAction
+    try:
+        return wrapper_class(path)
+    except ValueError as exc:
+        raise ValueError(f"{exc}, or {RESIDUAL_WRAPPER} (first)") from None
+
+
+def _wrappers(spec: Any, where: str) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """An rl-zoo ``env_wrapper`` (a name, or a list of names and {name: kwargs}) as (name, kwargs);
+    the residual wrapper may only come first."""
     if spec is None:
         return ()
     items = spec if isinstance(spec, list) else [spec]
@@ -390,9 +440,11 @@ def _wrappers(spec: Any, where: str) -> tuple[tuple[str, dict[str, Any]], ...]:
         else:
             raise ValueError(f"{where}: env_wrapper entries are names or {{name: kwargs}}, got {item!r}")
         try:
-            wrapper_class(name)
+            _wrapper_class(name)
         except ValueError as exc:
             raise ValueError(f"{where}: env_wrapper: {exc}") from None
+        if name == RESIDUAL_WRAPPER and out:
+            raise ValueError(f"{where}: env_wrapper: {RESIDUAL_WRAPPER} must come first (its base reads the raw env)")
         out.append((name, kwargs))
     return tuple(out)
 
@@ -455,10 +507,23 @@ def sb3_kwargs(cfg: TrainConfig, n_actions: int = 3) -> dict[str, Any]:
 def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None):
     """A seeded VecEnv of ``cfg.n_envs`` envs of the config's MDP: for the track's recipes the
     batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``, arm i seeded seed + i as SB3's
-    ``make_vec_env`` seeds env i) inside the recipe's wrappers, with SB3's ``VecMonitor``; for the
-    earlier format, ``make_vec_env`` of transformed envs (DummyVecEnv: the machine has 2 cores)."""
+    ``make_vec_env`` seeds env i) inside the recipe's wrappers, with SB3's ``VecMonitor``; for a
+    residual recipe, whose base controller runs in Python arm by arm, and for the earlier format,
+    SB3's ``make_vec_env`` of the wrapped envs (DummyVecEnv: the machine has 2 cores)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
     import cdra_gym  # noqa: F401  (registers the envs)
 
+    if cfg.residual is not None:
+        return make_vec_env(
+            cfg.env_id,
+            n_envs=cfg.n_envs,
+            seed=seed,
+            env_kwargs=cfg.env_kwargs,
+            monitor_dir=None if monitor_dir is None else str(monitor_dir),
+            wrapper_class=cfg.wrap,
+            monitor_kwargs={"info_keywords": ()},
+        )
     if cfg.transform is None:
         from stable_baselines3.common.vec_env import VecMonitor
 
@@ -472,8 +537,6 @@ def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None)
             monitor_dir.mkdir(parents=True, exist_ok=True)
             filename = str(monitor_dir / "monitor")
         return VecMonitor(venv, filename=filename)
-
-    from stable_baselines3.common.env_util import make_vec_env
 
     return make_vec_env(
         cfg.env_id,

@@ -148,9 +148,10 @@ def policy_observation_shape(cfg: TrainConfig) -> tuple[int, ...]:
         return cfg.transform.obs(np.zeros(cfg.transform.env_obs_dim, np.float32)).shape
     import cdra_gym  # noqa: F401  (registers the envs)
 
-    env = cfg.wrap(gym.make(cfg.env_id, **cfg.env_kwargs))
+    env = gym.make(cfg.env_id, **cfg.env_kwargs)
     try:
-        return env.observation_space.shape
+        chain = cfg.observation_chain(env)
+        return (chain[-1] if chain else env).observation_space.shape
     finally:
         env.close()
 
@@ -282,7 +283,13 @@ def _make(algo: str, path: Path | str | None, label: str | None) -> SB3Agent:
                 f"no shipped {algo} checkpoint at {path}; pass path=<run dir> or train one with "
                 f"python -m agents.rl.train --algo {algo} --env CDRA-Track-v0 --timesteps N --out DIR"
             )
-    return SB3Agent(algo, path, label)
+    agent = SB3Agent(algo, path, label)
+    if agent.cfg.residual is not None:
+        raise ValueError(
+            f"{path} holds a residual policy (a correction of {agent.cfg.residual.get('base')!r}), not a plain {algo} "
+            f"one: evaluate it with agents.make('residual-{algo}', path=...)"
+        )
+    return agent
 
 
 def make_ppo(path: Path | str | None = None, label: str | None = None) -> SB3Agent:

@@ -4,7 +4,9 @@
 
 trains the recipe of ``agents/rl/hyperparams/sac.yml`` for that env id, the same file rl-zoo reads
 (its ``n_timesteps``; ``--timesteps`` and ``--seed``, default 0, override them), on the batched
-plant.
+plant. ``--algo residual-sac`` trains SAC's correction on top of a base controller
+(``agents.rl.residual``) with the recipe of ``agents/rl/hyperparams/residual-sac.yml``, on SB3's
+DummyVecEnv (the base runs in Python, arm by arm).
 
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
 git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents.rl.common import (
-    ALGOS,
+    LEARNERS,
     algo_class,
     load_config,
     load_recipe,
@@ -203,8 +205,8 @@ def train(
     extra_callbacks: list | None = None,
     restarts: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total and save into ``out``;
-    ``timesteps`` or ``seed`` None take the recipe's (``n_timesteps``, ``seed`` of the YAML entry).
+    """Train ``algo`` (one of ``LEARNERS``) on ``env_id`` for ``timesteps`` env steps in total and
+    save into ``out``; ``timesteps`` or ``seed`` None take the recipe's (``n_timesteps``, ``seed`` of the YAML entry).
 
     With ``resume``, continue from the newest checkpoint in ``out`` (model and replay buffer) up to
     the same total; a checkpoint that does not load (e.g. truncated) is skipped for the one before
@@ -241,7 +243,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
 
     env = make_train_env(cfg, seed, monitor_dir=out / "monitor")
-    cls = algo_class(algo)
+    cls = algo_class(cfg.algo)
     model, resumed_from, skipped = None, None, []
     if resume:
         _remove_temporaries(out / "checkpoints")
@@ -254,6 +256,7 @@ def train(
 
     meta = {
         "config": cfg.to_dict(),
+        "learner": algo,
         "seed": seed,
         "timesteps": timesteps,
         "git_revision": git_revision(),
@@ -349,7 +352,12 @@ def main(argv: list[str] | None = None) -> int:
         description="Train a stable-baselines3 baseline on a CDRA env with its recipe in "
         "agents/rl/hyperparams/ALGO.yml (rl-zoo's format, keyed by env id).",
     )
-    ap.add_argument("--algo", required=True, choices=ALGOS, help="the stable-baselines3 algorithm")
+    ap.add_argument(
+        "--algo",
+        required=True,
+        choices=LEARNERS,
+        help="the stable-baselines3 algorithm, or residual-sac (SAC's correction on top of a base controller)",
+    )
     ap.add_argument(
         "--env",
         default="CDRA-Track-v0",

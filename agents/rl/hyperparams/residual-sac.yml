@@ -1,0 +1,73 @@
+# Residual SAC recipes (agents.rl.residual), in rl-baselines3-zoo's own format (keyed by env id;
+# read with yaml.safe_load by agents.rl.common, and by rl-zoo itself):
+#
+#   python -m rl_zoo3.train --algo sac --env CDRA-Track-v0 --gym-packages cdra_gym -conf agents/rl/hyperparams/residual-sac.yml
+#   python -m agents.rl.train --algo residual-sac --env CDRA-Track-v0 --out runs/residual-sac
+#
+# The MDP is the RL track's (sac.yml's env_kwargs and TrackingErrorGain, entry by entry; the SAC
+# settings are sac.yml's too: tests/test_residual_rl.py checks both), with one wrapper first: the
+# env receives the base controller's action plus `scale` times the policy's, clipped to the action
+# space (agents.rl.residual.ResidualAction).
+#   - base ik-bc: the inverse kinematics behind the inverse deadband (agents.classical), acting in
+#     the track's acceleration mode through the env's own inverse map;
+#   - scale 0.1: a policy action of 1 changes a pulley's speed by 0.1 * accel_limit * dt on top of
+#     the base's (a tenth of the action range: the correction, not a second controller).
+# Training runs on SB3's DummyVecEnv of the wrapped env (the base runs in Python, arm by arm), not
+# on the batched plant.
+
+_mdp_random: &mdp_random
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 5.0, amplitude: 1.0}
+  env_wrapper:
+    - agents.rl.residual.ResidualAction: {base: ik-bc, scale: 0.1}
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_mdp_fixed: &mdp_fixed
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
+  env_wrapper:
+    - agents.rl.residual.ResidualAction: {base: ik-bc, scale: 0.1}
+    - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
+
+_sac: &sac
+  n_timesteps: 300000
+  policy: MlpPolicy
+  n_envs: 8
+  learning_rate: 0.0007
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.02
+  train_freq: 1
+  gradient_steps: 4  # per step of the 8 envs: one update per two env steps
+  ent_coef: auto
+  target_entropy: auto
+  policy_kwargs:
+    net_arch: [64, 64]
+
+# Random references (the track's training envs)
+CDRA-Track-v0:
+  <<: [*sac, *mdp_random]
+CDRA-Track-Horizontal-v0:
+  <<: [*sac, *mdp_random]
+CDRA-Track-SoftCable-v0:
+  <<: [*sac, *mdp_random]
+CDRA-Track-Randomized-v0:
+  <<: [*sac, *mdp_random]
+
+# The paper tasks themselves (the leaderboard's `task` variant)
+CDRA-Rhombus-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Rhombus-Horizontal-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Rhombus-SoftCable-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Rhombus-Randomized-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Circle-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Circle-Horizontal-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Circle-SoftCable-v0:
+  <<: [*sac, *mdp_fixed]
+CDRA-Circle-Randomized-v0:
+  <<: [*sac, *mdp_fixed]

@@ -1,0 +1,229 @@
+"""Residual RL: the env receives the base controller's action plus the policy's scaled correction,
+clipped, in training (the wrapper) and in evaluation (the agent) alike; the recipes are the RL
+track's MDP; the trainer, rl-zoo and the leaderboard know the residual learner."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import agents
+import cdra_gym
+from agents.classical import BacklashAgent
+from agents.rl.common import RESIDUAL_WRAPPER, load_config, load_recipe, make_train_env, recipe_file
+from agents.rl.residual import ResidualAction, ResidualAgent, residual_action
+from agents.rl.train import train
+from benchmarks import leaderboard_plan as lb_plan
+from benchmarks.jobs import run_job
+from cdra_gym.evaluation import evaluate_task, run_episode
+from cdra_gym.wrappers import TrackingErrorGain
+
+REPO = Path(__file__).resolve().parents[1]
+TRACK = {"action_mode": "acceleration"}
+
+
+class Scripted:
+    """A correction policy replaying fixed actions (then zeros), the Agent interface."""
+
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions = np.asarray(actions, dtype=np.float32)
+
+    def reset(self, env: gym.Env) -> None:
+        self._t = 0
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        a = self.actions[self._t] if self._t < len(self.actions) else np.zeros(3, np.float32)
+        self._t += 1
+        return a
+
+
+class Recorded(gym.Wrapper):
+    """Records what the env receives, and what a second ik-bc (its own state) would have sent from
+    the same observation and info at that moment (``action_for`` reads the env's state)."""
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.shadow = BacklashAgent()
+        self.shadow.reset(self.env)
+        self.last, self.actions, self.base = (obs, info), [], []
+        return obs, info
+
+    def step(self, action):
+        self.base.append(self.shadow.act(*self.last))
+        self.actions.append(np.array(action))
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.last = (obs, info)
+        return obs, reward, terminated, truncated, info
+
+
+def _corrections(n: int) -> np.ndarray:
+    """Corrections beyond [-1, 1] too, and runs at +-1 that push the sum past the action bounds."""
+    rng = np.random.default_rng(3)
+    c = rng.uniform(-1.6, 1.6, (n, 3))
+    c[20:40] = 1.0
+    c[60:80] = -1.0
+    return c.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------- one combined action
+def test_the_env_receives_base_plus_scaled_correction_clipped_in_the_wrapper_and_the_agent_alike():
+    n, scale = 120, 0.6
+    corrections = _corrections(n)
+    inner = Recorded(gym.make("CDRA-Rhombus-Randomized-v0", **TRACK))
+    wrapped = ResidualAction(inner, base="ik-bc", scale=scale)
+    assert wrapped.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    wrapped.reset(seed=0)
+    for c in corrections:
+        wrapped.step(c)
+    # the base on the same observations, infos and env states, and the formula by hand
+    base = np.array(inner.base, np.float32)
+    by_hand = np.clip(base + np.float32(scale) * np.clip(corrections, -1, 1), -1, 1)
+    got = np.array(inner.actions)
+    np.testing.assert_array_equal(got, by_hand)
+    assert np.any(np.abs(corrections) > 1) and np.any(np.abs(base + scale * np.clip(corrections, -1, 1)) > 1)
+    assert not np.allclose(got, base)
+    np.testing.assert_array_equal(residual_action(base, corrections, scale, wrapped.env.action_space), got)
+
+    # the agent, in an evaluation from the same seed: the same actions, to the bit
+    agent = ResidualAgent(Scripted(corrections), "ik-bc", scale)
+    ep = run_episode(gym.make("CDRA-Rhombus-Randomized-v0", **TRACK), agent, seed=0, max_steps=n)
+    np.testing.assert_array_equal(ep.actions, got)
+
+
+def test_with_a_zero_correction_the_residual_agent_scores_exactly_its_base():
+    base = evaluate_task(agents.make("ik-bc"), "rhombus-randomized", max_steps=300, env_kwargs=TRACK)
+    for policy, scale in ((Scripted(_corrections(300)), 0.0), (Scripted(np.zeros((0, 3))), 0.1)):
+        agent = ResidualAgent(policy, "ik-bc", scale)
+        got = evaluate_task(agent, "rhombus-randomized", max_steps=300, env_kwargs=TRACK)
+        assert (got["mse"], got["max_error_mm"], got["steps"]) == (base["mse"], base["max_error_mm"], base["steps"])
+    moved = evaluate_task(ResidualAgent(Scripted(_corrections(300)), "ik-bc", 0.1), "rhombus-randomized",
+                          max_steps=300, env_kwargs=TRACK)  # fmt: skip
+    assert moved["mse"] != base["mse"]
+
+
+def test_bad_settings_are_refused():
+    env = gym.make("CDRA-Rhombus-v0", **TRACK)
+    for bad in (-0.1, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match="scale"):
+            ResidualAction(env, scale=bad)
+    with pytest.raises(ValueError, match="unknown agent"):
+        ResidualAction(env, base="no-such-agent")
+
+    class RateBase(BacklashAgent):
+        action_mode = "rate"
+
+    wrapped = ResidualAction(env, base=RateBase())
+    with pytest.raises(ValueError, match="acts in action_mode 'rate'"):
+        wrapped.reset(seed=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        ResidualAction(gym.make("CDRA-Rhombus-v0", **TRACK)).step(np.zeros(3))
+
+
+# ---------------------------------------------------------------------------- the recipes
+def test_the_residual_recipes_are_the_tracks_mdp_and_sac_settings_with_the_residual_wrapper_first():
+    assert f"{ResidualAction.__module__}.{ResidualAction.__qualname__}" == RESIDUAL_WRAPPER
+    for env_id in cdra_gym.ENV_IDS:
+        residual, sac = load_config("residual-sac", env_id), load_config("sac", env_id)
+        assert residual.algo == "sac" and residual.residual == {"base": "ik-bc", "scale": 0.1}
+        assert residual.wrappers[0][0] == RESIDUAL_WRAPPER and residual.wrappers[1:] == sac.wrappers
+        assert (residual.env_kwargs, residual.hyperparams, residual.n_envs) == (sac.env_kwargs, sac.hyperparams,
+                                                                                sac.n_envs)  # fmt: skip
+        assert load_recipe("residual-sac", env_id).n_timesteps == load_recipe("sac", env_id).n_timesteps
+        assert sac.residual is None
+
+
+def test_a_residual_recipe_out_of_order_or_missing_is_refused(tmp_path):
+    data = yaml.safe_load(recipe_file("residual-sac").read_text())
+    entry = data["CDRA-Track-v0"]
+    entry["env_wrapper"] = entry["env_wrapper"][::-1]
+    path = tmp_path / "residual-sac.yml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match="must come first"):
+        load_config("residual-sac", "CDRA-Track-v0", path)
+    with pytest.raises(ValueError, match="needs agents.rl.residual.ResidualAction"):
+        load_config("residual-sac", "CDRA-Track-v0", recipe_file("sac"))
+
+
+# ---------------------------------------------------------------------------- training
+def test_a_tiny_residual_training_runs_through_the_trainer_and_is_the_registered_agent(tmp_path, tiny_hyperparams):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    recipe = tiny_hyperparams("residual-sac")
+    cfg = load_config("residual-sac", "CDRA-Track-v0", recipe)
+    venv = make_train_env(cfg, seed=0)
+    assert isinstance(venv, DummyVecEnv) and venv.num_envs == 2  # the base runs in Python, arm by arm
+    venv.close()
+    out = tmp_path / "run"
+    meta = train("residual-sac", "CDRA-Track-v0", 128, 0, out, progress_bar=False, hyperparams=recipe,
+                 overrides={"learning_starts": 64, "batch_size": 32})  # fmt: skip
+    assert meta["num_timesteps"] >= 128 and meta["learner"] == "residual-sac"
+    assert meta["config"]["wrappers"][0] == [RESIDUAL_WRAPPER, {"base": "ik-bc", "scale": 0.1}]
+
+    agent = agents.make("residual-sac", path=out)
+    assert isinstance(agent, ResidualAgent) and (agent.base_name, agent.scale) == ("ik-bc", 0.1)
+    assert agent.action_kwargs == {"action_mode": "acceleration", "accel_limit": 20.0}
+    assert agent.training_steps == meta["num_timesteps"]
+    # the trained correction, through the policy's observation wrappers, on top of the base
+    env = gym.make("CDRA-Rhombus-v0", **agent.action_kwargs)
+    obs, info = env.reset(seed=0)
+    agent.reset(env)
+    shadow = BacklashAgent()
+    shadow.reset(env)
+    correction, _ = agent.policy.model.predict(TrackingErrorGain(env, 20.0).observation(obs), deterministic=True)
+    want = residual_action(shadow.act(obs, info), correction, 0.1, env.action_space)
+    np.testing.assert_array_equal(agent.act(obs, info), want)
+
+    ik_bc = evaluate_task(agents.make("ik-bc"), "rhombus", max_steps=200, env_kwargs=agent.action_kwargs)
+    off = evaluate_task(agents.make("residual-sac", path=out, scale=0.0), "rhombus", max_steps=200)
+    assert off["mse"] == ik_bc["mse"] and off["action_mode"] == "acceleration"
+    with pytest.raises(ValueError, match="residual"):
+        agents.make("sac", path=out)  # the correction alone is not a controller
+    with pytest.raises(ValueError, match="not of 'nn-mpc'"):
+        agents.make("residual-sac", path=out, base="nn-mpc")
+
+
+def test_rl_zoo_trains_the_residual_recipe_and_its_run_is_the_residual_agent(tmp_path, tiny_hyperparams):
+    """`python -m rl_zoo3.train --algo sac --env CDRA-Track-v0 --gym-packages cdra_gym -conf
+    agents/rl/hyperparams/residual-sac.yml` on a tiny -n (rl-zoo imports the wrapper by its path)."""
+    cmd = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--gym-packages", "cdra_gym",
+        "-conf", str(tiny_hyperparams("residual-sac")), "-n", "64", "--log-folder", str(tmp_path / "zoo"),
+        "--eval-freq", "-1", "--seed", "0", "-params", "learning_starts:32",
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    agent = agents.make("residual-sac", path=tmp_path / "zoo" / "sac" / "CDRA-Track-v0_1")
+    assert isinstance(agent, ResidualAgent) and agent.base_name == "ik-bc"
+    assert evaluate_task(agent, "rhombus", max_steps=40)["steps"] == 40
+
+
+# ---------------------------------------------------------------------------- the leaderboard
+def test_the_leaderboard_plans_residual_rows_in_every_world_and_runs_them(tmp_path):
+    smoke = lb_plan.BUDGETS["smoke"]
+    train_jobs, evals = lb_plan.plan(smoke, tmp_path, list(smoke.agents), list(lb_plan.TASKS), smoke.seeds)
+    (job,) = [j for j in train_jobs if j["algo"] == "residual-sac"]
+    assert job["env_id"] == "CDRA-Track-v0" and job["steps"] == smoke.train_steps["sac"]
+    assert job["config"]["wrappers"][0][0] == RESIDUAL_WRAPPER
+    assert {e["task"] for e in evals if e["agent"] == "residual-sac"} == set(lb_plan.TASKS)
+    assert all(e["model_dir"] == job["dir"] for e in evals if e["agent"] == "residual-sac")
+    for name in ("quick", "standard"):
+        assert {"residual-sac", "residual-sac:rand"} <= set(lb_plan.BUDGETS[name].agents)
+    with pytest.raises(ValueError, match="no shipped checkpoint"):
+        lb_plan.parse_agent("residual-sac:shipped")
+
+    tiny = lb_plan.BUDGETS["tiny"]
+    (tj,), (ev,) = lb_plan.plan(tiny, tmp_path / "tiny", ["residual-sac:rand"], ["rhombus-randomized"], 1)
+    assert tj["env_id"] == "CDRA-Track-Randomized-v0"
+    trained = run_job(tj)
+    assert trained["status"] == "ok", trained.get("reason")
+    scored = run_job(ev)
+    assert scored["status"] == "ok", scored.get("reason")
+    assert scored["action_mode"] == "acceleration" and scored["steps"] == tiny.max_steps
