@@ -108,6 +108,18 @@ def test_with_a_zero_correction_the_residual_agent_scores_exactly_its_base():
     assert moved["mse"] != base["mse"]
 
 
+@pytest.mark.filterwarnings("ignore:surrogate:UserWarning")  # the shipped static map, fitted on the nominal plant
+def test_any_registered_agent_is_a_base_nn_mpc_too():
+    def actions(agent) -> np.ndarray:
+        env = gym.make("CDRA-Circle-Randomized-v0", **TRACK)
+        return run_episode(env, agent, seed=0, max_steps=30).actions
+
+    alone = actions(agents.make("nn-mpc"))
+    np.testing.assert_array_equal(actions(ResidualAgent(Scripted(np.ones((30, 3))), "nn-mpc", 0.0)), alone)
+    nudged = actions(ResidualAgent(Scripted(np.ones((30, 3))), "nn-mpc", 0.05))
+    assert not np.array_equal(nudged, alone)
+
+
 def test_bad_settings_are_refused():
     env = gym.make("CDRA-Rhombus-v0", **TRACK)
     for bad in (-0.1, float("nan"), True, "0.1"):
