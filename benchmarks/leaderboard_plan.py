@@ -67,8 +67,8 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
         heldout_seeds=SUITES["smoke"].heldout_seeds,
         heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="a few minutes on 2 workers (123 jobs: every task in every world, 3 tiny trainings: it proves the "
-        "pipeline, not the policies)",
+        cost="a few minutes on 2 workers (every agent on every task in every world, tiny trainings: it proves "
+        "the pipeline, not the policies)",
     ),
     "quick": Budget(
         "quick",
@@ -76,9 +76,10 @@ BUDGETS: dict[str, Budget] = {
         train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
         heldout_seeds=SUITES["quick"].heldout_seeds,
         heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
-        cost="within an hour on 2 workers (30 training runs: 5 seeds x 3 algorithms on CDRA-Track-v0 and on the "
-        "randomised plant; 444 evaluations)",
+        agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
+        cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
+        "without the residual learner, whose base controller runs in Python beside every training step: its 10 "
+        "trainings would add about half an hour)",
     ),
     "standard": Budget(
         "standard",
@@ -87,8 +88,10 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
         agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
-        cost="about 3 hours on 2 workers, an estimate from the quick budget's training speeds (30 training runs at "
-        "rl-zoo's scale for continuous control: 1M env steps for PPO, 300k for SAC and TD3); not yet run",
+        cost="about 6.5 hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
+        "CDRA-Track-v0 and on the randomised plant, at rl-zoo's scale for continuous control: 1M env steps for "
+        "PPO, 300k for SAC, TD3 and the residual; 3 hours for the algorithms from the quick budget's training "
+        "speeds, 3.5 for the residual's 10 from one 50k-step run of 430 s); not yet run",
     ),
     "full": Budget(
         "full",

@@ -226,8 +226,9 @@ def test_the_leaderboard_plans_residual_rows_in_every_world_and_runs_them(tmp_pa
     assert job["config"]["wrappers"][0][0] == RESIDUAL_WRAPPER
     assert {e["task"] for e in evals if e["agent"] == "residual-sac"} == set(lb_plan.TASKS)
     assert all(e["model_dir"] == job["dir"] for e in evals if e["agent"] == "residual-sac")
-    for name in ("quick", "standard"):
+    for name in ("standard", "full"):
         assert {"residual-sac", "residual-sac:rand"} <= set(lb_plan.BUDGETS[name].agents)
+    assert not any(a.startswith("residual") for a in lb_plan.BUDGETS["quick"].agents)  # within the hour
     with pytest.raises(ValueError, match="no shipped checkpoint"):
         lb_plan.parse_agent("residual-sac:shipped")
 
