@@ -71,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--agents",
         nargs="+",
-        help="agents to run (default: the budget's list). NAME or, for ppo/sac/td3, NAME:VARIANT with VARIANT "
-        "budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints), task "
+        help="agents to run (default: the budget's list). NAME or, for ppo/sac/td3 and residual-sac, NAME:VARIANT "
+        "with VARIANT budget (train at the budget on CDRA-Track-v0, the default), shipped (agents/rl/checkpoints; "
+        "not residual-sac), task "
         "(train on the evaluated paper task) or rand (train at the budget on CDRA-Track-Randomized-v0). "
         "An agent from outside the project: MODULE:FACTORY (MODULE importable, e.g. on PYTHONPATH; FACTORY() "
         "returns a callable obs -> action, an SB3 model or an object with reset(env) and act(obs, info); an "
