@@ -5,7 +5,7 @@
 Runs every (agent, training seed, task) job, writes each finished job as ``DIR/jobs/<id>.json``
 at once (atomically, with the job's whole spec and the git revision that ran it), then
 ``DIR/leaderboard.json`` (``{"rows": [...], "failed": [...]}``), ``DIR/leaderboard.html`` (sortable
-tables, ``benchmarks.leaderboard_html``), ``DIR/leaderboard.md`` (mean +- std
+tables, ``benchmarks.reports.leaderboard_html``), ``DIR/leaderboard.md`` (mean +- std
 over seeds, IQM with a 95% bootstrap interval, seeds per cell) and figures in ``DIR/figures/``.
 
 One run at a time per DIR (``DIR/.leaderboard.lock``, released by the OS if the run is killed; the
@@ -19,8 +19,8 @@ the publish was refused after the run. See ``--help`` and docs/leaderboard.md.
 
 This module is the command line. The leaderboard itself: the budgets, agents, tasks and typed
 job dicts in ``benchmarks.leaderboard_plan``; the output dir, the execution and the report in
-``benchmarks.leaderboard_runner``; leaderboard.md and the figures in ``benchmarks.leaderboard_page``
-(the web page in ``benchmarks.leaderboard_html``); the record's validation in
+``benchmarks.leaderboard_runner``; leaderboard.md and the figures in ``benchmarks.reports.leaderboard``
+(the web page in ``benchmarks.reports.leaderboard_html``); the record's validation in
 ``benchmarks.leaderboard_record``; ``--publish`` in ``benchmarks.leaderboard_publish``.
 """
 

@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.jobs import write_json_atomic
-from benchmarks.leaderboard_html import render_html
-from benchmarks.leaderboard_page import FIGURE_MANIFEST, our_figures, render_markdown
 from benchmarks.leaderboard_record import read_board
+from benchmarks.reports.leaderboard import FIGURE_MANIFEST, our_figures, render_markdown
+from benchmarks.reports.leaderboard_html import render_html
 
 REPO = Path(__file__).resolve().parents[1]
 SCOPE_KEYS = ("budget", "seeds", "agents", "tasks", "train_steps", "heldout_seeds", "heldout_duration", "max_steps")

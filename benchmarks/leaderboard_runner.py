@@ -38,17 +38,17 @@ from benchmarks.jobs import (
     spec_diff,
     write_json_atomic,
 )
-from benchmarks.leaderboard_html import render_html
-from benchmarks.leaderboard_page import (
+from benchmarks.leaderboard_plan import TASKS, Budget, EvalJob, Job, TrainJob, budget_scope, plan, rl_track
+from benchmarks.leaderboard_publish import PublishRefused, publish, publish_refusals
+from benchmarks.leaderboard_record import ROW_KEYS, aggregate_cells, read_board
+from benchmarks.reports.leaderboard import (
     FIGURE_MANIFEST,
     figure_files,
     make_figures,
     remove_figures,
     render_markdown,
 )
-from benchmarks.leaderboard_plan import TASKS, Budget, EvalJob, Job, TrainJob, budget_scope, plan, rl_track
-from benchmarks.leaderboard_publish import PublishRefused, publish, publish_refusals
-from benchmarks.leaderboard_record import ROW_KEYS, aggregate_cells, read_board
+from benchmarks.reports.leaderboard_html import render_html
 from cdra_gym.provenance import git_revision
 
 if TYPE_CHECKING:

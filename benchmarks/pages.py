@@ -41,9 +41,9 @@ class Page:
 
 
 PAGES: tuple[Page, ...] = (
-    Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard_page:render_page",
+    Page("leaderboard.md", ("leaderboard/leaderboard.json",), "benchmarks.reports.leaderboard:render_page",
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
-    Page("leaderboard.html", ("leaderboard/leaderboard.json",), "benchmarks.leaderboard_html:render_page",
+    Page("leaderboard.html", ("leaderboard/leaderboard.json",), "benchmarks.reports.leaderboard_html:render_page",
          "python -m benchmarks.leaderboard --budget quick --out DIR --publish"),
     Page("reproduction.md", ("sysid/metrics.json", "mpc/results.json", "leaderboard/leaderboard.json"),
          "benchmarks.reports.reproduction:render_page", "python -m benchmarks.reproduction"),

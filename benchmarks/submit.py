@@ -119,9 +119,9 @@ def merge_submission(sub: dict[str, Any], docs: Path, replace: bool = False) -> 
     import tempfile
 
     from agents.figures import episode_figure
-    from benchmarks.leaderboard_page import our_figures
     from benchmarks.leaderboard_publish import install_board
     from benchmarks.leaderboard_record import aggregate_cells, read_board
+    from benchmarks.reports.leaderboard import our_figures
 
     docs = Path(docs)
     target = docs / "leaderboard"

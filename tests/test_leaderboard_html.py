@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.aggregate import normalised_scores
-from benchmarks.leaderboard_html import render_html
+from benchmarks.reports.leaderboard_html import render_html
 from cdra_gym.envs.presets import WORLDS
 
 REPO = Path(__file__).resolve().parents[1]

@@ -14,11 +14,11 @@ import gymnasium as gym
 import pytest
 
 import benchmarks.leaderboard as lb
-import benchmarks.leaderboard_page as lb_page
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_publish as lb_publish
 import benchmarks.leaderboard_record as lb_record
 import benchmarks.leaderboard_runner as lb_runner
+import benchmarks.reports.leaderboard as lb_page
 from benchmarks.submit import check_submission
 from benchmarks.submit import main as submit_main
 

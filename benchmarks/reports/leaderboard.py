@@ -6,7 +6,7 @@ budgets and the figures; ``render_page`` renders the published docs/leaderboard.
 docs/leaderboard/leaderboard.json (``benchmarks.pages``). ``make_figures`` draws a run's figures
 from its stored episodes and learning curves; the figures a dir holds that the leaderboard wrote
 are those of its manifest (``FIGURE_MANIFEST``, ``our_figures``), the only ones it ever deletes.
-The same record's web page is ``benchmarks.leaderboard_html``.
+The same record's web page is ``benchmarks.reports.leaderboard_html``.
 """
 
 from __future__ import annotations
