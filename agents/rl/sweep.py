@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.rl.common import ALGOS, RL_MSE_TARGET, TrainConfig, load_config
+from agents.rl.common import ALGOS, TrainConfig, load_config
 from cdra_gym.paper import TASKS
 
 SWEEP = Path(__file__).with_name("sweep.yaml")
@@ -146,75 +146,13 @@ def run_variant(name: str, variant: dict[str, Any], out: Path, progress_bar: boo
     return result
 
 
-def record_path(docs: Path) -> Path:
-    """The record a sweep page is rendered from: ``sweep.json`` in the page's folder."""
-    return docs.with_suffix("") / "sweep.json"
-
-
-def load_record(docs: Path) -> dict[str, Any]:
-    """The stored record of the page ``docs`` (FileNotFoundError naming it when absent)."""
-    path = record_path(docs)
-    if not path.is_file():
-        raise FileNotFoundError(f"no record {path} to render {docs} from")
-    return json.loads(path.read_text())
-
-
-def render(record: dict[str, Any], docs: Path) -> str:
-    """The markdown page of a record (pure: nothing but the record and the page's name)."""
-    fig_dir = docs.with_suffix("")
-    lines = [
-        "# RL tuning: variants measured side by side",
-        "",
-        f"Measured by `{record['command']}`; this page is rendered from its record",
-        f"[{fig_dir.name}/sweep.json]({fig_dir.name}/sweep.json) by `python -m agents.rl.sweep --render-only --docs "
-        f"docs/{docs.name}`. Every variant overrides the sweep's base hyperparameter file",
-        "(`defaults.base` in the sweep file: agents/rl/sweep_base.yaml, hyperparams.yaml as it was when the",
-        "sweep ran), trains one seed on its env and is then evaluated",
-        "deterministically on the two paper tasks (env seed 0), on the physics plant. MSE in m^2 as in",
-        "the paper's Eq. 3 (both coordinates); 'chatter' is the mean absolute change of the action from",
-        "one 5 ms step to the next (action units: 1 is pi rad of pulley command in position mode, the",
-        f"full rate limit in rate mode, the acceleration limit in acceleration mode). Target for the best RL baseline: MSE <= {RL_MSE_TARGET:g} on both tasks.",
-        f"Train times are wall times on {record['machine']}.",
-        "",
-        "| variant | algo | steps | seed | what changes from the base file | rhombus MSE | circle MSE | "
-        "rhombus chatter | train time |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in sorted(record["results"], key=lambda r: max(t["mse"] for t in r["tasks"].values())):
-        t = r["tasks"]
-        lines.append(
-            f"| {r['name']} | {r['algo']} | {r['timesteps']:,} | {r['seed']} | {r['description']} | "
-            f"{t['rhombus']['mse']:.2e} | "
-            f"{t['circle']['mse']:.2e} | {t['rhombus']['action_change']:.3f} | {r['train_wall_time_s'] / 60:.1f} min |"
-        )
-    if record.get("notes"):
-        lines += [
-            "",
-            "## What the table shows",
-            "",
-            "(The record's `notes`, written from these runs when they were measured.)",
-            "",
-            record["notes"].strip(),
-        ]
-    lines += ["", "![learning curves](" + fig_dir.name + "/learning_curves.png)", ""]
-    return "\n".join(lines)
-
-
-def render_tuning_page(docs: Path) -> str:
-    """docs/rl_tuning.md (the first sweep) rendered from its record (for benchmarks.pages)."""
-    return render(load_record(docs / "rl_tuning.md"), docs / "rl_tuning.md")
-
-
-def render_tuning_accel_page(docs: Path) -> str:
-    """docs/rl_tuning_accel.md (the acceleration-mode sweep) rendered from its record."""
-    return render(load_record(docs / "rl_tuning_accel.md"), docs / "rl_tuning_accel.md")
-
-
 def write_docs(results: list[dict[str, Any]], out: Path, docs: Path, command: str) -> None:
     """Store the finished variants in the page's record (keeping its notes), draw their learning
     curves from the runs in ``out`` and render the page."""
     fig_dir = docs.with_suffix("")
     fig_dir.mkdir(parents=True, exist_ok=True)
+    from benchmarks.reports.rl_tuning import record_path, render  # the page's renderer, in the reports wing
+
     path = record_path(docs)
     old = json.loads(path.read_text()) if path.is_file() else {}
     record = {
@@ -291,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.docs is None:
             ap.error("--render-only needs --docs PAGE")
         try:
+            from benchmarks.reports.rl_tuning import load_record, render
+
             args.docs.write_text(render(load_record(args.docs), args.docs))
         except FileNotFoundError as exc:
             ap.error(str(exc))
