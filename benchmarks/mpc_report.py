@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.argtypes import int_at_least
 from benchmarks.mpc_speed import DOC, data_dir
 from benchmarks.pages import replace_text
 from benchmarks.reports.mpc import HORIZONTAL_AGENTS, RESULTS, load_results, num_text, page_text, rad_text, render
@@ -310,14 +311,7 @@ def publish(staged: Path, res: dict[str, Any], doc: Path) -> None:
     replace_text(doc, page_text(target))
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+_positive = int_at_least(1)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,6 +12,7 @@ import json
 import os
 from pathlib import Path
 
+from agents.argtypes import int_at_least
 from agents.nn_mpc.controller import BACKENDS, ONLINE_UPDATES, PRESETS, MPCConfig
 from agents.nn_mpc.run import PLANTS, RunSpec, run, write_outputs
 from cdra_gym.tasks import TASKS
@@ -30,24 +31,8 @@ def _param(text: str) -> tuple[str, int | float]:
     raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _natural(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+_positive_int = int_at_least(1)
+_natural = int_at_least(0)
 
 
 def _surrogate_files(path: str) -> str | None:
