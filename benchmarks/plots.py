@@ -32,11 +32,7 @@ def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -
     ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{task}: every agent (first seed)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: int = 10) -> Path | None:
@@ -80,6 +76,11 @@ def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: in
         title="learning curves (CDRA-Track-v0 training episodes, exploration on)",
     )
     ax.legend(loc="best", fontsize=8)
+    return _save(plt, fig, path)
+
+
+def _save(plt, fig, path: Path) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (its folder made) and close it."""
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
