@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from cdra_gym.physics import ArmParams
+from cdra_gym.physics.chain import Chain
 
 ESTIMATED_FIELDS = ("backlash", "cable_stiffness", "cable_damping", "payload_mass")
 """The ArmParams fields the estimator identifies; an adaptive agent never reads them from the env."""
@@ -171,7 +172,7 @@ class CableEstimator:
         self.prior = prior
         self.config = cfg = config or EstimatorConfig()
         p = prior
-        self._lever = p.link_mass * p.link_length / 2 + np.array([2.0, 1.0, 0.0]) * p.link_mass * p.link_length
+        self._lever = Chain.of_arm(p.replace(payload_mass=0.0)).levers  # the links' own levers a_i
         self._forget = math.exp(-p.control_dt / cfg.memory)
         k0 = p.cable_stiffness
         self._theta0 = np.array(

@@ -18,6 +18,7 @@ import numpy as np
 from agents.surrogates.chain import ChainSurrogate
 from agents.surrogates.deadband import DeadbandSurrogate
 from agents.surrogates.models import DynamicSurrogate, StaticSurrogate
+from cdra_gym import jsonio
 from cdra_gym.physics import ArmParams
 
 FORMAT = "cdra-gym surrogate v1"
@@ -86,16 +87,8 @@ def save_surrogate(model: Surrogate, path: str | Path, metadata: dict[str, Any])
         "state_dict_file": pt.name,
         "state_dict_sha256": _sha256(pt),
     }
-    js.write_text(json.dumps(meta, indent=1, default=_json_default) + "\n")
+    js.write_text(jsonio.dumps(meta, indent=1) + "\n")
     model.metadata = meta
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def load_surrogate(
