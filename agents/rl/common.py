@@ -514,40 +514,30 @@ def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None)
 
     import cdra_gym  # noqa: F401  (registers the envs)
 
-    if cfg.residual is not None:
+    if cfg.residual is not None or cfg.transform is not None:
+        residual = cfg.residual is not None
         return make_vec_env(
             cfg.env_id,
             n_envs=cfg.n_envs,
             seed=seed,
             env_kwargs=cfg.env_kwargs,
             monitor_dir=None if monitor_dir is None else str(monitor_dir),
-            wrapper_class=cfg.wrap,
+            wrapper_class=cfg.wrap if residual else TransformWrapper,
+            wrapper_kwargs=None if residual else {"transform": cfg.transform},
             monitor_kwargs={"info_keywords": ()},
         )
-    if cfg.transform is None:
-        from stable_baselines3.common.vec_env import VecMonitor
+    from stable_baselines3.common.vec_env import VecMonitor
 
-        from cdra_gym.envs.sb3 import CDRAVecEnv
+    from cdra_gym.envs.sb3 import CDRAVecEnv
 
-        venv = CDRAVecEnv(cfg.env_id, cfg.n_envs, seed=seed, info_keys=("tracking_error",), **cfg.env_kwargs)
-        if cfg.wrappers:
-            venv = _vec_observation_wrappers()(venv, cfg)
-        filename = None
-        if monitor_dir is not None:
-            monitor_dir.mkdir(parents=True, exist_ok=True)
-            filename = str(monitor_dir / "monitor")
-        return VecMonitor(venv, filename=filename)
-
-    return make_vec_env(
-        cfg.env_id,
-        n_envs=cfg.n_envs,
-        seed=seed,
-        env_kwargs=cfg.env_kwargs,
-        monitor_dir=None if monitor_dir is None else str(monitor_dir),
-        wrapper_class=TransformWrapper,
-        wrapper_kwargs={"transform": cfg.transform},
-        monitor_kwargs={"info_keywords": ()},
-    )
+    venv = CDRAVecEnv(cfg.env_id, cfg.n_envs, seed=seed, info_keys=("tracking_error",), **cfg.env_kwargs)
+    if cfg.wrappers:
+        venv = _vec_observation_wrappers()(venv, cfg)
+    filename = None
+    if monitor_dir is not None:
+        monitor_dir.mkdir(parents=True, exist_ok=True)
+        filename = str(monitor_dir / "monitor")
+    return VecMonitor(venv, filename=filename)
 
 
 def _vec_observation_wrappers() -> type:
