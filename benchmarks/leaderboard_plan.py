@@ -78,8 +78,7 @@ BUDGETS: dict[str, Budget] = {
         heldout_duration=SUITES["quick"].heldout_duration,
         agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
         cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
-        "without the residual learner, whose base controller runs in Python beside every training step: its 10 "
-        "trainings would add about half an hour)",
+        "without the residual learner, whose base controller runs in Python beside every training step)",
     ),
     "standard": Budget(
         "standard",
@@ -88,10 +87,9 @@ BUDGETS: dict[str, Budget] = {
         heldout_seeds=SUITES["full"].heldout_seeds,
         heldout_duration=SUITES["full"].heldout_duration,
         agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
-        cost="about 6.5 hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
+        cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
         "CDRA-Track-v0 and on the randomised plant, at rl-zoo's scale for continuous control: 1M env steps for "
-        "PPO, 300k for SAC, TD3 and the residual; 3 hours for the algorithms from the quick budget's training "
-        "speeds, 3.5 for the residual's 10 from one 50k-step run of 430 s); not yet run",
+        "PPO, 300k for SAC, TD3 and the residual); not yet run",
     ),
     "full": Budget(
         "full",

@@ -134,11 +134,10 @@ TRIED = (
     "One compiled call steps every arm, and the arms that take the same pymunk step share one pymunk space,",
     "so that one `cpSpaceStep` moves them all. Python's part of a vector step was cut (the info masks in one",
     'allocation, the truncation check only in the modes that need it); numba\'s `error_model="numpy"` (no',
-    "division checks) made no difference that showed and was dropped. A profile of 256 arms (perf, one run,",
-    "not stored here) put a third of the time in Chipmunk (its impulses over the solver's 10 iterations), a",
-    "third in the compiled cable solve and projection, an eighth in sin and cos: all fixed to the bit by the",
-    "recorded trajectories (`tests/test_trajectories.py`). Beyond that lies changing the integrator (fewer",
-    "solver iterations, a cheaper projection), which would move every stored result: not done.",
+    "division checks) was tried and dropped. What is left of a step is Chipmunk's solver, the compiled cable",
+    "solve and projection, and their sines and cosines, all fixed to the bit by the recorded trajectories",
+    "(`tests/test_trajectories.py`). Beyond that lies changing the integrator (fewer solver iterations, a",
+    "cheaper projection), which would move every stored result: not done.",
 )
 """What was tried against the batch's target, as the page says it (prose, not a measurement)."""
 
