@@ -20,7 +20,7 @@ from typing import Any
 from benchmarks.jobs import write_json_atomic
 from benchmarks.leaderboard_record import read_board
 from benchmarks.reports.leaderboard import FIGURE_MANIFEST, our_figures, render_markdown
-from benchmarks.reports.leaderboard_html import render_html
+from benchmarks.reports.leaderboard_html import assets_for, render_html
 
 REPO = Path(__file__).resolve().parents[1]
 SCOPE_KEYS = ("budget", "seeds", "agents", "tasks", "train_steps", "heldout_seeds", "heldout_duration", "max_steps")
@@ -91,7 +91,8 @@ def _stage(final: Path, write: Callable[[Path], object]) -> Path:
 
 def install_board(docs: Path, data: dict[str, Any], figures: dict[str, Path], final: list[str]) -> list[str]:
     """Write the board ``data`` into ``docs``: the ``figures`` (name -> file to copy) into
-    docs/leaderboard/, its leaderboard.json, leaderboard.md, leaderboard.html and reproduction.md.
+    docs/leaderboard/, its leaderboard.json, leaderboard.md, leaderboard.html (with its style and script,
+    ``ASSETS``) and reproduction.md.
     Every file is written beside its place first and then moved there (os.replace), the figures
     before the pages that show them; the figures of the earlier board not in ``final`` (the figure
     names the board ends with) are removed last. Returns the earlier board's figure names."""
@@ -115,6 +116,8 @@ def install_board(docs: Path, data: dict[str, Any], figures: dict[str, Path], fi
         }
         for path, text in pages.items():
             staged[path] = _stage(path, lambda t, text=text: t.write_text(text))
+        for path, source in assets_for(docs).items():  # the page's style and script, into another docs dir
+            staged[path] = _stage(path, lambda t, f=source: shutil.copyfile(f, t))
         # a kill from here on leaves every figure listed: the next publish removes the unused ones
         write_json_atomic(target / FIGURE_MANIFEST, {"files": sorted({*earlier, *final})})
         for path, tmp in staged.items():

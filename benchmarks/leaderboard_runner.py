@@ -48,7 +48,7 @@ from benchmarks.reports.leaderboard import (
     remove_figures,
     render_markdown,
 )
-from benchmarks.reports.leaderboard_html import render_html
+from benchmarks.reports.leaderboard_html import copy_assets, render_html
 from cdra_gym.provenance import git_revision
 
 if TYPE_CHECKING:
@@ -535,4 +535,5 @@ def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures
     write_json_atomic(fig_dir / FIGURE_MANIFEST, {"files": figure_files(figs)})
     (out / "leaderboard.md").write_text(render_markdown(data, fig_dir.name))
     (out / "leaderboard.html").write_text(render_html(data, fig_dir.name))
+    copy_assets(out)
     return data

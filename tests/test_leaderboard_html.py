@@ -1,4 +1,4 @@
-"""docs/leaderboard.html: self-contained, every world, and sortable in a real browser (headless Chromium)."""
+"""docs/leaderboard.html: offline, every world, and sortable in a real browser (headless Chromium)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.aggregate import normalised_scores
-from benchmarks.reports.leaderboard_html import render_html
+from benchmarks.reports.leaderboard_html import ASSETS, assets_for, copy_assets, render_html
 from cdra_gym.envs.presets import WORLDS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -22,14 +22,21 @@ REQUIRED = os.environ.get("CDRA_REQUIRE_BROWSER") == "1"
 """Set by .ci/run, which installs Debian's chromium and chromium-driver: the browser test must run there."""
 
 
-def test_the_page_loads_nothing_from_the_network_and_links_only_figures_that_exist():
+def test_the_page_loads_nothing_from_the_network_and_links_only_files_beside_it():
     page = (DOCS / "leaderboard.html").read_text()
     links = re.findall(r'(?:src|href|data-src)="([^"]*)"', page)
-    assert links, "the page links its figures"
+    assert {*ASSETS, "leaderboard/all_rhombus.png"} <= set(links), "the page links its style, script and figures"
     assert not [u for u in links if re.match(r"^(https?:)?//", u)]
     for link in links:
         assert (DOCS / link).is_file(), link
-    assert "<link " not in page and "@import" not in page and "url(" not in page
+    for text in (page, *((DOCS / name).read_text() for name in ASSETS)):
+        assert "@import" not in text and "url(" not in text and "fetch(" not in text
+
+
+def test_a_page_written_outside_docs_gets_its_style_and_script_beside_it(tmp_path):
+    copy_assets(tmp_path)
+    assert [(tmp_path / name).read_bytes() for name in ASSETS] == [(DOCS / name).read_bytes() for name in ASSETS]
+    assert assets_for(DOCS) == {}
 
 
 def test_every_world_has_a_table_with_every_agent_that_ran_there():
