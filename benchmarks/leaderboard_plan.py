@@ -60,62 +60,67 @@ class Budget:
     """The cost in words, an estimate (a run's measured wall time is in its own page, from its meta)."""
 
 
+def _budget(name: str, suite: str, **settings: Any) -> Budget:
+    """The budget ``name``, evaluated on the held-out references (and the episode cap) of the suite ``SUITES[suite]``."""
+    s = SUITES[suite]
+    return Budget(
+        name, heldout_seeds=s.heldout_seeds, heldout_duration=s.heldout_duration, max_steps=s.max_steps, **settings
+    )
+
+
 BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(
-        "smoke",
-        seeds=1,
-        train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
-        heldout_seeds=SUITES["smoke"].heldout_seeds,
-        heldout_duration=SUITES["smoke"].heldout_duration,
-        cost="a few minutes on 2 workers (every agent on every task in every world, tiny trainings: it proves "
-        "the pipeline, not the policies)",
-    ),
-    "quick": Budget(
-        "quick",
-        seeds=5,
-        train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
-        heldout_seeds=SUITES["quick"].heldout_seeds,
-        heldout_duration=SUITES["quick"].heldout_duration,
-        agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
-        cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
-        "without the residual learner, whose base controller runs in Python beside every training step)",
-    ),
-    "standard": Budget(
-        "standard",
-        seeds=5,
-        train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
-        heldout_seeds=SUITES["full"].heldout_seeds,
-        heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
-        cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
-        "CDRA-Track-v0 and on the randomised plant, at rl-zoo's scale for continuous control: 1M env steps for "
-        "PPO, 300k for SAC, TD3 and the residual); not yet run",
-    ),
-    "full": Budget(
-        "full",
-        seeds=10,
-        train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
-        heldout_seeds=SUITES["full"].heldout_seeds,
-        heldout_duration=SUITES["full"].heldout_duration,
-        agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in LEARNERS)),
-        cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
-        "rand): process-hours, meant for --backend ray on a cluster; not yet run",
-    ),
-    # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
-    "tiny": Budget(
-        "tiny",
-        seeds=1,
-        train_steps={"ppo": 128, "sac": 200, "td3": 200},
-        heldout_seeds=SUITES["tiny"].heldout_seeds,
-        heldout_duration=SUITES["tiny"].heldout_duration,
-        max_steps=SUITES["tiny"].max_steps,
-        train_overrides={
-            "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
-            "sac": {"learning_starts": 100, "batch_size": 32},
-            "td3": {"learning_starts": 100, "batch_size": 32},
-        },
-        cost="seconds (tests only)",
-    ),
+    b.name: b
+    for b in (
+        _budget(
+            "smoke",
+            "smoke",
+            seeds=1,
+            train_steps={"ppo": 2048, "sac": 2500, "td3": 2500},
+            cost="a few minutes on 2 workers (every agent on every task in every world, tiny trainings: it proves "
+            "the pipeline, not the policies)",
+        ),
+        _budget(
+            "quick",
+            "quick",
+            seeds=5,
+            train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
+            agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
+            cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
+            "without the residual learner, whose base controller runs in Python beside every training step)",
+        ),
+        _budget(
+            "standard",
+            "full",
+            seeds=5,
+            train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
+            agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
+            cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
+            "CDRA-Track-v0 and on the randomised plant, at rl-zoo's scale for continuous control: 1M env steps for "
+            "PPO, 300k for SAC, TD3 and the residual); not yet run",
+        ),
+        _budget(
+            "full",
+            "full",
+            seeds=10,
+            train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
+            agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in LEARNERS)),
+            cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
+            "rand): process-hours, meant for --backend ray on a cluster; not yet run",
+        ),
+        # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
+        _budget(
+            "tiny",
+            "tiny",
+            seeds=1,
+            train_steps={"ppo": 128, "sac": 200, "td3": 200},
+            train_overrides={
+                "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
+                "sac": {"learning_starts": 100, "batch_size": 32},
+                "td3": {"learning_starts": 100, "batch_size": 32},
+            },
+            cost="seconds (tests only)",
+        ),
+    )
 }
 
 
