@@ -10,7 +10,6 @@ Adam. The weights with the best free-run MSE over the whole validation records a
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ import torch
 
 from agents.surrogates import DeadbandSurrogate, MapMinMax
 from agents.surrogates.deadband import deadband_step, net_inputs
-from agents.sysid.dynamic import DynamicResult
+from agents.sysid.dynamic import DynamicResult, FreeRun, train_free_run
 from agents.sysid.lm import TanhMLP
 from agents.sysid.metrics import fit_metrics
 from agents.sysid.static import to_surrogate
@@ -90,23 +89,23 @@ def horizon_metrics(
     }
 
 
+TRAINING = FreeRun(window=200, batch=32)
+"""The default training of the deadband model: longer windows than the NARX's, fewer to a batch."""
+
+
 def fit_deadband(
     params: ArmParams,
     train: list[StateRecord],
     validation: list[StateRecord],
     hidden: int = 16,
-    iterations: int = 300,
-    window: int = 200,
-    batch: int = 32,
-    lr: float = 3e-3,
-    eval_every: int = 25,
-    seed: int = 0,
+    training: FreeRun = TRAINING,
     progress: Any = None,
 ) -> tuple[DeadbandSurrogate, DynamicResult, DeadbandSurrogate]:
     """Train g in free run; returns the best model, its training record and the physics-only model
     (g = 0) it started from."""
-    if window < 1 or iterations < 1:
-        raise ValueError(f"need window >= 1 and iterations >= 1 (got {window}, {iterations})")
+    window = training.window
+    if window < 1 or training.iterations < 1:
+        raise ValueError(f"need window >= 1 and iterations >= 1 (got {window}, {training.iterations})")
     for u, _, _ in train + validation:
         if len(u) < window + 2:
             raise ValueError(f"records must be longer than {window + 2} samples for window={window}")
@@ -116,7 +115,7 @@ def fit_deadband(
     fx, fy = MapMinMax.fit(feats), MapMinMax(-np.full(3, span), np.full(3, span))
     gx_min, gx_gain = torch.as_tensor(fx.x_min), torch.as_tensor(fx.gain)
     g_gain = float(fy.gain[0])
-    net = TanhMLP(9, hidden, 3, seed=seed)
+    net = TanhMLP(9, hidden, 3, seed=training.seed)
     with torch.no_grad():  # start at g = 0: the physics-only model
         net.output_layer.weight.mul_(0.01)
         net.output_layer.bias.zero_()
@@ -144,15 +143,10 @@ def fit_deadband(
         return deadband_metrics(model, validation)["mse"]
 
     seqs = [tuple(torch.as_tensor(a) for a in rec) for rec in train]
-    rng = np.random.default_rng(seed)
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    best_model = model_now()
-    best = val_mse(best_model)
-    res = DynamicResult(0, 0, 0.0, [best])
-    t0 = time.perf_counter()
-    for it in range(1, iterations + 1):
+
+    def batch_loss(rng: np.random.Generator) -> torch.Tensor:
         x0s, us, ys, phis = [], [], [], []
-        for _ in range(batch):
+        for _ in range(training.batch):
             u, y, x = seqs[rng.integers(len(seqs))]
             k = int(rng.integers(0, len(u) - window))
             x0s.append(x[k])
@@ -160,20 +154,9 @@ def fit_deadband(
             ys.append(y[k + 1 : k + window + 1])
             phis.append(x[k + 1 : k + window + 1, :3])
         phi_pred = rollout(torch.stack(x0s), torch.stack(us))
-        loss = torch.mean((tip(phi_pred, ll) - torch.stack(ys)) ** 2) + ll**2 * torch.mean(
+        return torch.mean((tip(phi_pred, ll) - torch.stack(ys)) ** 2) + ll**2 * torch.mean(
             (phi_pred - torch.stack(phis)) ** 2
         )
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        res.iterations = it
-        if it % eval_every == 0 or it == iterations:
-            model = model_now()
-            val = val_mse(model)
-            res.val_curve.append(val)
-            if val < best:
-                best, best_model, res.best_iteration = val, model, it
-            if progress is not None:
-                progress.set_postfix_str(f"deadband it {it} val free-run {val:.2e}", refresh=False)
-    res.seconds = time.perf_counter() - t0
+
+    best_model, res = train_free_run("deadband", net, batch_loss, model_now, val_mse, training, progress)
     return best_model, res, physics

@@ -13,8 +13,9 @@ records are kept.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -46,6 +47,63 @@ class DynamicResult:
     val_curve: list[float] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class FreeRun:
+    """The settings of a training in free run (``train_free_run``)."""
+
+    iterations: int = 300
+    window: int = 60
+    """Steps of each window simulated from a measured start."""
+    batch: int = 64
+    """Windows per Adam step."""
+    lr: float = 3e-3
+    eval_every: int = 25
+    """Iterations between two validations (the last iteration is validated too)."""
+    seed: int = 0
+    """Of the net's first weights and of the windows' draws."""
+
+
+Model = TypeVar("Model")
+
+
+def train_free_run(
+    name: str,
+    net: torch.nn.Module,
+    batch_loss: Callable[[np.random.Generator], torch.Tensor],
+    model_now: Callable[[], Model],
+    val_mse: Callable[[Model], float],
+    training: FreeRun,
+    progress: Any = None,
+) -> tuple[Model, DynamicResult]:
+    """Adam on ``net`` for ``training.iterations`` steps, each on ``batch_loss(rng)`` (a batch of
+    windows drawn with ``rng``), ``model_now()`` validated every ``eval_every`` iterations; returns
+    the model of the lowest validation MSE (the start's included) and the training record."""
+    rng = np.random.default_rng(training.seed)
+    opt = torch.optim.Adam(net.parameters(), lr=training.lr)
+    best_model = model_now()
+    best = val_mse(best_model)
+    res = DynamicResult(0, 0, 0.0, [best])
+    t0 = time.perf_counter()
+    for it in range(1, training.iterations + 1):
+        loss = batch_loss(rng)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        res.iterations = it
+        if it % training.eval_every == 0 or it == training.iterations:
+            model = model_now()
+            val = val_mse(model)
+            res.val_curve.append(val)
+            if val < best:
+                best, best_model, res.best_iteration = val, model, it
+            if progress is not None:
+                progress.set_postfix_str(f"{name} it {it} val free-run {val:.2e}", refresh=False)
+        if progress is not None:
+            progress.update(1)
+    res.seconds = time.perf_counter() - t0
+    return best_model, res
+
+
 def fit_dynamic(
     static: StaticSurrogate,
     train: list[Record],
@@ -53,18 +111,14 @@ def fit_dynamic(
     na: int = 2,
     nb: int = 3,
     hidden: int = 16,
-    iterations: int = 300,
-    window: int = 60,
-    batch: int = 64,
-    lr: float = 3e-3,
-    eval_every: int = 25,
-    seed: int = 0,
+    training: FreeRun = FreeRun(),
     progress: Any = None,
 ) -> tuple[DynamicSurrogate, DynamicResult]:
     """Train the residual NARX g in free run; returns the surrogate and its training record."""
-    if na < 1 or nb < na + 1 or window < 1 or iterations < 1:
+    window = training.window
+    if na < 1 or nb < na + 1 or window < 1 or training.iterations < 1:
         raise ValueError(
-            f"need na >= 1, nb >= na + 1, window >= 1, iterations >= 1 (got {na}, {nb}, {window}, {iterations})"
+            f"need na >= 1, nb >= na + 1, window >= 1, iterations >= 1 (got {na}, {nb}, {window}, {training.iterations})"
         )
     k0 = nb - 1  # first k with a full history
     for u, _ in train + validation:
@@ -78,7 +132,7 @@ def fit_dynamic(
     fx, fy = MapMinMax.fit(feats), MapMinMax.fit(targets)
     gx_min, gx_gain = torch.as_tensor(fx.x_min), torch.as_tensor(fx.gain)
     gy_min, gy_gain = torch.as_tensor(fy.x_min), torch.as_tensor(fy.gain)
-    net = TanhMLP(feats.shape[1], hidden, 2, seed=seed)
+    net = TanhMLP(feats.shape[1], hidden, 2, seed=training.seed)
     with torch.no_grad():  # start near the static model: g ~ the mean residual
         net.output_layer.weight.mul_(0.01)
         net.output_layer.bias.copy_(torch.as_tensor(fy.apply(targets.mean(axis=0))))
@@ -99,43 +153,24 @@ def fit_dynamic(
             rh = torch.cat([rh[:, 1:], p[:, None]], dim=1)
         return torch.stack(preds, dim=1)
 
-    def model_now() -> DynamicSurrogate:
-        return DynamicSurrogate(s, to_surrogate(net, fx, fy), na, nb)
-
-    def val_mse(model: DynamicSurrogate) -> float:
-        return float(np.mean([free_run_metrics(model, [rec])["mse"] for rec in validation]))
-
-    rng = np.random.default_rng(seed)
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    best_model, best = model_now(), val_mse(model_now())
-    res = DynamicResult(0, 0, 0.0, [best])
-    t0 = time.perf_counter()
-    for it in range(1, iterations + 1):
+    def batch_loss(rng: np.random.Generator) -> torch.Tensor:
         r0s, us, tgts = [], [], []
-        for _ in range(batch):
+        for _ in range(training.batch):
             u, r = torch_seqs[rng.integers(len(torch_seqs))]
             k = int(rng.integers(k0, len(u) - window - 1))
             r0s.append(r[k - na + 1 : k + 1])
             us.append(u[k - nb + 2 : k + window + 1])
             tgts.append(r[k + 1 : k + window + 1])
         pred = rollout(torch.stack(r0s), torch.stack(us), window)
-        loss = torch.mean((pred - torch.stack(tgts)) ** 2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        res.iterations = it
-        if it % eval_every == 0 or it == iterations:
-            model = model_now()
-            val = val_mse(model)
-            res.val_curve.append(val)
-            if val < best:
-                best, best_model, res.best_iteration = val, model, it
-            if progress is not None:
-                progress.set_postfix_str(f"dynamic it {it} val free-run {val:.2e}", refresh=False)
-        if progress is not None:
-            progress.update(1)
-    res.seconds = time.perf_counter() - t0
-    return best_model, res
+        return torch.mean((pred - torch.stack(tgts)) ** 2)
+
+    def model_now() -> DynamicSurrogate:
+        return DynamicSurrogate(s, to_surrogate(net, fx, fy), na, nb)
+
+    def val_mse(model: DynamicSurrogate) -> float:
+        return float(np.mean([free_run_metrics(model, [rec])["mse"] for rec in validation]))
+
+    return train_free_run("dynamic", net, batch_loss, model_now, val_mse, training, progress)
 
 
 def free_run_metrics(model: DynamicSurrogate, records: list[Record]) -> dict[str, float]:

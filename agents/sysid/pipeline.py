@@ -31,7 +31,7 @@ import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -43,8 +43,17 @@ from tqdm.auto import tqdm
 from agents.surrogates import ChainSurrogate, DeadbandSurrogate, DynamicSurrogate, StaticSurrogate, save_surrogate
 from agents.sysid import data as sysid_data
 from agents.sysid.chain import chain_free_run, fit_chain
+from agents.sysid.deadband import TRAINING as DEADBAND_TRAINING
 from agents.sysid.deadband import StateRecord, deadband_metrics, fit_deadband, free_run, horizon_metrics, state_records
-from agents.sysid.dynamic import Record, fit_dynamic, free_run_metrics, one_step_metrics, static_on_records
+from agents.sysid.dynamic import (
+    DynamicResult,
+    FreeRun,
+    Record,
+    fit_dynamic,
+    free_run_metrics,
+    one_step_metrics,
+    static_on_records,
+)
 from agents.sysid.figures import figures, predictability_figure
 from agents.sysid.lm import TrainResult
 from agents.sysid.metrics import DEFAULT_HORIZON, fit_metrics
@@ -268,21 +277,26 @@ def lm_against_adam(run: Run) -> Run:
     return run
 
 
+def _free_run_record(res: DynamicResult, training: FreeRun) -> dict:
+    """A free-run training's record in metrics.json."""
+    return {
+        "method": "adam, free run",
+        "iterations": res.iterations,
+        "best_iteration": res.best_iteration,
+        "seconds": res.seconds,
+        "window": training.window,
+        "val_curve": res.val_curve,
+    }
+
+
 # ---------------------------------------------------------------- dynamic model
 def dynamic_model(run: Run) -> Run:
     args, records, n_id, best_model = run.args, run.records, run.n_id, run.best_model
     n_val = VALIDATION_RECORDS
     dyn_train, dyn_val = records[: n_id - n_val], records[n_id - n_val : n_id]
+    training = FreeRun(iterations=args.dyn_iters, window=args.window, seed=args.seed)
     dyn, dres = fit_dynamic(
-        best_model,
-        dyn_train,
-        dyn_val,
-        na=args.na,
-        nb=args.nb,
-        hidden=args.dyn_hidden,
-        iterations=args.dyn_iters,
-        window=args.window,
-        seed=args.seed,
+        best_model, dyn_train, dyn_val, na=args.na, nb=args.nb, hidden=args.dyn_hidden, training=training
     )
     k0 = dyn.nb - 1
     dm: dict = {"architecture": dyn.architecture()}
@@ -290,14 +304,7 @@ def dynamic_model(run: Run) -> Run:
         dm[part] = free_run_metrics(dyn, recs)
         dm[part + "_one_step"] = one_step_metrics(dyn, recs)
         dm[part + "_static"] = static_on_records(best_model, recs, k0)
-    dm["training"] = {
-        "method": "adam, free run",
-        "iterations": dres.iterations,
-        "best_iteration": dres.best_iteration,
-        "seconds": dres.seconds,
-        "window": args.window,
-        "val_curve": dres.val_curve,
-    }
+    dm["training"] = _free_run_record(dres, training)
     dm["static_on_test_records"] = {k: dm["test_static"][k] for k in ("mse", "r")}
     run.metrics[DYNAMIC] = dm
     run.dynamic = dyn
@@ -316,14 +323,9 @@ def deadband_model(run: Run) -> Run:
     db_train, db_val, db_test = run.state_records
     if args.db_iters <= 0:
         return run
+    training = replace(DEADBAND_TRAINING, iterations=args.db_iters, window=args.db_window, seed=args.seed)
     deadband, db_res, physics_only = fit_deadband(
-        run.params,
-        db_train,
-        db_val,
-        hidden=args.db_hidden,
-        iterations=args.db_iters,
-        window=args.db_window,
-        seed=args.seed,
+        run.params, db_train, db_val, hidden=args.db_hidden, training=training
     )
     db: dict = {"architecture": deadband.architecture()}
     for part, recs in (("train", db_train), ("validation", db_val), ("test", db_test)):
@@ -332,14 +334,7 @@ def deadband_model(run: Run) -> Run:
     db["static_on_test_records"] = {k: db["test_static"][k] for k in ("mse", "r")}
     db["test_physics_only"] = deadband_metrics(physics_only, db_test)
     db["test_horizon"] = horizon_metrics(deadband, best_model, db_test, DEFAULT_HORIZON)
-    db["training"] = {
-        "method": "adam, free run",
-        "iterations": db_res.iterations,
-        "best_iteration": db_res.best_iteration,
-        "seconds": db_res.seconds,
-        "window": args.db_window,
-        "val_curve": db_res.val_curve,
-    }
+    db["training"] = _free_run_record(db_res, training)
     run.metrics["dynamic-deadband"] = db
     run.deadband = deadband
     u_te, y_te = run.heldout[0]
