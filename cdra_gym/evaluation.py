@@ -368,19 +368,11 @@ def run_episodes(
     return metrics, recorded
 
 
-def evaluate(
-    policy: Any,
-    env_id: str,
-    *,
-    seed: int = EVAL_SEED,
-    episodes: int = 1,
-    references: list[np.ndarray] | None = None,
-    max_steps: int | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    on_step: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
+def evaluate(policy: Any, env_id: str, **options: Any) -> dict[str, Any]:
     """Score ``policy`` (see ``as_agent``) on ``env_id``: ``episodes`` episodes seeded ``seed``,
-    ``seed + 1``, ..., or one episode per given reference, each to its end (or ``max_steps``).
+    ``seed + 1``, ..., or one episode per given reference, each to its end (or ``max_steps``); the
+    keyword ``options`` are those of ``run_episodes`` (``seed``, ``episodes``, ``references``,
+    ``max_steps``, ``env_kwargs``, ``on_step``), whose metrics this returns.
 
     Returns the pooled metrics under the leaderboard's names (``METRIC_KEYS``: ``mse``, ``rmse_mm``,
     ``max_error_mm``, ``ms_per_step``, ``ms_per_step_p99``, ``steps``, ``time_on_stop_s``,
@@ -388,16 +380,7 @@ def evaluate(
     one episode), ``episodes``, ``env_id`` and ``action_mode``. ``env_kwargs`` (default: the mode the
     policy names, ``env_kwargs_of``) go to ``gym.make``. ``on_step(done, total)`` is called after
     every step."""
-    return run_episodes(
-        policy,
-        env_id,
-        seed=seed,
-        episodes=episodes,
-        references=references,
-        max_steps=max_steps,
-        env_kwargs=env_kwargs,
-        on_step=on_step,
-    )[0]
+    return run_episodes(policy, env_id, **options)[0]
 
 
 def run_task(
@@ -427,20 +410,13 @@ def run_task(
     return metrics, recorded
 
 
-def evaluate_task(
-    policy: Any,
-    task: str,
-    *,
-    suite: str | Suite = "quick",
-    max_steps: int | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    on_step: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
+def evaluate_task(policy: Any, task: str, **options: Any) -> dict[str, Any]:
     """Score ``policy`` on one leaderboard task (``TASKS``) as the board does: the paper tasks from
     seed ``EVAL_SEED``; ``heldout`` tasks on the suite's held-out references, reference i from seed
     ``EVAL_SEED + i``, pooled (``per_reference``: each one's metrics). The metrics of ``evaluate``
-    plus ``per_reference``, ``task`` and ``suite``."""
-    return run_task(policy, task, suite=suite, max_steps=max_steps, env_kwargs=env_kwargs, on_step=on_step)[0]
+    plus ``per_reference``, ``task`` and ``suite``; the keyword ``options`` are those of ``run_task``
+    (``suite``, ``max_steps``, ``env_kwargs``, ``on_step``)."""
+    return run_task(policy, task, **options)[0]
 
 
 def evaluate_suite(
