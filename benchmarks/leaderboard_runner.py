@@ -479,33 +479,16 @@ def cap_workers(workers: int, jobs: int) -> tuple[int, str | None]:
 # ---------------------------------------------------------------------------- report
 def report(evals: list[dict], trains: list[dict], meta: dict, out: Path, figures: Path | None = None) -> dict:
     """Write leaderboard.json, leaderboard.md and the figures from the job results."""
-    rows = [
-        {
-            "agent": r["job"]["agent"],
-            "task": r["job"]["task"],
-            "seed": r["job"]["seed"],
-            **{k: r.get(k) for k in ROW_KEYS},
-        }
-        for r in evals
-        if r["status"] == "ok"
-    ]
-    skipped = [
-        {
-            "id": r["id"],
-            "agent": r["job"]["agent"],
-            "task": r["job"]["task"],
-            "seed": r["job"]["seed"],
-            "status": r["status"],
-            "reason": r.get("reason", ""),
-        }
-        for r in evals
-        if r["status"] != "ok"
-    ]
-    failed = [
-        {"id": r["id"], "status": r["status"], "reason": r.get("reason", "")}
-        for r in [*trains, *evals]
-        if r["status"] != "ok"
-    ]
+
+    def which(r: dict) -> dict:  # an evaluation's agent, task and seed
+        return {k: r["job"][k] for k in ("agent", "task", "seed")}
+
+    def outcome(r: dict) -> dict:  # how a job that did not finish ok ended
+        return {"status": r["status"], "reason": r.get("reason", "")}
+
+    rows = [{**which(r), **{k: r.get(k) for k in ROW_KEYS}} for r in evals if r["status"] == "ok"]
+    skipped = [{"id": r["id"], **which(r), **outcome(r)} for r in evals if r["status"] != "ok"]
+    failed = [{"id": r["id"], **outcome(r)} for r in [*trains, *evals] if r["status"] != "ok"]
     fig_dir = figures or out / "figures"
     remove_figures(fig_dir)  # the earlier run's figures, never a file the leaderboard did not write
     figs = make_figures(out, rows, trains, fig_dir)

@@ -28,3 +28,22 @@ def tiny_recipe_file(tmp: Path, algo: str, **changes: Any) -> Path:
 def tiny_hyperparams(tmp_path: Path) -> Callable[..., Path]:
     """``tiny_hyperparams(algo, **changes)``: ``tiny_recipe_file`` in the test's tmp_path."""
     return lambda algo, **changes: tiny_recipe_file(tmp_path, algo, **changes)
+
+
+@pytest.fixture
+def break_agent(monkeypatch: pytest.MonkeyPatch) -> Callable[[str, str], None]:
+    """``break_agent(name, message)``: from then on a leaderboard job making the agent ``name``
+    raises RuntimeError(message) (a job that fails); every other agent is made as before."""
+    import benchmarks.jobs as jobs
+
+    def break_(name: str, message: str) -> None:
+        real = jobs._make_agent
+
+        def broken(job):
+            if job["agent"] == name:
+                raise RuntimeError(message)
+            return real(job)
+
+        monkeypatch.setattr(jobs, "_make_agent", broken)
+
+    return break_

@@ -479,15 +479,8 @@ def test_a_second_run_into_a_locked_out_stops_at_once_deleting_nothing(tmp_path,
 
 
 # ---------------------------------------------------------------------------- exit status
-def test_exit_status_is_1_when_a_job_fails_with_the_failed_jobs_on_stderr(tmp_path, monkeypatch, capsys):
-    real = jobs._make_agent
-
-    def broken(job):
-        if job["agent"] == "ik-pi":
-            raise RuntimeError("boom\nsecond line")
-        return real(job)
-
-    monkeypatch.setattr(jobs, "_make_agent", broken)
+def test_exit_status_is_1_when_a_job_fails_with_the_failed_jobs_on_stderr(tmp_path, break_agent, monkeypatch, capsys):
+    break_agent("ik-pi", "boom\nsecond line")
     args = ["--budget", "tiny", "--tasks", "heldout", "--workers", "1"]
     assert lb.main([*args, "--agents", "hold", "ik-pi", "--out", str(tmp_path / "a")]) == 1
     err = capsys.readouterr().err

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 
-import benchmarks.jobs as jobs
 import benchmarks.leaderboard as lb
 import benchmarks.leaderboard_plan as lb_plan
 import benchmarks.leaderboard_publish as lb_publish
@@ -44,25 +43,14 @@ def _snapshot(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def _break_ik_pi(monkeypatch) -> None:
-    real = jobs._make_agent
-
-    def broken(job):
-        if job["agent"] == "ik-pi":
-            raise RuntimeError("no ik-pi today")
-        return real(job)
-
-    monkeypatch.setattr(jobs, "_make_agent", broken)
-
-
 def _cli(out: Path, *extra: str, agents=AGENTS, tasks=TASKS, budget="tiny") -> list[str]:
     return ["--budget", budget, "--agents", *agents, "--tasks", *tasks, "--workers", "1", "--out", str(out), *extra]
 
 
-def test_a_run_with_a_failed_job_is_not_published_unless_forced(tmp_path, repo, monkeypatch, capsys):
+def test_a_run_with_a_failed_job_is_not_published_unless_forced(tmp_path, repo, break_agent, capsys):
     docs = repo / "docs"
     before = _snapshot(docs)
-    _break_ik_pi(monkeypatch)
+    break_agent("ik-pi", "no ik-pi today")
     assert lb.main(_cli(tmp_path / "a", "--publish")) == 1
     err = capsys.readouterr().err
     assert f"not published into {docs}: 1 job(s) did not finish ok (eval__ik-pi__rhombus__s0)" in err
