@@ -65,17 +65,13 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
     fig.suptitle(f"Regression, {best}")
     names.append(_save(fig, out / "regression.png"))
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     tr = np.arange(len(dynamic["trace_plant"])) * dt
-    for i, c in enumerate("xy"):
-        axes[i].plot(tr, dynamic["trace_plant"][:, i], "k", lw=1.2, label="plant")
-        axes[i].plot(tr, dynamic["trace_static"][:, i], lw=1, label="static")
-        axes[i].plot(tr, dynamic["trace_dynamic"][:, i], "--", lw=1, label="dynamic, free run")
-        axes[i].set_ylabel(f"{c} (m)")
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("time (s)")
-    axes[0].set_title("Held-out record: plant and surrogates")
-    names.append(_save(fig, out / "free_run.png"))
+    curves = [
+        (dynamic["trace_plant"], "k", 1.2, "plant"),
+        (dynamic["trace_static"], "-", 1, "static"),
+        (dynamic["trace_dynamic"], "--", 1, "dynamic, free run"),
+    ]
+    names.append(_traces(out / "free_run.png", tr, curves, "Held-out record: plant and surrogates"))
 
     if replays:
         fig, axes = plt.subplots(1, len(replays), figsize=(5 * len(replays), 4.5), squeeze=False)
@@ -89,20 +85,30 @@ def figures(out: Path, data: Any, best: str, best_model: Any, split: Any, dynami
         names.append(_save(fig, out / "replay.png"))
 
     if "deadband" in dynamic:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
         tr = np.arange(1, len(dynamic["deadband_plant"]) + 1) * dt
-        for i, c in enumerate("xy"):
-            axes[i].plot(tr, dynamic["deadband_plant"][:, i], "k", lw=1.2, label="plant")
-            axes[i].plot(tr, dynamic["deadband_static"][:, i], lw=1, label="static")
-            axes[i].plot(tr, dynamic["deadband"][:, i], "--", lw=1, label="deadband model, free run")
-            if "chain" in dynamic:
-                axes[i].plot(tr, dynamic["chain"][:, i], ":", lw=1.5, label="chain model, free run")
-            axes[i].set_ylabel(f"{c} (m)")
-        axes[0].legend(fontsize=8)
-        axes[1].set_xlabel("time (s)")
-        axes[0].set_title("Held-out record from rest: plant, static map and the state-space models")
-        names.append(_save(fig, out / "free_run_deadband.png"))
+        curves = [
+            (dynamic["deadband_plant"], "k", 1.2, "plant"),
+            (dynamic["deadband_static"], "-", 1, "static"),
+            (dynamic["deadband"], "--", 1, "deadband model, free run"),
+        ]
+        if "chain" in dynamic:
+            curves.append((dynamic["chain"], ":", 1.5, "chain model, free run"))
+        title = "Held-out record from rest: plant, static map and the state-space models"
+        names.append(_traces(out / "free_run_deadband.png", tr, curves, title))
     return names
+
+
+def _traces(path: Path, t: np.ndarray, curves: list[tuple[np.ndarray, str, float, str]], title: str) -> str:
+    """x over y against time ``t``, one line per (trace (T, 2), format, line width, label) of ``curves``."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for i, c in enumerate("xy"):
+        for trace, fmt, lw, label in curves:
+            axes[i].plot(t, trace[:, i], fmt, lw=lw, label=label)
+        axes[i].set_ylabel(f"{c} (m)")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    return _save(fig, path)
 
 
 def predictability_figure(out: Path, pred: dict, dt: float) -> str:

@@ -4,6 +4,7 @@ them; each fixes CDRAEnv's reference)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,18 @@ from cdra_gym.physics import ArmParams
 __all__ = ["CircleEnv", "RhombusEnv", "TrackEnv"]
 
 
-class RhombusEnv(CDRAEnv):
+class _PaperPathEnv(CDRAEnv):
+    """CDRAEnv on one of the paper's paths, drawn at the env's control step."""
+
+    path: Callable[[float], np.ndarray]
+    """The path's reference at a control step (s): ``references.rhombus``, ``references.circle``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        params = ArmParams.from_any(kwargs.pop("params", None))
+        super().__init__(reference=type(self).path(params.control_dt), params=params, **kwargs)
+
+
+class RhombusEnv(_PaperPathEnv):
     __doc__ = (
         """The paper's rhombus (section 3.1): CDRA-Rhombus-v0.
 
@@ -35,12 +47,10 @@ class RhombusEnv(CDRAEnv):
         + DOC_HISTORY
     )
 
-    def __init__(self, **kwargs: Any) -> None:
-        params = ArmParams.from_any(kwargs.pop("params", None))
-        super().__init__(reference=refs.rhombus(params.control_dt), params=params, **kwargs)
+    path = staticmethod(refs.rhombus)
 
 
-class CircleEnv(CDRAEnv):
+class CircleEnv(_PaperPathEnv):
     __doc__ = (
         """The paper's circle (section 3.2): CDRA-Circle-v0.
 
@@ -59,9 +69,7 @@ class CircleEnv(CDRAEnv):
         + DOC_HISTORY
     )
 
-    def __init__(self, **kwargs: Any) -> None:
-        params = ArmParams.from_any(kwargs.pop("params", None))
-        super().__init__(reference=refs.circle(params.control_dt), params=params, **kwargs)
+    path = staticmethod(refs.circle)
 
 
 class TrackEnv(CDRAEnv):
