@@ -122,161 +122,175 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
     lines.append("")
     lines += _summary(data)
     if "randomized" in data:
-        d = data["randomized"]
-        res = d["results"]
-        lines += [
-            "## The Randomized world's leaderboard tasks",
-            "",
-            f"`cdra_gym.evaluation.run_task`, the board's protocol (env seed 0; held-out references of suite "
-            f"`{d['budget']['suite']}`, reference i on env seed i, so each meets its own plant); budget "
-            f"`{d['budget']['name']}`, git {d['git_revision'][:12]}, {d['date']}. Targets: "
-            f"{_fmt(TARGET_TASK)} m^2 on the rhombus and the circle (stretch {_fmt(STRETCH_TASK)}), "
-            f"{_fmt(TARGET_HELDOUT)} on every held-out reference. `board` is the published leaderboard's MSE. "
-            "The ms/step columns of this page were measured while the sections ran side by side on 2 CPUs shared "
-            "with other work: the time-per-step section, with the agents in lockstep, is the comparison.",
-            "",
-            "| agent | task | MSE (m^2) | target | board | max error (mm) | per held-out reference | ms/step median | on stop (s) | slack (s) | at slip (s) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for key, r in res.items():
-            task, name = key.split("|")
-            heldout = task.startswith(HELDOUT)
-            per = r.get("per_reference")
-            if heldout:
-                ok = per is not None and all(x <= TARGET_HELDOUT for x in per)
-            else:
-                ok = r["mse"] <= TARGET_TASK
-            verdict = "met" if ok else "missed"
-            lines.append(
-                f"| {name} | {task} | {_fmt(r['mse'])} | {verdict} | {_fmt(board.get((name, task)))} | "
-                f"{r['max_error_mm']:.1f} | {', '.join(_fmt(x) for x in per) if per else '-'} | "
-                f"{r['ms_per_step']:.2f} | {_fmt(r.get('time_on_stop_s'))} | {_fmt(r.get('time_slack_s'))} | "
-                f"{_fmt(r.get('time_at_slip_s'))} |"
-            )
-        lines.append("")
+        lines += _randomized(data["randomized"], board)
     if "track" in data:
-        d = data["track"]
-        lines += [
-            "## CDRA-Track-Randomized-v0",
-            "",
-            f"Seeds {', '.join(str(s) for s in d['budget']['track_seeds'])}: each a new plant and a new random "
-            f"reference ({_prov(d)}). `safeguard`: the step at which the agent's "
-            "safeguard took over, if it did.",
-            "",
-            "| seed | plant (payload kg, k N m/rad, c N m s/rad, backlash rad) | agent | MSE (m^2) | max error (mm) | safeguard |",
-            "|---|---|---|---|---|---|",
-        ]
-        for key, r in d["results"].items():
-            seed, name = key.split("|")
-            p = r["plant"]
-            plant = (
-                f"{p['payload_mass']:.2f}, {p['cable_stiffness']:.3g}, {p['cable_damping']:.3g}, {p['backlash']:.3f}"
-            )
-            fb = "-" if r.get("fallback_step") is None else f"step {r['fallback_step']}"
-            lines.append(f"| {seed} | {plant} | {name} | {_fmt(r['mse'])} | {r['max_error_mm']:.1f} | {fb} |")
-        lines.append("")
+        lines += _track(data["track"])
     if "corners" in data:
-        d = data["corners"]
-        res = d["results"]
-        lines += [
-            "## Fixed plants at the corners of the box",
-            "",
-            "Each corner's plant fixed (`params=`), env seed 0; `heldout` is the first held-out reference "
-            f"({_prov(d)}). Target as above: {_fmt(TARGET_TASK)} m^2 on the paper tasks, "
-            f"{_fmt(TARGET_HELDOUT)} on the reference.",
-            "",
-        ]
-        names = list(d["budget"]["corner_tasks"])
-        cols = [(n, t) for n in names for t in d["budget"]["corner_tasks"][n]]
-        lines.append(
-            "| corner | payload (kg) | k (N m/rad) | c (N m s/rad) | backlash (rad) | "
-            + " | ".join(f"{n} {t}" for n, t in cols)
-            + " |"
-        )
-        lines.append("|---" * (5 + len(cols)) + "|")
-        worst: dict[tuple[str, str], float] = {}
-        for i in sorted({int(k.split("|")[0]) for k in res}):
-            first = next(r for k, r in res.items() if k.split("|")[0] == str(i))
-            p = first["plant"]
-            cells = []
-            for n, t in cols:
-                r = res.get(f"{i}|{t}|{n}")
-                if r is None:
-                    cells.append("-")
-                    continue
-                worst[(n, t)] = max(worst.get((n, t), 0.0), r["mse"])
-                cells.append(_fmt(r["mse"]))
-            lines.append(
-                f"| {i} | {p['payload_mass']:g} | {p['cable_stiffness']:g} | {p['cable_damping']:g} | "
-                f"{p['backlash']:.3g} | " + " | ".join(cells) + " |"
-            )
-        lines += ["", "Worst corner per column:", ""]
-        for (n, t), w in worst.items():
-            target = TARGET_HELDOUT if t == HELDOUT else TARGET_TASK
-            lines.append(f"- {n}, {t}: {_fmt(w)} ({'met' if w <= target else 'missed'}: target {_fmt(target)})")
-        lines.append("")
-        lines += _estimate_section(data, rel)
+        lines += _corners(data["corners"], rel)
     if "worlds" in data:
-        d = data["worlds"]
-        lines += [
-            "## The other worlds",
-            "",
-            "`nn-mpc-adaptive` on the paper's world, Horizontal and SoftCable (where gravity is 0 it runs the "
-            "deadband NN-MPC, as `nn-mpc` does), beside the published board's `nn-mpc`; targets from docs/mpc.md "
-            f"(the paper tasks' issue targets, the horizontal world's, the robustness sweep's floor 1e-4 for the "
-            f"soft cable); {_prov(d)}.",
-            "",
-            "| task | nn-mpc-adaptive MSE | board nn-mpc MSE | target | verdict | max error (mm) | ms/step median |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for task, r in d["results"].items():
-            target = WORLD_TARGETS.get(task)
-            ref = board.get(("nn-mpc", task))
-            if target is not None:
-                verdict = "met" if r["mse"] <= target else "missed"
-            else:
-                verdict = "no worse" if ref is not None and r["mse"] <= 1.1 * ref else "worse" if ref else "-"
-            lines.append(
-                f"| {task} | {_fmt(r['mse'])} | {_fmt(ref)} | {_fmt(target)} | {verdict} | "
-                f"{r['max_error_mm']:.1f} | {r['ms_per_step']:.2f} |"
-            )
-        lines.append("")
+        lines += _worlds(data["worlds"], board)
     if "speed" in data:
-        d = data["speed"]
-        res = d["results"]
-        lines += [
-            "## Time per step",
-            "",
-            f"The agents in lockstep on copies of each Randomized paper task, {res['steps']} steps, alternating "
-            f"step by step (load average {res['load_average']:.1f} at the start on this machine's 2 CPUs; single "
-            f"runs, noisy; {_prov(d)}). Target: median <= {TARGET_MS:g} ms.",
-            "",
-            "| task | agent | median ms | p99 ms | max ms |",
-            "|---|---|---|---|---|",
-        ]
-        for key, r in res.items():
-            if "|" not in key:
-                continue
-            task, name = key.split("|")
-            lines.append(f"| {task} | {name} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} |")
-        lines.append("")
-    lines += [
-        "## Provenance",
+        lines += _speed(data["speed"])
+    lines += _provenance(data)
+    return "\n".join(lines)
+
+
+def _randomized(d: dict[str, Any], board: dict[tuple[str, str], float]) -> list[str]:
+    """The Randomized world's leaderboard tasks, beside the published board's MSE (``board``)."""
+    rows = []
+    for key, r in d["results"].items():
+        task, name = key.split("|")
+        heldout = task.startswith(HELDOUT)
+        per = r.get("per_reference")
+        if heldout:
+            ok = per is not None and all(x <= TARGET_HELDOUT for x in per)
+        else:
+            ok = r["mse"] <= TARGET_TASK
+        verdict = "met" if ok else "missed"
+        rows.append(
+            f"| {name} | {task} | {_fmt(r['mse'])} | {verdict} | {_fmt(board.get((name, task)))} | "
+            f"{r['max_error_mm']:.1f} | {', '.join(_fmt(x) for x in per) if per else '-'} | "
+            f"{r['ms_per_step']:.2f} | {_fmt(r.get('time_on_stop_s'))} | {_fmt(r.get('time_slack_s'))} | "
+            f"{_fmt(r.get('time_at_slip_s'))} |"
+        )
+    return _table_section(
+        "The Randomized world's leaderboard tasks",
+        f"`cdra_gym.evaluation.run_task`, the board's protocol (env seed 0; held-out references of suite "
+        f"`{d['budget']['suite']}`, reference i on env seed i, so each meets its own plant); {_prov(d)}. Targets: "
+        f"{_fmt(TARGET_TASK)} m^2 on the rhombus and the circle (stretch {_fmt(STRETCH_TASK)}), "
+        f"{_fmt(TARGET_HELDOUT)} on every held-out reference. `board` is the published leaderboard's MSE. "
+        "The ms/step columns of this page were measured while the sections ran side by side on 2 CPUs shared "
+        "with other work: the time-per-step section, with the agents in lockstep, is the comparison.",
+        "| agent | task | MSE (m^2) | target | board | max error (mm) | per held-out reference | ms/step median | on stop (s) | slack (s) | at slip (s) |",
+        rows,
+    )
+
+
+def _track(d: dict[str, Any]) -> list[str]:
+    """CDRA-Track-Randomized-v0, seed by seed."""
+    rows = []
+    for key, r in d["results"].items():
+        seed, name = key.split("|")
+        p = r["plant"]
+        plant = f"{p['payload_mass']:.2f}, {p['cable_stiffness']:.3g}, {p['cable_damping']:.3g}, {p['backlash']:.3f}"
+        fb = "-" if r.get("fallback_step") is None else f"step {r['fallback_step']}"
+        rows.append(f"| {seed} | {plant} | {name} | {_fmt(r['mse'])} | {r['max_error_mm']:.1f} | {fb} |")
+    return _table_section(
+        "CDRA-Track-Randomized-v0",
+        f"Seeds {', '.join(str(s) for s in d['budget']['track_seeds'])}: each a new plant and a new random "
+        f"reference ({_prov(d)}). `safeguard`: the step at which the agent's safeguard took over, if it did.",
+        "| seed | plant (payload kg, k N m/rad, c N m s/rad, backlash rad) | agent | MSE (m^2) | max error (mm) | safeguard |",
+        rows,
+    )
+
+
+def _corners(d: dict[str, Any], rel: str) -> list[str]:
+    """The fixed plants at the box's corners, then their estimates (``_estimate_section``)."""
+    res = d["results"]
+    lines = [
+        "## Fixed plants at the corners of the box",
         "",
+        "Each corner's plant fixed (`params=`), env seed 0; `heldout` is the first held-out reference "
+        f"({_prov(d)}). Target as above: {_fmt(TARGET_TASK)} m^2 on the paper tasks, "
+        f"{_fmt(TARGET_HELDOUT)} on the reference.",
+        "",
+    ]
+    names = list(d["budget"]["corner_tasks"])
+    cols = [(n, t) for n in names for t in d["budget"]["corner_tasks"][n]]
+    lines.append(
+        "| corner | payload (kg) | k (N m/rad) | c (N m s/rad) | backlash (rad) | "
+        + " | ".join(f"{n} {t}" for n, t in cols)
+        + " |"
+    )
+    lines.append("|---" * (5 + len(cols)) + "|")
+    worst: dict[tuple[str, str], float] = {}
+    for i in sorted({int(k.split("|")[0]) for k in res}):
+        first = next(r for k, r in res.items() if k.split("|")[0] == str(i))
+        p = first["plant"]
+        cells = []
+        for n, t in cols:
+            r = res.get(f"{i}|{t}|{n}")
+            if r is None:
+                cells.append("-")
+                continue
+            worst[(n, t)] = max(worst.get((n, t), 0.0), r["mse"])
+            cells.append(_fmt(r["mse"]))
+        lines.append(
+            f"| {i} | {p['payload_mass']:g} | {p['cable_stiffness']:g} | {p['cable_damping']:g} | "
+            f"{p['backlash']:.3g} | " + " | ".join(cells) + " |"
+        )
+    lines += ["", "Worst corner per column:", ""]
+    for (n, t), w in worst.items():
+        target = TARGET_HELDOUT if t == HELDOUT else TARGET_TASK
+        lines.append(f"- {n}, {t}: {_fmt(w)} ({'met' if w <= target else 'missed'}: target {_fmt(target)})")
+    lines.append("")
+    return lines + _estimate_section(d, rel)
+
+
+def _worlds(d: dict[str, Any], board: dict[tuple[str, str], float]) -> list[str]:
+    """The other worlds, beside the published board's ``nn-mpc`` (``board``)."""
+    rows = []
+    for task, r in d["results"].items():
+        target = WORLD_TARGETS.get(task)
+        ref = board.get(("nn-mpc", task))
+        if target is not None:
+            verdict = "met" if r["mse"] <= target else "missed"
+        else:
+            verdict = "no worse" if ref is not None and r["mse"] <= 1.1 * ref else "worse" if ref else "-"
+        rows.append(
+            f"| {task} | {_fmt(r['mse'])} | {_fmt(ref)} | {_fmt(target)} | {verdict} | "
+            f"{r['max_error_mm']:.1f} | {r['ms_per_step']:.2f} |"
+        )
+    return _table_section(
+        "The other worlds",
+        "`nn-mpc-adaptive` on the paper's world, Horizontal and SoftCable (where gravity is 0 it runs the "
+        "deadband NN-MPC, as `nn-mpc` does), beside the published board's `nn-mpc`; targets from docs/mpc.md "
+        f"(the paper tasks' issue targets, the horizontal world's, the robustness sweep's floor 1e-4 for the "
+        f"soft cable); {_prov(d)}.",
+        "| task | nn-mpc-adaptive MSE | board nn-mpc MSE | target | verdict | max error (mm) | ms/step median |",
+        rows,
+    )
+
+
+def _speed(d: dict[str, Any]) -> list[str]:
+    """The time per step, the agents in lockstep."""
+    res = d["results"]
+    rows = []
+    for key, r in res.items():
+        if "|" not in key:
+            continue
+        task, name = key.split("|")
+        rows.append(f"| {task} | {name} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} |")
+    return _table_section(
+        "Time per step",
+        f"The agents in lockstep on copies of each Randomized paper task, {res['steps']} steps, alternating "
+        f"step by step (load average {res['load_average']:.1f} at the start on this machine's 2 CPUs; single "
+        f"runs, noisy; {_prov(d)}). Target: median <= {TARGET_MS:g} ms.",
+        "| task | agent | median ms | p99 ms | max ms |",
+        rows,
+    )
+
+
+def _provenance(data: dict[str, Any]) -> list[str]:
+    """Each file of the results dir with the revision, date and wall time of its measurement."""
+    return _table_section(
+        "Provenance",
         "Each file of the results dir: the git revision whose code measured it, the date and wall time "
         "(a later part's rows replace an earlier one's of the same key).",
-        "",
         "| file | rows | git | date | wall time (s) |",
-        "|---|---|---|---|---|",
-    ]
-    for sec in data.values():
-        for part in sec.get("parts", []):
-            lines.append(
-                f"| `{part['file']}` | {part['rows']} | {part['git_revision'][:12]} | {part['date']} | "
-                f"{part['wall_time_s']:.0f} |"
-            )
-    lines.append("")
-    return "\n".join(lines)
+        [
+            f"| `{part['file']}` | {part['rows']} | {part['git_revision'][:12]} | {part['date']} | "
+            f"{part['wall_time_s']:.0f} |"
+            for sec in data.values()
+            for part in sec.get("parts", [])
+        ],
+    )
+
+
+def _table_section(title: str, intro: str, header: str, rows: list[str]) -> list[str]:
+    """A section of the page: its heading, its paragraph, then its table (``header``, its first line)
+    with ``rows``, and a blank line."""
+    return [f"## {title}", "", intro, "", header, "|---" * (header.count("|") - 1) + "|", *rows, ""]
 
 
 def _worst(data: dict[str, Any], agent: str, heldout: bool) -> tuple[float, str] | None:
@@ -319,22 +333,18 @@ def _summary(data: dict[str, Any]) -> list[str]:
         rows.append(f"| {agent} | {cell(paper, TARGET_TASK)} | {cell(ref, TARGET_HELDOUT)} |")
     if not rows:
         return []
-    return [
-        "## Against the targets",
-        "",
+    return _table_section(
+        "Against the targets",
         f"The worst MSE over every Randomized plant measured below (the leaderboard tasks, the Track-Randomized "
         f"seeds, the 16 corners; an agent is scored where it ran): targets {_fmt(TARGET_TASK)} m^2 on the "
         f"paper tasks and {_fmt(TARGET_HELDOUT)} on each random reference, for every draw.",
-        "",
         "| agent | worst paper task | worst random reference |",
-        "|---|---|---|",
-        *rows,
-        "",
-    ]
+        rows,
+    )
 
 
-def _estimate_section(data: dict[str, Any], rel: str) -> list[str]:
-    res = data["corners"]["results"]
+def _estimate_section(d: dict[str, Any], rel: str) -> list[str]:
+    res = d["results"]
     rows = [(k, r) for k, r in res.items() if k.endswith("|nn-mpc-adaptive") and r.get("estimates")]
     if not rows:
         return []
