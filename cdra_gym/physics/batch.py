@@ -25,6 +25,22 @@ from cdra_gym.physics.sim import FUNCTIONS, ArmSim, ArmState
 __all__ = ["ArmBatch"]
 
 
+def _columns(start: int, n: int, doc: str) -> property:
+    """A property of ``ArmBatch``: a copy of the state's columns ``start:start + n``, one row per arm."""
+    return property(lambda self: self._states[:, start : start + n].copy(), doc=doc)
+
+
+def _joints(start: int, doc: str) -> property:
+    """A property of ``ArmBatch``: the joints' values from the links' absolute ones in the state's
+    columns ``start:start + 3`` (each link's less the one before)."""
+
+    def joints(self: ArmBatch) -> np.ndarray:
+        a = self._states[:, start : start + 3]
+        return np.stack([a[:, 0], a[:, 1] - a[:, 0], a[:, 2] - a[:, 1]], axis=1)
+
+    return property(joints, doc=doc)
+
+
 class ArmBatch:
     """N plants, each with its own ``ArmParams`` and start, stepped together.
 
@@ -95,35 +111,13 @@ class ArmBatch:
         """Arm i's state (``ArmSim.state``)."""
         return self.arms[i].state()
 
-    @property
-    def time(self) -> np.ndarray:
-        return self._states[:, S_TIME].copy()
-
-    @property
-    def ee_pos(self) -> np.ndarray:
-        return self._states[:, S_EE : S_EE + 2].copy()
-
-    @property
-    def link_angles(self) -> np.ndarray:
-        return self._states[:, S_PHI : S_PHI + 3].copy()
-
-    @property
-    def joint_angles(self) -> np.ndarray:
-        phi = self._states[:, S_PHI : S_PHI + 3]
-        return np.stack([phi[:, 0], phi[:, 1] - phi[:, 0], phi[:, 2] - phi[:, 1]], axis=1)
-
-    @property
-    def joint_velocities(self) -> np.ndarray:
-        w = self._states[:, S_OMEGA : S_OMEGA + 3]
-        return np.stack([w[:, 0], w[:, 1] - w[:, 0], w[:, 2] - w[:, 1]], axis=1)
-
-    @property
-    def pulley_angles(self) -> np.ndarray:
-        return self._states[:, S_PULLEY : S_PULLEY + 3].copy()
-
-    @property
-    def pulley_velocities(self) -> np.ndarray:
-        return self._states[:, S_PULLEY_VEL : S_PULLEY_VEL + 3].copy()
+    time = property(lambda self: self._states[:, S_TIME].copy(), doc="(N,) simulated time, s.")
+    ee_pos = _columns(S_EE, 2, "(N, 2) end-effector positions, m.")
+    link_angles = _columns(S_PHI, 3, "(N, 3) absolute link angles, rad.")
+    joint_angles = _joints(S_PHI, "(N, 3) joint angles (each link's angle to the one before), rad.")
+    joint_velocities = _joints(S_OMEGA, "(N, 3) joint velocities, rad/s.")
+    pulley_angles = _columns(S_PULLEY, 3, "(N, 3) pulley angles, rad.")
+    pulley_velocities = _columns(S_PULLEY_VEL, 3, "(N, 3) pulley velocities, rad/s.")
 
     @property
     def cable_tension(self) -> np.ndarray:
