@@ -132,28 +132,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+_LEAST = {
+    "seed": 0,
+    "heldout": 1,
+    "max_epochs": 1,
+    "adam_epochs": 1,
+    "na": 1,
+    "dyn_hidden": 1,
+    "dyn_iters": 1,
+    "window": 1,
+    "db_hidden": 1,
+    "db_iters": 0,
+    "db_window": 1,
+    "replay_steps": 0,
+    "diagnostics": 0,
+    "threads": 1,
+}
+"""The least value of each whole-number flag, by its dest (``--replay-steps`` may also be left out)."""
+
+
 def _bad_flag(args: argparse.Namespace) -> str | None:
     """What is wrong with the run's flags, naming the flag, or None: every value the stages would
     refuse (or silently read as another) is caught here, before any data are generated."""
-    whole = {
-        "--seed": (args.seed, 0),
-        "--heldout": (args.heldout, 1),
-        "--max-epochs": (args.max_epochs, 1),
-        "--adam-epochs": (args.adam_epochs, 1),
-        "--na": (args.na, 1),
-        "--dyn-hidden": (args.dyn_hidden, 1),
-        "--dyn-iters": (args.dyn_iters, 1),
-        "--window": (args.window, 1),
-        "--db-hidden": (args.db_hidden, 1),
-        "--db-iters": (args.db_iters, 0),
-        "--db-window": (args.db_window, 1),
-        "--replay-steps": (0 if args.replay_steps is None else args.replay_steps, 0),
-        "--diagnostics": (args.diagnostics, 0),
-        "--threads": (args.threads, 1),
-    }
-    for flag, (value, least) in whole.items():
-        if value < least:
-            return f"{flag} must be >= {least}, got {value}"
+    for dest, least in _LEAST.items():
+        value = getattr(args, dest)
+        if value is not None and value < least:
+            return f"--{dest.replace('_', '-')} must be >= {least}, got {value}"
     if args.records < args.heldout + 2:
         return f"--records must be at least --heldout + 2 = {args.heldout + 2} (got {args.records})"
     if args.nb < args.na + 1:
