@@ -13,7 +13,6 @@ PAGE and its data in mpc/ beside it instead, and nothing else.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks import stored
 from benchmarks.pages import replace_text
 from benchmarks.reports.mpc import SPEED, page_text, render_speed
 from cdra_gym.tasks import PAPER_TASKS
@@ -189,11 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--doc {args.doc} is a directory: name the page to write (e.g. {args.doc / 'mpc.md'})")
     if args.render_only and not path.is_file():
         ap.error(f"--render-only: no {path} beside --doc {args.doc} to render from")
-    if args.render_only:
-        data = json.loads(path.read_text())
-    else:
-        data = measure(args.tasks, args.steps)
-        replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
+    data = stored.load_or_measure(path, lambda: measure(args.tasks, args.steps), args.render_only)
     replace_text(args.doc, page_text(data_dir(args.doc)))
     print(render_speed(data))
     return 0

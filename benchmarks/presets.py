@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import numpy as np
 
 import agents
 import cdra_gym
+from benchmarks import stored
 from benchmarks.pages import replace_text
 from benchmarks.reports.presets import render
 from cdra_gym.envs.presets import WORLDS, env_id
@@ -175,11 +175,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--steps must be >= 1, got {args.steps}")
     if args.render_only and not path.is_file():
         parser.error(f"--render-only: no {path} in --out {args.out} to render from")
-    if args.render_only:
-        data = json.loads(path.read_text())
-    else:
-        data = measure(args.steps)
-        replace_text(path, json.dumps(data, indent=1) + "\n")  # the data, then the page rendered from them
+    data = stored.load_or_measure(path, lambda: measure(args.steps), args.render_only)
     replace_text(args.out / "presets.md", render(data))
 
 

@@ -42,6 +42,19 @@ def write(page: Path, measure: Callable[[], dict], render: Callable[[dict], str]
     return data
 
 
+def load_or_measure(path: Path, measure: Callable[[], dict], render_only: bool) -> dict:
+    """The data stored at ``path`` (``render_only``), or ``measure()``'s, stored at ``path`` before
+    the caller renders its page from them (for a page rendered from more than ``path``; one page
+    from its own JSON alone is ``write``)."""
+    from benchmarks.pages import replace_text
+
+    if render_only:
+        return json.loads(path.read_text())
+    data = measure()
+    replace_text(path, json.dumps(data, indent=1) + "\n")
+    return data
+
+
 def add_arguments(parser: argparse.ArgumentParser, page: str) -> None:
     """The options every page script takes: ``--out`` (the page, default ``page``) and ``--render-only``."""
     parser.add_argument(
