@@ -267,6 +267,17 @@ class InverseDeadband:
         self.side: np.ndarray | None = None
         self.half = np.full(3, self.params.backlash / 2)
 
+    def start_at_rest(self, joint_angles: np.ndarray, pulley_angles: np.ndarray) -> None:
+        """Take each loaded cable's half backlash from the deflection of an arm at rest on its
+        cables, as the envs start it (on the loaded edge of each deadband, unstretched): before the
+        first step no cable has pulled yet, and ``params.backlash / 2`` of a plant with less play
+        would put every edge far past its link (a pulley step at its rate limit). A link that
+        gravity does not load keeps ``params``' value."""
+        q = np.asarray(joint_angles, dtype=float)
+        deflection = np.abs(np.asarray(pulley_angles, dtype=float) - absolute_angles(q))
+        loaded = np.abs(gravity_torques(q, self.params)) > self.load_threshold
+        self.half = np.where(loaded, deflection, self.half)
+
     def command(
         self,
         joint_angles: np.ndarray,
@@ -346,6 +357,8 @@ class BacklashAgent:
         if self._env is None:
             raise RuntimeError("call reset(env) before act()")
         k = int(info["step"]) + 1
+        if self.law.side is None:
+            self.law.start_at_rest(info["joint_angles"], info["pulley_angles"])
         u = self.law.command(
             info["joint_angles"],
             info["joint_velocities"],

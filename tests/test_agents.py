@@ -103,6 +103,19 @@ def test_ikbc_holds_the_loaded_side_under_gravity():
     assert run_episode(env, BacklashAgent(), seed=0).metrics()["mse"] < 1e-6
 
 
+def test_ikbc_takes_the_play_of_the_plant_it_starts_on():
+    """On a plant with less play than its nominal model (a drawn backlash of 0.064 rad against
+    pi/3), ik-bc takes each loaded cable's half backlash from the arm at rest before its first step:
+    no pulley step at the rate limit, no slip, and the rhombus's own start error (43 mm on the paper's
+    plant) instead of an arm thrown 1.6 m off its path."""
+    env = gym.make("CDRA-Rhombus-v0", randomize={"backlash": (0.0, 0.1)})
+    ep = run_episode(env, BacklashAgent(), seed=0, max_steps=200)
+    assert env.unwrapped.params.backlash < 0.1 < env.unwrapped.base_params.backlash
+    assert np.abs(ep.actions[0]).max() < 0.2
+    assert not ep.cable_at_slip.any()
+    assert np.linalg.norm(ep.ee_pos - ep.ref_pos, axis=1).max() < 0.05
+
+
 def test_ikbc_rejects_bad_settings_and_unmeasured_links():
     with pytest.raises(ValueError, match="landing"):
         BacklashAgent(landing=1.0)
