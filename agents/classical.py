@@ -18,15 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cdra_gym.physics import (
-    ArmParams,
-    absolute_angles,
-    forward_kinematics,
-    gravity_torques,
-    holding_pulley_angles,
-    inverse_kinematics,
-    jacobian,
-)
+from cdra_gym.physics import ArmParams, kinematics
 
 
 def unwrapped_cdra(env: gym.Env) -> Any:
@@ -133,11 +125,11 @@ class IKPIAgent:
         self._q = self._solve_ik(ref[min(t + 1, len(ref) - 1)])
         # the PI correction enters through damped least squares, well-posed at the stretched
         # (singular) home pose where a Cartesian target offset would leave the workspace
-        jac = jacobian(self._q, p)
+        jac = kinematics.jacobian(self._q, p)
         correction = self.kp * err + self.ki * self._integral
         dq = jac.T @ np.linalg.solve(jac @ jac.T + self.damping**2 * np.eye(2), correction)
         q = np.clip(self._q + dq, -p.joint_limit, p.joint_limit)
-        u = holding_pulley_angles(q, p)
+        u = kinematics.holding_pulley_angles(q, p)
         pulley = np.asarray(info["pulley_angles"], dtype=float)
         step = self.max_rate * p.pulley_rate_limit
         move = np.clip(u - pulley, -step, step)
@@ -156,10 +148,10 @@ def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarra
     q = np.asarray(q, dtype=float).copy()
     lim = params.joint_limit
     for _ in range(50):
-        e = target - forward_kinematics(q, params)
+        e = target - kinematics.forward_kinematics(q, params)
         if float(e @ e) < 1e-20:
             break
-        jac = jacobian(q, params)
+        jac = kinematics.jacobian(q, params)
         q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
     return q
 
@@ -180,18 +172,18 @@ class JointPath:
         self.reference = np.asarray(reference, dtype=float)
         self.params = params
         if start is None:
-            self._q = inverse_kinematics(self.reference[0], params)
+            self._q = kinematics.inverse_kinematics(self.reference[0], params)
         else:
             lim = params.joint_limit
             self._q = follow_ik(np.clip(np.asarray(start, dtype=float), -lim, lim), self.reference[0], params)
-        self._phi = [absolute_angles(self._q)]
+        self._phi = [kinematics.absolute_angles(self._q)]
 
     def angles(self, k: int) -> np.ndarray:
         """phi at reference index k (clipped to the reference), rad."""
         k = min(max(int(k), 0), len(self.reference) - 1)
         while len(self._phi) <= k:
             self._q = follow_ik(self._q, self.reference[len(self._phi)], self.params)
-            self._phi.append(absolute_angles(self._q))
+            self._phi.append(kinematics.absolute_angles(self._q))
         return self._phi[k]
 
     def speeds(self, k: int) -> np.ndarray:
@@ -285,8 +277,8 @@ class InverseDeadband:
                 "the inverse deadband needs measured link angles and speeds; this plant does not model them"
             )
         p = self.params
-        phi = absolute_angles(q)
-        w = absolute_angles(joint_velocities)  # absolute link speeds: the same linear map
+        phi = kinematics.absolute_angles(q)
+        w = kinematics.absolute_angles(joint_velocities)  # absolute link speeds: the same linear map
         u = np.asarray(pulley_angles, dtype=float)
         tension = np.asarray(cable_tension, dtype=float)
         if self.side is None:
@@ -298,7 +290,7 @@ class InverseDeadband:
         w_des = np.asarray(w_ref, dtype=float) + self.gain * (np.asarray(phi_ref, dtype=float) - phi)
 
         new = np.where(s * (w - w_des) > self.speed_tolerance, -s, s)
-        load = gravity_torques(q, p)
+        load = kinematics.gravity_torques(q, p)
         new = np.where(np.abs(load) > self.load_threshold, np.where(load > 0, -1.0, 1.0), new)
         # a cable changes sides only once its edge is in contact (an approach runs to its end)
         in_contact = s * (phi - (u - s * self.half)) <= 2 * self.contact_gap

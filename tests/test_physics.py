@@ -9,16 +9,7 @@ import numpy as np
 import pytest
 
 import cdra_gym  # noqa: F401
-from cdra_gym.physics import (
-    ArmParams,
-    ArmSim,
-    absolute_angles,
-    forward_kinematics,
-    gravity_torques,
-    holding_pulley_angles,
-    inverse_kinematics,
-    jacobian,
-)
+from cdra_gym.physics import ArmParams, ArmSim, kinematics
 
 # ---------------------------------------------------------------- parameters
 
@@ -56,25 +47,26 @@ def test_jacobian_matches_finite_differences():
     for j in range(3):
         dq = np.zeros(3)
         dq[j] = 1e-6
-        num[:, j] = (forward_kinematics(q + dq) - forward_kinematics(q - dq)) / 2e-6
-    np.testing.assert_allclose(jacobian(q), num, atol=1e-8)
+        num[:, j] = (kinematics.forward_kinematics(q + dq) - kinematics.forward_kinematics(q - dq)) / 2e-6
+    np.testing.assert_allclose(kinematics.jacobian(q), num, atol=1e-8)
 
 
 def test_inverse_kinematics_round_trip_and_refuses_unreachable():
     for target in ([1.4, 0.4], [1.2, 0.0], [1.45, -0.15]):
-        q = inverse_kinematics(np.array(target))
+        q = kinematics.inverse_kinematics(np.array(target))
         assert np.all(np.abs(q) <= ArmParams().joint_limit + 1e-12)
-        np.testing.assert_allclose(forward_kinematics(q), target, atol=1e-8)
+        np.testing.assert_allclose(kinematics.forward_kinematics(q), target, atol=1e-8)
     with pytest.raises(ValueError, match="outside the workspace"):
-        inverse_kinematics(np.array([3.0, 0.0]))
+        kinematics.inverse_kinematics(np.array([3.0, 0.0]))
 
 
 def test_inverse_kinematics_reaches_every_reachable_point():
     # points drawn as the forward kinematics of joint angles within the limits, up to the limits
     lim = ArmParams().joint_limit
     for q in np.random.default_rng(7).uniform(-lim, lim, (400, 3)):
-        target = forward_kinematics(q)
-        np.testing.assert_allclose(forward_kinematics(inverse_kinematics(target)), target, atol=1e-6)
+        target = kinematics.forward_kinematics(q)
+        reached = kinematics.forward_kinematics(kinematics.inverse_kinematics(target))
+        np.testing.assert_allclose(reached, target, atol=1e-6)
 
 
 # ---------------------------------------------------------------- chain integrity and limits
@@ -100,7 +92,7 @@ def test_chain_holds_under_adversarial_actions(mode, gravity):
             a = np.array([-1.0, 1.0, -1.0]) if mode == "rate" else np.array([1.0, 1.0, 1.0])
         _, _, _, _, info = env.step(a)
         assert np.all(np.isfinite(info["ee_pos"])) and np.all(np.isfinite(info["joint_velocities"]))
-        fk = forward_kinematics(info["joint_angles"], env.params)
+        fk = kinematics.forward_kinematics(info["joint_angles"], env.params)
         worst_fk = max(worst_fk, float(np.linalg.norm(info["ee_pos"] - fk)))
         worst_q = max(worst_q, float(np.abs(info["joint_angles"]).max()))
         # the pivots coincide: each link's near end sits on the previous link's far end
@@ -143,14 +135,14 @@ def test_zero_backlash_pulley_holds_its_link():
 def test_arm_held_by_its_pulleys_rests_where_statics_says():
     p = ArmParams()
     q = np.array([0.3, -0.2, 0.4])
-    u = holding_pulley_angles(q, p) + np.array([0.05, -0.05, 0.02])
+    u = kinematics.holding_pulley_angles(q, p) + np.array([0.05, -0.05, 0.02])
     sim = ArmSim(p, joint_angles=q, pulley_angles=u)
     for _ in range(1000):
         s = sim.step(u)
     # each link hangs on the lower edge of its deadband, and the cables carry the static load
     np.testing.assert_allclose(s.link_angles, u - p.backlash / 2, atol=2e-4)
     assert np.abs(s.joint_velocities).max() < 1e-6
-    expected = -gravity_torques(s.joint_angles, p) / p.pulley_radius
+    expected = -kinematics.gravity_torques(s.joint_angles, p) / p.pulley_radius
     np.testing.assert_allclose(s.cable_tension, expected, rtol=1e-3)
 
 
@@ -179,7 +171,7 @@ def test_energy_never_rises_with_pulleys_held():
             p = ArmParams(gravity=gravity)
             q0 = rng.uniform(-0.5, 0.5, 3)
             # pulleys off-centre and fast links: the cables catch them hard
-            u = absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
+            u = kinematics.absolute_angles(q0) + rng.uniform(-0.5, 0.5, 3)
             sim = ArmSim(p, joint_angles=q0, pulley_angles=u, joint_velocities=rng.uniform(-5, 5, 3))
             e0 = e = sim.mechanical_energy()
             ke0 = sim.kinetic_energy()
@@ -202,8 +194,8 @@ def test_path_holding_angles_follows_the_path_and_marks_what_it_cannot_reach():
     q, u = path_holding_angles(points, p, strict=True)
     assert np.isnan(q[2]).all() and np.isnan(u[2]).all()
     reached = [0, 1, 3]
-    np.testing.assert_allclose(forward_kinematics(q[reached], p), points[reached], atol=1e-6)
+    np.testing.assert_allclose(kinematics.forward_kinematics(q[reached], p), points[reached], atol=1e-6)
     for i in reached:
-        np.testing.assert_array_equal(u[i], holding_pulley_angles(q[i], p))
+        np.testing.assert_array_equal(u[i], kinematics.holding_pulley_angles(q[i], p))
     q_closest, _ = path_holding_angles(points, p)
     assert np.all(np.isfinite(q_closest)) and np.abs(q_closest[2]).max() <= p.joint_limit
