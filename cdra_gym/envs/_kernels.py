@@ -16,28 +16,9 @@ import math
 import numba
 import numpy as np
 
-from cdra_gym.physics import _jitcache
+from cdra_gym.physics import _jitcache, kernels
 from cdra_gym.physics.actuation import ACTION_MODES, target_of
-from cdra_gym.physics.kernels import (
-    C_DT,
-    C_LIM,
-    C_RANGE,
-    C_RATE,
-    N_SCRATCH,
-    S_CABLE,
-    S_EE,
-    S_OMEGA,
-    S_PHI,
-    S_PULLED,
-    S_PULLEY,
-    S_PULLEY_VEL,
-    S_PUSHED,
-    S_SLIPPED,
-    begin_step,
-    end_step,
-    new_work,
-    step_grouped,
-)
+from cdra_gym.physics.kernels import begin_step, end_step, new_work, step_grouped
 from cdra_gym.physics.sim import JOINT_STOP_TOLERANCE
 
 MODE_CODES = {mode: i for i, mode in enumerate(ACTION_MODES)}
@@ -70,7 +51,7 @@ def observe(st, tf, ti, ref, high, offsets, obs):
     NaN (an entry the plant does not model) becomes 0, then every entry is clipped to its bound."""
     n = ti[I_LEN]
     t = min(ti[I_T], n - 1)
-    ex, ey = st[S_EE], st[S_EE + 1]
+    ex, ey = st[kernels.S_EE], st[kernels.S_EE + 1]
     rx, ry = ref[t, 0], ref[t, 1]
     _put(obs, high, 0, ex)
     _put(obs, high, 1, ey)
@@ -84,12 +65,12 @@ def observe(st, tf, ti, ref, high, offsets, obs):
         _put(obs, high, k, ref[m, 0] - ex)
         _put(obs, high, k + 1, ref[m, 1] - ey)
         k += 2
-    pa, pb, pc = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
-    wa, wb, wc = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
+    pa, pb, pc = st[kernels.S_PHI], st[kernels.S_PHI + 1], st[kernels.S_PHI + 2]
+    wa, wb, wc = st[kernels.S_OMEGA], st[kernels.S_OMEGA + 1], st[kernels.S_OMEGA + 2]
     for i in range(3):
-        _put(obs, high, k + i, st[S_PULLEY + i])
-        _put(obs, high, k + 3 + i, st[S_PULLEY_VEL + i])
-        _put(obs, high, k + 12 + i, st[S_PULLEY + i] - st[S_PHI + i])
+        _put(obs, high, k + i, st[kernels.S_PULLEY + i])
+        _put(obs, high, k + 3 + i, st[kernels.S_PULLEY_VEL + i])
+        _put(obs, high, k + 12 + i, st[kernels.S_PULLEY + i] - st[kernels.S_PHI + i])
     _put(obs, high, k + 6, pa)
     _put(obs, high, k + 7, pb - pa)
     _put(obs, high, k + 8, pc - pb)
@@ -103,7 +84,7 @@ def reward_terms(st, tf, ti, ref, a, out):
     """reward_track = -tracking_weight ||r_t - ee||, reward_smooth = -smooth_weight ||a - a_prev||^2
     (the Rewards section of CDRAEnv), at the arm's present step; returns the tracking error."""
     t = ti[I_T]
-    ex, ey = ref[t, 0] - st[S_EE], ref[t, 1] - st[S_EE + 1]
+    ex, ey = ref[t, 0] - st[kernels.S_EE], ref[t, 1] - st[kernels.S_EE + 1]
     err = math.hypot(ex, ey)
     d0, d1, d2 = a[0] - tf[T_PREV], a[1] - tf[T_PREV + 1], a[2] - tf[T_PREV + 2]
     track = -tf[T_TRACK_W] * err
@@ -117,26 +98,26 @@ def info_row(st, cst, tf, ti, ref, info):
     """What ``info`` reports (CDRAEnv's Info section), from the arm's state row."""
     n = ti[I_LEN]
     t = min(ti[I_T], n - 1)
-    info[I_EE], info[I_EE + 1] = st[S_EE], st[S_EE + 1]
+    info[I_EE], info[I_EE + 1] = st[kernels.S_EE], st[kernels.S_EE + 1]
     info[I_REF], info[I_REF + 1] = ref[t, 0], ref[t, 1]
-    info[I_ERR] = math.hypot(ref[t, 0] - st[S_EE], ref[t, 1] - st[S_EE + 1])
-    pa, pb, pc = st[S_PHI], st[S_PHI + 1], st[S_PHI + 2]
-    wa, wb, wc = st[S_OMEGA], st[S_OMEGA + 1], st[S_OMEGA + 2]
+    info[I_ERR] = math.hypot(ref[t, 0] - st[kernels.S_EE], ref[t, 1] - st[kernels.S_EE + 1])
+    pa, pb, pc = st[kernels.S_PHI], st[kernels.S_PHI + 1], st[kernels.S_PHI + 2]
+    wa, wb, wc = st[kernels.S_OMEGA], st[kernels.S_OMEGA + 1], st[kernels.S_OMEGA + 2]
     info[I_JOINT], info[I_JOINT + 1], info[I_JOINT + 2] = pa, pb - pa, pc - pb
     info[I_JVEL], info[I_JVEL + 1], info[I_JVEL + 2] = wa, wb - wa, wc - wb
-    lim = cst[C_LIM] - JOINT_STOP_TOLERANCE
+    lim = cst[kernels.C_LIM] - JOINT_STOP_TOLERANCE
     for i in range(3):
-        info[I_PULLEY + i] = st[S_PULLEY + i]
-        info[I_LINK + i] = st[S_PHI + i]
-        info[I_TENSION + i] = st[S_CABLE + i] / tf[T_RADIUS]
+        info[I_PULLEY + i] = st[kernels.S_PULLEY + i]
+        info[I_LINK + i] = st[kernels.S_PHI + i]
+        info[I_TENSION + i] = st[kernels.S_CABLE + i] / tf[T_RADIUS]
         q = info[I_JOINT + i]
-        info[I_ON_STOP + i] = 1.0 if st[S_PUSHED + i] != 0.0 or abs(q) >= lim else 0.0
-        info[I_SLACK + i] = 1.0 if st[S_PULLED + i] == 0.0 else 0.0
-        info[I_SLIP + i] = 1.0 if st[S_SLIPPED + i] != 0.0 else 0.0
+        info[I_ON_STOP + i] = 1.0 if st[kernels.S_PUSHED + i] != 0.0 or abs(q) >= lim else 0.0
+        info[I_SLACK + i] = 1.0 if st[kernels.S_PULLED + i] == 0.0 else 0.0
+        info[I_SLIP + i] = 1.0 if st[kernels.S_SLIPPED + i] != 0.0 else 0.0
 
 
-SC_ACTION = N_SCRATCH - 6
-SC_BEFORE = N_SCRATCH - 3
+SC_ACTION = kernels.N_SCRATCH - 6
+SC_BEFORE = kernels.N_SCRATCH - 3
 
 
 @numba.njit(cache=True)
@@ -167,9 +148,16 @@ def env_step(
             x = np.float64(actions[k, j])
             a = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
             sc[SC_ACTION + j] = a
-            sc[SC_BEFORE + j] = st[S_PULLEY + j]
+            sc[SC_BEFORE + j] = st[kernels.S_PULLEY + j]
             target[j] = target_of(
-                a, mode, st[S_PULLEY + j], f[T_SPEED + j], cst[C_RATE], cst[C_RANGE], cst[C_DT], f[T_ACCEL]
+                a,
+                mode,
+                st[kernels.S_PULLEY + j],
+                f[T_SPEED + j],
+                cst[kernels.C_RATE],
+                cst[kernels.C_RANGE],
+                cst[kernels.C_DT],
+                f[T_ACCEL],
             )
             f[T_TARGET + j] = target[j]
         begin_step(st, cst, target, sc)
@@ -183,7 +171,7 @@ def env_step(
         if end_step(fn, ptrs[k], cst, st, sc) and diverged < 0:
             diverged = k
         for j in range(3):
-            f[T_SPEED + j] = (st[S_PULLEY + j] - sc[SC_BEFORE + j]) / cst[C_DT]
+            f[T_SPEED + j] = (st[kernels.S_PULLEY + j] - sc[SC_BEFORE + j]) / cst[kernels.C_DT]
         i[I_T] += 1
         reward_terms(st, f, i, refs[k], sc[SC_ACTION : SC_ACTION + 3], rew[k])
         for j in range(3):
