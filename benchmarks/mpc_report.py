@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from agents.argtypes import int_at_least
-from benchmarks.mpc_speed import DOC, data_dir
+from benchmarks.mpc_speed import DOC, add_page_arguments, check_doc, data_dir
 from benchmarks.pages import replace_text
 from benchmarks.reports.mpc import HORIZONTAL_AGENTS, RESULTS, load_results, num_text, page_text, rad_text, render
 from cdra_gym.paper import TASKS as PAPER_TASKS
@@ -316,12 +316,11 @@ _positive = int_at_least(1)
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_report", description=__doc__.split("\n")[0])
-    ap.add_argument(
-        "--doc",
-        type=Path,
-        default=DOC,
-        help=f"the page to write (default docs/mpc.md); its data (mpc/{RESULTS}) and figures "
+    add_page_arguments(
+        ap,
+        doc_help=f"the page to write (default docs/mpc.md); its data (mpc/{RESULTS}) and figures "
         "(mpc/RUN/) go to mpc/ beside it, and nowhere else",
+        render_help=f"rewrite the page from mpc/{RESULTS} (and the timing) without running",
     )
     ap.add_argument("--tracks", type=_positive, default=5, help="number of random references, >= 1 (default 5)")
     ap.add_argument(
@@ -336,15 +335,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help=f"measure only the horizontal-world section and store it into mpc/{RESULTS} beside the rest",
     )
-    ap.add_argument(
-        "--render-only",
-        action="store_true",
-        help=f"rewrite the page from mpc/{RESULTS} (and the timing) without running",
-    )
     args = ap.parse_args(argv)
     stored = data_dir(args.doc) / RESULTS
-    if args.doc.is_dir():
-        ap.error(f"--doc {args.doc} is a directory: name the page to write (e.g. {args.doc / 'mpc.md'})")
+    check_doc(ap, args.doc)
     for flag in ("render_only", "only_horizontal"):
         if getattr(args, flag) and not stored.is_file():
             ap.error(f"--{flag.replace('_', '-')}: no {stored} beside --doc {args.doc} to start from")

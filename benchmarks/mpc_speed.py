@@ -36,6 +36,19 @@ def data_dir(doc: Path) -> Path:
     return doc.parent / "mpc"
 
 
+def add_page_arguments(ap: argparse.ArgumentParser, doc_help: str, render_help: str) -> None:
+    """The options both scripts of the mpc page take, each with its own help: ``--doc`` (the page,
+    default docs/mpc.md) and ``--render-only``."""
+    ap.add_argument("--doc", type=Path, default=DOC, help=doc_help)
+    ap.add_argument("--render-only", action="store_true", help=render_help)
+
+
+def check_doc(ap: argparse.ArgumentParser, doc: Path) -> None:
+    """Refuse (``ap.error``) a ``--doc`` that names a directory instead of the page."""
+    if doc.is_dir():
+        ap.error(f"--doc {doc} is a directory: name the page to write (e.g. {doc / 'mpc.md'})")
+
+
 def _timeit(fn: Any, n: int) -> np.ndarray:
     out = np.empty(n)
     for i in range(n):
@@ -170,23 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.mpc_speed", description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=1000, help="steps per task (each agent), >= 1")
     ap.add_argument("--tasks", nargs="+", default=list(PAPER_TASKS), choices=list(PAPER_TASKS))
-    ap.add_argument(
-        "--doc",
-        type=Path,
-        default=DOC,
-        help=f"Markdown page to write (default docs/mpc.md); the data go to mpc/{DATA_NAME} beside it",
-    )
-    ap.add_argument(
-        "--render-only",
-        action="store_true",
-        help=f"rewrite the page from mpc/{DATA_NAME} (and the report's data) without measuring",
+    add_page_arguments(
+        ap,
+        doc_help=f"Markdown page to write (default docs/mpc.md); the data go to mpc/{DATA_NAME} beside it",
+        render_help=f"rewrite the page from mpc/{DATA_NAME} (and the report's data) without measuring",
     )
     args = ap.parse_args(argv)
     path = data_dir(args.doc) / DATA_NAME
     if args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
-    if args.doc.is_dir():
-        ap.error(f"--doc {args.doc} is a directory: name the page to write (e.g. {args.doc / 'mpc.md'})")
+    check_doc(ap, args.doc)
     if args.render_only and not path.is_file():
         ap.error(f"--render-only: no {path} beside --doc {args.doc} to render from")
     data = stored.load_or_measure(path, lambda: measure(args.tasks, args.steps), args.render_only)
