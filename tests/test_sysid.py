@@ -19,7 +19,7 @@ from agents.surrogates import (
     save_surrogate,
 )
 from agents.sysid.data import ChirpConfig, Dataset, generate, soft_clip
-from agents.sysid.lm import TanhMLP, tanh_mlp_jacobian, train_adam, train_lm
+from agents.sysid.lm import TanhMLP, tanh_mlp_jacobian, train
 from agents.sysid.metrics import fit_metrics
 from agents.sysid.static import divide_random
 from cdra_gym.physics import ArmParams, holding_pulley_angles
@@ -78,7 +78,7 @@ def test_lm_decreases_loss_and_reaches_known_solution():
     with torch.no_grad():
         for p in student.parameters():
             p.add_(0.3 * torch.randn(p.shape, generator=g, dtype=p.dtype))
-    res = train_lm(student, x, y, xv, yv, max_epochs=100, max_fail=100)
+    res = train(student, x, y, xv, yv, "lm", max_epochs=100, max_fail=100)
     assert res.train_curve[-1] < 1e-20 * res.train_curve[0]
     assert all(
         b <= a for a, b in zip(res.train_curve, res.train_curve[1:], strict=False)
@@ -95,8 +95,8 @@ def test_lm_beats_adam_on_the_same_problem():
     with torch.no_grad():
         y = teacher(x)
     lm, adam = TanhMLP(3, 5, 2, seed=9), TanhMLP(3, 5, 2, seed=9)
-    train_lm(lm, x, y, x, y, max_epochs=100, max_fail=20)
-    train_adam(adam, x, y, x, y, max_epochs=100, max_fail=20)
+    train(lm, x, y, x, y, "lm", max_epochs=100, max_fail=20)
+    train(adam, x, y, x, y, "adam", max_epochs=100, max_fail=20)
     with torch.no_grad():
         assert torch.mean((lm(x) - y) ** 2) < torch.mean((adam(x) - y) ** 2)
 
@@ -105,7 +105,7 @@ def test_training_rejects_bad_budget():
     net = TanhMLP(1, 2, 1)
     x = torch.zeros(4, 1, dtype=torch.float64)
     with pytest.raises(ValueError, match="max_epochs"):
-        train_lm(net, x, x, x, x, max_epochs=0)
+        train(net, x, x, x, x, "lm", max_epochs=0)
 
 
 # ------------------------------------------------------------------------------ splits and scalings

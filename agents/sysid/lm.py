@@ -103,54 +103,55 @@ def _val_mse(net: torch.nn.Module, x: torch.Tensor, y: torch.Tensor) -> float:
         return float(torch.mean((net(x) - y) ** 2))
 
 
-def train_lm(
+STOPPING = {"lm": (1000, 6), "adam": (5000, 200)}
+"""Each method's default ``max_epochs`` and ``max_fail`` (LM's are ``trainlm``'s)."""
+
+
+def train(
     net: TanhMLP,
     x: torch.Tensor,
     y: torch.Tensor,
     x_val: torch.Tensor,
     y_val: torch.Tensor,
-    max_epochs: int = 1000,
-    max_fail: int = 6,
-    time_limit: float | None = None,
-    progress: Any = None,
-) -> TrainResult:
-    """Full-batch LM on the scaled data, early-stopped on the validation MSE; restores the best."""
-    if max_epochs < 1 or max_fail < 1:
-        raise ValueError(f"max_epochs and max_fail must be >= 1, got {max_epochs}, {max_fail}")
-    lm = _AnalyticLM(
-        net,
-        damping_strategy=StandardDampingStrategy(starting_value=1e-3, dec_factor=0.1, inc_factor=10.0),
-        solve_method="cholesky",
-        use_vmap=False,
-    )
-    return _loop(
-        "lm", net, lambda: lm.training_step(x, y)[1:3], x_val, y_val, max_epochs, max_fail, time_limit, progress
-    )
-
-
-def train_adam(
-    net: TanhMLP,
-    x: torch.Tensor,
-    y: torch.Tensor,
-    x_val: torch.Tensor,
-    y_val: torch.Tensor,
-    max_epochs: int = 5000,
-    max_fail: int = 200,
+    method: str = "lm",
+    max_epochs: int | None = None,
+    max_fail: int | None = None,
     lr: float = 1e-2,
     time_limit: float | None = None,
     progress: Any = None,
 ) -> TrainResult:
-    """Full-batch Adam on the same loss (MSE in scaled units), early-stopped on validation."""
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    """Full-batch LM (``method="lm"``) or Adam (``"adam"``, learning rate ``lr``) on the scaled data,
+    the same loss (MSE in scaled units) for both, early-stopped on the validation MSE; restores the
+    best. ``max_epochs`` and ``max_fail`` default to the method's (``STOPPING``)."""
+    if method not in STOPPING:
+        raise ValueError(f"method must be 'lm' or 'adam', got {method!r}")
+    default_epochs, default_fail = STOPPING[method]
+    max_epochs = default_epochs if max_epochs is None else max_epochs
+    max_fail = default_fail if max_fail is None else max_fail
+    if max_epochs < 1 or max_fail < 1:
+        raise ValueError(f"max_epochs and max_fail must be >= 1, got {max_epochs}, {max_fail}")
+    if method == "lm":
+        lm = _AnalyticLM(
+            net,
+            damping_strategy=StandardDampingStrategy(starting_value=1e-3, dec_factor=0.1, inc_factor=10.0),
+            solve_method="cholesky",
+            use_vmap=False,
+        )
 
-    def step() -> tuple[torch.Tensor, bool]:
-        opt.zero_grad()
-        loss = torch.mean((net(x) - y) ** 2)
-        loss.backward()
-        opt.step()
-        return loss.detach(), False
+        def step() -> tuple[torch.Tensor, bool]:
+            return lm.training_step(x, y)[1:3]
 
-    return _loop("adam", net, step, x_val, y_val, max_epochs, max_fail, time_limit, progress)
+    else:
+        opt = torch.optim.Adam(net.parameters(), lr=lr)
+
+        def step() -> tuple[torch.Tensor, bool]:
+            opt.zero_grad()
+            loss = torch.mean((net(x) - y) ** 2)
+            loss.backward()
+            opt.step()
+            return loss.detach(), False
+
+    return _loop(method, net, step, x_val, y_val, max_epochs, max_fail, time_limit, progress)
 
 
 def _loop(method, net, step, x_val, y_val, max_epochs, max_fail, time_limit, progress) -> TrainResult:

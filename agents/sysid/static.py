@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from agents.surrogates import MapMinMax, StaticSurrogate, TanhNet
-from agents.sysid.lm import TanhMLP, TrainResult, train_adam, train_lm
+from agents.sysid.lm import TanhMLP, TrainResult, train
 from agents.sysid.metrics import fit_metrics
 
 
@@ -70,16 +70,9 @@ def fit_static(
     ys = torch.as_tensor(y_scale.apply(y))
     tr, va = torch.as_tensor(split.train), torch.as_tensor(split.validation)
     net = TanhMLP(3, hidden, 2, seed=seed)
-    if method == "lm":
-        res = train_lm(
-            net, xs[tr], ys[tr], xs[va], ys[va], max_epochs=max_epochs or 1000, time_limit=time_limit, progress=progress
-        )
-    elif method == "adam":
-        res = train_adam(
-            net, xs[tr], ys[tr], xs[va], ys[va], max_epochs=max_epochs or 5000, time_limit=time_limit, progress=progress
-        )
-    else:
-        raise ValueError(f"method must be 'lm' or 'adam', got {method!r}")
+    res = train(
+        net, xs[tr], ys[tr], xs[va], ys[va], method, max_epochs=max_epochs, time_limit=time_limit, progress=progress
+    )
     model = StaticSurrogate(to_surrogate(net, x_scale, y_scale))
     pred = model.predict(u)
     metrics = {name: fit_metrics(pred[idx], y[idx]) for name, idx in split.parts().items()}
