@@ -266,8 +266,8 @@ class InverseDeadband:
         would put every edge far past its link (a pulley step at its rate limit). A link that
         gravity does not load keeps ``params``' value."""
         q = np.asarray(joint_angles, dtype=float)
-        deflection = np.abs(np.asarray(pulley_angles, dtype=float) - absolute_angles(q))
-        loaded = np.abs(gravity_torques(q, self.params)) > self.load_threshold
+        deflection = np.abs(np.asarray(pulley_angles, dtype=float) - kinematics.absolute_angles(q))
+        loaded = np.abs(kinematics.gravity_torques(q, self.params)) > self.load_threshold
         self.half = np.where(loaded, deflection, self.half)
 
     def command(
