@@ -91,6 +91,12 @@ def test_the_worked_example_of_docs_submit_runs_as_written(tmp_path):
     )
     for page in ("leaderboard.md", "leaderboard.html"):
         assert "myagent:make" in (smoke / page).read_text(), page
+    # the page says when the merged rows were scored, at which revision, by which command
+    merged = board["meta"]["merged"][0]
+    line = next(
+        x for x in (smoke / "leaderboard.md").read_text().splitlines() if x.startswith("- Rows of `myagent:make`")
+    )
+    assert merged["git_revision"] in line and merged["command"] in line
     # merged twice: refused unless --replace
     again = _run(merge_cmd.replace("--docs docs", f"--docs {smoke}"), tmp_path)
     assert again.returncode == 2 and "on the board already" in again.stderr

@@ -137,6 +137,16 @@ def render_page(docs: Path) -> str:
     return render_markdown(json.loads((docs / "leaderboard" / "leaderboard.json").read_text()), "leaderboard")
 
 
+def _merged_lines(meta: dict[str, Any]) -> list[str]:
+    """One line per agent whose rows were merged into the board after its run
+    (``benchmarks.submit merge``): when, from which revision and by which command they were scored."""
+    return [
+        f"- Rows of `{m['agent']}` merged {m['date']} (`benchmarks.submit merge`), scored at git "
+        f"{m.get('git_revision', '?')}" + (f" by `{m['command']}`" if m.get("command") else "") + "."
+        for m in meta.get("merged", [])
+    ]
+
+
 def render_markdown(data: dict, fig_prefix: str) -> str:
     """leaderboard.md from the leaderboard.json data (``fig_prefix``: the figures' dir, relative to the
     page): protocol, the MSE table (its stored aggregates), the other metrics, skipped jobs, figures."""
@@ -161,6 +171,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         + (" over all sessions" if meta.get("resumed_with") else "")
         + "."
         + _revisions_note(meta),
+        *_merged_lines(meta),
         "",
         "## Evaluation protocol",
         "",
