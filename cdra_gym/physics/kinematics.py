@@ -9,6 +9,7 @@ r * phi_i when the arm moves, so pulley i acts on phi_i through the elasto-backl
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable
 
@@ -142,7 +143,14 @@ def gravity_torques(q: np.ndarray, params: ArmParams | None = None) -> np.ndarra
     Each cable must supply minus this to hold the arm still: it is what the pulleys carry.
     """
     p = params or ArmParams()
-    return Chain.of_arm(p).gravity_torques(absolute_angles(q), p.gravity)
+    return _chain(p).gravity_torques(absolute_angles(q), p.gravity)
+
+
+@functools.lru_cache(maxsize=64)
+def _chain(params: ArmParams) -> Chain:
+    """``Chain.of_arm`` of a (frozen, hashable) ArmParams, built once: controllers ask for the
+    gravity torques at every step of their horizon."""
+    return Chain.of_arm(params)
 
 
 def holding_pulley_angles(q: np.ndarray, params: ArmParams | None = None) -> np.ndarray:
