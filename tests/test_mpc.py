@@ -333,10 +333,7 @@ def test_shipped_nn_mpc_meets_its_tracking_target_on_the_paper_tasks(task):
 def test_shipped_nn_mpc_full_episodes_give_the_figures_docs_mpc_reports(task, surrogate):
     """The whole 20 s episode on the physics plant (default preset) with each shipped surrogate:
     the MSE, the largest error and the step count stored in docs/mpc/results.json (the figures of
-    docs/mpc.md) come out again, and they meet the target. Within 1e-6: the stored runs were measured
-    at an earlier revision whose floating-point sums differ in the last digits (1e-8 at most, the
-    circle's largest error); a change of the controller's behaviour moves them by far more (the
-    leaderboard's rows, measured at today's code, are compared exactly below)."""
+    docs/mpc.md) come out again bit for bit, and they meet the target."""
     from agents.nn_mpc.run import RunSpec, run
     from agents.surrogates import load_surrogate
 
@@ -346,7 +343,7 @@ def test_shipped_nn_mpc_full_episodes_give_the_figures_docs_mpc_reports(task, su
     )
     assert m["steps"] == stored["steps"] == 4000
     for key in ("mse", "max_error_mm", "max_abs_pulley_rad", "max_slack_m"):
-        assert m[key] == pytest.approx(stored[key], rel=1e-6), key
+        assert m[key] == stored[key], key
     assert m["mse"] <= TARGET_MSE[task]
     assert m["solver_failures"] == stored["solver_failures"] == 0
 
