@@ -83,7 +83,7 @@ BUDGETS: dict[str, Budget] = {
             "quick",
             "quick",
             seeds=5,
-            train_steps={"ppo": 200_000, "sac": 50_000, "td3": 50_000},
+            train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
             cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
             "without the residual learner, whose base controller runs in Python beside every training step)",
@@ -92,27 +92,28 @@ BUDGETS: dict[str, Budget] = {
             "standard",
             "full",
             seeds=5,
-            train_steps={"ppo": 1_000_000, "sac": 300_000, "td3": 300_000},
+            train_steps={"ppo": 1_000_000, "sac": 2_000_000, "td3": 2_000_000},
             agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
             cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
-            "CDRA-Track-v0 and on the randomised plant, at rl-zoo's scale for continuous control: 1M env steps for "
-            "PPO, 300k for SAC, TD3 and the residual); not yet run",
+            "CDRA-Track-v0 and on the randomised plant: 1M env steps for PPO, as rl-zoo uses for continuous control, "
+            "and 2M for SAC, TD3 and the residual, 5x the quick budget's, which the batched plant's 64 envs per "
+            "training make affordable); not yet run",
         ),
         _budget(
             "full",
             "full",
             seeds=10,
-            train_steps={"ppo": 2_000_000, "sac": 1_000_000, "td3": 1_000_000},
+            train_steps={"ppo": 2_000_000, "sac": 4_000_000, "td3": 4_000_000},
             agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in LEARNERS)),
-            cost="160M env steps of training (10 seeds x 4 trainings per algorithm: budget, task on each paper task, "
-            "rand): process-hours, meant for --backend ray on a cluster; not yet run",
+            cost="400M env steps of training for ppo, sac and td3, and the residual learner's as sac's (10 seeds x 4 "
+            "trainings per algorithm: budget, task on each paper task, rand): process-hours, meant for --backend ray on a cluster; not yet run",
         ),
         # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
         _budget(
             "tiny",
             "tiny",
             seeds=1,
-            train_steps={"ppo": 128, "sac": 200, "td3": 200},
+            train_steps={"ppo": 128, "sac": 256, "td3": 256},  # sac, td3: 4 steps of their 64 envs
             train_overrides={
                 "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
                 "sac": {"learning_starts": 100, "batch_size": 32},

@@ -120,7 +120,7 @@ def test_tiny_leaderboard_end_to_end_and_resume(tmp_path, monkeypatch):
     assert rows and all(keys <= set(r) for r in rows)
     ran = {(r["agent"], r["task"]) for r in rows}
     assert {("hold", "rhombus"), ("ik-pi", "circle"), ("sac", "rhombus"), ("sac", "circle")} <= ran
-    assert all(r["training_steps"] == 200 for r in rows if r["agent"] == "sac")
+    assert all(r["training_steps"] == 256 for r in rows if r["agent"] == "sac")
     # every job has its own result file; an agent that cannot run is reported, not dropped
     reported = {(r["agent"], r["task"]) for r in data["skipped"]} | ran
     assert reported == {(a, t) for a in agents for t in ("rhombus", "circle")}

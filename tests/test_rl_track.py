@@ -226,7 +226,7 @@ def test_a_model_rl_zoo_trained_on_a_recipe_is_scored_inside_the_recipe_wrappers
 
     cmd = [
         sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--gym-packages",
-        "cdra_gym", "-conf", str(recipe_file("sac")), "-n", "160", "--log-folder", str(tmp_path), "--eval-freq",
+        "cdra_gym", "-conf", str(recipe_file("sac")), "-n", "192", "--log-folder", str(tmp_path), "--eval-freq",
         "-1", "--seed", "3", "-params", "learning_starts:80",
     ]  # fmt: skip
     done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -234,7 +234,7 @@ def test_a_model_rl_zoo_trained_on_a_recipe_is_scored_inside_the_recipe_wrappers
     run = tmp_path / "sac" / "CDRA-Track-v0_1"
     agent = agents.make("sac", path=run)
     assert agent.action_kwargs == {"action_mode": "acceleration", "accel_limit": 20.0}
-    assert agent.training_steps == 160
+    assert agent.training_steps == 192  # 3 steps of the recipe's 64 envs
     score = evaluate(agent, "CDRA-Rhombus-v0", max_steps=60)
 
     model = SAC.load(run / "CDRA-Track-v0.zip", device="cpu")

@@ -16,7 +16,7 @@
 # on the batched plant.
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 5.0, amplitude: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
   env_wrapper:
     - agents.rl.residual.ResidualAction: {base: ik-bc, scale: 0.1}
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
@@ -28,17 +28,17 @@ _mdp_fixed: &mdp_fixed
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
 _sac: &sac
-  n_timesteps: 300000
+  n_timesteps: 2000000
   policy: MlpPolicy
-  n_envs: 8
+  n_envs: 64
   learning_rate: 0.0007
-  buffer_size: 300000
+  buffer_size: 1000000
   learning_starts: 2000
   batch_size: 256
   gamma: 0.95
   tau: 0.02
   train_freq: 1
-  gradient_steps: 4  # per step of the 8 envs: one update per two env steps
+  gradient_steps: 4  # per step of the 64 envs: one update per 16 env steps
   ent_coef: auto
   target_entropy: auto
   policy_kwargs:

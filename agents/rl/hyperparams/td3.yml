@@ -9,16 +9,19 @@
 # of `env_wrapper`, nothing hidden between the env and the network.
 #   - action_mode acceleration: the action changes each pulley's speed by at most accel_limit * dt,
 #     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
-#     measured SAC far ahead in this mode: 1.5e-4 / 1.1e-4 m^2 on the paper tasks at 300k steps);
+#     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
-#   - on the random-reference ids, 5 s training references over the whole joint range (amplitude
-#     1.0: the paper tasks need joints near their limits);
+#   - on the random-reference ids, 20 s training references over the whole joint range (amplitude
+#     1.0: the paper tasks need joints near their limits). 20 s as the paper tasks: on 5 s references
+#     a policy never meets the poses an arm drifts into later (joints on their stops, a pulley at the
+#     end of its range), and on 20 s validation references SAC's MSE was 3.1e-4 and 2.2e-4 (seeds 0
+#     and 1, 400k steps, 64 envs) against 9.0e-4 and 4.8e-3 trained on 5 s ones;
 #   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
 # n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 5.0, amplitude: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
   env_wrapper:
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
@@ -28,17 +31,17 @@ _mdp_fixed: &mdp_fixed
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
 _td3: &td3
-  n_timesteps: 300000
+  n_timesteps: 2000000
   policy: MlpPolicy
-  n_envs: 8
+  n_envs: 64
   learning_rate: 0.001
-  buffer_size: 300000
+  buffer_size: 1000000
   learning_starts: 2000
   batch_size: 256
   gamma: 0.95
   tau: 0.005
   train_freq: 1
-  gradient_steps: 4  # per step of the 8 envs: one update per two env steps
+  gradient_steps: 4  # per step of the 64 envs: one update per 16 env steps
   policy_delay: 2
   noise_type: normal
   noise_std: 0.1  # of the acceleration limit
