@@ -36,8 +36,9 @@ def overlay_figure(episodes: dict[str, dict[str, Any]], task: str, path: Path) -
 
 
 def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: int = 10) -> Path | None:
-    """Mean tracking error of training episodes against env steps, one line per run (smoothed over
-    ``window`` episodes), one colour per agent."""
+    """Mean tracking error of the training envs against env steps, one line per run: the rows logged
+    at one step (one per training env) averaged, then smoothed over ``window`` such steps; one
+    colour per agent."""
     curves = {k: [p for p in v if Path(p).exists()] for k, v in curves.items()}
     curves = {k: v for k, v in curves.items() if v}
     if not curves:
@@ -50,9 +51,10 @@ def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: in
     for i, (agent, paths) in enumerate(sorted(curves.items())):
         for j, p in enumerate(paths):
             columns = read_learning_curve(p)
-            steps, err = columns["timesteps"], columns["mean_error_mm"]
-            if steps.size == 0:
+            if columns["timesteps"].size == 0:
                 continue
+            steps, at = np.unique(columns["timesteps"], return_inverse=True)
+            err = np.bincount(at, weights=columns["mean_error_mm"]) / np.bincount(at)
             w = max(1, min(window, steps.size))
             smooth = np.convolve(err, np.ones(w) / w, mode="valid")
             marker = "o" if smooth.size < 20 else None  # a few episodes only (small budgets): show the points
@@ -68,12 +70,12 @@ def learning_curves_figure(curves: dict[str, list[Path]], path: Path, window: in
             drawn += 1
     if not drawn:
         plt.close(fig)
-        return None  # no training episode finished (tiny budgets)
+        return None  # no row logged (tiny budgets)
     ax.set(
         xlabel="training env steps",
-        ylabel="mean tracking error per training episode (mm)",
+        ylabel="mean tracking error of the training envs (mm)",
         yscale="log",
-        title="learning curves (CDRA-Track-v0 training episodes, exploration on)",
+        title="learning curves (training references, exploration on)",
     )
     ax.legend(loc="best", fontsize=8)
     return _save(plt, fig, path)

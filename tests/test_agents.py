@@ -246,6 +246,26 @@ def test_policy_transform_drops_groups_scales_speeds_and_appends_the_previous_ac
 
 
 # ---------------------------------------------------------------------------- training
+def test_a_learning_curve_row_covers_at_most_curve_window_steps_of_one_env(tmp_path, tiny_hyperparams):
+    """20 s training references outlast a quick training: its curve still has a row per env every
+    CURVE_WINDOW steps (and one where an episode ends), each one's error the mean over its steps."""
+    from agents.rl.train import CURVE_WINDOW, read_learning_curve
+
+    out = tmp_path / "sac"
+    recipe = tiny_hyperparams("sac", env_kwargs={"duration": 3.0})  # 600 steps per episode
+    train(
+        "sac", "CDRA-Track-v0", 1400, seed=0, out=out, progress_bar=False, hyperparams=recipe,
+        overrides={"learning_starts": 100, "batch_size": 32}, checkpoint_freq=10_000,
+    )  # fmt: skip
+    rows = read_learning_curve(out / "learning_curve.csv")
+    # per env 700 steps: windows of 250 and 250, the episode's last 100, and 100 of the next episode
+    # that no row covers yet (2 envs: the run's step count is twice each env's)
+    assert CURVE_WINDOW == 250
+    assert rows["length"].tolist() == [250, 250, 250, 250, 100, 100]
+    assert rows["timesteps"].tolist() == [500, 500, 1000, 1000, 1200, 1200]
+    assert np.all(rows["mean_error_mm"] > 0) and np.all(rows["return"] < 0)
+
+
 def test_train_sac_smoke_writes_model_config_and_curve(tmp_path, tiny_hyperparams):
     out = tmp_path / "sac"
     meta = train(

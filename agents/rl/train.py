@@ -9,8 +9,8 @@ plant. ``--algo residual-sac`` trains SAC's correction on top of a base controll
 DummyVecEnv (the base runs in Python, arm by arm).
 
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
-git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training episode:
-timesteps, mean tracking error in mm, return), ``checkpoints/`` (model and replay buffer every
+git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training env and
+each CURVE_WINDOW steps of its episode: timesteps, mean tracking error in mm, return), ``checkpoints/`` (model and replay buffer every
 ``--checkpoint-freq`` steps, for ``--resume``; each written atomically, and one that does not load is
 skipped with a warning), ``tb/`` (TensorBoard) and ``monitor/`` (SB3 Monitor CSVs).
 
@@ -46,7 +46,11 @@ from agents.rl.common import (
 from cdra_gym.provenance import git_revision
 
 CURVE_COLUMNS = ("timesteps", "mean_error_mm", "return", "length", "wall_time_s")
-"""The columns of learning_curve.csv, one row per finished training episode."""
+"""The columns of learning_curve.csv: one row per training env and stretch of its episode (``length``
+steps: CURVE_WINDOW, or fewer where the episode ended first)."""
+CURVE_WINDOW = 250
+"""Env steps (1.25 s) of one training env that one learning-curve row covers at most: a row also ends
+with its episode, so that curves of short and long training references have rows alike."""
 _CKPT = re.compile(r"rl_model_(\d+)_steps\.zip$")
 _TMP_PREFIX = ".tmp-"
 """Temporary files of an atomic save start with it (never a checkpoint name)."""
@@ -56,7 +60,8 @@ def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class LearningCurve(BaseCallback):
-        """Per finished training episode: mean tracking error (mm) and return, to CSV and TensorBoard."""
+        """Per training env and CURVE_WINDOW steps of its episode (fewer at the episode's end): the mean
+        tracking error (mm) and the return over them, to CSV and TensorBoard."""
 
         def __init__(self, path: Path, prior_wall: float) -> None:
             super().__init__()
@@ -78,7 +83,7 @@ def _callbacks(out: Path, checkpoint_freq: int, n_envs: int, prior_wall: float):
                 self._sum[i] += info["tracking_error"]
                 self._n[i] += 1
                 self._ret[i] += float(self.locals["rewards"][i])
-                if done:
+                if done or self._n[i] >= CURVE_WINDOW:
                     err_mm = 1e3 * self._sum[i] / max(self._n[i], 1)
                     wall = time.perf_counter() - self._t0
                     row = [self.num_timesteps, f"{err_mm:.4f}", f"{self._ret[i]:.4f}", int(self._n[i]), f"{wall:.1f}"]
@@ -315,15 +320,15 @@ def _read_meta(path: Path) -> dict[str, Any] | None:
 
 
 def read_learning_curve(path: Path) -> dict[str, np.ndarray]:
-    """The columns (CURVE_COLUMNS) of a learning_curve.csv as float arrays, one entry per training
-    episode (empty arrays for a curve without a finished episode)."""
+    """The columns (CURVE_COLUMNS) of a learning_curve.csv as float arrays, one entry per row (empty
+    arrays for a curve without one)."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     return {k: np.array([float(r[k]) for r in rows]) for k in CURVE_COLUMNS}
 
 
 def _curve_wall_time(path: Path) -> float:
-    """Wall time (s) of the last episode logged in a learning curve (an interrupted run's cost)."""
+    """Wall time (s) of the last row logged in a learning curve (an interrupted run's cost)."""
     if not path.exists():
         return 0.0
     wall = read_learning_curve(path)["wall_time_s"]

@@ -287,7 +287,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
     lines += ["", "## Figures", ""]
     if figs.get("curves"):
         lines += [
-            "Learning curves (training episodes, with exploration):",
+            "Learning curves (the training envs' tracking error, with exploration, averaged over the envs of a run):",
             "",
             f"![learning curves]({fig_prefix}/{figs['curves']})",
             "",
