@@ -15,7 +15,10 @@
 #     1.0: the paper tasks need joints near their limits). 20 s as the paper tasks: on 5 s references
 #     a policy never meets the poses an arm drifts into later (joints on their stops, a pulley at the
 #     end of its range), and on 20 s validation references SAC's MSE was 3.1e-4 and 2.2e-4 (seeds 0
-#     and 1, 400k steps, 64 envs) against 9.0e-4 and 4.8e-3 trained on 5 s ones;
+#     and 1, 400k steps, 64 envs) against 9.0e-4 and 4.8e-3 trained on 5 s ones (scored by
+#     cdra_gym.evaluation.evaluate(agent, "CDRA-Track-v0", seed=2001, episodes=4, env_kwargs=
+#     {"action_mode": "acceleration", "accel_limit": 20.0, "duration": 20.0}): references no training
+#     or board run draws);
 #   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
 # n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
@@ -33,7 +36,7 @@ _mdp_fixed: &mdp_fixed
 _td3: &td3
   n_timesteps: 2000000
   policy: MlpPolicy
-  n_envs: 64
+  n_envs: 64  # the batched plant: 8x the env steps of 8 envs in the same wall time (the updates dominate)
   learning_rate: 0.001
   buffer_size: 1000000
   learning_starts: 2000
