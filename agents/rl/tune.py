@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from agents.rl.common import ALGOS, recipe_file
+from agents.rl.common import ALGOS, load_config, recipe_file
 from cdra_gym.provenance import git_revision
 
 REPO = Path(__file__).resolve().parents[2]
@@ -187,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             "optuna": optuna.__version__,
             "git_revision": git_revision(REPO),
             "written": bool(args.write_recipe),
+            "env_kwargs": load_config(args.algo, args.env, conf).env_kwargs,
         }
         record = export_study(args.algo, args.env, args.out, meta)
         store.mkdir(parents=True, exist_ok=True)

@@ -27,8 +27,8 @@ def render_studies(store: Path) -> str:
         "(`agents/rl/hyperparams/`), each trial trained for the study's env steps and scored by rl-zoo's mean "
         "evaluation return on fresh, unseeded references of the training env, never on the paper tasks or the "
         "leaderboard's held-out references. The value is that mean return over rl-zoo's evaluation episodes "
-        "(higher is better; the reward is -tracking_weight (10) times the tracking error in m, per 5 ms step: "
-        "-4000 over a 5 s reference is a mean error of 0.4 m).",
+        "(higher is better; the reward is -tracking_weight (10) times the tracking error in m, per 5 ms step, so "
+        "a return of -R over n steps is a mean error of R / (10 n) m; each study gives its references' length).",
     ]
     records = [json.loads(p.read_text()) for p in sorted(store.glob("*.json"))]
     if not records:
@@ -44,6 +44,7 @@ def render_studies(store: Path) -> str:
             f"- Command: `{rec['command']}`",
             f"- {len(rec['trials'])} trials ({done} complete, {pruned} pruned) of {rec['timesteps']:,} env steps each; "
             f"rl_zoo3 {rec['rl_zoo3']}, optuna {rec['optuna']}; git {rec['git_revision']}.",
+            _env_line(rec.get("env_kwargs")),
             f"- Written into the recipe: {'yes' if rec.get('written') else 'no'}.",
             "",
             "| trial | state | value | train time (s) | hyperparameters |",
@@ -78,6 +79,19 @@ def load_record(docs: Path) -> dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(f"no record {path} to render {docs} from")
     return json.loads(path.read_text())
+
+
+def _env_line(env_kwargs: dict[str, Any] | None) -> str:
+    """The study's env arguments and what a return means on its references (older studies did not store them)."""
+    if env_kwargs is None:
+        return "- Env arguments: not stored with this study (the recipe's at its git revision)."
+    args = ", ".join(f"{k}={v!r}" for k, v in env_kwargs.items())
+    if "duration" not in env_kwargs:
+        return f"- Env arguments: {args}."
+    from cdra_gym.physics import ArmParams
+
+    steps = round(float(env_kwargs["duration"]) / ArmParams().control_dt)
+    return f"- Env arguments: {args}: {steps:,} steps per reference, a return of -1000 is a mean error of {1000 / (10 * steps):.3g} m."
 
 
 def render(record: dict[str, Any], docs: Path) -> str:
