@@ -451,7 +451,7 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
         "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`. As one MDP, the track's "
         "20 s training references and SAC's and TD3's 64 envs per training were chosen on validation references "
         "(CDRA-Track-v0 seeds 2001-2004, never the paper tasks or the held-out references; the recipe files say "
-        "what was measured); rl-zoo's optuna search has been run for sac on CDRA-Track-v0 only "
-        "([rl_track_tuning.md](rl_track_tuning.md)), not for every algorithm and world."
+        "what was measured); rl-zoo's optuna search has been run on CDRA-Track-v0 only, a few trials per algorithm "
+        "([rl_track_tuning.md](rl_track_tuning.md)), not in every world, and no trial of it is in the recipes."
     )
     return out
