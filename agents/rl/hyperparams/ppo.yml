@@ -12,13 +12,8 @@
 #     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
 #   - on the random-reference ids, 20 s training references over the whole joint range (amplitude
-#     1.0: the paper tasks need joints near their limits). 20 s as the paper tasks: on 5 s references
-#     a policy never meets the poses an arm drifts into later (joints on their stops, a pulley at the
-#     end of its range), and on 20 s validation references SAC's MSE was 3.1e-4 and 2.2e-4 (seeds 0
-#     and 1, 400k steps, 64 envs) against 9.0e-4 and 4.8e-3 trained on 5 s ones (scored by
-#     cdra_gym.evaluation.evaluate(agent, "CDRA-Track-v0", seed=2001, episodes=4, env_kwargs=
-#     {"action_mode": "acceleration", "accel_limit": 20.0, "duration": 20.0}): references no training
-#     or board run draws);
+#     1.0: the paper tasks need joints near their limits). 20 s as the paper tasks: sac.yml says
+#     what was measured;
 #   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
 # n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
