@@ -170,12 +170,29 @@ def test_reward_equals_the_sum_of_its_terms_and_info_is_fresh():
     rng = np.random.default_rng(0)
     for _ in range(100):
         obs, reward, _, _, info = env.step(rng.uniform(-1.5, 1.5, 3))
-        assert reward == info["reward_track"] + info["reward_smooth"]
+        assert reward == info["reward_track"] + info["reward_smooth"] + info["reward_slip"]
         assert info["tracking_error"] == pytest.approx(np.linalg.norm(info["ref_pos"] - info["ee_pos"]))
         assert env.observation_space.contains(obs)
     info["ee_pos"][:] = 99.0  # changing what we were given must not touch the env
     _, _, _, _, info2 = env.step(np.zeros(3))
     assert np.all(np.abs(info2["ee_pos"]) < 2.0)
+
+
+def test_slip_term_counts_the_cables_at_their_slip_force():
+    # winding every pulley on at full acceleration drives the links onto their stops, where the
+    # cables reach their slip force
+    env = gym.make("CDRA-Track-v0", action_mode="acceleration", slip_weight=0.75, duration=10.0)
+    env.reset(seed=0)
+    slipped = 0
+    for _ in range(1500):
+        _, reward, _, _, info = env.step(np.ones(3))
+        n = int(info["cable_at_slip"].sum())
+        slipped += n
+        assert info["reward_slip"] == -0.75 * n
+        assert reward == info["reward_track"] + info["reward_smooth"] + info["reward_slip"]
+    assert slipped > 0
+    with pytest.raises(ValueError, match="slip_weight"):
+        gym.make("CDRA-Track-v0", slip_weight=-1.0)
 
 
 @pytest.mark.parametrize("bad", [np.array([np.nan, 0, 0]), np.array([np.inf, 0, 0]), np.zeros(2), np.zeros((3, 1))])

@@ -92,10 +92,13 @@ def _state_digest(s: ArmState) -> bytes:
 
 NORMS = ("reward_track", "reward_smooth", "tracking_error")
 """The info entries compared as numbers, not bits (with the reward)."""
+UNRECORDED = ("reward_slip",)
+"""Info entries younger than the recordings (0 at the default weights the cases run with, and
+checked in tests/test_envs.py), left out of the digest."""
 
 
 def _info_digest(info: dict) -> list:
-    return [(k, info[k]) for k in sorted(info) if k not in NORMS]
+    return [(k, info[k]) for k in sorted(info) if k not in NORMS and k not in UNRECORDED]
 
 
 def _norms(reward: float, info: dict) -> np.ndarray:

@@ -53,10 +53,13 @@ DOC_COMMON = """
 
     ## Rewards
 
-    ``reward = reward_track + reward_smooth`` with
+    ``reward = reward_track + reward_smooth + reward_slip`` with
 
     * ``reward_track = -tracking_weight * ||r_{t+1} - ee_{t+1}||`` (error in m),
-    * ``reward_smooth = -smooth_weight * ||a_t - a_{t-1}||^2`` (a in action units; a_{-1} = 0).
+    * ``reward_smooth = -smooth_weight * ||a_t - a_{t-1}||^2`` (a in action units; a_{-1} = 0),
+    * ``reward_slip = -slip_weight * n_slip``, n_slip the number of cables at their slip force in
+      the step (``info["cable_at_slip"]``): a pulley that winds on while its link rests on a stop
+      slips its cable, which shifts the pulley against the link for good (0 at the default weight).
 
     Each term is in ``info``; the reward equals their sum exactly.
 
@@ -87,8 +90,8 @@ DOC_COMMON = """
     After every reset and step, fresh arrays: ``ee_pos``, ``ref_pos`` (m), ``tracking_error`` (m,
     the norm), ``pulley_angles``, ``joint_angles`` (relative), ``link_angles`` (absolute) (rad),
     ``joint_velocities`` (rad/s), ``cable_tension`` (N, signed: positive turns the link
-    counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track`` and
-    ``reward_smooth`` (0 after reset).
+    counter-clockwise), ``time`` (s), ``step`` and the reward terms ``reward_track``,
+    ``reward_smooth`` and ``reward_slip`` (0 after reset).
 
     Safety figures, boolean arrays of shape (3,) (joints or cables C, B, A), over the last pymunk
     step of the control step, as ``cable_tension`` is (``cdra_gym.physics.ArmState``):
@@ -115,6 +118,7 @@ DOC_COMMON = """
     | preview_stride | 10 | s, steps between preview points (10 steps = 50 ms) |
     | tracking_weight | 10.0 | weight of the tracking term, per m |
     | smooth_weight | 0.01 | weight of the action-change term |
+    | slip_weight | 0.0 | penalty per cable at its slip force, per step |
     | init_noise | 0.0 | half-width (rad) of uniform noise on the initial joint angles |
     | randomize | None | dict of ArmParams field -> (low, high) drawn uniformly, or (low, high, "log") log-uniformly, on every reset (not control_dt, substeps, solver_iterations) |
     | plant | None | builds each episode's plant on reset: plant(params, joint_angles, pulley_angles) -> a ``cdra_gym.physics.Plant`` at rest there (a surrogate network, say); None: the pymunk ArmSim. The reference then need not lie in the arm's workspace, and there is no render mode |
@@ -157,4 +161,6 @@ DOC_HISTORY = """
       own; ``env.unwrapped.start_joint_angles`` is the pose a reset starts the arm at; the
       ``plant`` argument drives another plant through the same task (a surrogate network needs no
       subclass of the env).
+    * v0, later: ``slip_weight`` (default 0, the reward as before) adds ``reward_slip``, a penalty
+      per cable at its slip force, to the reward and to ``info``.
 """

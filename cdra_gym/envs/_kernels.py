@@ -22,8 +22,8 @@ from cdra_gym.physics.kernels import begin_step, end_step, new_work, step_groupe
 from cdra_gym.physics.sim import JOINT_STOP_TOLERANCE
 
 MODE_CODES = {mode: i for i, mode in enumerate(ACTION_MODES)}
-T_PREV, T_SPEED, T_TRACK_W, T_SMOOTH_W, T_ACCEL, T_RADIUS, T_TARGET = 0, 3, 6, 7, 8, 9, 10
-N_TF = 13
+T_PREV, T_SPEED, T_TRACK_W, T_SMOOTH_W, T_ACCEL, T_RADIUS, T_TARGET, T_SLIP_W = 0, 3, 6, 7, 8, 9, 10, 13
+N_TF = 14
 I_T, I_LEN, I_MODE = 0, 1, 2
 N_TI = 3
 # info row: end effector, reference, tracking error, pulleys, joint angles, link angles, joint
@@ -31,7 +31,8 @@ N_TI = 3
 I_EE, I_REF, I_ERR, I_PULLEY, I_JOINT, I_LINK, I_JVEL, I_TENSION = 0, 2, 4, 5, 8, 11, 14, 17
 I_ON_STOP, I_SLACK, I_SLIP = 20, 23, 26
 N_INFO = 29
-R_REWARD, R_TRACK, R_SMOOTH = 0, 1, 2
+R_REWARD, R_TRACK, R_SMOOTH, R_SLIP = 0, 1, 2, 3
+N_REW = 4
 NOT_FINITE = -2
 """What ``env_step`` returns for an action with a NaN or infinite entry (no arm is stepped)."""
 
@@ -81,15 +82,21 @@ def observe(st, tf, ti, ref, high, offsets, obs):
 
 @numba.njit(cache=True, inline="always")
 def reward_terms(st, tf, ti, ref, a, out):
-    """reward_track = -tracking_weight ||r_t - ee||, reward_smooth = -smooth_weight ||a - a_prev||^2
-    (the Rewards section of CDRAEnv), at the arm's present step; returns the tracking error."""
+    """reward_track = -tracking_weight ||r_t - ee||, reward_smooth = -smooth_weight ||a - a_prev||^2,
+    reward_slip = -slip_weight * (cables at their slip force) (the Rewards section of CDRAEnv), at
+    the arm's present step; returns the tracking error."""
     t = ti[I_T]
     ex, ey = ref[t, 0] - st[kernels.S_EE], ref[t, 1] - st[kernels.S_EE + 1]
     err = math.hypot(ex, ey)
     d0, d1, d2 = a[0] - tf[T_PREV], a[1] - tf[T_PREV + 1], a[2] - tf[T_PREV + 2]
     track = -tf[T_TRACK_W] * err
     smooth = -tf[T_SMOOTH_W] * (d0 * d0 + d1 * d1 + d2 * d2)
-    out[R_REWARD], out[R_TRACK], out[R_SMOOTH] = track + smooth, track, smooth
+    slipping = 0.0
+    for i in range(3):
+        if st[kernels.S_SLIPPED + i] != 0.0:
+            slipping += 1.0
+    slip = -tf[T_SLIP_W] * slipping
+    out[R_REWARD], out[R_TRACK], out[R_SMOOTH], out[R_SLIP] = track + smooth + slip, track, smooth, slip
     return err
 
 

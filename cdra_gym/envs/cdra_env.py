@@ -34,15 +34,18 @@ from cdra_gym.envs._kernels import (
     I_TENSION,
     MODE_CODES,
     N_INFO,
+    N_REW,
     N_TF,
     N_TI,
     NOT_FINITE,
     R_REWARD,
+    R_SLIP,
     R_SMOOTH,
     R_TRACK,
     T_ACCEL,
     T_PREV,
     T_RADIUS,
+    T_SLIP_W,
     T_SMOOTH_W,
     T_SPEED,
     T_TARGET,
@@ -78,6 +81,7 @@ from cdra_gym.physics.kernels import (
     S_PHI,
     S_PULLEY,
     S_PULLEY_VEL,
+    S_SLIPPED,
     S_TIME,
 )
 from cdra_gym.physics.sim import FUNCTIONS
@@ -146,6 +150,7 @@ class CDRAEnv(gym.Env):
         preview_stride: int = 10,
         tracking_weight: float = 10.0,
         smooth_weight: float = 0.01,
+        slip_weight: float = 0.0,
         init_noise: float = 0.0,
         randomize: Mapping[str, tuple[float, float]] | None = None,
         plant: Callable[[ArmParams, np.ndarray, np.ndarray], Plant] | None = None,
@@ -170,6 +175,7 @@ class CDRAEnv(gym.Env):
         for name, value in (
             ("tracking_weight", tracking_weight),
             ("smooth_weight", smooth_weight),
+            ("slip_weight", slip_weight),
             ("init_noise", init_noise),
         ):
             if not math.isfinite(value) or value < 0:
@@ -185,6 +191,7 @@ class CDRAEnv(gym.Env):
         self.preview_stride = int(preview_stride)
         self.tracking_weight = float(tracking_weight)
         self.smooth_weight = float(smooth_weight)
+        self.slip_weight = float(slip_weight)
         self.init_noise = float(init_noise)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.base_params.control_dt))}
         self._fixed_reference = None if reference is None else refs.validate_reference(reference)
@@ -207,7 +214,7 @@ class CDRAEnv(gym.Env):
             np.zeros((1, N_TF)),
             np.zeros((1, N_TI), dtype=np.int64),
             np.zeros((1, size), dtype=np.float32),
-            np.zeros((1, 3)),
+            np.zeros((1, N_REW)),
             np.zeros((1, N_INFO)),
             np.zeros(1, dtype=np.bool_),
             np.zeros((1, size)),
@@ -295,7 +302,7 @@ class CDRAEnv(gym.Env):
             self._trace.append(self._info[0, I_EE : I_EE + 2].copy())
             if self.render_mode == "human":
                 self.render()
-        info = self._info_dict(float(rew[R_TRACK]), float(rew[R_SMOOTH]))
+        info = self._info_dict(float(rew[R_TRACK]), float(rew[R_SMOOTH]), float(rew[R_SLIP]))
         return self._obs[0].copy(), float(rew[R_REWARD]), False, bool(self._trunc[0]), info
 
     def reset(
@@ -325,7 +332,7 @@ class CDRAEnv(gym.Env):
             self._groups[0][0] = self._plant_rows[0][0, P_SPACE]
         tf, ti = self._tf[0], self._ti[0]
         tf[:] = 0.0
-        tf[T_TRACK_W], tf[T_SMOOTH_W] = self.tracking_weight, self.smooth_weight
+        tf[T_TRACK_W], tf[T_SMOOTH_W], tf[T_SLIP_W] = self.tracking_weight, self.smooth_weight, self.slip_weight
         tf[T_ACCEL], tf[T_RADIUS] = self.accel_limit, self.params.pulley_radius
         ti[I_T], ti[I_LEN], ti[I_MODE] = 0, len(self.reference), self._mode_code
         if self._ref_rows is None:
@@ -345,7 +352,7 @@ class CDRAEnv(gym.Env):
         self._trace = [self._info[0, I_EE : I_EE + 2].copy()]
         if self.render_mode == "human":
             self.render()
-        return self._obs[0].copy(), self._info_dict(0.0, 0.0)
+        return self._obs[0].copy(), self._info_dict(0.0, 0.0, 0.0)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -479,6 +486,7 @@ class CDRAEnv(gym.Env):
         st[S_PULLEY : S_PULLEY + 3] = s.pulley_angles
         st[S_PULLEY_VEL : S_PULLEY_VEL + 3] = s.pulley_velocities
         st[S_EE : S_EE + 2] = s.ee_pos
+        st[S_SLIPPED : S_SLIPPED + 3] = s.cable_at_slip
         self._generic_state = s
 
     def _observe(self) -> None:
@@ -497,7 +505,7 @@ class CDRAEnv(gym.Env):
             row[I_SLACK : I_SLACK + 3] = s.cable_slack
             row[I_SLIP : I_SLIP + 3] = s.cable_at_slip
 
-    def _info_dict(self, track: float, smooth: float) -> dict[str, Any]:
+    def _info_dict(self, track: float, smooth: float, slip: float) -> dict[str, Any]:
         # one fresh copy of the info row, cut into the entries: no entry shares memory with the
         # env's state or with another entry
         r = self._info[0].copy()
@@ -518,10 +526,13 @@ class CDRAEnv(gym.Env):
             "step": int(self._ti[0, I_T]),
             "reward_track": track,
             "reward_smooth": smooth,
+            "reward_slip": slip,
         }
 
     def _get_info(self, terms: dict[str, float]) -> dict[str, Any]:
-        return self._info_dict(terms.get("reward_track", 0.0), terms.get("reward_smooth", 0.0))
+        return self._info_dict(
+            terms.get("reward_track", 0.0), terms.get("reward_smooth", 0.0), terms.get("reward_slip", 0.0)
+        )
 
 
 def action_array(action: Any, name: str = "action") -> np.ndarray:

@@ -95,7 +95,7 @@ class CDRAVectorEnv(VectorEnv):
         self._tf = np.zeros((n, K.N_TF))
         self._ti = np.zeros((n, K.N_TI), dtype=np.int64)
         self._obs = np.zeros((n, size), dtype=np.float32)
-        self._rew = np.zeros((n, 3))
+        self._rew = np.zeros((n, K.N_REW))
         self._info = np.zeros((n, K.N_INFO))
         self._trunc = np.zeros(n, dtype=np.bool_)
         self._high = np.zeros((n, size))
@@ -159,7 +159,7 @@ class CDRAVectorEnv(VectorEnv):
         self._needs_reset[mask] = False
         self._rew[mask] = 0.0
         self._started = True
-        return self._obs.copy(), self._infos(self._info.copy(), np.zeros((n, 3)))
+        return self._obs.copy(), self._infos(self._info.copy(), np.zeros((n, K.N_REW)))
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
@@ -222,7 +222,7 @@ class CDRAVectorEnv(VectorEnv):
             # copies: the last info keeps its own arrays when the fresh arms' entries replace them
             info["final_info"] = {k: v.copy() for k, v in info.items() if k != "final_obs"}
             info["_final_obs"], info["_final_info"] = truncated.copy(), truncated.copy()
-            fresh = self._infos(self._info.copy(), np.zeros((self.num_envs, 3)))
+            fresh = self._infos(self._info.copy(), np.zeros((self.num_envs, K.N_REW)))
             for k in fresh:
                 if not k.startswith("_"):
                     info[k] = np.where(
@@ -274,6 +274,7 @@ class CDRAVectorEnv(VectorEnv):
         out["step"] = self._ti[:, K.I_T].copy()
         out["reward_track"] = terms[:, K.R_TRACK].copy()
         out["reward_smooth"] = terms[:, K.R_SMOOTH].copy()
+        out["reward_slip"] = terms[:, K.R_SLIP].copy()
         masks = np.ones((len(out), n), dtype=np.bool_)  # a row of its own per key: no two entries overlap
         for key, mask in zip(list(out), masks, strict=True):
             out["_" + key] = mask
