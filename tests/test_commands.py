@@ -75,6 +75,13 @@ def _env_speed_wrote_every_entry(tmp: Path) -> None:
     assert "## Targets" in (tmp / "docs" / "benchmarks.md").read_text()
 
 
+def _validation_has_one_row_per_amplitude(tmp: Path) -> None:
+    # the second run found its row and measured nothing again
+    rows = [json.loads(line) for line in (tmp / "validation.jsonl").read_text().splitlines()]
+    assert [r["amplitude"] for r in rows] == [1.0, 1.2]
+    assert all(len(r["per_episode_mse"]) == 2 and r["mse"] > 0 for r in rows)
+
+
 def _mpc_report_says_how_long_it_ran(tmp: Path) -> None:
     page = (tmp / "docs" / "mpc.md").read_text()
     assert "3 steps for the paper tasks" in page and "CDRA-Track-v0, 0.015 s each" in page
@@ -123,6 +130,17 @@ RECIPES: dict[str, Recipe] = {
         lambda t: [["agents.rl.train", "--algo", "residual-sac", "--env", "CDRA-Track-v0", "--timesteps", "64",
                     "--hyperparams", _tiny_hyperparams(t, "residual-sac"), "--out", f"{t}/residual-sac",
                     "--no-progress"]],
+    ),
+    "rl_validate": Recipe(
+        ("python -m agents.rl.train --algo sac --env CDRA-Track-v0 --out runs/sac",  # the run it validates
+         "python -m agents.rl.validate --algo sac RUN --amplitude 1.0 1.2 --out runs/validation.jsonl"),
+        lambda t: [["agents.rl.train", "--algo", "sac", "--env", "CDRA-Track-v0", "--timesteps", "64",
+                    "--hyperparams", _tiny_hyperparams(t), "--out", f"{t}/sac", "--no-progress"],
+                   ["agents.rl.validate", "--algo", "sac", f"{t}/sac", "--amplitude", "1.0", "1.2", "--episodes", "2",
+                    "--duration", "0.25", "--out", f"{t}/validation.jsonl"],
+                   ["agents.rl.validate", "--algo", "sac", f"{t}/sac", "--amplitude", "1.2", "--episodes", "2",
+                    "--duration", "0.25", "--out", f"{t}/validation.jsonl"]],
+        check=lambda t: _validation_has_one_row_per_amplitude(t),
     ),
     "rl_zoo": Recipe(
         ("python -m rl_zoo3.train --algo sac --env CDRA-Track-v0 --gym-packages cdra_gym "

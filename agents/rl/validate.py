@@ -1,0 +1,168 @@
+"""Score trained RL runs on validation references: how the RL track's recipes are compared.
+
+    python -m agents.rl.validate --algo sac RUN [RUN ...] --amplitude 1.0 1.2 --out runs/validation.jsonl
+
+Each run (a training directory of ``agents.rl.train``, or a model zip) acts deterministically on
+``--episodes`` random references of ``--env`` (CDRA-Track-v0), each ``--duration`` s long at each
+``--amplitude`` (``cdra_gym.envs.references.random_reference``: 1.0 spans the joint range, as the
+track's training references; 1.2 dwells on the joint stops a fifth of the time, as the paper's
+rhombus reaches them), from env seeds ``VALIDATION_SEED``, ``VALIDATION_SEED + 1``, ... These
+seeds are neither the training envs' (arm i of a training seeded s resets from s + i, and later
+from its own generator) nor the leaderboard's held-out references (1001-1010), and they are never
+the paper tasks, which stay the test set.
+
+A row per (run, amplitude) is appended to ``--out`` (JSON lines) as it finishes: the pooled MSE
+(m^2), the RMS error (mm), each episode's MSE and the seconds spent with a cable at its slip force
+or a joint on its stop. A row already in ``--out`` for the same run, amplitude, episodes and
+duration is not measured again, so an interrupted validation continues where it stopped. The
+table printed at the end has every row of the runs given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from agents.rl.common import ALGOS
+
+VALIDATION_SEED = 2001
+"""Env seed of the first validation reference (reference i meets VALIDATION_SEED + i)."""
+DEFAULT_EPISODES = 8
+DEFAULT_DURATION = 20.0
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, float, int, float, str]:
+    """What makes two rows the same measurement."""
+    return (str(row["run"]), float(row["amplitude"]), int(row["episodes"]), float(row["duration"]), str(row["env_id"]))
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a validation file (none for a missing file); ValueError naming a line that is not JSON."""
+    if not path.exists():
+        return []
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{n} is not a JSON row ({exc.msg})") from None
+    return rows
+
+
+def validate_run(
+    algo: str, run: Path, amplitude: float, *, env_id: str, episodes: int, duration: float
+) -> dict[str, Any]:
+    """One row: ``run``'s policy on the validation references of ``amplitude``."""
+    from agents.rl.policy import SB3Agent
+    from cdra_gym.evaluation import evaluate
+
+    agent = SB3Agent(algo, run)
+    m = evaluate(
+        agent,
+        env_id,
+        seed=VALIDATION_SEED,
+        episodes=episodes,
+        env_kwargs={**agent.action_kwargs, "duration": duration, "amplitude": amplitude},
+    )
+    per = m["per_episode"] or [m]
+    return {
+        "run": str(run),
+        "algo": algo,
+        "env_id": env_id,
+        "amplitude": amplitude,
+        "episodes": episodes,
+        "duration": duration,
+        "seed": VALIDATION_SEED,
+        "mse": m["mse"],
+        "rmse_mm": m["rmse_mm"],
+        "per_episode_mse": [e["mse"] for e in per],
+        "time_at_slip_s": m["time_at_slip_s"],
+        "time_on_stop_s": m["time_on_stop_s"],
+        "training_steps": agent.training_steps,
+    }
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m agents.rl.validate",
+        description="Score trained RL runs on validation references (random references of seeds from "
+        f"{VALIDATION_SEED}, never the training draws, the leaderboard's held-out references or the paper tasks).",
+    )
+    ap.add_argument("--algo", required=True, choices=ALGOS, help="the algorithm the runs were trained with")
+    ap.add_argument("runs", nargs="+", type=Path, help="training directories of agents.rl.train, or model zips")
+    ap.add_argument(
+        "--amplitude",
+        nargs="+",
+        type=_positive_float,
+        default=[1.0],
+        help="reference amplitudes, as a fraction of the joint limit (default 1.0; 1.2 dwells on the stops)",
+    )
+    ap.add_argument("--env", default="CDRA-Track-v0", help="the random-reference env id (default CDRA-Track-v0)")
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=DEFAULT_EPISODES,
+        help=f"references per amplitude (default {DEFAULT_EPISODES})",
+    )
+    ap.add_argument(
+        "--duration",
+        type=_positive_float,
+        default=DEFAULT_DURATION,
+        help=f"length of each reference in s (default {DEFAULT_DURATION:g})",
+    )
+    ap.add_argument("--out", type=Path, required=True, help="JSON-lines file the rows are appended to")
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        ap.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.out.is_dir():
+        ap.error(f"--out {args.out} is a directory, not a file")
+    for run in args.runs:
+        if not run.exists():
+            ap.error(f"{run}: no such training directory or model")
+    try:
+        done = {row_key(r): r for r in read_rows(args.out)}
+    except ValueError as exc:
+        ap.error(str(exc))
+    from rich.progress import Progress
+
+    todo = [(run, a) for run in args.runs for a in args.amplitude]
+    rows = []
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with Progress(transient=True) as progress:
+        task = progress.add_task("validating", total=len(todo))
+        for run, amplitude in todo:
+            key = (str(run), amplitude, args.episodes, args.duration, args.env)
+            if key not in done:
+                try:
+                    row = validate_run(
+                        args.algo, run, amplitude, env_id=args.env, episodes=args.episodes, duration=args.duration
+                    )
+                except (FileNotFoundError, ValueError) as exc:
+                    ap.error(f"{run}: {exc}")
+                with args.out.open("a") as f:
+                    f.write(json.dumps(row) + "\n")
+                done[key] = row
+            rows.append(done[key])
+            progress.advance(task)
+    print(f"{'run':<48} {'amplitude':>9} {'MSE (m^2)':>10} {'RMS (mm)':>9} {'slip (s)':>9} {'on stop (s)':>11}")
+    for r in rows:
+        print(
+            f"{r['run'][-48:]:<48} {r['amplitude']:>9g} {r['mse']:>10.3g} {r['rmse_mm']:>9.1f} "
+            f"{r['time_at_slip_s']:>9.2f} {r['time_on_stop_s']:>11.2f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
