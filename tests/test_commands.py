@@ -80,6 +80,12 @@ def _validation_has_one_row_per_amplitude(tmp: Path) -> None:
     rows = [json.loads(line) for line in (tmp / "validation.jsonl").read_text().splitlines()]
     assert [r["amplitude"] for r in rows] == [1.0, 1.2]
     assert all(len(r["per_episode_mse"]) == 2 and r["mse"] > 0 for r in rows)
+    assert all(r["training_seed"] == 0 and r["training_env_id"] == "CDRA-Track-v0" for r in rows)
+    from benchmarks.reports.rl_tuning import render_validation
+
+    section = render_validation(tmp / "validation.jsonl").splitlines()
+    cells = [line for line in section if line.startswith("| sac on CDRA-Track-v0")]
+    assert [c.split(" | ")[1] for c in cells] == ["1", "1.2"] and all(" | 1 | " in c for c in cells)
 
 
 def _mpc_report_says_how_long_it_ran(tmp: Path) -> None:

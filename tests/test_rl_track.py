@@ -253,3 +253,24 @@ def test_a_model_rl_zoo_trained_on_a_recipe_is_scored_inside_the_recipe_wrappers
     bad.write_text(bad.read_text().replace("  - - n_envs", "  - - normalize\n    - true\n  - - n_envs"))
     with pytest.raises(ValueError, match="normalize"):
         agents.make("sac", path=run)
+
+
+def test_the_validation_section_groups_runs_by_recipe_and_amplitude(tmp_path):
+    from benchmarks.reports.rl_tuning import render_validation
+
+    def row(seed, validation_amplitude, mse, **env):
+        return {"run": f"runs/{seed}", "algo": "sac", "env_id": "CDRA-Track-v0", "amplitude": validation_amplitude,
+                "episodes": 8, "duration": 20.0, "mse": mse, "time_at_slip_s": 1.0, "training_steps": 400000,
+                "training_seed": seed, "training_env_id": "CDRA-Track-v0", "training_env_kwargs": env,
+                "training_hyperparams": {"policy_kwargs": {"net_arch": [64, 64]}}}  # fmt: skip
+
+    path = tmp_path / "validation.jsonl"
+    assert render_validation(path) == ""  # nothing stored: no section
+    rows = [row(1, 1.0, 3e-3, amplitude=1.0), row(0, 1.0, 1e-3, amplitude=1.0), row(0, 1.2, 5e-3, amplitude=1.0),
+            row(0, 1.0, 7e-3, amplitude=1.2, slip_weight=1.0)]  # fmt: skip
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    cells = [line for line in render_validation(path).splitlines() if line.startswith("| sac on")]
+    assert len(cells) == 3
+    two_seeds = next(c for c in cells if "slip_weight" not in c and " | 1 | " in c)
+    assert " | 2 | 0.002 | 0.001 to 0.003 | 0: 0.001, 1: 0.003 | 1.00 |" in two_seeds
+    assert sum("slip_weight=1.0" in c for c in cells) == 1

@@ -14,8 +14,9 @@ the paper tasks, which stay the test set.
 A row per (run, amplitude) is appended to ``--out`` (JSON lines) as it finishes: the pooled MSE
 (m^2), the RMS error (mm), each episode's MSE and the seconds spent with a cable at its slip force
 or a joint on its stop. A row already in ``--out`` for the same run, amplitude, episodes and
-duration is not measured again, so an interrupted validation continues where it stopped. The
-table printed at the end has every row of the runs given.
+duration is not measured again, so an interrupted validation continues where it stopped. Each row
+also carries what the run was trained with (seed, env id, env arguments, steps), so rows of
+several recipes can be told apart. The table printed at the end has every row of the runs given.
 """
 
 from __future__ import annotations
@@ -83,6 +84,10 @@ def validate_run(
         "time_at_slip_s": m["time_at_slip_s"],
         "time_on_stop_s": m["time_on_stop_s"],
         "training_steps": agent.training_steps,
+        "training_seed": agent.meta.get("seed"),
+        "training_env_id": agent.cfg.env_id,
+        "training_env_kwargs": agent.cfg.env_kwargs,
+        "training_hyperparams": agent.cfg.hyperparams,
     }
 
 

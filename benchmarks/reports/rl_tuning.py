@@ -11,10 +11,66 @@ from typing import Any
 from agents.rl.common import RL_MSE_TARGET
 from agents.rl.tune import best_trial
 
+VALIDATION_FILE = "validation.jsonl"
+"""The rows of ``python -m agents.rl.validate`` stored beside the studies."""
+
 
 def render_page(docs: Path) -> str:
-    """docs/rl_track_tuning.md from every study stored in docs/rl_track_tuning/."""
-    return render_studies(docs / "rl_track_tuning")
+    """docs/rl_track_tuning.md from every study and the validation rows stored in docs/rl_track_tuning/."""
+    store = docs / "rl_track_tuning"
+    return render_studies(store) + render_validation(store / VALIDATION_FILE)
+
+
+def _recipe_key(row: dict[str, Any]) -> str:
+    """What the run of a validation row was trained with, as one line (seed and run aside)."""
+    env = ", ".join(f"{k}={v!r}" for k, v in sorted(row["training_env_kwargs"].items()))
+    hp = row["training_hyperparams"]
+    net = (hp.get("policy_kwargs") or {}).get("net_arch")
+    return f"{row['algo']} on {row['training_env_id']}, {row['training_steps']:,} steps; {env}" + (
+        f"; net_arch={net}" if net is not None else ""
+    )
+
+
+def render_validation(path: Path) -> str:
+    """The validation section: every recipe's runs on the validation references, by amplitude
+    (empty when no row is stored)."""
+    from agents.rl.validate import read_rows
+
+    rows = [r for r in read_rows(path) if "training_env_kwargs" in r]
+    if not rows:
+        return ""
+    lines = [
+        "",
+        "## Validation of the recipes",
+        "",
+        f"Measured by `python -m agents.rl.validate --algo ALGO RUN... --amplitude 1.0 1.2 --out {path.parent.name}/"
+        f"{path.name}` on runs of `python -m agents.rl.train`, rows stored in [{path.parent.name}/{path.name}]"
+        f"({path.parent.name}/{path.name}). Each run acts deterministically on validation references (random "
+        "references of env seeds from 2001: no training draw, no held-out reference of the leaderboard, no "
+        "paper task), at two amplitudes: 1.0 spans the joint range as the training references do, 1.2 dwells "
+        "on the joint stops as the paper's rhombus does. A cell is the mean over the training seeds of each "
+        "run's pooled MSE (m^2) over its references, with the runs' range, the n of seeds and the mean time "
+        "per reference with a cable at its slip force (a cable past it lets its pulley wind on, and the "
+        "offset it leaves between pulley and link stays).",
+        "",
+        "| recipe | amplitude | references per run | n seeds | mean MSE | range | seeds: MSE | slip (s per reference) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple[str, float, int, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((_recipe_key(r), float(r["amplitude"]), int(r["episodes"]), float(r["duration"])), []).append(
+            r
+        )
+    for (recipe, amplitude, episodes, duration), rs in sorted(groups.items()):
+        rs = sorted(rs, key=lambda r: (r["training_seed"] is None, r["training_seed"] or 0))
+        mses = [r["mse"] for r in rs]
+        seeds = ", ".join(f"{r['training_seed']}: {r['mse']:.2g}" for r in rs)
+        slip = sum(r["time_at_slip_s"] for r in rs) / len(rs)
+        lines.append(
+            f"| {recipe} | {amplitude:g} | {episodes} x {duration:g} s | {len(rs)} | {sum(mses) / len(mses):.2g} | "
+            f"{min(mses):.2g} to {max(mses):.2g} | {seeds} | {slip:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def render_studies(store: Path) -> str:
