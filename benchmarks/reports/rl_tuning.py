@@ -43,12 +43,12 @@ def render_validation(path: Path) -> str:
         "",
         "## Validation of the recipes",
         "",
-        f"Measured by `python -m agents.rl.validate --algo ALGO RUN... --amplitude 1.0 1.2 --out {path.parent.name}/"
+        f"Measured by `python -m agents.rl.validate --algo ALGO RUN... --amplitude 1.0 1.2 --out docs/{path.parent.name}/"
         f"{path.name}` on runs of `python -m agents.rl.train`, rows stored in [{path.parent.name}/{path.name}]"
         f"({path.parent.name}/{path.name}). Each run acts deterministically on validation references (random "
         "references of env seeds from 2001: no training draw, no held-out reference of the leaderboard, no "
-        "paper task), at two amplitudes: 1.0 spans the joint range as the training references do, 1.2 dwells "
-        "on the joint stops as the paper's rhombus does. A cell is the mean over the training seeds of each "
+        "paper task), at two amplitudes: 1.0 spans the joint range, 1.2 dwells on the joint stops a fifth of "
+        "the time, as the paper's rhombus reaches them. A cell is the mean over the training seeds of each "
         "run's pooled MSE (m^2) over its references, with the runs' range, the n of seeds and the mean time "
         "per reference with a cable at its slip force (a cable past it lets its pulley wind on, and the "
         "offset it leaves between pulley and link stays).",
