@@ -51,7 +51,8 @@ def render_validation(path: Path) -> str:
         "the time, as the paper's rhombus reaches them. A cell is the mean over the training seeds of each "
         "run's pooled MSE (m^2) over its references, with the runs' range, the n of seeds and the mean time "
         "per reference with a cable at its slip force (a cable past it lets its pulley wind on, and the "
-        "offset it leaves between pulley and link stays).",
+        "offset it leaves between pulley and link stays). The paper tasks are not among these references: "
+        "how the same runs do there is on the leaderboard, and it need not agree.",
         "",
         "| recipe | amplitude | references per run | n seeds | mean MSE | range | seeds: MSE | slip (s per reference) |",
         "|---|---|---|---|---|---|---|---|",

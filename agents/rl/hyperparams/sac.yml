@@ -17,7 +17,11 @@
 #     so that a fifth of the time the reference dwells on the joint stops, as the paper's rhombus
 #     reaches them. Amplitude 1.2 with slip_weight 1.0 against the earlier 1.0 with 0: SAC, 5 training
 #     seeds each, 400k steps, on 8 validation references of 20 s (python -m agents.rl.validate; every
-#     run in docs/rl_track_tuning.md, "Validation of the recipes"). 20 s as the paper tasks: on 5 s
+#     run in docs/rl_track_tuning.md, "Validation of the recipes"). The validation references do not
+#     predict the paper tasks: the quick board's SAC seeds 0-4 are these very runs, and on the paper
+#     tasks they did worse than the earlier recipe's on the board published at git 3fd82546 (the
+#     board's rows by seed, docs/leaderboard/leaderboard.json); the recipe stays the validation's
+#     choice, since the paper tasks are the test set. 20 s as the paper tasks: on 5 s
 #     references a policy never meets the poses an arm drifts into later (joints on their stops, a
 #     pulley at the end of its range); measured on an earlier main (amplitude 1.0, seeds 0
 #     and 1, 4 validation references of 20 s, rows not stored) SAC's MSE was 3.1e-4 and 2.2e-4
