@@ -78,14 +78,14 @@ def _env_speed_wrote_every_entry(tmp: Path) -> None:
 def _validation_has_one_row_per_amplitude(tmp: Path) -> None:
     # the second run found its row and measured nothing again
     rows = [json.loads(line) for line in (tmp / "validation.jsonl").read_text().splitlines()]
-    assert [r["amplitude"] for r in rows] == [1.0, 1.2]
+    assert [(r["family"], r["amplitude"]) for r in rows] == [("random", 1.0), ("random", 1.2), ("shapes", None)]
     assert all(len(r["per_episode_mse"]) == 2 and r["mse"] > 0 for r in rows)
     assert all(r["training_seed"] == 0 and r["training_env_id"] == "CDRA-Track-v0" for r in rows)
     from benchmarks.reports.rl_tuning import render_validation
 
     section = render_validation(tmp / "validation.jsonl").splitlines()
     cells = [line for line in section if line.startswith("| sac on CDRA-Track-v0")]
-    assert [c.split(" | ")[1] for c in cells] == ["1", "1.2"] and all(" | 1 | " in c for c in cells)
+    assert [c.split(" | ")[1] for c in cells] == ["1", "1.2", "shapes"] and all(" | 1 | " in c for c in cells)
 
 
 def _mpc_report_says_how_long_it_ran(tmp: Path) -> None:
@@ -145,6 +145,8 @@ RECIPES: dict[str, Recipe] = {
                    ["agents.rl.validate", "--algo", "sac", f"{t}/sac", "--amplitude", "1.0", "1.2", "--episodes", "2",
                     "--duration", "0.25", "--out", f"{t}/validation.jsonl"],
                    ["agents.rl.validate", "--algo", "sac", f"{t}/sac", "--amplitude", "1.2", "--episodes", "2",
+                    "--duration", "0.25", "--out", f"{t}/validation.jsonl"],
+                   ["agents.rl.validate", "--algo", "sac", f"{t}/sac", "--family", "shapes", "--episodes", "2",
                     "--duration", "0.25", "--out", f"{t}/validation.jsonl"]],
         check=lambda t: _validation_has_one_row_per_amplitude(t),
     ),

@@ -604,3 +604,29 @@ def test_the_env_takes_its_plant_as_an_argument():
         gym.make("CDRA-Circle-v0", plant="pymunk")
     with pytest.raises(ValueError, match="render_mode"):
         gym.make("CDRA-Circle-v0", plant=plant, render_mode="rgb_array")
+
+
+def test_random_shapes_are_of_the_papers_kind_and_inside_the_workspace():
+    from cdra_gym.envs.references import SHAPE_BOX, random_shape
+    from cdra_gym.physics import reach_residuals
+
+    start = forward_kinematics(np.zeros(3), cdra_gym.ArmParams()).reshape(2)
+    for kind in ("polygon", "ellipse"):
+        curve = random_shape(np.random.default_rng(5), kind=kind, duration=2.0)
+        assert curve.shape == (401, 2)
+        np.testing.assert_allclose(curve[0], start, atol=1e-12)  # from the paper's start point, and back
+        np.testing.assert_allclose(curve[-1], start, atol=1e-9)
+        assert reach_residuals(curve).max() <= 1e-6
+        assert curve[:, 0].min() >= SHAPE_BOX[0][0] - 0.3 and curve[:, 0].max() <= start[0] + 1e-9
+        env = gym.make("CDRA-Track-v0", reference=curve)  # the env's own workspace check passes
+        env.close()
+    speed = np.linalg.norm(np.diff(random_shape(np.random.default_rng(5), kind="polygon"), axis=0), axis=1)
+    # constant speed, as the rhombus: every step but those that cut a vertex (at most 5 and the start)
+    assert np.sum(np.abs(speed - np.median(speed)) > 1e-6 * np.median(speed)) <= 6
+    a = random_shape(np.random.default_rng(7), duration=1.0)
+    assert np.array_equal(a, random_shape(np.random.default_rng(7), duration=1.0))
+    assert not np.array_equal(a, random_shape(np.random.default_rng(8), duration=1.0))
+    with pytest.raises(ValueError, match="kind"):
+        random_shape(np.random.default_rng(0), kind="square")
+    with pytest.raises(ValueError, match="duration"):
+        random_shape(np.random.default_rng(0), duration=0.0)

@@ -1,20 +1,23 @@
 """Score trained RL runs on validation references: how the RL track's recipes are compared.
 
     python -m agents.rl.validate --algo sac RUN [RUN ...] --amplitude 1.0 1.2 --out runs/validation.jsonl
+    python -m agents.rl.validate --algo sac RUN [RUN ...] --family shapes --out runs/validation.jsonl
 
 Each run (a training directory of ``agents.rl.train``, or a model zip) acts deterministically on
 ``--episodes`` random references of ``--env`` (CDRA-Track-v0), each ``--duration`` s long at each
-``--amplitude`` (``cdra_gym.envs.references.random_reference``: 1.0 spans the joint range, as the
-track's training references; 1.2 dwells on the joint stops a fifth of the time, as the paper's
-rhombus reaches them), from env seeds ``VALIDATION_SEED``, ``VALIDATION_SEED + 1``, ... These
+``--amplitude`` (``cdra_gym.envs.references.random_reference``: 1.0 spans the joint range; 1.2
+dwells on the joint stops a fifth of the time, as the paper's rhombus reaches them), or with
+``--family shapes`` on random polygons and ellipses of the paper's kind from the paper's start
+point (``random_shape``: the rhombus and circle are of this family, never among its draws), the
+reference i drawn and run from env seed ``VALIDATION_SEED + i``. These
 seeds are neither the training envs' (arm i of a training seeded s resets from s + i, and later
 from its own generator) nor the leaderboard's held-out references (1001-1010), and they are never
 the paper tasks, which stay the test set.
 
-A row per (run, amplitude) is appended to ``--out`` (JSON lines) as it finishes: the pooled MSE
+A row per (run, family, amplitude) is appended to ``--out`` (JSON lines) as it finishes: the pooled MSE
 (m^2), the RMS error (mm), each episode's MSE and the seconds spent with a cable at its slip force
-or a joint on its stop. A row already in ``--out`` for the same run, amplitude, episodes and
-duration is not measured again, so an interrupted validation continues where it stopped. Each row
+or a joint on its stop. A row already in ``--out`` for the same run, family, amplitude,
+episodes and duration is not measured again, so an interrupted validation continues where it stopped. Each row
 also carries what the run was trained with (seed, env id, env arguments, steps), so rows of
 several recipes can be told apart. The table printed at the end has every row of the runs given.
 """
@@ -22,10 +25,13 @@ several recipes can be told apart. The table printed at the end has every row of
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from agents.rl.common import ALGOS
 
@@ -35,9 +41,22 @@ DEFAULT_EPISODES = 8
 DEFAULT_DURATION = 20.0
 
 
-def row_key(row: dict[str, Any]) -> tuple[str, float, int, float, str]:
-    """What makes two rows the same measurement."""
-    return (str(row["run"]), float(row["amplitude"]), int(row["episodes"]), float(row["duration"]), str(row["env_id"]))
+FAMILIES = ("random", "shapes")
+"""Validation reference families: ``random_reference`` curves at each ``--amplitude``, or
+``random_shape``'s polygons and ellipses of the paper's kind (the paper's own never among them)."""
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, str, float | None, int, float, str]:
+    """What makes two rows the same measurement (rows without a family are of random references)."""
+    amplitude = row.get("amplitude")
+    return (
+        str(row["run"]),
+        str(row.get("family", "random")),
+        None if amplitude is None else float(amplitude),
+        int(row["episodes"]),
+        float(row["duration"]),
+        str(row["env_id"]),
+    )
 
 
 def read_rows(path: Path) -> list[dict[str, Any]]:
@@ -54,26 +73,53 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
+@functools.lru_cache(maxsize=4)
+def validation_shapes(episodes: int, duration: float) -> tuple[np.ndarray, ...]:
+    """The shapes family's references: ``random_shape`` drawn from seeds VALIDATION_SEED + i."""
+    from cdra_gym.envs.references import random_shape
+
+    return tuple(random_shape(np.random.default_rng(VALIDATION_SEED + i), duration=duration) for i in range(episodes))
+
+
 def validate_run(
-    algo: str, run: Path, amplitude: float, *, env_id: str, episodes: int, duration: float
+    algo: str,
+    run: Path,
+    amplitude: float | None,
+    *,
+    env_id: str,
+    episodes: int,
+    duration: float,
+    family: str = "random",
 ) -> dict[str, Any]:
-    """One row: ``run``'s policy on the validation references of ``amplitude``."""
+    """One row: ``run``'s policy on the validation references of ``family`` (random references of
+    ``amplitude``, or random shapes, for which ``amplitude`` is None)."""
     from agents.rl.policy import SB3Agent
     from cdra_gym.evaluation import evaluate
 
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
+    if (amplitude is None) != (family == "shapes"):
+        raise ValueError(f"random references need an amplitude and shapes none, got {family!r} with {amplitude!r}")
     agent = SB3Agent(algo, run)
-    m = evaluate(
-        agent,
-        env_id,
-        seed=VALIDATION_SEED,
-        episodes=episodes,
-        env_kwargs={**agent.action_kwargs, "duration": duration, "amplitude": amplitude},
-    )
+    if family == "shapes":
+        refs = list(validation_shapes(episodes, duration))
+        m = evaluate(
+            agent, env_id, seed=VALIDATION_SEED, episodes=episodes, references=refs, env_kwargs=agent.action_kwargs
+        )
+    else:
+        m = evaluate(
+            agent,
+            env_id,
+            seed=VALIDATION_SEED,
+            episodes=episodes,
+            env_kwargs={**agent.action_kwargs, "duration": duration, "amplitude": amplitude},
+        )
     per = m["per_episode"] or [m]
     return {
         "run": str(run),
         "algo": algo,
         "env_id": env_id,
+        "family": family,
         "amplitude": amplitude,
         "episodes": episodes,
         "duration": duration,
@@ -89,6 +135,11 @@ def validate_run(
         "training_env_kwargs": agent.cfg.env_kwargs,
         "training_hyperparams": agent.cfg.hyperparams,
     }
+
+
+def _amplitude_text(row: dict[str, Any]) -> str:
+    """A row's amplitude as printed: the number, or ``shapes`` for the shapes family."""
+    return "shapes" if row.get("amplitude") is None else f"{row['amplitude']:g}"
 
 
 def _positive_float(text: str) -> float:
@@ -112,6 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         type=_positive_float,
         default=[1.0],
         help="reference amplitudes, as a fraction of the joint limit (default 1.0; 1.2 dwells on the stops)",
+    )
+    ap.add_argument(
+        "--family",
+        choices=FAMILIES,
+        default="random",
+        help="random: random references at each --amplitude (default); shapes: random polygons and ellipses "
+        "of the paper's kind from its start point (cdra_gym.envs.references.random_shape), --amplitude unused",
     )
     ap.add_argument("--env", default="CDRA-Track-v0", help="the random-reference env id (default CDRA-Track-v0)")
     ap.add_argument(
@@ -141,17 +199,24 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(exc))
     from rich.progress import Progress
 
-    todo = [(run, a) for run in args.runs for a in args.amplitude]
+    amplitudes = [None] if args.family == "shapes" else args.amplitude
+    todo = [(run, a) for run in args.runs for a in amplitudes]
     rows = []
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with Progress(transient=True) as progress:
         task = progress.add_task("validating", total=len(todo))
         for run, amplitude in todo:
-            key = (str(run), amplitude, args.episodes, args.duration, args.env)
+            key = (str(run), args.family, amplitude, args.episodes, args.duration, args.env)
             if key not in done:
                 try:
                     row = validate_run(
-                        args.algo, run, amplitude, env_id=args.env, episodes=args.episodes, duration=args.duration
+                        args.algo,
+                        run,
+                        amplitude,
+                        env_id=args.env,
+                        episodes=args.episodes,
+                        duration=args.duration,
+                        family=args.family,
                     )
                 except (FileNotFoundError, ValueError) as exc:
                     ap.error(f"{run}: {exc}")
@@ -163,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'run':<48} {'amplitude':>9} {'MSE (m^2)':>10} {'RMS (mm)':>9} {'slip (s)':>9} {'on stop (s)':>11}")
     for r in rows:
         print(
-            f"{r['run'][-48:]:<48} {r['amplitude']:>9g} {r['mse']:>10.3g} {r['rmse_mm']:>9.1f} "
+            f"{r['run'][-48:]:<48} {_amplitude_text(r):>9} {r['mse']:>10.3g} {r['rmse_mm']:>9.1f} "
             f"{r['time_at_slip_s']:>9.2f} {r['time_on_stop_s']:>11.2f}"
         )
     return 0

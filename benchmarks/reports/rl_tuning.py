@@ -5,6 +5,7 @@ the sweeps' records (``python -m agents.rl.sweep``)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +14,15 @@ from agents.rl.tune import best_trial
 
 VALIDATION_FILE = "validation.jsonl"
 """The rows of ``python -m agents.rl.validate`` stored beside the studies."""
+BOARD_FILE = "board_sac.jsonl"
+"""The leaderboard's rows of the validated runs (sac on CDRA-Track-v0, seed by seed, each board's
+own): what the validation is meant to predict."""
 
 
 def render_page(docs: Path) -> str:
     """docs/rl_track_tuning.md from every study and the validation rows stored in docs/rl_track_tuning/."""
     store = docs / "rl_track_tuning"
-    return render_studies(store) + render_validation(store / VALIDATION_FILE)
+    return render_studies(store) + render_validation(store / VALIDATION_FILE, store / BOARD_FILE)
 
 
 def _recipe_key(row: dict[str, Any]) -> str:
@@ -31,9 +35,55 @@ def _recipe_key(row: dict[str, Any]) -> str:
     )
 
 
-def render_validation(path: Path) -> str:
+def _env_key(kwargs: dict[str, Any]) -> str:
+    return json.dumps(kwargs, sort_keys=True)
+
+
+def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -> list[str]:
+    """How well each validation set ranks the runs as the leaderboard's tasks do: Spearman's rank
+    correlation, over the runs found in both, between a run's validation MSE and its board MSE."""
+    from scipy.stats import spearmanr
+
+    on_board: dict[tuple[str, int], dict[str, float]] = {}
+    for b in board:
+        on_board.setdefault((_env_key(b["training_env_kwargs"]), int(b["seed"])), {})[b["task"]] = b["mse"]
+    tasks = sorted({b["task"] for b in board}, key=["rhombus", "circle", "heldout"].index)
+    sets: dict[tuple[float, int, float], list[tuple[float, dict[str, float]]]] = {}
+    for r in rows:
+        key = (_env_key(r["training_env_kwargs"]), int(r["training_seed"]))
+        if r["algo"] == "sac" and key in on_board:
+            amplitude = math.inf if r.get("amplitude") is None else float(r["amplitude"])
+            sets.setdefault((amplitude, int(r["episodes"]), float(r["duration"])), []).append((r["mse"], on_board[key]))
+    revisions = ", ".join(sorted({f"`{b['board_git_revision'][:8]}` ({b['board_date']})" for b in board}))
+    out = [
+        "",
+        "### Which validation predicts the leaderboard",
+        "",
+        f"Spearman's rank correlation between a run's validation MSE and its MSE on each task of the {board[0]['budget']} "
+        f"leaderboard that ran it (boards of git {revisions}; rows in [rl_track_tuning/{BOARD_FILE}]"
+        f"(rl_track_tuning/{BOARD_FILE})), over the runs of every recipe above that a board ran (a board's SAC "
+        "seed s is the training of seed s validated here: training is deterministic, and a board's model was "
+        "found byte for byte the validated run's). 1: the validation ranks the runs as the task "
+        "does; 0: not at all; below 0: the other way round.",
+        "",
+        "| validation references | references per run | n runs | " + " | ".join(tasks) + " |",
+        "|---|---|---|" + "---|" * len(tasks),
+    ]
+    for (amplitude, episodes, duration), pairs in sorted(sets.items()):
+        cells = []
+        for t in tasks:
+            xs = [v for v, b in pairs if t in b]
+            ys = [b[t] for v, b in pairs if t in b]
+            cells.append(f"{spearmanr(xs, ys).statistic:.2f}" if len(xs) >= 3 else "n/a")
+        label = "shapes" if math.isinf(amplitude) else f"random, amplitude {amplitude:g}"
+        out.append(f"| {label} | {episodes} x {duration:g} s | {len(pairs)} | " + " | ".join(cells) + " |")
+    return out
+
+
+def render_validation(path: Path, board_path: Path | None = None) -> str:
     """The validation section: every recipe's runs on the validation references, by amplitude
-    (empty when no row is stored)."""
+    (empty when no row is stored), and, with the board's rows of the same runs (``board_path``),
+    how well each validation set predicts the board."""
     from agents.rl.validate import read_rows
 
     rows = [r for r in read_rows(path) if "training_env_kwargs" in r]
@@ -48,29 +98,38 @@ def render_validation(path: Path) -> str:
         f"({path.parent.name}/{path.name}). Each run acts deterministically on validation references (random "
         "references of env seeds from 2001: no training draw, no held-out reference of the leaderboard, no "
         "paper task), at two amplitudes: 1.0 spans the joint range, 1.2 dwells on the joint stops a fifth of "
-        "the time, as the paper's rhombus reaches them. A cell is the mean over the training seeds of each "
+        "the time, as the paper's rhombus reaches them; `shapes` (`--family shapes`) are random polygons and "
+        "ellipses of the paper's kind from its start point (`cdra_gym.envs.references.random_shape`, env seeds "
+        "from 2001 too), of which the paper's rhombus and circle are two draws that never come. A cell is the mean over the training seeds of each "
         "run's pooled MSE (m^2) over its references, with the runs' range, the n of seeds and the mean time "
         "per reference with a cable at its slip force (a cable past it lets its pulley wind on, and the "
         "offset it leaves between pulley and link stays). The paper tasks are not among these references: "
-        "how the same runs do there is on the leaderboard, and it need not agree.",
+        "how the same runs do there is on the leaderboard, and it need not agree (the random references did "
+        "not predict it: the shapes are meant to).",
         "",
         "| recipe | amplitude | references per run | n seeds | mean MSE | range | seeds: MSE | slip (s per reference) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple[str, float, int, float], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((_recipe_key(r), float(r["amplitude"]), int(r["episodes"]), float(r["duration"])), []).append(
-            r
-        )
+        # the shapes family has no amplitude: its rows sort after the random references'
+        amplitude = math.inf if r.get("amplitude") is None else float(r["amplitude"])
+        groups.setdefault((_recipe_key(r), amplitude, int(r["episodes"]), float(r["duration"])), []).append(r)
     for (recipe, amplitude, episodes, duration), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: (r["training_seed"] is None, r["training_seed"] or 0))
         mses = [r["mse"] for r in rs]
         seeds = ", ".join(f"{r['training_seed']}: {r['mse']:.2g}" for r in rs)
         slip = sum(r["time_at_slip_s"] for r in rs) / len(rs)
         lines.append(
-            f"| {recipe} | {amplitude:g} | {episodes} x {duration:g} s | {len(rs)} | {sum(mses) / len(mses):.2g} | "
+            f"| {recipe} | {'shapes' if math.isinf(amplitude) else f'{amplitude:g}'} | {episodes} x {duration:g} s | {len(rs)} | {sum(mses) / len(mses):.2g} | "
             f"{min(mses):.2g} to {max(mses):.2g} | {seeds} | {slip:.2f} |"
         )
+    if board_path is not None and board_path.exists():
+        from agents.rl.validate import read_rows as read_board
+
+        board = read_board(board_path)
+        if board:
+            lines += render_prediction(rows, board)
     return "\n".join(lines) + "\n"
 
 

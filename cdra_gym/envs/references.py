@@ -1,4 +1,5 @@
-"""End-effector references: the paper's rhombus and circle, and smooth random curves.
+"""End-effector references: the paper's rhombus and circle, smooth random curves, and random
+shapes of the paper's kind.
 
 A reference is an (N, 2) float array of end-effector targets in m, one per control step, starting
 at t = 0: a task of duration T at step dt has N = round(T / dt) + 1 points and lasts N - 1 steps.
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cdra_gym.physics import ArmParams, forward_kinematics
+from cdra_gym.physics import ArmParams, forward_kinematics, reach_residuals
 
 RHOMBUS_VERTICES = np.array([[1.6, 0.0], [1.4, 0.4], [1.2, 0.0], [1.4, -0.4], [1.6, 0.0]])
 """Paper section 3.1: from rest at (1.6, 0) through (1.4, 0.4), (1.2, 0), (1.4, -0.4) and back."""
@@ -79,6 +80,64 @@ def random_reference(
     q = np.clip(q, -p.joint_limit, p.joint_limit)  # amplitude <= 1: rounding only
     curve = forward_kinematics(q, p)
     return (curve, q) if return_joint_angles else curve
+
+
+REACH_TOL = 1e-6
+"""How far (m) a reference point may lie from the nearest reachable pose (the env's own check)."""
+SHAPE_KINDS = ("polygon", "ellipse")
+SHAPE_BOX = ((1.1, 1.6), (-0.45, 0.45))
+"""Where a random shape's vertices are drawn, m (x range, y range): about the paper's tasks' region."""
+
+
+def random_shape(
+    rng: np.random.Generator,
+    params: ArmParams | None = None,
+    duration: float = PAPER_DURATION,
+    kind: str | None = None,
+    tries: int = 100,
+) -> np.ndarray:
+    """A random shape of the paper's kind: from rest at the stretched arm's point (FK of q = 0, the
+    paper's (1.6, 0)) once around a closed polygon of 3 to 5 vertices at constant speed (as the
+    rhombus), or an ellipse through that point (as the circle), in ``duration`` s.
+
+    The polygon's vertices are drawn uniformly in ``SHAPE_BOX`` and ordered by their angle about the
+    box's centre, starting from the start's direction (a simple polygon); the ellipse has its centre on the line from the base through
+    the start, semi-axes of 0.05-0.25 m along it and 0.05-0.4 m across, and a random sense. A draw
+    with a point outside the workspace (``REACH_TOL``, as the env checks) is drawn again (``tries`` times; then
+    ValueError). Never the paper's own rhombus or circle (a draw of measure zero).
+    """
+    if kind is not None and kind not in SHAPE_KINDS:
+        raise ValueError(f"kind must be one of {', '.join(SHAPE_KINDS)} or None, got {kind!r}")
+    if not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be finite and > 0, got {duration!r}")
+    p = params or ArmParams()
+    start = forward_kinematics(np.zeros(3), p).reshape(2)
+    centre = np.array([np.mean(SHAPE_BOX[0]), np.mean(SHAPE_BOX[1])])
+    angle0 = np.arctan2(start[1] - centre[1], start[0] - centre[0])
+    for _ in range(tries):
+        k = kind or SHAPE_KINDS[int(rng.integers(len(SHAPE_KINDS)))]
+        if k == "polygon":
+            n = int(rng.integers(3, 6))
+            v = np.stack([rng.uniform(*SHAPE_BOX[0], n), rng.uniform(*SHAPE_BOX[1], n)], axis=1)
+            # by angle about the box's centre from the start's direction: start, vertices, start is simple
+            v = v[np.argsort(np.mod(np.arctan2(v[:, 1] - centre[1], v[:, 0] - centre[0]) - angle0, 2 * np.pi))]
+            if rng.random() < 0.5:
+                v = v[::-1]
+            curve = polyline(np.vstack([start, v, start]), duration, p.control_dt)
+        else:
+            # across at most 0.9 sqrt(|start| a): the ellipse curves inward at the start faster than the reach circle
+            a = rng.uniform(0.05, 0.25)
+            b = rng.uniform(0.05, min(0.4, 0.9 * np.sqrt(np.linalg.norm(start) * a)))
+            axis = start / np.linalg.norm(start)
+            theta = np.linspace(0.0, 2 * np.pi, n_points(duration, p.control_dt)) * rng.choice([-1.0, 1.0])
+            along, across = a * (np.cos(theta) - 1.0), b * np.sin(theta)
+            curve = start + along[:, None] * axis + across[:, None] * np.array([-axis[1], axis[0]])
+        # a sparse check first (most rejected draws fail it), then every point
+        if reach_residuals(curve[:: max(1, len(curve) // 50)], p).max() <= REACH_TOL and (
+            reach_residuals(curve, p).max() <= REACH_TOL
+        ):
+            return curve
+    raise ValueError(f"no random {kind or 'shape'} within the workspace in {tries} draws")
 
 
 def validate_reference(reference: np.ndarray) -> np.ndarray:
