@@ -11,32 +11,28 @@
 #     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
 #     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
-#   - slip_weight 1.0: a reward term for each cable at its slip force (a link driven onto its stop
-#     pulls its cable there, the pulley winds on, and the offset it leaves stays);
-#   - on the random-reference ids, 20 s training references at amplitude 1.2, past the joint range,
-#     so that a fifth of the time the reference dwells on the joint stops, as the paper's rhombus
-#     reaches them. Amplitude 1.2 with slip_weight 1.0 against the earlier 1.0 with 0: SAC, 5 training
-#     seeds each, 400k steps, on 8 validation references of 20 s (python -m agents.rl.validate; every
-#     run in docs/rl_track_tuning.md, "Validation of the recipes"). The validation references do not
-#     predict the paper tasks: the quick board's SAC seeds 0-4 are these very runs, and on the paper
-#     tasks they did worse than the earlier recipe's on the board published at git 3fd82546 (the
-#     board's rows by seed, docs/leaderboard/leaderboard.json); the recipe stays the validation's
-#     choice, since the paper tasks are the test set. 20 s as the paper tasks: on 5 s
+#   - on the random-reference ids, 20 s training references over the whole joint range (amplitude
+#     1.0: the paper tasks need joints near their limits), as the paper tasks last 20 s: on 5 s
 #     references a policy never meets the poses an arm drifts into later (joints on their stops, a
-#     pulley at the end of its range); measured on an earlier main (amplitude 1.0, seeds 0
-#     and 1, 4 validation references of 20 s, rows not stored) SAC's MSE was 3.1e-4 and 2.2e-4
-#     trained on 20 s references against 9.0e-4 and 4.8e-3 trained on 5 s ones;
+#     pulley at the end of its range); measured on an earlier main (seeds 0 and 1, 4 validation
+#     references of 20 s, rows not stored) SAC's MSE was 3.1e-4 and 2.2e-4 trained on 20 s
+#     references against 9.0e-4 and 4.8e-3 trained on 5 s ones;
+#   - slip_weight 0 (the env's default): amplitude 1.2 with slip_weight 1.0 was tried, SAC 5 seeds x
+#     400k steps, and lost on the validation shapes of the paper's kind (python -m agents.rl.validate
+#     --family shapes), the validation set whose ranking of runs follows the paper tasks', though it
+#     won on random references, whose ranking does not: docs/rl_track_tuning.md, "Validation of the
+#     recipes", has every run and the rank correlations;
 #   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
 # n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.2, slip_weight: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
   env_wrapper:
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
 _mdp_fixed: &mdp_fixed
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, slip_weight: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0}
   env_wrapper:
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
