@@ -64,7 +64,9 @@ def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -
         f"(rl_track_tuning/{BOARD_FILE})), over the runs of every recipe above that a board ran (a board's SAC "
         "seed s is the training of seed s validated here: training is deterministic, and a board's model was "
         "found byte for byte the validated run's). 1: the validation ranks the runs as the task "
-        "does; 0: not at all; below 0: the other way round.",
+        "does; 0: not at all; below 0: the other way round. The shapes were added once the random references "
+        "had been seen to rank these runs against the board, and are scored here on the same runs: an "
+        "in-sample finding, to be confirmed on runs of a recipe chosen by it.",
         "",
         "| validation references | references per run | n runs | " + " | ".join(tasks) + " |",
         "|---|---|---|" + "---|" * len(tasks),
