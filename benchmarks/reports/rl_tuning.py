@@ -14,9 +14,9 @@ from agents.rl.tune import best_trial
 
 VALIDATION_FILE = "validation.jsonl"
 """The rows of ``python -m agents.rl.validate`` stored beside the studies."""
-BOARD_FILE = "board_sac.jsonl"
-"""The leaderboard's rows of the validated runs (sac on CDRA-Track-v0, seed by seed, each board's
-own): what the validation is meant to predict."""
+BOARD_FILE = "board_runs.jsonl"
+"""The leaderboard's rows of the validated runs (agent, algorithm, training env and seed, each
+board's own): what the validation is meant to predict."""
 
 
 def render_page(docs: Path) -> str:
@@ -39,21 +39,33 @@ def _env_key(kwargs: dict[str, Any]) -> str:
     return json.dumps(kwargs, sort_keys=True)
 
 
+SHAPES_DESIGNED_ON = "sac"
+"""The board agent whose runs the shapes family was designed on (its correlation is in-sample)."""
+
+
 def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -> list[str]:
     """How well each validation set ranks the runs as the leaderboard's tasks do: Spearman's rank
-    correlation, over the runs found in both, between a run's validation MSE and its board MSE."""
+    correlation, over the runs found in both, between a run's validation MSE and its board MSE;
+    the runs of ``SHAPES_DESIGNED_ON`` apart from the others'."""
     from scipy.stats import spearmanr
 
-    on_board: dict[tuple[str, int], dict[str, float]] = {}
+    def run_key(algo: str, env_id: str, kwargs: dict[str, Any], seed: int) -> tuple[str, str, str, int]:
+        return (algo, env_id, _env_key(kwargs), int(seed))
+
+    on_board: dict[tuple[str, str, str, int], dict[str, Any]] = {}
     for b in board:
-        on_board.setdefault((_env_key(b["training_env_kwargs"]), int(b["seed"])), {})[b["task"]] = b["mse"]
+        key = run_key(b["algo"], b["training_env_id"], b["training_env_kwargs"], b["seed"])
+        on_board.setdefault(key, {"agent": b["agent"]})[b["task"]] = b["mse"]
     tasks = sorted({b["task"] for b in board}, key=["rhombus", "circle", "heldout"].index)
-    sets: dict[tuple[float, int, float], list[tuple[float, dict[str, float]]]] = {}
+    sets: dict[tuple[float, int, float, bool], list[tuple[float, dict[str, Any]]]] = {}
     for r in rows:
-        key = (_env_key(r["training_env_kwargs"]), int(r["training_seed"]))
-        if r["algo"] == "sac" and key in on_board:
+        key = run_key(r["algo"], r["training_env_id"], r["training_env_kwargs"], r["training_seed"])
+        if key in on_board:
             amplitude = math.inf if r.get("amplitude") is None else float(r["amplitude"])
-            sets.setdefault((amplitude, int(r["episodes"]), float(r["duration"])), []).append((r["mse"], on_board[key]))
+            outside = on_board[key]["agent"] != SHAPES_DESIGNED_ON
+            sets.setdefault((amplitude, int(r["episodes"]), float(r["duration"]), outside), []).append(
+                (r["mse"], on_board[key])
+            )
     revisions = ", ".join(sorted({f"`{b['board_git_revision'][:8]}` ({b['board_date']})" for b in board}))
     out = [
         "",
@@ -61,24 +73,28 @@ def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -
         "",
         f"Spearman's rank correlation between a run's validation MSE and its MSE on each task of the {board[0]['budget']} "
         f"leaderboard that ran it (boards of git {revisions}; rows in [rl_track_tuning/{BOARD_FILE}]"
-        f"(rl_track_tuning/{BOARD_FILE})), over the runs of every recipe above that a board ran (a board's SAC "
-        "seed s is the training of seed s validated here: training is deterministic, and a board's model was "
-        "found byte for byte the validated run's). 1: the validation ranks the runs as the task "
-        "does; 0: not at all; below 0: the other way round. The shapes were added once the random references "
-        "had been seen to rank these runs against the board, and are scored here on the same runs: an "
-        "in-sample finding, to be confirmed on runs of a recipe chosen by it.",
+        f"(rl_track_tuning/{BOARD_FILE})), over the runs validated here that a board ran (a board's run of seed s "
+        "is the training of seed s validated here: training is deterministic, and a board's model was found byte "
+        "for byte the validated run's). 1: the validation ranks the runs as the task does; 0: not at all; below 0: "
+        f"the other way round. The shapes were added once the random references had been seen to rank the "
+        f"`{SHAPES_DESIGNED_ON}` runs against the board: on those runs their correlation is in-sample; on the other "
+        "agents' runs (other algorithms, the randomised plant's trainings) it is a check out of sample.",
         "",
-        "| validation references | references per run | n runs | " + " | ".join(tasks) + " |",
-        "|---|---|---|" + "---|" * len(tasks),
+        "| validation references | references per run | runs of | n runs | " + " | ".join(tasks) + " |",
+        "|---|---|---|---|" + "---|" * len(tasks),
     ]
-    for (amplitude, episodes, duration), pairs in sorted(sets.items()):
+    for (amplitude, episodes, duration, outside), pairs in sorted(sets.items()):
         cells = []
         for t in tasks:
             xs = [v for v, b in pairs if t in b]
             ys = [b[t] for v, b in pairs if t in b]
             cells.append(f"{spearmanr(xs, ys).statistic:.2f}" if len(xs) >= 3 else "n/a")
         label = "shapes" if math.isinf(amplitude) else f"random, amplitude {amplitude:g}"
-        out.append(f"| {label} | {episodes} x {duration:g} s | {len(pairs)} | " + " | ".join(cells) + " |")
+        agents = ", ".join(f"`{a}`" for a in sorted({b["agent"] for _, b in pairs}))
+        sample = "" if not math.isinf(amplitude) else " (out of sample)" if outside else " (in-sample)"
+        out.append(
+            f"| {label} | {episodes} x {duration:g} s | {agents}{sample} | {len(pairs)} | " + " | ".join(cells) + " |"
+        )
     return out
 
 
