@@ -206,7 +206,10 @@ def main(argv: list[str] | None = None) -> int:
     with Progress(transient=True) as progress:
         task = progress.add_task("validating", total=len(todo))
         for run, amplitude in todo:
-            key = (str(run), args.family, amplitude, args.episodes, args.duration, args.env)
+            key = row_key(
+                {"run": run, "family": args.family, "amplitude": amplitude, "episodes": args.episodes,
+                 "duration": args.duration, "env_id": args.env}
+            )  # fmt: skip
             if key not in done:
                 try:
                     row = validate_run(

@@ -143,9 +143,7 @@ def render_validation(path: Path, board_path: Path | None = None) -> str:
             f"{min(mses):.2g} to {max(mses):.2g} | {seeds} | {slip:.2f} |"
         )
     if board_path is not None and board_path.exists():
-        from agents.rl.validate import read_rows as read_board
-
-        board = read_board(board_path)
+        board = read_rows(board_path)
         if board:
             lines += render_prediction(rows, board)
     return "\n".join(lines) + "\n"

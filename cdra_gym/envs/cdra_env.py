@@ -579,7 +579,7 @@ def _check_reachable(reference: np.ndarray, params: ArmParams) -> None:
     if key in _REACHABLE:
         return
     res = reach_residuals(reference, params)
-    bad = np.flatnonzero(res > 1e-6)
+    bad = np.flatnonzero(res > refs.REACH_TOL)
     if bad.size:
         i = int(bad[0])
         raise ValueError(

@@ -83,7 +83,8 @@ def random_reference(
 
 
 REACH_TOL = 1e-6
-"""How far (m) a reference point may lie from the nearest reachable pose (the env's own check)."""
+"""How far (m) a reference point may lie from the nearest reachable pose: the env refuses a
+reference with a point farther (``CDRAEnv``), and ``random_shape`` draws again."""
 SHAPE_KINDS = ("polygon", "ellipse")
 SHAPE_BOX = ((1.1, 1.6), (-0.45, 0.45))
 """Where a random shape's vertices are drawn, m (x range, y range): about the paper's tasks' region."""
