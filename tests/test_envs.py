@@ -326,7 +326,7 @@ def test_docstring_arguments_match_the_signature(cls):
             {
                 k: v
                 for k, v in inspect.signature(TrackEnv.__init__).parameters.items()
-                if k in ("reference", "duration", "amplitude")
+                if k in ("reference", "duration", "amplitude", "family")
             }
         )
     assert set(documented) == set(params), f"documented {sorted(documented)} vs signature {sorted(params)}"
@@ -630,3 +630,34 @@ def test_random_shapes_are_of_the_papers_kind_and_inside_the_workspace():
         random_shape(np.random.default_rng(0), kind="square")
     with pytest.raises(ValueError, match="duration"):
         random_shape(np.random.default_rng(0), duration=0.0)
+
+
+def test_the_track_env_draws_its_family_of_references():
+    from cdra_gym.envs.references import random_reference, random_shape
+
+    shapes = gym.make("CDRA-Track-v0", family="shapes", duration=1.0)
+    for seed in (0, 5):
+        _, info = shapes.reset(seed=seed)  # the reset's generator draws the shape, as random_shape from that seed
+        assert np.array_equal(shapes.unwrapped.reference, random_shape(np.random.default_rng(seed), duration=1.0))
+        np.testing.assert_allclose(info["ee_pos"], [1.6, 0.0], atol=1e-12)  # and the arm starts on it, stretched
+    random = gym.make("CDRA-Track-v0", duration=1.0)
+    random.reset(seed=5)
+    assert np.array_equal(random.unwrapped.reference, random_reference(np.random.default_rng(5), duration=1.0))
+    mixed = gym.make("CDRA-Track-v0", family="mixed", duration=1.0)
+    kinds = []
+    for seed in range(20):
+        _, info = mixed.reset(seed=seed)
+        kinds.append(bool(np.allclose(mixed.unwrapped.reference[-1], [1.6, 0.0], atol=1e-9)))  # a shape closes
+        assert np.linalg.norm(info["ee_pos"] - mixed.unwrapped.reference[0]) < 1e-9
+    assert 3 <= sum(kinds) <= 17, kinds  # both families, at even odds
+    # shapes scale with the links; an arm whose joints cannot reach them is refused at construction
+    small = gym.make("CDRA-Track-v0", family="shapes", duration=1.0, params={"link_length": 0.2})
+    small.reset(seed=0)
+    assert small.unwrapped.reference[:, 0].max() == pytest.approx(0.8)
+    with pytest.raises(ValueError, match="family 'shapes'.*joint_limit 0.5"):
+        gym.make("CDRA-Track-v0", family="shapes", params={"joint_limit": 0.5})
+    with pytest.raises(ValueError, match="family 'mixed'.*joint_limit 0.5"):
+        gym.make("CDRA-Track-v0", family="mixed", randomize={"joint_limit": (0.5, 1.0)})
+    gym.make("CDRA-Track-v0", params={"joint_limit": 0.5})  # random curves fit any arm
+    with pytest.raises(ValueError, match="family must be one of"):
+        gym.make("CDRA-Track-v0", family="shape")

@@ -27,13 +27,18 @@ def _same(single: dict, batch: dict, k: int) -> bool:
     )
 
 
-@pytest.mark.parametrize("env_id", cdra_gym.ENV_IDS)
-def test_every_arm_equals_a_single_env_bit_for_bit_through_autoresets(env_id):
+@pytest.mark.parametrize(
+    "env_id, extra",
+    [(i, {}) for i in cdra_gym.ENV_IDS] + [(i, {"family": "mixed"}) for i in cdra_gym.ENV_IDS if "Track" in i],
+)
+def test_every_arm_equals_a_single_env_bit_for_bit_through_autoresets(env_id, extra):
     """Arm i of a batch seeded s_i and a single env seeded s_i: the same observation, reward,
-    flags and info at every step, through Gymnasium's next-step autoresets."""
+    flags and info at every step, through Gymnasium's next-step autoresets (and with the Track
+    envs' mixed family of references, random curves and shapes)."""
     steps = 130 if "Track" in env_id else 60
-    vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point", **_kwargs(env_id))
-    singles = [gym.make(env_id, **_kwargs(env_id)) for _ in range(N)]
+    kwargs = {**_kwargs(env_id), **extra}
+    vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point", **kwargs)
+    singles = [gym.make(env_id, **kwargs) for _ in range(N)]
     seeds = [3, 17, 40]
     obs, info = vec.reset(seed=seeds)
     for k, env in enumerate(singles):

@@ -20,6 +20,8 @@ MAX_AMPLITUDE = 2.0
 """Largest amplitude of a random reference (as a fraction of joint_limit; above 1 clipped)."""
 PAPER_DURATION = 20.0
 """Both paper trajectories take 20 s (Figs. 10 and 13)."""
+PAPER_LINK_LENGTH = 0.4
+"""The paper arm's link length, m (Table 1), the unit of the random shapes' lengths."""
 
 
 def n_points(duration: float, dt: float) -> int:
@@ -87,7 +89,8 @@ REACH_TOL = 1e-6
 reference with a point farther (``CDRAEnv``), and ``random_shape`` draws again."""
 SHAPE_KINDS = ("polygon", "ellipse")
 SHAPE_BOX = ((1.1, 1.6), (-0.45, 0.45))
-"""Where a random shape's vertices are drawn, m (x range, y range): about the paper's tasks' region."""
+"""Where a random shape's vertices are drawn, m (x range, y range): about the paper's tasks' region
+(for the paper's 0.4 m links; ``random_shape`` scales it, and its ellipses, with ``link_length``)."""
 
 
 def random_shape(
@@ -103,23 +106,27 @@ def random_shape(
 
     The polygon's vertices are drawn uniformly in ``SHAPE_BOX`` and ordered by their angle about the
     box's centre, starting from the start's direction (a simple polygon); the ellipse has its centre on the line from the base through
-    the start, semi-axes of 0.05-0.25 m along it and 0.05-0.4 m across, and a random sense. A draw
-    with a point outside the workspace (``REACH_TOL``, as the env checks) is drawn again (``tries`` times; then
-    ValueError). Never the paper's own rhombus or circle (a draw of measure zero).
+    the start, semi-axes of 0.05-0.25 m along it and 0.05-0.4 m across, and a random sense. The
+    lengths are the paper arm's (links of 0.4 m); an arm of other ``link_length`` draws them scaled
+    by link_length / 0.4 (the same shapes in units of its links). A draw with a point outside the
+    workspace (``REACH_TOL``, as the env checks) is drawn again (``tries`` times; then ValueError).
+    Never the paper's own rhombus or circle (a draw of measure zero).
     """
     if kind is not None and kind not in SHAPE_KINDS:
         raise ValueError(f"kind must be one of {', '.join(SHAPE_KINDS)} or None, got {kind!r}")
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be finite and > 0, got {duration!r}")
     p = params or ArmParams()
+    scale = p.link_length / PAPER_LINK_LENGTH
+    box = tuple((lo * scale, hi * scale) for lo, hi in SHAPE_BOX)
     start = forward_kinematics(np.zeros(3), p).reshape(2)
-    centre = np.array([np.mean(SHAPE_BOX[0]), np.mean(SHAPE_BOX[1])])
+    centre = np.array([np.mean(box[0]), np.mean(box[1])])
     angle0 = np.arctan2(start[1] - centre[1], start[0] - centre[0])
     for _ in range(tries):
         k = kind or SHAPE_KINDS[int(rng.integers(len(SHAPE_KINDS)))]
         if k == "polygon":
             n = int(rng.integers(3, 6))
-            v = np.stack([rng.uniform(*SHAPE_BOX[0], n), rng.uniform(*SHAPE_BOX[1], n)], axis=1)
+            v = np.stack([rng.uniform(*box[0], n), rng.uniform(*box[1], n)], axis=1)
             # by angle about the box's centre from the start's direction: start, vertices, start is simple
             v = v[np.argsort(np.mod(np.arctan2(v[:, 1] - centre[1], v[:, 0] - centre[0]) - angle0, 2 * np.pi))]
             if rng.random() < 0.5:
@@ -127,8 +134,8 @@ def random_shape(
             curve = polyline(np.vstack([start, v, start]), duration, p.control_dt)
         else:
             # across at most 0.9 sqrt(|start| a): the ellipse curves inward at the start faster than the reach circle
-            a = rng.uniform(0.05, 0.25)
-            b = rng.uniform(0.05, min(0.4, 0.9 * np.sqrt(np.linalg.norm(start) * a)))
+            a = rng.uniform(0.05, 0.25) * scale
+            b = rng.uniform(0.05 * scale, min(0.4 * scale, 0.9 * np.sqrt(np.linalg.norm(start) * a)))
             axis = start / np.linalg.norm(start)
             theta = np.linspace(0.0, 2 * np.pi, n_points(duration, p.control_dt)) * rng.choice([-1.0, 1.0])
             along, across = a * (np.cos(theta) - 1.0), b * np.sin(theta)
