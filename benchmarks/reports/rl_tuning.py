@@ -123,7 +123,9 @@ def render_validation(path: Path, board_path: Path | None = None) -> str:
         "per reference with a cable at its slip force (a cable past it lets its pulley wind on, and the "
         "offset it leaves between pulley and link stays). The paper tasks are not among these references: "
         "how the same runs do there is on the leaderboard, and it need not agree (the random references did "
-        "not predict it: the shapes are meant to).",
+        "not predict it: the shapes are meant to). A recipe whose env arguments say `family='shapes'` or "
+        "`'mixed'` trained on shapes of the same kind (`CDRA-Track-v0`'s family argument), drawn from its own "
+        "training seeds: its validation shapes are of its training family, never among its training draws.",
         "",
         "| recipe | amplitude | references per run | n seeds | mean MSE | range | seeds: MSE | slip (s per reference) |",
         "|---|---|---|---|---|---|---|---|",

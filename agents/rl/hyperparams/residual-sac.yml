@@ -16,7 +16,7 @@
 # on the batched plant.
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0, family: mixed}
   env_wrapper:
     - agents.rl.residual.ResidualAction: {base: ik-bc, scale: 0.1}
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}

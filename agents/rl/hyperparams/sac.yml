@@ -11,12 +11,21 @@
 #     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
 #     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
-#   - on the random-reference ids, 20 s training references over the whole joint range (amplitude
-#     1.0: the paper tasks need joints near their limits), as the paper tasks last 20 s: on 5 s
+#   - on the random-reference ids, 20 s training references (random curves over the whole joint
+#     range, amplitude 1.0: the paper tasks need joints near their limits), as the paper tasks last 20 s: on 5 s
 #     references a policy never meets the poses an arm drifts into later (joints on their stops, a
 #     pulley at the end of its range); measured on an earlier main (seeds 0 and 1, 4 validation
 #     references of 20 s, rows not stored) SAC's MSE was 3.1e-4 and 2.2e-4 trained on 20 s
 #     references against 9.0e-4 and 4.8e-3 trained on 5 s ones;
+#   - the mixed family (CDRA-Track-v0's family argument): on each reset a random curve or a random
+#     shape of the paper's kind (polygons and ellipses from the paper's start point; the rhombus and
+#     circle never among them), at even odds. SAC, 5 seeds x 400k steps, was trained on curves
+#     alone, on shapes alone and on the mix, and validated on shapes and on curves (python -m
+#     agents.rl.validate, 32 references of 20 s from env seeds 2001 on, never a training draw):
+#     shapes alone did best on shapes and worst on curves, curves alone the other way round; the mix
+#     had the least geometric mean of its two MSEs (and of shapes twice against curves once, as the
+#     leaderboard has two paper tasks to one of held-out curves), a rule set once the runs were
+#     seen. docs/rl_track_tuning.md, "Validation of the recipes", has every run;
 #   - slip_weight 0 (the env's default): amplitude 1.2 with slip_weight 1.0 was tried, SAC 5 seeds x
 #     400k steps, and lost on the validation shapes of the paper's kind (python -m agents.rl.validate
 #     --family shapes), the validation set whose ranking of runs follows the paper tasks', though it
@@ -27,7 +36,7 @@
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0, family: mixed}
   env_wrapper:
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 

@@ -11,15 +11,16 @@
 #     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
 #     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
-#   - on the random-reference ids, 20 s training references over the whole joint range (amplitude
-#     1.0: the paper tasks need joints near their limits). 20 s as the paper tasks, and
-#     slip_weight 0: sac.yml says what was measured;
+#   - on the random-reference ids, 20 s training references (as the paper tasks), of the mixed
+#     family: on each reset a random curve over the whole joint range (amplitude 1.0: the paper
+#     tasks need joints near their limits) or a random shape of the paper's kind, at even odds.
+#     The family, the 20 s and slip_weight 0: sac.yml says what was measured;
 #   - cdra_gym.wrappers.TrackingErrorGain (gain 20): the error and preview in units of 5 cm.
 # n_timesteps is the recipe's own length (env steps of 5 ms); the leaderboard's budgets set theirs.
 # The seed is not part of a recipe (rl-zoo's --seed, agents.rl.train's --seed).
 
 _mdp_random: &mdp_random
-  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0}
+  env_kwargs: {action_mode: acceleration, smooth_weight: 0.0, duration: 20.0, amplitude: 1.0, family: mixed}
   env_wrapper:
     - cdra_gym.wrappers.TrackingErrorGain: {gain: 20.0}
 
