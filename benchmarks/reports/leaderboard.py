@@ -449,11 +449,13 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
         "- What the RL track's setting rests on, measured variant by variant before it was one MDP (observation, "
         "action mode, reward, networks): [rl_tuning.md](rl_tuning.md) and, in the acceleration action mode, "
         "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`. As one MDP, the track's "
-        "20 s training references and SAC's and TD3's 64 envs per training were chosen on validation references "
-        "(env seeds from 2001, never the paper tasks or the held-out references; the recipe files say what was "
-        "measured), and amplitude 1.2 with a slip reward term was tried and not taken: it won on random references "
-        "and lost on random shapes of the paper's kind, the validation set that ranks runs as the paper tasks do "
-        "([rl_track_tuning.md](rl_track_tuning.md#validation-of-the-recipes)); rl-zoo's optuna search has been run on CDRA-Track-v0 only, a few trials per algorithm "
+        "20 s training references, their mixed family (on each reset a random curve or a random shape of the "
+        "paper's kind, never the rhombus or the circle themselves) and SAC's and TD3's 64 envs per training were "
+        "chosen on validation references (env seeds from 2001, never the paper tasks or the held-out references; "
+        "the recipe files say what was measured), and amplitude 1.2 with a slip reward term was tried and not "
+        "taken: it won on random references and lost on random shapes of the paper's kind, the validation set "
+        "that ranks runs as the paper tasks do ([rl_track_tuning.md](rl_track_tuning.md#validation-of-the-recipes)); "
+        "rl-zoo's optuna search has been run on CDRA-Track-v0 only, a few trials per algorithm "
         "([rl_track_tuning.md](rl_track_tuning.md)), not in every world, and no trial of it is in the recipes."
     )
     return out
