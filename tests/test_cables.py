@@ -5,6 +5,7 @@ changes smoothly), and the parameter sets the plant refuses."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -209,3 +210,22 @@ def test_stiff_lightly_damped_cable_gets_enough_pymunk_steps():
     p = ArmParams(cable_stiffness=1e6, cable_damping=_damping(1e6, 0.05))
     assert p.pymunk_steps > 100
     assert ArmParams().pymunk_steps == ArmParams().substeps == 2
+
+
+def test_a_long_cable_solve_is_not_cut_short():
+    """A state a TD3 training reached at the paper's defaults (tests/data/long_cable_solve.npz: the
+    arm, then 22 control steps of pulley targets): cables 1 and 2 slipping, joint 2 on its stop,
+    joint 1 nearing its own. One pymunk step's cable solve needs 13 Newton iterations there; cut at
+    12 it applied a stop torque of 1.7e3 N m, the joints spun up to 700 rad/s and the state went
+    non-finite two control steps later. The energy balance holds through it, and the limits."""
+    data = np.load(Path(__file__).parent / "data" / "long_cable_solve.npz")
+    p = ArmParams()
+    sim = ArmSim(p, data["joint_angles"], data["pulley_angles"], data["joint_velocities"])
+    e0 = sim.mechanical_energy()
+    for k, target in enumerate(data["pulley_targets"]):
+        s = sim.step(target)
+        excess = sim.mechanical_energy() - e0 - sim.pulley_work
+        assert excess <= 1e-6, f"step {k}: {excess:.3e} J above start + pulley work"
+        assert np.all(np.abs(s.joint_angles) <= p.joint_limit + 1e-9), f"step {k}: {s.joint_angles}"
+        assert np.abs(s.joint_velocities).max() < 10.0, f"step {k}: joints at {s.joint_velocities} rad/s"
+    assert np.abs(s.joint_angles[0] + p.joint_limit) < 1e-6  # joint 1 came onto its stop, and stays there

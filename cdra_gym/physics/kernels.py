@@ -38,16 +38,26 @@ from cdra_gym.physics._chipmunk import (
     get_ff,
 )
 
-# Newton iterations of the implicit cable solve; the law is piecewise linear, so the iteration is
-# exact once the cables' regions (slack, elastic, slipping) stop changing, usually after 1 or 2.
-NEWTON_ITERATIONS = 12
 # Full Newton steps tried before the line search takes over (a stiff damper's force is linear only
 # in a narrow band of speeds, which full steps can jump across back and forth).
 FULL_STEPS = 4
+MAX_ELEMENTS = 12  # both sides of three cables and three joints
+# Newton iterations of the implicit cable solve; the law is piecewise linear, so the iteration is
+# exact once the elements' regions (slack, elastic, slipping; a stop free or pushing) stop
+# changing, usually after 1 or 2.
+NEWTON_ITERATIONS = 12
+# A solve still short of LOOSE_TOLERANCE times its tolerance after NEWTON_ITERATIONS goes on, up to
+# MAX_NEWTON_ITERATIONS (room for every element's 4 regions after the full steps; the exact line
+# search cannot cycle). A solve cut short leaves the torques of regions it has not settled in,
+# which can be thousands of N m: two cables slipping, one joint on its stop and another nearing its
+# own, at the paper's defaults, needed 13, and cut at 12 tore the arm apart within two control
+# steps (tests/test_cables.py). A solve within the loose tolerance at 12 stops there, as it did
+# before the extension (the recorded trajectories replay bit for bit).
+LOOSE_TOLERANCE = 1e6
+MAX_NEWTON_ITERATIONS = FULL_STEPS + 4 * MAX_ELEMENTS
 # A deadband edge or stop farther away than the link could travel in a step at its speed plus this
 # (rad/s) cannot engage within the step and is left out of the solve.
 REACH_SPEED = 200.0
-MAX_ELEMENTS = 12  # both sides of three cables and three joints
 
 # ---------------------------------------------------------------------- row layouts
 # consts: the chain's mass metric and gravity levers (``chain.Chain.metric``, ``ArmBodies.gravity_row``),
@@ -316,12 +326,13 @@ def _cable_torques(cst, st, u0, u1, u2, h, work, out_tau, out_cable, owners):
     full = True
     seen[0] = regions
     n_seen = 1
-    for it in range(NEWTON_ITERATIONS):
+    for it in range(MAX_NEWTON_ITERATIONS):
         x0, x1, x2 = x[0], x[1], x[2]
         r[0] = k0 * x0 + m01 * x1 + m02 * x2 - b0 - h * tau[0]
         r[1] = m01 * x0 + k1 * x1 + m12 * x2 - b1 - h * tau[1]
         r[2] = m02 * x0 + m12 * x1 + k2 * x2 - b2 - h * tau[2]
-        if abs(r[0]) + abs(r[1]) + abs(r[2]) <= scale:
+        size = abs(r[0]) + abs(r[1]) + abs(r[2])
+        if size <= scale or (it >= NEWTON_ITERATIONS and size <= LOOSE_TOLERANCE * scale):
             break
         # Newton direction, exact within the present regions of the piecewise-linear laws
         d[0], d[1], d[2] = _solve3(
@@ -440,7 +451,7 @@ def new_work():
         np.empty(9),  # mass
         np.empty((MAX_ELEMENTS, 8)),  # lines
         np.empty(3 * MAX_ELEMENTS),  # kinks
-        np.empty(NEWTON_ITERATIONS + 1, dtype=np.int64),  # seen
+        np.empty(MAX_NEWTON_ITERATIONS + 1, dtype=np.int64),  # seen
         np.empty(3),  # the cable solve's torques
         np.empty(3),  # the cables' torques alone
         np.empty(MAX_ELEMENTS, dtype=np.int64),  # the elements' owners

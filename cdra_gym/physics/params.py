@@ -232,8 +232,8 @@ class ArmParams:
 
         The cable solve (``ArmSim``, ``cdra_gym.physics.kernels``) is linear in the step: it takes the
         chain's mass matrix M, gravity and the centripetal terms at the start of the step, while the
-        step ends at angles moved by h omega, and it solves the piecewise-linear cable law in at most
-        12 Newton iterations. Its error feeds back through the stiff elements (the joint stops, the
+        step ends at angles moved by h omega, and it solves the piecewise-linear cable law by Newton's
+        method (12 iterations, more for a solve still far off: ``kernels.NEWTON_ITERATIONS``). Its error feeds back through the stiff elements (the joint stops, the
         cable dampers, which lock a link to its pulley), so once it is of the order of the step's own
         change the energy it makes grows from step to step and the state diverges (FloatingPointError
         mid-episode). With h the pymunk step, mu = 1 / (least eigenvalue of M over the joint range),
