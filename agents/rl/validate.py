@@ -25,15 +25,13 @@ several recipes can be told apart. The table printed at the end has every row of
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.rl.common import ALGOS
+from cdra_gym.envs.tracking import FAMILIES as TRACK_FAMILIES
 
 VALIDATION_SEED = 2001
 """Env seed of the first validation reference (reference i meets VALIDATION_SEED + i)."""
@@ -41,9 +39,10 @@ DEFAULT_EPISODES = 8
 DEFAULT_DURATION = 20.0
 
 
-FAMILIES = ("random", "shapes")
-"""Validation reference families: ``random_reference`` curves at each ``--amplitude``, or
-``random_shape``'s polygons and ellipses of the paper's kind (the paper's own never among them)."""
+FAMILIES = tuple(f for f in TRACK_FAMILIES if f != "mixed")
+"""Validation reference families (TrackEnv's, but the mix): ``random_reference`` curves at each
+``--amplitude``, or ``random_shape``'s polygons and ellipses of the paper's kind (the paper's own
+never among them)."""
 
 
 def row_key(row: dict[str, Any]) -> tuple[str, str, float | None, int, float, str]:
@@ -73,14 +72,6 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-@functools.lru_cache(maxsize=4)
-def validation_shapes(episodes: int, duration: float) -> tuple[np.ndarray, ...]:
-    """The shapes family's references: ``random_shape`` drawn from seeds VALIDATION_SEED + i."""
-    from cdra_gym.envs.references import random_shape
-
-    return tuple(random_shape(np.random.default_rng(VALIDATION_SEED + i), duration=duration) for i in range(episodes))
-
-
 def validate_run(
     algo: str,
     run: Path,
@@ -101,19 +92,11 @@ def validate_run(
     if (amplitude is None) != (family == "shapes"):
         raise ValueError(f"random references need an amplitude and shapes none, got {family!r} with {amplitude!r}")
     agent = SB3Agent(algo, run)
-    if family == "shapes":
-        refs = list(validation_shapes(episodes, duration))
-        m = evaluate(
-            agent, env_id, seed=VALIDATION_SEED, episodes=episodes, references=refs, env_kwargs=agent.action_kwargs
-        )
-    else:
-        m = evaluate(
-            agent,
-            env_id,
-            seed=VALIDATION_SEED,
-            episodes=episodes,
-            env_kwargs={**agent.action_kwargs, "duration": duration, "amplitude": amplitude},
-        )
+    # the env draws reference i from seed VALIDATION_SEED + i (TrackEnv's family argument)
+    env_kwargs = {**agent.action_kwargs, "duration": duration, "family": family}
+    if amplitude is not None:
+        env_kwargs["amplitude"] = amplitude
+    m = evaluate(agent, env_id, seed=VALIDATION_SEED, episodes=episodes, env_kwargs=env_kwargs)
     per = m["per_episode"] or [m]
     return {
         "run": str(run),
