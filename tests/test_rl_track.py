@@ -274,3 +274,36 @@ def test_the_validation_section_groups_runs_by_recipe_and_amplitude(tmp_path):
     two_seeds = next(c for c in cells if "slip_weight" not in c and " | 1 | " in c)
     assert " | 2 | 0.002 | 0.001 to 0.003 | 0: 0.001, 1: 0.003 | 1.00 |" in two_seeds
     assert sum("slip_weight=1.0" in c for c in cells) == 1
+
+
+def test_a_validated_run_is_paired_with_the_board_run_of_its_training_revision():
+    from benchmarks.reports.rl_tuning import render_prediction
+
+    kwargs = {"amplitude": 1.0}
+
+    def val(seed, mse, revision=None):
+        r = {"run": f"runs/{seed}", "algo": "sac", "amplitude": None, "episodes": 32, "duration": 20.0, "mse": mse,
+             "training_seed": seed, "training_env_id": "CDRA-Track-v0", "training_env_kwargs": kwargs}  # fmt: skip
+        return r if revision is None else {**r, "training_git_revision": revision}
+
+    def board(seed, mse, revision):
+        return {"agent": "sac", "algo": "sac", "task": "rhombus", "seed": seed, "mse": mse, "budget": "quick",
+                "training_env_id": "CDRA-Track-v0", "training_env_kwargs": kwargs, "board_git_revision": revision,
+                "board_date": "d"}  # fmt: skip
+
+    def n_runs(rows, boards):
+        table = [line for line in render_prediction(rows, boards) if line.startswith("| shapes")]
+        return int(table[0].split(" | ")[3]) if table else 0
+
+    # the same recipe and seeds trained on two boards, the second ranking the runs the other way round
+    boards = [board(s, m, "aaa") for s, m in enumerate([1e-4, 2e-4, 3e-4])]
+    boards += [board(s, m, "bbb") for s, m in enumerate([3e-4, 2e-4, 1e-4])]
+    rows = [val(s, m, "aaa") for s, m in enumerate([1e-3, 2e-3, 3e-3])]
+    lines = render_prediction(rows, boards)
+    assert n_runs(rows, boards) == 3 and any("| shapes |" in x and "| 1.00 |" in x for x in lines)
+    rows = [val(s, m, "bbb") for s, m in enumerate([1e-3, 2e-3, 3e-3])]
+    assert any("| shapes |" in x and "| -1.00 |" in x for x in render_prediction(rows, boards))
+    # a row without its revision pairs only where a single board ran that recipe and seed
+    assert n_runs([val(s, 1e-3 * (s + 1)) for s in range(3)], boards) == 0
+    assert n_runs([val(s, 1e-3 * (s + 1)) for s in range(3)], boards[:3]) == 3
+    assert n_runs([val(s, 1e-3, "ccc") for s in range(3)], boards) == 0

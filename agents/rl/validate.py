@@ -18,8 +18,9 @@ A row per (run, family, amplitude) is appended to ``--out`` (JSON lines) as it f
 (m^2), the RMS error (mm), each episode's MSE and the seconds spent with a cable at its slip force
 or a joint on its stop. A row already in ``--out`` for the same run, family, amplitude,
 episodes and duration is not measured again, so an interrupted validation continues where it stopped. Each row
-also carries what the run was trained with (seed, env id, env arguments, steps), so rows of
-several recipes can be told apart. The table printed at the end has every row of the runs given.
+also carries what the run was trained with (seed, env id, env arguments, steps, hyperparameters and
+the git revision it trained at), so rows of several recipes can be told apart and paired with the
+leaderboard's runs of the same training. The table printed at the end has every row of the runs given.
 """
 
 from __future__ import annotations
@@ -117,6 +118,7 @@ def validate_run(
         "training_env_id": agent.cfg.env_id,
         "training_env_kwargs": agent.cfg.env_kwargs,
         "training_hyperparams": agent.cfg.hyperparams,
+        "training_git_revision": agent.meta.get("git_revision"),
     }
 
 

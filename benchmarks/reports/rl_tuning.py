@@ -52,19 +52,28 @@ def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -
     def run_key(algo: str, env_id: str, kwargs: dict[str, Any], seed: int) -> tuple[str, str, str, int]:
         return (algo, env_id, _env_key(kwargs), int(seed))
 
-    on_board: dict[tuple[str, str, str, int], dict[str, Any]] = {}
+    # a board trains its runs at its own revision: a run is (its key, that revision)
+    on_board: dict[tuple[str, str, str, int], dict[str, dict[str, Any]]] = {}
     for b in board:
         key = run_key(b["algo"], b["training_env_id"], b["training_env_kwargs"], b["seed"])
-        on_board.setdefault(key, {"agent": b["agent"]})[b["task"]] = b["mse"]
+        run = on_board.setdefault(key, {}).setdefault(b["board_git_revision"], {"agent": b["agent"]})
+        run[b["task"]] = b["mse"]
     tasks = sorted({b["task"] for b in board}, key=["rhombus", "circle", "heldout"].index)
     sets: dict[tuple[float, int, float, bool], list[tuple[float, dict[str, Any]]]] = {}
     for r in rows:
-        key = run_key(r["algo"], r["training_env_id"], r["training_env_kwargs"], r["training_seed"])
-        if key in on_board:
+        by_revision = on_board.get(
+            run_key(r["algo"], r["training_env_id"], r["training_env_kwargs"], r["training_seed"]), {}
+        )
+        revision = r.get("training_git_revision")
+        if revision is not None:
+            found = by_revision.get(revision)
+        else:  # a row of an older validation, without its training's revision: only where one board fits
+            found = next(iter(by_revision.values())) if len(by_revision) == 1 else None
+        if found is not None:
             amplitude = math.inf if r.get("amplitude") is None else float(r["amplitude"])
-            outside = on_board[key]["agent"] != SHAPES_DESIGNED_ON
+            outside = found["agent"] != SHAPES_DESIGNED_ON
             sets.setdefault((amplitude, int(r["episodes"]), float(r["duration"]), outside), []).append(
-                (r["mse"], on_board[key])
+                (r["mse"], found)
             )
     revisions = ", ".join(sorted({f"`{b['board_git_revision'][:8]}` ({b['board_date']})" for b in board}))
     out = [
@@ -74,8 +83,9 @@ def render_prediction(rows: list[dict[str, Any]], board: list[dict[str, Any]]) -
         f"Spearman's rank correlation between a run's validation MSE and its MSE on each task of the {board[0]['budget']} "
         f"leaderboard that ran it (boards of git {revisions}; rows in [rl_track_tuning/{BOARD_FILE}]"
         f"(rl_track_tuning/{BOARD_FILE})), over the runs validated here that a board ran (a board's run of seed s "
-        "is the training of seed s validated here: training is deterministic, and a board's model was found byte "
-        "for byte the validated run's). 1: the validation ranks the runs as the task does; 0: not at all; below 0: "
+        "is the training of seed s validated here if it trained at the same git revision: training is deterministic, "
+        "and a board's model was found byte for byte the validated run's; a row stored without its training's revision "
+        "is paired only where a single board ran that recipe and seed). 1: the validation ranks the runs as the task does; 0: not at all; below 0: "
         f"the other way round. The shapes were added once the random references had been seen to rank the "
         f"`{SHAPES_DESIGNED_ON}` runs against the board: on those runs their correlation is in-sample; on the other "
         "agents' runs (other algorithms, the randomised plant's trainings) it is a check out of sample.",
