@@ -36,12 +36,22 @@ RAND_TRAIN_ENV = "CDRA-Track-Randomized-v0"
 
 SAFETY_KEYS = ("time_on_stop_s", "time_slack_s", "time_at_slip_s")
 """Per episode: time with a joint on its stop, with a cable slack, with a cable at its slip tension."""
-VARIANTS = ("budget", "shipped", "task", "rand")
+VARIANTS = ("budget", "shipped", "task", "rand", "world")
 """How an RL agent gets its policy: trained at the budget on CDRA-Track-v0 ("budget", the default),
 the checkpoint shipped in agents/rl/checkpoints ("shipped"), trained at the budget on the evaluated
-paper task itself ("task", the second, labelled setting), or trained at the budget on
+paper task itself ("task", the second, labelled setting), trained at the budget on
 CDRA-Track-Randomized-v0 ("rand": random references on a plant drawn anew every episode, the
-setting that suits the harder worlds)."""
+setting that suits the harder worlds), or trained at the budget on the evaluated world's own
+random references ("world": CDRA-Track-Horizontal-v0 for the horizontal tasks and so on; in the
+paper's world and the Randomized one that is the training of "budget" and of "rand", run once)."""
+
+
+def world_train_env(task: str) -> str:
+    """The env id a ``world`` variant trains on for ``task``: the Track env of the task's world."""
+    from cdra_gym.envs.presets import env_id
+    from cdra_gym.evaluation import TASK_WORLDS
+
+    return env_id("Track", TASK_WORLDS[task][1])
 
 
 # ---------------------------------------------------------------------------- file helpers

@@ -23,6 +23,7 @@ from benchmarks.jobs import (
     outside_kind,
     sb3_class,
     spec_hash,
+    world_train_env,
 )
 from cdra_gym.evaluation import SUITES, TASK_WORLDS, is_heldout
 from cdra_gym.paper import TASKS as PAPER_TASKS
@@ -84,18 +85,19 @@ BUDGETS: dict[str, Budget] = {
             "quick",
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
-            agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS)),
-            cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant; "
-            "without the residual learner, whose base controller runs in Python beside every training step)",
+            agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS), "sac:world"),
+            cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant, "
+            "and SAC on the Horizontal and SoftCable worlds' own references; without the residual learner, whose base "
+            "controller runs in Python beside every training step)",
         ),
         _budget(
             "standard",
             "full",
             seeds=5,
             train_steps={"ppo": 1_000_000, "sac": 2_000_000, "td3": 2_000_000},
-            agents=(*DEFAULT_AGENTS, *(f"{a}:rand" for a in LEARNERS)),
+            agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("rand", "world") for a in LEARNERS)),
             cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
-            "CDRA-Track-v0 and on the randomised plant: 1M env steps for PPO, as rl-zoo uses for continuous control, "
+            "CDRA-Track-v0, on the randomised plant and on each harder world's own references: 1M env steps for PPO, as rl-zoo uses for continuous control, "
             "and 2M for SAC, TD3 and the residual, 5x the quick budget's, which the batched plant's 64 envs per "
             "training make affordable); not yet run",
         ),
@@ -104,9 +106,10 @@ BUDGETS: dict[str, Budget] = {
             "full",
             seeds=10,
             train_steps={"ppo": 2_000_000, "sac": 4_000_000, "td3": 4_000_000},
-            agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand") for a in LEARNERS)),
-            cost="400M env steps of training for ppo, sac and td3, and the residual learner's as sac's (10 seeds x 4 "
-            "trainings per algorithm: budget, task on each paper task, rand): process-hours, meant for --backend ray on a cluster; not yet run",
+            agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("task", "rand", "world") for a in LEARNERS)),
+            cost="600M env steps of training for ppo, sac and td3, and the residual learner's as sac's (10 seeds x 6 "
+            "trainings per algorithm: budget, task on each paper task, rand, world on Horizontal and on SoftCable): "
+            "process-hours, meant for --backend ray on a cluster; not yet run",
         ),
         # Hidden from --help: the tests' budget (truncated episodes, a few hundred training steps).
         _budget(
@@ -243,7 +246,8 @@ def plan(
                     continue  # trained on a paper task: evaluated there only
                 job: EvalJob = {"kind": "eval", "agent": spec, "task": task, "seed": seed}
                 if learning:
-                    env_id = {"task": PAPER_TASKS.get(task), "rand": RAND_TRAIN_ENV}.get(variant, TRAIN_ENV)
+                    by_variant = {"task": PAPER_TASKS.get(task), "rand": RAND_TRAIN_ENV, "world": world_train_env(task)}
+                    env_id = by_variant.get(variant, TRAIN_ENV)
                     tj = train_job(budget, name, env_id, seed, out)
                     train[job_id(tj)] = tj
                     job["model_dir"] = tj["dir"]

@@ -192,6 +192,27 @@ def test_reproduction_reads_what_exists_and_says_what_does_not(tmp_path):
     assert "| circle | 4.99e-05 | not yet measured | 3.5e-06 | not yet measured | 4e-07 (`ik-pi`, n=1) |" in text
 
 
+def test_the_world_variant_trains_on_each_worlds_own_references_and_shares_the_others(tmp_path):
+    tasks = ["rhombus", "heldout", "rhombus-horizontal", "circle-horizontal", "heldout-softcable", "circle-randomized"]
+    train, evals = lb_plan.plan(lb_plan.BUDGETS["tiny"], tmp_path, ["sac", "sac:rand", "sac:world"], tasks, 2)
+    by_env = {}
+    for j in train:
+        by_env.setdefault(j["env_id"], []).append(j["seed"])
+    # one training per world and seed: the paper world's and the Randomized world's are sac's and sac:rand's
+    assert {e: sorted(s) for e, s in by_env.items()} == {
+        e: [0, 1]
+        for e in ("CDRA-Track-v0", "CDRA-Track-Randomized-v0", "CDRA-Track-Horizontal-v0", "CDRA-Track-SoftCable-v0")
+    }
+    dirs = {(j["agent"], j["task"], j["seed"]): j["model_dir"] for j in evals}
+    env_of = {j["dir"]: j["env_id"] for j in train}
+    for seed in (0, 1):
+        assert dirs[("sac:world", "rhombus", seed)] == dirs[("sac", "rhombus", seed)]
+        assert dirs[("sac:world", "circle-randomized", seed)] == dirs[("sac:rand", "circle-randomized", seed)]
+        assert env_of[dirs[("sac:world", "circle-horizontal", seed)]] == "CDRA-Track-Horizontal-v0"
+        assert env_of[dirs[("sac:world", "heldout-softcable", seed)]] == "CDRA-Track-SoftCable-v0"
+    assert "sac:world" in lb_plan.BUDGETS["quick"].agents
+
+
 def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
     from cdra_gym.evaluation import task_env_id
 

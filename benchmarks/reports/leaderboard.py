@@ -188,8 +188,9 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         f"percentile-bootstrap interval ({N_BOOT} resamples; both from `rliable`), and n, the seeds behind it. "
         "Non-learning agents are deterministic and so run once (n=1, no interval). `sac` etc. are trained at this "
         "budget on CDRA-Track-v0 random references; `sac:rand` on CDRA-Track-Randomized-v0 (random references, a plant "
-        "drawn anew every episode), the setting meant for the harder worlds; `sac:task` on the evaluated paper task "
-        "itself. "
+        "drawn anew every episode), the setting meant for the harder worlds; `sac:world` on the evaluated world's own "
+        "random references (CDRA-Track-Horizontal-v0 for the horizontal tasks...; in the paper's and the Randomized "
+        "world the very policies of `sac` and `sac:rand`); `sac:task` on the evaluated paper task itself. "
         + (
             "Every RL agent learns the same MDP (the RL track, below); "
             if meta.get("rl_track")
