@@ -86,9 +86,10 @@ BUDGETS: dict[str, Budget] = {
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS), "sac:world"),
-            cost="within an hour on 2 workers (5 seeds x 3 algorithms on CDRA-Track-v0 and on the randomised plant, "
-            "and SAC on the Horizontal and SoftCable worlds' own references; without the residual learner, whose base "
-            "controller runs in Python beside every training step)",
+            cost="about 50 min on 2 workers where the same board without sac:world took 33.5 min, and 81 min on a "
+            "machine that ran the same trainings, bit for bit, 1.5-1.9x slower: above the hour meant for it (5 seeds x 3 "
+            "algorithms on CDRA-Track-v0 and on the randomised plant, and SAC on the Horizontal and SoftCable worlds' own "
+            "references; without the residual learner, whose base controller runs in Python beside every training step)",
         ),
         _budget(
             "standard",
