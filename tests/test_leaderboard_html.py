@@ -112,7 +112,9 @@ def test_the_published_page_sorts_a_column_in_a_browser_and_opens_an_agents_figu
     header.click()
     descending = _agents(browser, "board-paper")
     with_mse = [a for a in ascending if a in mse]
-    assert descending[: len(with_mse)] == with_mse[::-1]
+    # agents with equal MSE (sac:world is sac in the paper's world) keep their order in either direction
+    assert sorted(descending[: len(with_mse)]) == sorted(with_mse)
+    assert [mse[a] for a in descending[: len(with_mse)]] == sorted((mse[a] for a in with_mse), reverse=True)
     # the figures are a click away, and every resource the page loaded came from the disk
     button = browser.find_element("css selector", "#board-paper button.figs")
     button.click()
