@@ -16,6 +16,7 @@ import math
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 from cdra_gym.physics import ArmParams, kinematics
@@ -144,16 +145,47 @@ def follow_ik(q: np.ndarray, target: np.ndarray, params: ArmParams) -> np.ndarra
     """Joint angles (rad) that reach ``target`` (m): damped least squares warm-started at ``q``,
     within the joint limits; outside the workspace, the closest reach from there. Unlike
     ``inverse_kinematics``, it never restarts from another pose, so an arm that follows a path
-    with it cannot jump to a mirror-image branch."""
-    q = np.asarray(q, dtype=float).copy()
-    lim = params.joint_limit
+    with it cannot jump to a mirror-image branch.
+
+    Each of at most 50 iterations, with e the end-effector error and J = ``kinematics.jacobian``:
+    q <- clip(q + J^T (J J^T + 1e-3 I)^-1 e, -joint_limit, joint_limit), until |e|^2 < 1e-20 m^2.
+    Compiled (``_follow_ik``, numba), since the classical agents and the residual learner's base
+    call it every step; its 2x2 solve is in closed form."""
+    q = np.asarray(q, dtype=float)
+    target = np.asarray(target, dtype=float)
+    if q.shape != (3,) or target.shape != (2,):
+        raise ValueError(f"follow_ik needs q of shape (3,) and target of shape (2,), got {q.shape} and {target.shape}")
+    return _follow_ik(q, float(target[0]), float(target[1]), float(params.link_length), float(params.joint_limit))
+
+
+@numba.njit(cache=True)
+def _follow_ik(q: np.ndarray, tx: float, ty: float, length: float, lim: float) -> np.ndarray:
+    q0, q1, q2 = q[0], q[1], q[2]
     for _ in range(50):
-        e = target - kinematics.forward_kinematics(q, params)
-        if float(e @ e) < 1e-20:
+        p1 = q0 + q1  # absolute link angles (kinematics.absolute_angles)
+        p2 = p1 + q2
+        c0, c1, c2 = math.cos(q0), math.cos(p1), math.cos(p2)
+        s0, s1, s2 = math.sin(q0), math.sin(p1), math.sin(p2)
+        ex = tx - (length + length * (c0 + c1 + c2))  # target - chain.tip
+        ey = ty - length * (s0 + s1 + s2)
+        if ex * ex + ey * ey < 1e-20:
             break
-        jac = kinematics.jacobian(q, params)
-        q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
-    return q
+        # chain.joint_jacobian: column j sums the tip Jacobian's columns of the links from j out
+        a2, b2 = -length * s2, length * c2
+        a1, b1 = a2 + -length * s1, b2 + length * c1
+        a0, b0 = a1 + -length * s0, b1 + length * c0
+        m00 = a0 * a0 + a1 * a1 + a2 * a2 + 1e-3  # J J^T + 1e-3 I
+        m01 = a0 * b0 + a1 * b1 + a2 * b2
+        m11 = b0 * b0 + b1 * b1 + b2 * b2 + 1e-3
+        det = m00 * m11 - m01 * m01
+        y0 = (m11 * ex - m01 * ey) / det
+        y1 = (m00 * ey - m01 * ex) / det
+        q0 = min(max(q0 + (a0 * y0 + b0 * y1), -lim), lim)
+        q1 = min(max(q1 + (a1 * y0 + b1 * y1), -lim), lim)
+        q2 = min(max(q2 + (a2 * y0 + b2 * y1), -lim), lim)
+    out = np.empty(3)
+    out[0], out[1], out[2] = q0, q1, q2
+    return out
 
 
 class JointPath:

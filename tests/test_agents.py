@@ -14,7 +14,7 @@ import yaml
 
 import agents
 import cdra_gym  # noqa: F401  (registers the envs)
-from agents.classical import BacklashAgent, HoldAgent, IKPIAgent
+from agents.classical import BacklashAgent, HoldAgent, IKPIAgent, follow_ik
 from agents.rl.common import (
     ALGOS,
     PolicyTransform,
@@ -36,6 +36,48 @@ def slow_circle(steps: int = 600, radius: float = 0.04) -> np.ndarray:
     """A slow circle (0.04 m in 3 s) inside the workspace, away from the stretched home pose."""
     theta = np.linspace(0, 2 * np.pi, steps + 1)
     return np.array([1.35, 0.1]) + radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+
+
+def _dls_reference(q: np.ndarray, target: np.ndarray, length: float, lim: float) -> np.ndarray:
+    """Damped least squares for three links of equal length, from the equations: the tip is
+    sum_i L (cos phi_i, sin phi_i) past the base link, phi the cumulative joint angles."""
+    q = q.astype(float).copy()
+    for _ in range(50):
+        phi = np.cumsum(q)
+        tip = np.array([length + length * np.cos(phi).sum(), length * np.sin(phi).sum()])
+        e = target - tip
+        if e @ e < 1e-20:
+            break
+        jac = np.array(
+            [[-length * np.sin(phi[j:]).sum() for j in range(3)], [length * np.cos(phi[j:]).sum() for j in range(3)]]
+        )
+        q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(2), e), -lim, lim)
+    return q
+
+
+def test_follow_ik_is_damped_least_squares_and_reaches_what_the_joints_can():
+    """The compiled IK against the same iteration written from the equations: equal to rounding on
+    targets a path step away (the way the agents call it), reached to a micrometre; inside the limits
+    from far targets too; bad shapes refused."""
+    p = ArmParams(link_length=0.35, joint_limit=1.2)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform(-1.0, 1.0, 3)
+        near = np.cumsum(q + rng.normal(0, 0.01, 3))
+        target = p.link_length * np.array([1 + np.cos(near).sum(), np.sin(near).sum()])
+        got = follow_ik(q, target, p)
+        worst = max(worst, float(np.abs(got - _dls_reference(q, target, p.link_length, p.joint_limit)).max()))
+        phi = np.cumsum(got)
+        tip = np.array([p.link_length * (1 + np.cos(phi).sum()), p.link_length * np.sin(phi).sum()])
+        if np.all(np.abs(got) < p.joint_limit):
+            assert np.linalg.norm(tip - target) < 1e-6
+    assert worst < 1e-12
+    for target in rng.uniform(-1.5, 1.5, (50, 2)):  # mostly out of reach
+        got = follow_ik(rng.uniform(-1, 1, 3), target, p)
+        assert np.all(np.isfinite(got)) and np.all(np.abs(got) <= p.joint_limit)
+    with pytest.raises(ValueError, match="shape"):
+        follow_ik(np.zeros(2), np.zeros(2), p)
 
 
 # ---------------------------------------------------------------------------- registry
