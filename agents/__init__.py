@@ -18,6 +18,7 @@ REGISTRY: dict[str, str] = {
     "nn-mpc-adaptive": "agents.nn_mpc.adaptive:make_adaptive",
     "ik-pi": "agents.classical:IKPIAgent",
     "ik-bc": "agents.classical:BacklashAgent",
+    "ik-bc-accel": "agents.classical:make_ik_bc_accel",
     "ik-bc-adaptive": "agents.nn_mpc.adaptive:AdaptiveBacklashAgent",
     "hold": "agents.classical:HoldAgent",
     "ppo": "agents.rl.policy:make_ppo",

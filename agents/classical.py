@@ -357,12 +357,23 @@ class BacklashAgent:
     Args:
         params: the geometry to invert (default: the env's configured ``ArmParams``, without any
             per-reset randomisation: the nominal model).
+        action_mode: the env action mode the agent asks to be scored in (``action_mode``, read by
+            ``cdra_gym.evaluation.env_kwargs_of``); None: none named, so rate mode on the board,
+            and any mode as a residual learner's base. ``ik-bc-accel`` is ik-bc in
+            ``acceleration``, the residual learner's MDP: residual-sac's base as it acts there.
     """
 
     name = "ik-bc"
 
-    def __init__(self, params: ArmParams | None = None, **law: float) -> None:
+    def __init__(self, params: ArmParams | None = None, action_mode: str | None = None, **law: float) -> None:
         InverseDeadband(params or ArmParams(), **law)  # the settings are checked here, at construction
+        if action_mode is not None:
+            from cdra_gym.envs.cdra_env import ACTION_MODES
+
+            if action_mode not in ACTION_MODES:
+                raise ValueError(f"action_mode must be one of {ACTION_MODES} or None, got {action_mode!r}")
+            self.action_mode = action_mode
+            self.name = "ik-bc-accel" if action_mode == "acceleration" else f"ik-bc ({action_mode})"
         self._law_settings = law
         self._fixed_params = params
         self._env = None
@@ -392,6 +403,13 @@ class BacklashAgent:
             self.path.speeds(k),
         )
         return self._env.action_for(u)
+
+
+def make_ik_bc_accel(params: ArmParams | None = None, **law: float) -> BacklashAgent:
+    """``ik-bc`` scored in the ``acceleration`` action mode: the base of the residual learner
+    (``residual-sac``) as it acts in the RL track's MDP, the row a residual's correction is judged
+    against."""
+    return BacklashAgent(params, action_mode="acceleration", **law)
 
 
 class HoldAgent:

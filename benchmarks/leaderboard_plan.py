@@ -31,7 +31,7 @@ from cdra_gym.paper import TASKS as PAPER_TASKS
 TASKS = tuple(TASK_WORLDS)
 """The paper's rhombus, circle and held-out references, in the paper's world and in every harder
 world of cdra_gym.envs.presets (``rhombus-horizontal``...)."""
-CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive")
+CLASSICAL = ("hold", "ik-pi", "ik-bc", "nn-mpc", "nn-mpc-paper", "nn-mpc-adaptive", "ik-bc-adaptive", "ik-bc-accel")
 DEFAULT_AGENTS = (*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS)
 """The board's agents: the reference controllers, the RL track's algorithms and its residual
 learner (``residual-sac``: SAC's correction on top of ik-bc, ``agents.rl.residual``), every one of
@@ -85,7 +85,7 @@ BUDGETS: dict[str, Budget] = {
             "quick",
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
-            agents=(*CLASSICAL, *ALGOS, *(f"{a}:rand" for a in ALGOS), "sac:world"),
+            agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, *(f"{a}:rand" for a in LEARNERS), "sac:world"),
             cost="about 50 min on 2 workers where the same board without sac:world took 33.5 min, and 81 min on a "
             "machine that ran the same trainings, bit for bit, 1.5-1.9x slower: above the hour meant for it (5 seeds x 3 "
             "algorithms on CDRA-Track-v0 and on the randomised plant, and SAC on the Horizontal and SoftCable worlds' own "

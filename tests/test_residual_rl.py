@@ -18,7 +18,7 @@ import agents
 import cdra_gym
 from agents.classical import BacklashAgent
 from agents.rl.common import RESIDUAL_WRAPPER, load_config, load_recipe, make_train_env, recipe_file
-from agents.rl.residual import ResidualAction, ResidualAgent, residual_action
+from agents.rl.residual import BASE_ROWS, ResidualAction, ResidualAgent, residual_action
 from agents.rl.train import train
 from benchmarks import leaderboard_plan as lb_plan
 from benchmarks.jobs import run_job
@@ -106,6 +106,49 @@ def test_with_a_zero_correction_the_residual_agent_scores_exactly_its_base():
     moved = evaluate_task(ResidualAgent(Scripted(_corrections(300)), "ik-bc", 0.1), "rhombus-randomized",
                           max_steps=300, env_kwargs=TRACK)  # fmt: skip
     assert moved["mse"] != base["mse"]
+
+
+def test_the_base_row_is_the_residual_agent_with_every_correction_0_in_the_tracks_mode():
+    """``ik-bc-accel``, the board's row a residual learner is judged against, is the recipe's base as
+    it acts under a residual policy: scored in the track's mode, bit for bit the zero correction."""
+    cfg = load_config("residual-sac", "CDRA-Track-v0")
+    row = agents.make(BASE_ROWS[cfg.residual["base"]])
+    assert row.action_mode == cfg.env_kwargs["action_mode"] == "acceleration"
+    zero = ResidualAgent(Scripted(_corrections(300)), cfg.residual["base"], 0.0)
+    zero.action_mode = row.action_mode
+    for task in ("rhombus", "heldout-horizontal"):
+        got = evaluate_task(row, task, max_steps=300)
+        want = evaluate_task(zero, task, max_steps=300)
+        assert got["action_mode"] == "acceleration"
+        assert (got["mse"], got["max_error_mm"], got["steps"]) == (want["mse"], want["max_error_mm"], want["steps"])
+    assert agents.make("ik-bc").__dict__.get("action_mode") is None  # the ik-bc row stays in rate mode
+    with pytest.raises(ValueError, match="action_mode"):
+        BacklashAgent(action_mode="torque")
+
+
+def test_the_page_judges_the_residual_against_nn_mpc_and_against_its_base():
+    from benchmarks.reports.leaderboard import _residual_lines
+
+    tasks = ["rhombus", "rhombus-randomized", "circle-randomized"]
+    mse = {
+        ("residual-sac", "rhombus"): [1e-6, 3e-6],
+        ("residual-sac", "rhombus-randomized"): [1e-6],
+        ("residual-sac", "circle-randomized"): [5e-6],
+        ("nn-mpc", "rhombus-randomized"): [2e-3],
+        ("nn-mpc", "circle-randomized"): [4e-6],
+        ("ik-bc-accel", "rhombus"): [1e-6],
+        ("ik-bc-accel", "rhombus-randomized"): [1e-6],
+        ("ik-bc-accel", "circle-randomized"): [5e-6],
+    }
+    cells = {k: [{"mse": x} for x in v] for k, v in mse.items()}
+    text = "\n".join(_residual_lines(cells, ["nn-mpc", "ik-bc-accel", "residual-sac"], tasks))
+    assert "rhombus-randomized 1e-06 against 0.002, circle-randomized 5e-06 against 4e-06: missed" in text
+    assert "worse on 1 of 3 tasks (at worst 2x its MSE, on rhombus): missed" in text
+    cells[("residual-sac", "rhombus")] = [{"mse": 1e-6}]
+    cells[("residual-sac", "circle-randomized")] = [{"mse": 4e-6}]
+    text = "\n".join(_residual_lines(cells, ["nn-mpc", "ik-bc-accel", "residual-sac"], tasks))
+    assert "circle-randomized 4e-06 against 4e-06: met" in text and "at or below it on all 3 tasks: met" in text
+    assert _residual_lines(cells, ["nn-mpc", "ik-bc-accel"], tasks) == []
 
 
 @pytest.mark.filterwarnings("ignore:surrogate:UserWarning")  # the shipped static map, fitted on the nominal plant
@@ -226,9 +269,8 @@ def test_the_leaderboard_plans_residual_rows_in_every_world_and_runs_them(tmp_pa
     assert job["config"]["wrappers"][0][0] == RESIDUAL_WRAPPER
     assert {e["task"] for e in evals if e["agent"] == "residual-sac"} == set(lb_plan.TASKS)
     assert all(e["model_dir"] == job["dir"] for e in evals if e["agent"] == "residual-sac")
-    for name in ("standard", "full"):
-        assert {"residual-sac", "residual-sac:rand"} <= set(lb_plan.BUDGETS[name].agents)
-    assert not any(a.startswith("residual") for a in lb_plan.BUDGETS["quick"].agents)  # within the hour
+    for name in ("quick", "standard", "full"):
+        assert {"residual-sac", "residual-sac:rand", "ik-bc-accel"} <= set(lb_plan.BUDGETS[name].agents)
     with pytest.raises(ValueError, match="no shipped checkpoint"):
         lb_plan.parse_agent("residual-sac:shipped")
 

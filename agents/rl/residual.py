@@ -46,6 +46,10 @@ DEFAULT_BASE = "ik-bc"
 """The base controller when none is named."""
 DEFAULT_SCALE = 0.1
 """The correction scale when none is given (env action units at a policy action of 1)."""
+BASE_ROWS = {"ik-bc": "ik-bc-accel"}
+"""The leaderboard's row of each base controller as it acts under a residual policy, in the RL
+track's acceleration mode (the ``ik-bc`` row runs in rate mode): the row a residual learner's
+correction is judged against."""
 
 
 def residual_action(base_action: np.ndarray, correction: np.ndarray, scale: float, space: gym.spaces.Box) -> np.ndarray:

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl.common import ALGOS, RL_MSE_TARGET
+from agents.rl.common import ALGOS, RESIDUAL_LEARNERS, RL_MSE_TARGET
+from agents.rl.residual import BASE_ROWS, DEFAULT_BASE
 from benchmarks.aggregate import FLOOR_AGENT, N_BOOT, REFERENCE_AGENTS, normalised_scores
 from benchmarks.jobs import SAFETY_KEYS, VARIANTS, file_safe, job_id
 from benchmarks.leaderboard_plan import BUDGETS, TASKS
@@ -177,7 +178,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         "",
         "- Deterministic policies (SB3 `predict(deterministic=True)`; the classical agents are deterministic).",
         f"- The same env seed ({EVAL_SEED}) and references for every agent, each in its own action mode (RL policies in "
-        "the one they were trained in, the classical agents in `rate`); the paper tasks are fixed references; "
+        "the one they were trained in, the classical agents in `rate` but `ik-bc-accel` in `acceleration`); the paper tasks are fixed references; "
         f"`heldout` is {len(meta['heldout_seeds'])} CDRA-Track-v0 random reference(s) of {meta['heldout_duration']:g} s "
         f"drawn from the fixed seeds {meta['heldout_seeds']} (never the training draws), its metrics pooled over them.",
         "- Metrics from `info` through `cdra_gym.evaluation` (`evaluate_task`): MSE in m^2 as the paper's Eq. 3 (mean over steps and "
@@ -204,7 +205,9 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         f"{EVAL_SEED} for the paper tasks, {EVAL_SEED} + i for the i-th held-out reference, the same draws for every "
         "agent). The classical agents read the env's ArmParams (nn-mpc: its bounds and estimator gain; on a "
         "randomised env the box, not the draw); ik-pi inverts the nominal model; ik-bc adds the inverse deadband "
-        "from the measured link angles; `nn-mpc-adaptive` and `ik-bc-adaptive` read none of the drawn parameters and learn "
+        "from the measured link angles, and `ik-bc-accel` is the same law in the RL track's acceleration mode, the "
+        "base of `residual-sac` (SAC's correction on top of it, scaled to a tenth of the action range, in the track's MDP) "
+        "as it acts there; `nn-mpc-adaptive` and `ik-bc-adaptive` read none of the drawn parameters and learn "
         "each cable's backlash, the cable stiffness and the payload online (docs/mpc_adaptive.md). In the horizontal "
         "world `nn-mpc` plans on the deadband surrogate "
         "(`agents.nn_mpc.DeadbandMPCAgent`, the world its shipped surrogate was fitted in), elsewhere on the static one.",
@@ -233,6 +236,7 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
     else:
         lines += _target_lines(cells, agents, meta["budget"])
         lines += _hold_ratio_lines(cells, agents, tasks)
+        lines += _residual_lines(cells, agents, tasks)
     lines += ["", *_score_lines(data["cells"], agents, tasks)]
     lines += [
         "",
@@ -419,6 +423,56 @@ def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[
             verdict = "met" if ratios[worst] >= HOLD_RATIO_TARGET else "missed"
             name = "the paper's world" if world is None else f"the {world} world"
             out.append(f"- In {name}: {ratios[worst]:.3g}x on {worst}: {verdict}.")
+    return out
+
+
+RESIDUAL_REFERENCE = "nn-mpc"
+"""Target: a residual RL agent at or below this agent's mean MSE on the Randomized world's tasks."""
+
+
+def _residual_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[str]:
+    """Per residual learner: its mean MSE against ``nn-mpc``'s on the Randomized world's tasks, and
+    the tasks where it is worse than its base controller as it acts under the residual policy
+    (``agents.rl.residual.BASE_ROWS``)."""
+    res = [a for a in agents if a.partition(":")[0] in RESIDUAL_LEARNERS]
+    base = BASE_ROWS[DEFAULT_BASE]
+    if not res:
+        return []
+
+    def mean(a: str, t: str) -> float | None:
+        rows = cells.get((a, t))
+        return float(np.mean([r["mse"] for r in rows])) if rows else None
+
+    out = [
+        "",
+        f"Target: the residual RL agent at or below `{RESIDUAL_REFERENCE}` on the Randomized world's tasks, and never "
+        f"worse than its base controller anywhere. The base is `{DEFAULT_BASE}` acting in the RL track's acceleration "
+        f"mode, the `{base}` row (the `{DEFAULT_BASE}` row runs in rate mode): a residual policy whose corrections were "
+        f"all 0 would score it.",
+        "",
+    ]
+    randomized = [t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == "Randomized"]
+    for a in res:
+        pairs = [(t, mean(a, t), mean(RESIDUAL_REFERENCE, t)) for t in randomized]
+        pairs = [(t, x, y) for t, x, y in pairs if x is not None and y is not None]
+        if pairs:
+            ok = all(x <= y for _, x, y in pairs)
+            text = ", ".join(f"{t} {x:.3g} against {y:.3g}" for t, x, y in pairs)
+            out.append(
+                f"- `{a}` against `{RESIDUAL_REFERENCE}` in the Randomized world: {text}: {'met' if ok else 'missed'}."
+            )
+        against = [(t, mean(a, t), mean(base, t)) for t in tasks]
+        against = [(t, x, y) for t, x, y in against if x is not None and y is not None]
+        if against:
+            worse = [(t, x / y) for t, x, y in against if x > y]
+            if worse:
+                worst = max(worse, key=lambda w: w[1])
+                out.append(
+                    f"- `{a}` against its base `{base}`: worse on {len(worse)} of {len(against)} tasks (at worst "
+                    f"{worst[1]:.3g}x its MSE, on {worst[0]}): missed."
+                )
+            else:
+                out.append(f"- `{a}` against its base `{base}`: at or below it on all {len(against)} tasks: met.")
     return out
 
 
