@@ -86,10 +86,11 @@ BUDGETS: dict[str, Budget] = {
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, *(f"{a}:rand" for a in LEARNERS), "sac:world"),
-            cost="about 50 min on 2 workers where the same board without sac:world took 33.5 min, and 81 min on a "
-            "machine that ran the same trainings, bit for bit, 1.5-1.9x slower: above the hour meant for it (5 seeds x 3 "
-            "algorithms on CDRA-Track-v0 and on the randomised plant, and SAC on the Horizontal and SoftCable worlds' own "
-            "references; without the residual learner, whose base controller runs in Python beside every training step)",
+            cost="68 min on 2 workers, measured (the board of 2026-12-25 06:46 UTC: 24 min for the residual learner's "
+            "10 trainings and their evaluations, 44 min for the rest; the same trainings took 1.5-1.9x longer on a "
+            "busier day, 81 min without the residual): above the hour meant for it (5 seeds x 3 algorithms and the "
+            "residual learner on CDRA-Track-v0 and on the randomised plant, and SAC on the Horizontal and SoftCable "
+            "worlds' own references)",
         ),
         _budget(
             "standard",
