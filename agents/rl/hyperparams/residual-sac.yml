@@ -12,6 +12,11 @@
 #     the track's acceleration mode through the env's own inverse map;
 #   - scale 0.1: a policy action of 1 changes a pulley's speed by 0.1 * accel_limit * dt on top of
 #     the base's (a tenth of the action range: the correction, not a second controller).
+#     The quick board's 5 trainings on CDRA-Track-v0 (git 05c6fe9), scored at other scales
+#     (agents.make("residual-sac", path=DIR, scale=S); mean MSE, m^2, at S = 0 / 0.05 / 0.1 / 0.2):
+#     where the base tracks, the correction only adds error (rhombus 2.0e-7 / 2.5e-7 / 4.3e-7 /
+#     1.2e-6, circle-randomized 2.8e-8 / 9.5e-8 / 2.9e-7 / 1.1e-6); where it fails, it mends part
+#     of it (rhombus-softcable 0.52 / 0.29 / 0.16 / 0.17, rhombus-horizontal 0.57 / 0.47 / 0.55 / 0.64).
 # Training runs on SB3's DummyVecEnv of the wrapped env (the base runs in Python, arm by arm), not
 # on the batched plant.
 
