@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from agents.rl.common import RL_MSE_TARGET
+from agents.rl.common import RL_MSE_TARGET, load_config
 from agents.rl.tune import best_trial
 
 VALIDATION_FILE = "validation.jsonl"
@@ -30,9 +30,21 @@ def _recipe_key(row: dict[str, Any]) -> str:
     env = ", ".join(f"{k}={v!r}" for k, v in sorted(row["training_env_kwargs"].items()))
     hp = row["training_hyperparams"]
     net = (hp.get("policy_kwargs") or {}).get("net_arch")
-    return f"{row['algo']} on {row['training_env_id']}, {row['training_steps']:,} steps; {env}" + (
-        f"; net_arch={net}" if net is not None else ""
+    return (
+        f"{row['algo']} on {row['training_env_id']}, {row['training_steps']:,} steps; {env}"
+        + (f"; net_arch={net}" if net is not None else "")
+        + "".join(f"; {k}={v!r} (recipe {r!r})" for k, v, r in _off_recipe(row["algo"], row["training_env_id"], hp))
     )
+
+
+def _off_recipe(algo: str, env_id: str, hp: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """The SB3 settings of a run that differ from today's recipe of ``algo`` on ``env_id`` (its
+    network aside): (key, the run's value, the recipe's)."""
+    try:
+        recipe = load_config(algo, env_id).hyperparams
+    except ValueError:
+        return []
+    return [(k, v, recipe.get(k)) for k, v in sorted(hp.items()) if k != "policy_kwargs" and recipe.get(k) != v]
 
 
 def _env_key(kwargs: dict[str, Any]) -> str:
