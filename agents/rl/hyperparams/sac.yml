@@ -56,6 +56,10 @@ _sac: &sac
   gamma: 0.95
   tau: 0.02
   train_freq: 1
+  # gradient_steps 8 was tried (5 seeds x 400k steps on CDRA-Track-v0, python -m agents.rl.validate):
+  # validation shapes 6.6e-4 against 4's 1.5e-3, random references 4.3e-3 against 5.6e-3, at twice the
+  # training time (283 s against 141 s a run on 2 cores); not taken yet: no board has run it, and it
+  # would put the quick budget's 20 SAC trainings further above its hour.
   gradient_steps: 4  # per step of the 64 envs: one update per 16 env steps
   ent_coef: auto
   target_entropy: auto
