@@ -373,7 +373,6 @@ class BacklashAgent:
             if action_mode not in ACTION_MODES:
                 raise ValueError(f"action_mode must be one of {ACTION_MODES} or None, got {action_mode!r}")
             self.action_mode = action_mode
-            self.name = "ik-bc-accel" if action_mode == "acceleration" else f"ik-bc ({action_mode})"
         self._law_settings = law
         self._fixed_params = params
         self._env = None
@@ -409,7 +408,9 @@ def make_ik_bc_accel(params: ArmParams | None = None, **law: float) -> BacklashA
     """``ik-bc`` scored in the ``acceleration`` action mode: the base of the residual learner
     (``residual-sac``) as it acts in the RL track's MDP, the row a residual's correction is judged
     against."""
-    return BacklashAgent(params, action_mode="acceleration", **law)
+    agent = BacklashAgent(params, action_mode="acceleration", **law)
+    agent.name = "ik-bc-accel"
+    return agent
 
 
 class HoldAgent:
