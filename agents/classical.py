@@ -345,14 +345,75 @@ class InverseDeadband:
         return edge + s * self.half
 
 
+class BrakingServo:
+    """Pulley accelerations (the ``acceleration`` mode's actions) that move each pulley to the
+    angle a controller plans for the next step without running past it.
+
+    The env's one-step inverse (``env.action_for``) asks for the acceleration that lands a pulley
+    on its target in one step: exact while that stays within ``accel_limit``, but it never brakes
+    ahead, so a target that jumps (an inverse deadband changing sides moves a pulley by the
+    backlash, 60 degrees in the paper's arm) is overshot and the links run into their stops. Each
+    step, with u and v the pulley angles and speeds, u' the target, A = accel_limit and dt the
+    control period:
+
+        v_ff' = v_ff + clip((u' - u'_prev) / dt - v_ff, +-A dt)    (rad/s: the target's speed,
+                                                                      followed within the limit)
+        g     = u' - (u + v_ff' dt)                                 (rad: the gap left to close)
+        v_des = v_ff' + sign(g) min(|g| / dt, sqrt(2 reserve A |g|))
+        step  = u + v_des dt                                        (rad)
+
+    and the action is ``env.action_for(step)``, (v_des - v) / (A dt) clipped to [-1, 1]. Where a
+    gap is closed within one step (|g| <= 2 reserve A dt^2) ``step`` is u' itself, the one-step
+    inverse; a larger gap is closed along the braking curve of ``reserve`` times the limit, which
+    leaves the rest of it for the target's own acceleration. ``reserve`` 0.5 was set before any
+    measurement, as the margin; on the board's tasks 1.0 was also looked at (heldout-softcable
+    4.7e-2 against 5.6e-3 m^2, the rest within 30%), not chosen on them.
+
+    Args:
+        accel_limit: the env's pulley acceleration limit A (rad/s^2).
+        dt: the control period (s).
+        reserve: the fraction (0, 1] of A the braking curve is drawn for.
+    """
+
+    def __init__(self, accel_limit: float, dt: float, reserve: float = 0.5) -> None:
+        for label, value in (("accel_limit", accel_limit), ("dt", dt)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(reserve) and 0 < reserve <= 1):
+            raise ValueError(f"reserve must be in (0, 1], got {reserve!r}")
+        self.accel_limit = float(accel_limit)
+        self.dt = float(dt)
+        self.reserve = float(reserve)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the target's speed (a new episode)."""
+        self._previous: np.ndarray | None = None
+        self._speed = np.zeros(3)
+
+    def step(self, target: np.ndarray, pulley_angles: np.ndarray) -> np.ndarray:
+        """The pulley angles (rad) to ask the env's one-step inverse for, towards ``target`` (rad)
+        from the pulleys' angles (rad)."""
+        target = np.asarray(target, dtype=float)
+        u = np.asarray(pulley_angles, dtype=float)
+        a_dt = self.accel_limit * self.dt
+        previous = u if self._previous is None else self._previous
+        self._speed = self._speed + np.clip((target - previous) / self.dt - self._speed, -a_dt, a_dt)
+        self._previous = target
+        gap = target - (u + self._speed * self.dt)
+        close = np.minimum(np.abs(gap) / self.dt, np.sqrt(2 * self.reserve * self.accel_limit * np.abs(gap)))
+        return u + (self._speed + np.sign(gap) * close) * self.dt
+
+
 class BacklashAgent:
     """Inverse kinematics behind an inverse deadband (``InverseDeadband``): the joint path of
     ``follow_ik`` along the reference, phi_ref, with its central difference as w_ref, realised by
     pulleys that put one edge of each cable's deadband against its link, from the measured link
     angles and speeds (``info``: a plant that measures them, not a surrogate). The pulley angles reach
-    the env through ``env.action_for`` (the rate limit, every action mode). The law that tracks where
-    no load keeps the cables taken up (``gravity=0``); the keyword arguments are
-    ``InverseDeadband``'s.
+    the env through ``env.action_for`` (the rate limit) in the ``rate`` and ``position`` modes, and
+    through a ``BrakingServo`` in ``acceleration`` mode (whose one-step inverse overshoots the
+    inverse deadband's jumps). The law that tracks where no load keeps the cables taken up
+    (``gravity=0``); the keyword arguments are ``InverseDeadband``'s.
 
     Args:
         params: the geometry to invert (default: the env's configured ``ArmParams``, without any
@@ -384,6 +445,9 @@ class BacklashAgent:
         self.params = self._fixed_params or base.base_params
         self.law = InverseDeadband(self.params, **self._law_settings)
         self.path = JointPath(base.reference, self.params, start=base.start_joint_angles)
+        self.servo = (
+            BrakingServo(base.accel_limit, self.params.control_dt) if base.action_mode == "acceleration" else None
+        )
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The pulley action (env units) for this step; needs info's joint_angles, joint_velocities,
@@ -401,6 +465,8 @@ class BacklashAgent:
             self.path.angles(k),
             self.path.speeds(k),
         )
+        if self.servo is not None:
+            u = self.servo.step(u, info["pulley_angles"])
         return self._env.action_for(u)
 
 

@@ -14,7 +14,7 @@ import yaml
 
 import agents
 import cdra_gym  # noqa: F401  (registers the envs)
-from agents.classical import BacklashAgent, HoldAgent, IKPIAgent, follow_ik
+from agents.classical import BacklashAgent, BrakingServo, HoldAgent, IKPIAgent, follow_ik
 from agents.rl.common import (
     ALGOS,
     PolicyTransform,
@@ -78,6 +78,57 @@ def test_follow_ik_is_damped_least_squares_and_reaches_what_the_joints_can():
         assert np.all(np.isfinite(got)) and np.all(np.abs(got) <= p.joint_limit)
     with pytest.raises(ValueError, match="shape"):
         follow_ik(np.zeros(2), np.zeros(2), p)
+
+
+def _servo_run(targets: np.ndarray, p: ArmParams, accel: float, servo: BrakingServo | None) -> np.ndarray:
+    """Pulley angles of a double integrator driven by the acceleration mode's own map
+    (``pulley_targets``) towards ``targets`` (one per step), by the servo or by the one-step inverse."""
+    from cdra_gym.physics.actuation import action_for, pulley_targets
+
+    u, w, out = np.zeros(3), np.zeros(3), []
+    for target in targets:
+        want = target if servo is None else servo.step(target, u)
+        a = action_for(want, "acceleration", u, w, p, accel)
+        new = pulley_targets(a, "acceleration", u, w, p, accel)
+        u, w = new, (new - u) / p.control_dt
+        out.append(u)
+    return np.array(out)
+
+
+def test_the_braking_servo_is_the_one_step_inverse_on_a_smooth_target_and_does_not_overshoot_a_jump():
+    """On a target the acceleration limit can follow, the servo asks for the target itself (the
+    one-step inverse, to rounding); on a jump by the paper's backlash it settles on it without
+    running past it by more than a hundredth of the jump, where the one-step inverse overshoots by
+    nearly the jump itself, and within the time of a bang-bang move at the braking reserve."""
+    p, accel = ArmParams(), 20.0
+    t = np.arange(2000) * p.control_dt
+    smooth = np.stack(
+        [0.3 * (1 - np.cos(2 * t)), -0.2 * (1 - np.cos(3 * t)), 0.1 * (1 - np.cos(t))], axis=1
+    )  # from rest
+    np.testing.assert_allclose(_servo_run(smooth, p, accel, BrakingServo(accel, p.control_dt)),
+                               _servo_run(smooth, p, accel, None), atol=1e-12)  # fmt: skip
+    jump = p.backlash
+    step = np.full((1000, 3), jump) * np.array([1.0, -1.0, 0.5])
+    braked = _servo_run(step, p, accel, BrakingServo(accel, p.control_dt, reserve=0.5))
+    deadbeat = _servo_run(step, p, accel, None)
+    over = np.abs(braked).max(axis=0) - np.abs(step[0])
+    assert np.all(over <= 0.01 * np.abs(step[0])), over
+    assert np.all(np.abs(deadbeat).max(axis=0) - np.abs(step[0]) > 0.9 * np.abs(step[0]))
+    settle = 2 * math.sqrt(jump / (0.5 * accel)) / p.control_dt  # steps of a bang-bang move at the reserve
+    assert np.all(np.abs(braked[int(1.5 * settle) :] - step[0]) < 1e-6)
+    for bad in ({"accel_limit": 0.0, "dt": 0.005}, {"accel_limit": 20.0, "dt": float("nan")},
+                {"accel_limit": 20.0, "dt": 0.005, "reserve": 0.0}, {"accel_limit": 20.0, "dt": 0.005, "reserve": 1.5}):  # fmt: skip
+        with pytest.raises(ValueError):
+            BrakingServo(**bad)
+
+
+def test_ik_bc_in_acceleration_mode_crosses_the_soft_cables_deadband_without_running_into_the_stops():
+    """ik-bc-accel on rhombus-softcable: 0.52 m^2 through the one-step inverse (the links ran into
+    their stops, git 05c6fe9's board), a few 1e-4 through the braking servo."""
+    from cdra_gym.evaluation import evaluate_task
+
+    got = evaluate_task(agents.make("ik-bc-accel"), "rhombus-softcable")
+    assert got["action_mode"] == "acceleration" and got["mse"] < 1e-3, got["mse"]
 
 
 # ---------------------------------------------------------------------------- registry
