@@ -18,7 +18,14 @@ import agents
 import cdra_gym
 from agents.classical import BacklashAgent
 from agents.rl.common import RESIDUAL_WRAPPER, load_config, load_recipe, make_train_env, recipe_file
-from agents.rl.residual import BASE_ROWS, ResidualAction, ResidualAgent, residual_action
+from agents.rl.residual import (
+    BASE_ROWS,
+    ResidualAction,
+    ResidualAgent,
+    VecResidualAction,
+    correction_weight,
+    residual_action,
+)
 from agents.rl.train import train
 from benchmarks import leaderboard_plan as lb_plan
 from benchmarks.jobs import run_job
@@ -52,11 +59,12 @@ class Recorded(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         self.shadow = BacklashAgent()
         self.shadow.reset(self.env)
-        self.last, self.actions, self.base = (obs, info), [], []
+        self.last, self.actions, self.base, self.errors = (obs, info), [], [], []
         return obs, info
 
     def step(self, action):
         self.base.append(self.shadow.act(*self.last))
+        self.errors.append(self.last[1]["tracking_error"])
         self.actions.append(np.array(action))
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.last = (obs, info)
@@ -95,6 +103,64 @@ def test_the_env_receives_base_plus_scaled_correction_clipped_in_the_wrapper_and
     agent = ResidualAgent(Scripted(corrections), "ik-bc", scale)
     ep = run_episode(gym.make("CDRA-Rhombus-Randomized-v0", **TRACK), agent, seed=0, max_steps=n)
     np.testing.assert_array_equal(ep.actions, got)
+
+
+def test_the_gate_fades_the_correction_with_the_tracking_error_in_the_wrapper_and_the_agent_alike():
+    """With a gate the env receives base + scale * min(1, e / gate) * clip(c): e the tracking error
+    of the info the base acts on; the agent gives the same actions; no gate is a weight of 1."""
+    n, scale, gate = 150, 0.6, 0.005
+    corrections = _corrections(n)
+    inner = Recorded(gym.make("CDRA-Rhombus-Randomized-v0", **TRACK))
+    wrapped = ResidualAction(inner, base="ik-bc", scale=scale, gate=gate)
+    wrapped.reset(seed=0)
+    for c in corrections:
+        wrapped.step(c)
+    base, errors = np.array(inner.base, np.float32), np.array(inner.errors)
+    weight = np.minimum(1.0, errors / gate)
+    assert weight.min() < 0.5 and weight.max() == 1.0  # the episode has both: faded and whole
+    by_hand = np.clip(base + (scale * weight).astype(np.float32)[:, None] * np.clip(corrections, -1, 1), -1, 1)
+    got = np.array(inner.actions)
+    np.testing.assert_array_equal(got, by_hand)
+    agent = ResidualAgent(Scripted(corrections), "ik-bc", scale, gate=gate)
+    ep = run_episode(gym.make("CDRA-Rhombus-Randomized-v0", **TRACK), agent, seed=0, max_steps=n)
+    np.testing.assert_array_equal(ep.actions, got)
+    assert correction_weight(0.3, None) == 1.0 and correction_weight(0.01, 0.02) == 0.5
+    for bad in (0.0, -1.0, float("inf"), True, "0.05"):
+        with pytest.raises(ValueError, match="gate"):
+            ResidualAction(gym.make("CDRA-Rhombus-v0", **TRACK), gate=bad)
+
+
+def test_the_batched_residual_env_is_the_single_envs_arm_by_arm_bit_for_bit():
+    """``VecResidualAction`` over the batched plant: arm i's observations, rewards, ends and terminal
+    observations are those of a ``ResidualAction`` over one env seeded seed + i, through its
+    resets (each arm's base reset with its arm), with a gate, in the Randomized world."""
+    from cdra_gym.envs.sb3 import CDRAVecEnv
+
+    kw = {**TRACK, "duration": 0.4, "amplitude": 1.0, "family": "mixed"}
+    n, seed, settings = 3, 5, {"base": "ik-bc", "scale": 0.3, "gate": 0.05}
+    inner = CDRAVecEnv("CDRA-Track-Randomized-v0", n, seed=seed, info_keys=("tracking_error",), **kw)
+    venv = VecResidualAction(inner, **settings)
+    singles = [ResidualAction(gym.make("CDRA-Track-Randomized-v0", **kw), **settings) for _ in range(n)]
+    np.testing.assert_array_equal(venv.reset(), np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]))
+    rng, ends = np.random.default_rng(0), 0
+    for _ in range(250):
+        a = rng.uniform(-1.5, 1.5, (n, 3)).astype(np.float32)
+        venv.step_async(a)
+        obs, rewards, dones, infos = venv.step_wait()
+        for i, env in enumerate(singles):
+            o, r, terminated, truncated, _ = env.step(a[i])
+            assert bool(dones[i]) == (terminated or truncated)
+            if dones[i]:
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
+                o, _ = env.reset()
+                ends += 1
+            np.testing.assert_array_equal(obs[i], o)
+            assert rewards[i] == np.float32(r)
+    assert ends >= 6  # every arm through at least two resets
+    with pytest.raises(TypeError, match="CDRAVecEnv"):
+        VecResidualAction(make_train_env(load_config("sac", "CDRA-Track-v0"), seed=0))
+    with pytest.raises(TypeError, match="name it"):
+        VecResidualAction(inner, base=BacklashAgent())
 
 
 def test_with_a_zero_correction_the_residual_agent_scores_exactly_its_base():
@@ -186,7 +252,7 @@ def test_the_residual_recipes_are_the_tracks_mdp_and_sac_settings_with_the_resid
     assert f"{ResidualAction.__module__}.{ResidualAction.__qualname__}" == RESIDUAL_WRAPPER
     for env_id in cdra_gym.ENV_IDS:
         residual, sac = load_config("residual-sac", env_id), load_config("sac", env_id)
-        assert residual.algo == "sac" and residual.residual == {"base": "ik-bc", "scale": 0.1}
+        assert residual.algo == "sac" and residual.residual == {"base": "ik-bc", "scale": 0.1, "gate": 0.05}
         assert residual.wrappers[0][0] == RESIDUAL_WRAPPER and residual.wrappers[1:] == sac.wrappers
         assert (residual.env_kwargs, residual.hyperparams, residual.n_envs) == (sac.env_kwargs, sac.hyperparams,
                                                                                 sac.n_envs)  # fmt: skip
@@ -208,21 +274,19 @@ def test_a_residual_recipe_out_of_order_or_missing_is_refused(tmp_path):
 
 # ---------------------------------------------------------------------------- training
 def test_a_tiny_residual_training_runs_through_the_trainer_and_is_the_registered_agent(tmp_path, tiny_hyperparams):
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
     recipe = tiny_hyperparams("residual-sac")
     cfg = load_config("residual-sac", "CDRA-Track-v0", recipe)
     venv = make_train_env(cfg, seed=0)
-    assert isinstance(venv, DummyVecEnv) and venv.num_envs == 2  # the base runs in Python, arm by arm
+    assert isinstance(venv.venv.venv, VecResidualAction) and venv.num_envs == 2  # on the batched plant
     venv.close()
     out = tmp_path / "run"
     meta = train("residual-sac", "CDRA-Track-v0", 128, 0, out, progress_bar=False, hyperparams=recipe,
                  overrides={"learning_starts": 64, "batch_size": 32})  # fmt: skip
     assert meta["num_timesteps"] >= 128 and meta["learner"] == "residual-sac"
-    assert meta["config"]["wrappers"][0] == [RESIDUAL_WRAPPER, {"base": "ik-bc", "scale": 0.1}]
+    assert meta["config"]["wrappers"][0] == [RESIDUAL_WRAPPER, {"base": "ik-bc", "scale": 0.1, "gate": 0.05}]
 
     agent = agents.make("residual-sac", path=out)
-    assert isinstance(agent, ResidualAgent) and (agent.base_name, agent.scale) == ("ik-bc", 0.1)
+    assert isinstance(agent, ResidualAgent) and (agent.base_name, agent.scale, agent.gate) == ("ik-bc", 0.1, 0.05)
     assert agent.action_kwargs == {"action_mode": "acceleration", "accel_limit": 20.0}
     assert agent.training_steps == meta["num_timesteps"]
     # the trained correction, through the policy's observation wrappers, on top of the base
@@ -232,7 +296,8 @@ def test_a_tiny_residual_training_runs_through_the_trainer_and_is_the_registered
     shadow = BacklashAgent()
     shadow.reset(env)
     correction, _ = agent.policy.model.predict(TrackingErrorGain(env, 20.0).observation(obs), deterministic=True)
-    want = residual_action(shadow.act(obs, info), correction, 0.1, env.action_space)
+    weight = correction_weight(info["tracking_error"], 0.05)
+    want = residual_action(shadow.act(obs, info), correction, 0.1, env.action_space, weight)
     np.testing.assert_array_equal(agent.act(obs, info), want)
 
     ik_bc = evaluate_task(agents.make("ik-bc"), "rhombus", max_steps=200, env_kwargs=agent.action_kwargs)
@@ -270,7 +335,9 @@ def test_the_leaderboard_plans_residual_rows_in_every_world_and_runs_them(tmp_pa
     assert {e["task"] for e in evals if e["agent"] == "residual-sac"} == set(lb_plan.TASKS)
     assert all(e["model_dir"] == job["dir"] for e in evals if e["agent"] == "residual-sac")
     for name in ("quick", "standard", "full"):
-        assert {"residual-sac", "residual-sac:rand", "ik-bc-accel"} <= set(lb_plan.BUDGETS[name].agents)
+        assert {"residual-sac", "ik-bc-accel"} <= set(lb_plan.BUDGETS[name].agents)
+    for name in ("standard", "full"):  # quick leaves the randomised plant's residual out (its hour)
+        assert "residual-sac:rand" in lb_plan.BUDGETS[name].agents
     with pytest.raises(ValueError, match="no shipped checkpoint"):
         lb_plan.parse_agent("residual-sac:shipped")
 

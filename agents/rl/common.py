@@ -507,23 +507,22 @@ def sb3_kwargs(cfg: TrainConfig, n_actions: int = 3) -> dict[str, Any]:
 def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None):
     """A seeded VecEnv of ``cfg.n_envs`` envs of the config's MDP: for the track's recipes the
     batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``, arm i seeded seed + i as SB3's
-    ``make_vec_env`` seeds env i) inside the recipe's wrappers, with SB3's ``VecMonitor``; for a
-    residual recipe, whose base controller runs in Python arm by arm, and for the earlier format,
-    SB3's ``make_vec_env`` of the wrapped envs (DummyVecEnv: the machine has 2 cores)."""
+    ``make_vec_env`` seeds env i) inside the recipe's wrappers (a residual recipe's base controllers
+    in ``agents.rl.residual.VecResidualAction``, arm by arm), with SB3's ``VecMonitor``; for the
+    earlier format, SB3's ``make_vec_env`` of the wrapped envs (DummyVecEnv: the machine has 2 cores)."""
     from stable_baselines3.common.env_util import make_vec_env
 
     import cdra_gym  # noqa: F401  (registers the envs)
 
-    if cfg.residual is not None or cfg.transform is not None:
-        residual = cfg.residual is not None
+    if cfg.transform is not None:
         return make_vec_env(
             cfg.env_id,
             n_envs=cfg.n_envs,
             seed=seed,
             env_kwargs=cfg.env_kwargs,
             monitor_dir=None if monitor_dir is None else str(monitor_dir),
-            wrapper_class=cfg.wrap if residual else TransformWrapper,
-            wrapper_kwargs=None if residual else {"transform": cfg.transform},
+            wrapper_class=TransformWrapper,
+            wrapper_kwargs={"transform": cfg.transform},
             monitor_kwargs={"info_keywords": ()},
         )
     from stable_baselines3.common.vec_env import VecMonitor
@@ -531,6 +530,10 @@ def make_train_env(cfg: TrainConfig, seed: int, monitor_dir: Path | None = None)
     from cdra_gym.envs.sb3 import CDRAVecEnv
 
     venv = CDRAVecEnv(cfg.env_id, cfg.n_envs, seed=seed, info_keys=("tracking_error",), **cfg.env_kwargs)
+    if cfg.residual is not None:
+        from agents.rl.residual import VecResidualAction
+
+        venv = VecResidualAction(venv, **cfg.residual)
     if cfg.wrappers:
         venv = _vec_observation_wrappers()(venv, cfg)
     filename = None
@@ -549,7 +552,8 @@ def _vec_observation_wrappers() -> type:
 
         def __init__(self, venv, cfg: TrainConfig) -> None:
             self._chain = cfg.observation_chain(gym.make(cfg.env_id, **cfg.env_kwargs))
-            super().__init__(venv, observation_space=self._chain[-1].observation_space)
+            space = self._chain[-1].observation_space if self._chain else venv.observation_space
+            super().__init__(venv, observation_space=space)
 
         def _obs(self, obs: np.ndarray) -> np.ndarray:
             for w in self._chain:

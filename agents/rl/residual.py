@@ -2,11 +2,16 @@
 
 The env receives
 
-    a = clip(a_base + scale * clip(c, -1, 1), low, high)
+    a = clip(a_base + scale * w * clip(c, -1, 1), low, high),   w = min(1, e / gate)
 
 with ``a_base`` the base controller's action (an agent of ``agents.REGISTRY``, ``ik-bc`` by default:
-it sees the env's raw observation and info, as in an evaluation), ``c`` the policy's action and
-``low``, ``high`` the env's action bounds. ``residual_action`` is that sum, the one definition:
+it sees the env's raw observation and info, as in an evaluation), ``c`` the policy's action,
+``low``, ``high`` the env's action bounds and w the correction's weight: e is the tracking error
+the env reports (``info["tracking_error"]``, m) and ``gate`` the error (m) from which on the whole
+correction applies (None: w = 1 always). Below it the correction fades with the error, so where
+the base tracks, the policy's output, never exactly 0, cannot add more than a fraction e / gate of
+it: on the quick board of git 05c6fe9 the ungated correction (scale 0.1) made the base 2-10x worse
+on every task it tracks to a millimetre. ``residual_action`` is that sum, the one definition:
 ``ResidualAction`` (the Gymnasium wrapper a recipe names first in its ``env_wrapper``, so the base
 sees what the env gives and the track's observation wrappers sit outside it) applies it in
 training, ``ResidualAgent`` in an evaluation. Env, observation wrappers and reward are the RL
@@ -25,9 +30,11 @@ one-step inverse, which does not brake ahead, runs the links into their stops (0
 mean error, against 3.6 and 1.3 mm in rate mode): the episodes with the most to correct. A base
 that names another mode than the env's (``action_mode``) is refused.
 
-Training: the base runs in Python, one arm at a time, so the batched plant's single compiled call
-(``cdra_gym.envs.sb3.CDRAVecEnv``) cannot carry it: ``agents.rl.common.make_train_env`` builds
-SB3's ``make_vec_env`` (a DummyVecEnv) of the wrapped env for a residual recipe.
+Training: on the batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``) inside ``VecResidualAction``,
+which runs one base controller per arm in Python and steps the arms in one compiled call: arm i
+sees what a ``ResidualAction`` over a single env seeded seed + i sees, bit for bit, so the policy
+learnt is the one SB3's ``make_vec_env`` (a DummyVecEnv) of the wrapped env gives
+(``tests/test_residual_rl.py``), at a third of its time a step.
 """
 
 from __future__ import annotations
@@ -46,17 +53,35 @@ DEFAULT_BASE = "ik-bc"
 """The base controller when none is named."""
 DEFAULT_SCALE = 0.1
 """The correction scale when none is given (env action units at a policy action of 1)."""
+DEFAULT_GATE = None
+"""The gate when none is given: none (a recipe names its own; runs trained before the gate
+existed have none)."""
 BASE_ROWS = {"ik-bc": "ik-bc-accel"}
 """The leaderboard's row of each base controller as it acts under a residual policy, in the RL
 track's acceleration mode (the ``ik-bc`` row runs in rate mode): the row a residual learner's
 correction is judged against."""
 
 
-def residual_action(base_action: np.ndarray, correction: np.ndarray, scale: float, space: gym.spaces.Box) -> np.ndarray:
-    """``clip(base_action + scale * clip(correction, -1, 1), space.low, space.high)`` as float32: the
-    action the env receives from a residual policy (training and evaluation alike)."""
+def correction_weight(tracking_error: float, gate: float | None) -> float:
+    """w = min(1, tracking_error / gate), 1 without a gate: the share of the policy's correction
+    that reaches the env."""
+    if gate is None:
+        return 1.0
+    return min(1.0, float(tracking_error) / gate)
+
+
+def residual_action(
+    base_action: np.ndarray,
+    correction: np.ndarray,
+    scale: float,
+    space: gym.spaces.Box,
+    weight: float = 1.0,
+) -> np.ndarray:
+    """``clip(base_action + scale * weight * clip(correction, -1, 1), space.low, space.high)`` as
+    float32: the action the env receives from a residual policy (training and evaluation alike);
+    ``weight`` is ``correction_weight`` of the step."""
     c = np.clip(np.asarray(correction, dtype=np.float32), -1.0, 1.0)
-    a = np.asarray(base_action, dtype=np.float32) + np.float32(scale) * c
+    a = np.asarray(base_action, dtype=np.float32) + np.float32(scale * weight) * c
     return np.clip(a, space.low, space.high).astype(np.float32)
 
 
@@ -64,6 +89,14 @@ def _check_scale(scale: Any) -> float:
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale < 0:
         raise ValueError(f"scale must be a finite number >= 0, got {scale!r}")
     return float(scale)
+
+
+def _check_gate(gate: Any) -> float | None:
+    if gate is None:
+        return None
+    if isinstance(gate, bool) or not isinstance(gate, (int, float)) or not math.isfinite(gate) or gate <= 0:
+        raise ValueError(f"gate must be None or a finite number > 0 (m), got {gate!r}")
+    return float(gate)
 
 
 def _make_base(base: str | Agent, base_kwargs: dict[str, Any] | None) -> tuple[Agent, str]:
@@ -97,9 +130,11 @@ class ResidualAction(gym.Wrapper):
         base: the base controller, a name of ``agents.REGISTRY`` or an agent object.
         scale: the correction at a policy action of 1, in env action units (finite, >= 0).
         base_kwargs: keyword arguments of ``agents.make(base, ...)`` (a base given by name only).
+        gate: the tracking error (m, > 0) from which on the whole correction applies
+            (``correction_weight``); None: always the whole.
 
     Raises:
-        ValueError: a bad scale, an env without a Box action space, or a base that names another
+        ValueError: a bad scale or gate, an env without a Box action space, or a base that names another
             action mode than the env's (at reset).
     """
 
@@ -109,11 +144,13 @@ class ResidualAction(gym.Wrapper):
         base: str | Agent = DEFAULT_BASE,
         scale: float = DEFAULT_SCALE,
         base_kwargs: dict | None = None,
+        gate: float | None = DEFAULT_GATE,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.action_space, gym.spaces.Box):
             raise ValueError(f"ResidualAction needs a Box action space, got {env.action_space!r}")
         self.scale = _check_scale(scale)
+        self.gate = _check_gate(gate)
         self.base, self.base_name = _make_base(base, base_kwargs)
         shape = env.action_space.shape
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=shape, dtype=np.float32)
@@ -130,7 +167,8 @@ class ResidualAction(gym.Wrapper):
     def step(self, action: np.ndarray):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        a = residual_action(self.base.act(self._obs, self._info), action, self.scale, self.env.action_space)
+        weight = correction_weight(self._info["tracking_error"], self.gate)
+        a = residual_action(self.base.act(self._obs, self._info), action, self.scale, self.env.action_space, weight)
         obs, reward, terminated, truncated, info = self.env.step(a)
         self._obs, self._info = obs, info
         return obs, reward, terminated, truncated, info
@@ -148,6 +186,7 @@ class ResidualAgent:
         scale: as in ``ResidualAction``.
         name: the agent's name in tables.
         base_kwargs: as in ``ResidualAction``.
+        gate: as in ``ResidualAction``.
     """
 
     def __init__(
@@ -157,10 +196,12 @@ class ResidualAgent:
         scale: float,
         name: str = "residual",
         base_kwargs: dict[str, Any] | None = None,
+        gate: float | None = DEFAULT_GATE,
     ) -> None:
         self.policy = policy
         self.base, self.base_name = _make_base(base, base_kwargs)
         self.scale = _check_scale(scale)
+        self.gate = _check_gate(gate)
         self.name = name
         self._space: gym.spaces.Box | None = None
         for attr in ("action_kwargs", "action_mode", "training_steps", "training_wall_time_s"):
@@ -177,7 +218,84 @@ class ResidualAgent:
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         if self._space is None:
             raise RuntimeError("call reset(env) before act()")
-        return residual_action(self.base.act(obs, info), self.policy.act(obs, info), self.scale, self._space)
+        weight = correction_weight(info["tracking_error"], self.gate)
+        return residual_action(self.base.act(obs, info), self.policy.act(obs, info), self.scale, self._space, weight)
+
+
+def _vec_env_wrapper() -> type:
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    return VecEnvWrapper
+
+
+class VecResidualAction(_vec_env_wrapper()):
+    """``ResidualAction`` over an SB3 ``CDRAVecEnv``: one base controller per arm, each reset with
+    its arm (``CDRAVecEnv.vec.envs[i]``) and acting on that arm's observation and info
+    (``CDRAEnv.last_info``), as ``ResidualAction`` over that arm alone would.
+
+    Args:
+        venv: the batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``), under no other wrapper.
+        base: the base controller, a name of ``agents.REGISTRY`` (one is made per arm).
+        scale, base_kwargs, gate: as in ``ResidualAction``.
+
+    Raises:
+        ValueError: as ``ResidualAction``; TypeError for another VecEnv or a base given as an object.
+    """
+
+    def __init__(
+        self,
+        venv: Any,
+        base: str = DEFAULT_BASE,
+        scale: float = DEFAULT_SCALE,
+        base_kwargs: dict | None = None,
+        gate: float | None = DEFAULT_GATE,
+    ) -> None:
+        from cdra_gym.envs.sb3 import CDRAVecEnv
+
+        if not isinstance(venv, CDRAVecEnv):
+            raise TypeError(f"VecResidualAction wraps a CDRAVecEnv itself, got {type(venv).__name__}")
+        if not isinstance(base, str):
+            raise TypeError(f"VecResidualAction makes one base per arm: name it (agents.REGISTRY), got {base!r}")
+        space = venv.action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ValueError(f"VecResidualAction needs a Box action space, got {space!r}")
+        self.scale = _check_scale(scale)
+        self.gate = _check_gate(gate)
+        self.base_name = base
+        self.arms = list(venv.vec.envs)
+        self.bases = [_make_base(base, base_kwargs)[0] for _ in self.arms]
+        self._space = space
+        super().__init__(venv, action_space=gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32))
+        self._obs: np.ndarray | None = None
+        self._infos: list[dict[str, Any]] = []
+
+    def _reset_base(self, i: int) -> None:
+        self.bases[i].reset(self.arms[i])
+        _check_base_mode(self.bases[i], self.base_name, self.arms[i])
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        for i in range(self.num_envs):
+            self._reset_base(i)
+        self._obs, self._infos = obs, [arm.last_info() for arm in self.arms]
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        out = np.empty_like(actions)
+        for i, (base, info) in enumerate(zip(self.bases, self._infos, strict=True)):
+            weight = correction_weight(info["tracking_error"], self.gate)
+            out[i] = residual_action(base.act(self._obs[i], info), actions[i], self.scale, self._space, weight)
+        self.venv.step_async(out)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):  # the batch reset these arms within the step
+            self._reset_base(int(i))
+        self._obs, self._infos = obs, [arm.last_info() for arm in self.arms]
+        return obs, rewards, dones, infos
 
 
 def load_policy(algo: str, path: Path | str, name: str | None = None, scale: float | None = None) -> Agent:
@@ -194,7 +312,14 @@ def load_policy(algo: str, path: Path | str, name: str | None = None, scale: flo
         return policy
     scale = settings.get("scale", DEFAULT_SCALE) if scale is None else scale
     base = settings.get("base", DEFAULT_BASE)
-    return ResidualAgent(policy, base, scale, name=name or f"residual-{algo}", base_kwargs=settings.get("base_kwargs"))
+    return ResidualAgent(
+        policy,
+        base,
+        scale,
+        name=name or f"residual-{algo}",
+        base_kwargs=settings.get("base_kwargs"),
+        gate=settings.get("gate", DEFAULT_GATE),
+    )
 
 
 def make_residual_sac(

@@ -529,6 +529,15 @@ class CDRAEnv(gym.Env):
             "reward_slip": slip,
         }
 
+    def last_info(self) -> dict[str, Any]:
+        """The info dict of the last ``reset()`` or ``step()``, built anew from the env's state: what
+        an arm of the batched plant (``CDRAVectorEnv.envs[i]``, stepped with the others) returned
+        last, for a controller that acts arm by arm. Call after reset()."""
+        if not self._started:
+            raise RuntimeError("call reset() before last_info()")
+        rew = self._rew[0]
+        return self._info_dict(float(rew[R_TRACK]), float(rew[R_SMOOTH]), float(rew[R_SLIP]))
+
     def _get_info(self, terms: dict[str, float]) -> dict[str, Any]:
         return self._info_dict(
             terms.get("reward_track", 0.0), terms.get("reward_smooth", 0.0), terms.get("reward_slip", 0.0)
