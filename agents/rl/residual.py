@@ -20,15 +20,16 @@ its wrapper entry).
 
 Action mode: the base controllers turn the pulley angles they plan into an action with the env's
 own inverse map (``env.action_for``), in whatever mode the env is in, so the residual runs in the
-track's ``acceleration`` mode with no conversion of its own. The inverse is one-step there (exact
-while the pulleys' acceleration stays within ``accel_limit``), and ik-bc tracks better through it
-than in ``rate`` mode, where the leaderboard scores it: measured with ``evaluate_task`` (MSE, m^2),
-rate / acceleration: rhombus 5.4e-6 / 2.0e-7, circle 2.8e-8 / 2.8e-8, rhombus-randomized 3.6e-3 /
-1.5e-7, circle-randomized 3.7e-3 / 2.8e-8, heldout-randomized 1.6e-2 / 5.8e-7. Not everywhere:
-on the training references (CDRA-Track-v0, 5 s at amplitude 1.0) from seeds 1 and 3 of 0-3 its
-one-step inverse, which does not brake ahead, runs the links into their stops (0.57 and 0.49 m
-mean error, against 3.6 and 1.3 mm in rate mode): the episodes with the most to correct. A base
-that names another mode than the env's (``action_mode``) is refused.
+track's ``acceleration`` mode with no conversion of its own; ik-bc does so there through its
+braking servo (``agents.classical.BrakingServo``: the one-step inverse alone overshot the inverse
+deadband's jumps). ik-bc tracks better in acceleration than in ``rate`` mode, where the leaderboard
+scores it, on the paper and Randomized tasks: measured with ``evaluate_task`` (MSE, m^2), rate /
+acceleration: rhombus 5.4e-6 / 2.0e-7, circle 2.8e-8 / 2.8e-8, rhombus-randomized 3.6e-3 / 2.2e-7,
+circle-randomized 3.7e-3 / 2.8e-8, heldout-randomized 1.6e-2 / 5.8e-7. Not everywhere: on the
+training references (CDRA-Track-v0, 5 s at amplitude 1.0, seeds 0-3) its mean error is 2.4 / 305 /
+15.8 / 7.3 mm against 2.3 / 3.6 / 4.2 / 1.3 mm in rate mode (seed 1 runs the links into their
+stops), and in the Horizontal world 0.06-0.27 against 1e-5 m^2: the episodes with the most to
+correct. A base that names another mode than the env's (``action_mode``) is refused.
 
 Training: on the batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``) inside ``VecResidualAction``,
 which runs one base controller per arm in Python and steps the arms in one compiled call: arm i

@@ -5,8 +5,8 @@
 trains the recipe of ``agents/rl/hyperparams/sac.yml`` for that env id, the same file rl-zoo reads
 (its ``n_timesteps``; ``--timesteps`` and ``--seed``, default 0, override them), on the batched
 plant. ``--algo residual-sac`` trains SAC's correction on top of a base controller
-(``agents.rl.residual``) with the recipe of ``agents/rl/hyperparams/residual-sac.yml``, on SB3's
-DummyVecEnv (the base runs in Python, arm by arm).
+(``agents.rl.residual``) with the recipe of ``agents/rl/hyperparams/residual-sac.yml``, on the
+batched plant too (``agents.rl.residual.VecResidualAction``: the base runs in Python, arm by arm).
 
 Writes into ``--out``: ``model.zip`` (the final policy), ``config.json`` (the resolved config, seed,
 git revision, package versions, steps and wall time), ``learning_curve.csv`` (per training env and

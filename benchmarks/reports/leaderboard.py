@@ -205,9 +205,10 @@ def render_markdown(data: dict, fig_prefix: str) -> str:
         f"{EVAL_SEED} for the paper tasks, {EVAL_SEED} + i for the i-th held-out reference, the same draws for every "
         "agent). The classical agents read the env's ArmParams (nn-mpc: its bounds and estimator gain; on a "
         "randomised env the box, not the draw); ik-pi inverts the nominal model; ik-bc adds the inverse deadband "
-        "from the measured link angles, and `ik-bc-accel` is the same law in the RL track's acceleration mode, the "
-        "base of `residual-sac` (SAC's correction on top of it, scaled to a tenth of the action range, in the track's MDP) "
-        "as it acts there; `nn-mpc-adaptive` and `ik-bc-adaptive` read none of the drawn parameters and learn "
+        "from the measured link angles, and `ik-bc-accel` is the same law in the RL track's acceleration mode "
+        "(through a braking servo, `agents.classical.BrakingServo`), the base of `residual-sac` (SAC's correction "
+        "on top of it, scaled to a tenth of the action range and faded below a 5 cm tracking error, in the track's "
+        "MDP) as it acts there; `nn-mpc-adaptive` and `ik-bc-adaptive` read none of the drawn parameters and learn "
         "each cable's backlash, the cable stiffness and the payload online (docs/mpc_adaptive.md). In the horizontal "
         "world `nn-mpc` plans on the deadband surrogate "
         "(`agents.nn_mpc.DeadbandMPCAgent`, the world its shipped surrogate was fitted in), elsewhere on the static one.",

@@ -41,7 +41,7 @@ _mdp_fixed: &mdp_fixed
 _sac: &sac
   n_timesteps: 2000000
   policy: MlpPolicy
-  n_envs: 64  # as sac.yml (on DummyVecEnv here: the base controller runs arm by arm)
+  n_envs: 64  # as sac.yml (the batched plant, the base controllers arm by arm)
   learning_rate: 0.0007
   buffer_size: 1000000
   learning_starts: 2000
