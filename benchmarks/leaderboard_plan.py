@@ -86,11 +86,10 @@ BUDGETS: dict[str, Budget] = {
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, *(f"{a}:rand" for a in ALGOS), "sac:world"),
-            cost="about 55 min on 2 workers, an estimate until measured (the board of 2026-12-25 06:46 UTC took 68 "
-            "min with the residual learner also trained on the randomised plant and on SB3's DummyVecEnv; quick now "
-            "leaves residual-sac:rand to standard and trains the residual on the batched plant): 5 seeds x 3 "
-            "algorithms on CDRA-Track-v0 and on the randomised plant, the residual learner on CDRA-Track-v0, and SAC "
-            "on the Horizontal and SoftCable worlds' own references",
+            cost="55 min on 2 workers, measured (the board of 2026-12-25 08:55 UTC, git c1c9615: 45 trainings and 576 "
+            "evaluations; the same trainings took 1.5-1.9x longer on a busier day): 5 seeds x 3 algorithms on "
+            "CDRA-Track-v0 and on the randomised plant, the residual learner on CDRA-Track-v0, and SAC on the "
+            "Horizontal and SoftCable worlds' own references (residual-sac:rand from standard on)",
         ),
         _budget(
             "standard",
