@@ -39,6 +39,28 @@ def test_estimator_converges_on_a_fixed_plant_where_motion_excites_it():
     assert len(est.history) == 400
 
 
+def test_the_swinging_soft_cable_is_not_read_as_payload():
+    """The SoftCable preset (k = 50 N m/rad, no payload) swung by the pulleys at 1 Hz for 4 s (no
+    joint reaches its stop): fed the same measurements, the estimator whose law carries the links'
+    inertia keeps the payload under 0.05 kg, ends at 0 and finds the stiffness within 5%; the static
+    balance alone (``inertia=False``) reads the swing as more than 0.1 kg of payload and a cable
+    less than half as stiff."""
+    env = gym.make("CDRA-Rhombus-SoftCable-v0")
+    obs, info = env.reset(seed=0)
+    prior = ArmParams(cable_stiffness=50.0, cable_damping=0.05)  # the world's cable; a payload to find
+    dynamic, static = CableEstimator(prior), CableEstimator(prior, EstimatorConfig(inertia=False))
+    for t in range(800):
+        dynamic.update(info)
+        static.update(info)
+        action = 0.05 * np.sin(2 * np.pi * 1.0 * t * env.unwrapped.params.control_dt + np.array([0.0, 1.0, 2.0]))
+        obs, *_, info = env.step(action.astype(np.float32))
+        assert not info["joint_on_stop"].any()
+    payload = np.array([e.payload_mass for e in dynamic.history])
+    assert payload.max() < 0.05 and payload[-1] < 0.01
+    assert abs(dynamic.estimate.cable_stiffness / 50.0 - 1) < 0.05
+    assert max(e.payload_mass for e in static.history) > 0.1 and static.estimate.cable_stiffness < 25.0
+
+
 def test_estimator_reads_the_backlash_from_the_first_measurement():
     env = gym.make("CDRA-Circle-v0", params={"backlash": 1.2})
     _, info = env.reset(seed=0)

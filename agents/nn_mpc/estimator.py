@@ -21,9 +21,17 @@ angles to move (the cos phi_i must change, differently for two cables at least),
 and damping only where the cable is soft enough for m g L / k and c de/dt / k to show in the
 deflection (``identifiable`` says which are).
 
+While the links accelerate the cables carry their inertia too: with ``inertia`` (the default) the
+load is the generalised force the chain needs, s_i (M(phi) phi'' + h(phi, phi'))_i + g |cos phi_i|
+(a_i + m L), from the measured link speeds and their backward difference, which is linear in 1/k and
+m/k as well (the payload's part of M and h is m L^2 cos(phi_i - phi_j) and m L^2 sin(phi_i - phi_j)
+phi_j'^2): without it the deflection of a soft cable swinging its links is read as payload (0.52 kg
+of none within 2 s on the SoftCable preset, k = 50 N m/rad, measured).
+
 Samples are weighted down where the law above does not hold: a cable barely loaded (its link
 standing near vertical, where it may cross its deadband), a joint at its stop (the stop carries
-part of the load), a link accelerating hard (inertia the regression leaves out).
+part of the load), a link accelerating hard (the acceleration is a backward difference, half a step
+late).
 
 It reads only the measured state (``info``'s pulley, link and joint angles and joint speeds, the
 same entries as the observation's) and the geometry of the prior ``ArmParams``: never the env's
@@ -88,6 +96,9 @@ class EstimatorConfig:
     """Largest payload reported, kg (the ratio (m/k)/(1/k) is clipped to [0, payload_max])."""
     stiffness_range: tuple[float, float] = (10.0, 1e7)
     """Range of the reported stiffness, N m/rad."""
+    inertia: bool = True
+    """Whether the law's load includes the links' and the payload's inertia (the module docstring);
+    False: the static balance alone."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -172,7 +183,8 @@ class CableEstimator:
         self.prior = prior
         self.config = cfg = config or EstimatorConfig()
         p = prior
-        self._lever = Chain.of_arm(p.replace(payload_mass=0.0)).levers  # the links' own levers a_i
+        self._links = Chain.of_arm(p.replace(payload_mass=0.0))  # the links alone: M, h and levers a_i
+        self._lever = self._links.levers
         self._forget = math.exp(-p.control_dt / cfg.memory)
         k0 = p.cable_stiffness
         self._theta0 = np.array(
@@ -224,7 +236,17 @@ class CableEstimator:
             de = (e - e_prev) / dt
             acc = (w - w_prev) / dt
         self._prev = (e, w)
-        lever_total = load * (self._lever + self.estimate.payload_mass * p.link_length)
+        x = np.zeros((3, self.n_theta))
+        x[np.arange(3), np.arange(3)] = 1.0
+        x[:, 3] = load * self._lever
+        x[:, 4] = load * p.link_length
+        x[:, 5] = -de
+        if cfg.inertia and not first:
+            links = self._links
+            x[:, 3] += side * (links.mass_matrix(phi) @ acc + links.centripetal(phi, w))
+            d = phi[:, None] - phi[None, :]
+            x[:, 4] += side * p.link_length**2 * (np.cos(d) @ acc + np.sin(d) @ (w * w))
+        lever_total = x[:, 3] + self.estimate.payload_mass * x[:, 4]  # the loaded side's torque, N m
         weight = np.where(lever_total > cfg.min_load, 1.0, 0.0)
         weight = weight / (1.0 + (acc / cfg.accel_scale) ** 2) / (1.0 + (de / cfg.rate_scale) ** 2)
         if first:
@@ -233,11 +255,6 @@ class CableEstimator:
         # a joint on its stop takes load off the cables of its own link and every link inboard
         blocked = np.flip(np.cumsum(np.flip(on_stop))) > 0
         weight = np.where(blocked, 0.0, weight) / cfg.noise**2
-        x = np.zeros((3, self.n_theta))
-        x[np.arange(3), np.arange(3)] = 1.0
-        x[:, 3] = load * self._lever
-        x[:, 4] = load * p.link_length
-        x[:, 5] = -de
         self._steps += 1
         if self._steps <= cfg.settle_steps:
             # the take-up measured now, less the prior's stretch: the half backlash until the regression starts
