@@ -85,10 +85,11 @@ class EstimatorConfig:
     min_load: float = 0.05
     """Gravity torque (N m) below which a cable's sample weighs nothing (its link near vertical)."""
     accel_scale: float = 20.0
-    """Link acceleration (rad/s^2) at which a sample weighs half (inertia left out of the law)."""
+    """Link acceleration (rad/s^2) at which a sample weighs half (the law's acceleration is a
+    backward difference, half a step late)."""
     rate_scale: float = 0.005
-    """Rate of the take-up (rad/s) at which a sample weighs half: the law is the static balance, and
-    while the link sags onto a cable or rings on it the inertia it leaves out dominates (a quasi-static
+    """Rate of the take-up (rad/s) at which a sample weighs half: the law leaves the cable's own
+    dynamics out, and while the link sags onto a cable or rings on it they dominate (a quasi-static
     stretch changes at about 1e-3 rad/s). The first sample, whose rate is unknown, weighs 1e-2."""
     stop_margin: float = 0.01
     """A joint within this of its limit (rad) counts as on its stop: its links' samples weigh nothing."""

@@ -109,7 +109,7 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
         "`nn-mpc-adaptive` (`agents.nn_mpc.adaptive`) reads none of them from the env: it knows the arm's "
         "geometry, limits and gravity, and `CableEstimator` (`agents.nn_mpc.estimator`) learns each cable's "
         "backlash, the cable stiffness and damping and the payload from the measured pulley and link angles "
-        "while the arm tracks (least squares on the elasto-backlash law's static balance, with a prior). "
+        "while the arm tracks (least squares on the elasto-backlash law's balance of the cable's stretch against the load of gravity and of the links' and payload's inertia, with a prior). "
         "The NN-MPC keeps the static surrogate fitted on the paper's plant and evaluates it at the pulley "
         "angles shifted by the difference between the take-up the estimated plant needs to hold the measured "
         "pose and the take-up of the fitted plant.",
