@@ -367,7 +367,8 @@ class BrakingServo:
     inverse; a larger gap is closed along the braking curve of ``reserve`` times the limit, which
     leaves the rest of it for the target's own acceleration. ``reserve`` 0.5 was set before any
     measurement, as the margin; on the board's tasks 1.0 was also looked at (heldout-softcable
-    4.7e-2 against 5.6e-3 m^2, the rest within 30%), not chosen on them.
+    4.7e-2 against 5.6e-3 m^2, rhombus-horizontal 0.35 against 0.061, the rest within 30%), not
+    chosen on them.
 
     Args:
         accel_limit: the env's pulley acceleration limit A (rad/s^2).

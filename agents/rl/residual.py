@@ -35,7 +35,8 @@ Training: on the batched plant (``cdra_gym.envs.sb3.CDRAVecEnv``) inside ``VecRe
 which runs one base controller per arm in Python and steps the arms in one compiled call: arm i
 sees what a ``ResidualAction`` over a single env seeded seed + i sees, bit for bit, so the policy
 learnt is the one SB3's ``make_vec_env`` (a DummyVecEnv) of the wrapped env gives
-(``tests/test_residual_rl.py``), at a third of its time a step.
+(``tests/test_residual_rl.py``): a training of 400k steps took 185-200 s on the quick board of git
+c1c9615, 230-290 s on the DummyVecEnv before.
 """
 
 from __future__ import annotations
