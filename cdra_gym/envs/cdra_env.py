@@ -302,8 +302,7 @@ class CDRAEnv(gym.Env):
             self._trace.append(self._info[0, I_EE : I_EE + 2].copy())
             if self.render_mode == "human":
                 self.render()
-        info = self._info_dict(float(rew[R_TRACK]), float(rew[R_SMOOTH]), float(rew[R_SLIP]))
-        return self._obs[0].copy(), float(rew[R_REWARD]), False, bool(self._trunc[0]), info
+        return self._obs[0].copy(), float(rew[R_REWARD]), False, bool(self._trunc[0]), self.last_info()
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
