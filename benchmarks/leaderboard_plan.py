@@ -85,7 +85,7 @@ BUDGETS: dict[str, Budget] = {
             "quick",
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
-            agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, *(f"{a}:rand" for a in ALGOS), "sac:world"),
+            agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, "sac:rand", "sac:world"),
             cost="55 min on 2 workers, measured (the board of 2026-12-25 08:55 UTC, git c1c9615: 45 trainings and 576 "
             "evaluations; the same trainings took 1.5-1.9x longer on a busier day): 5 seeds x 3 algorithms on "
             "CDRA-Track-v0 and on the randomised plant, the residual learner on CDRA-Track-v0, and SAC on the "

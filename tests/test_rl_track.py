@@ -275,10 +275,10 @@ def test_the_validation_section_groups_runs_by_recipe_and_amplitude(tmp_path):
     assert " | 2 | 0.002 | 0.001 to 0.003 | 0: 0.001, 1: 0.003 | 1.00 |" in two_seeds
     assert sum("slip_weight=1.0" in c for c in cells) == 1
     off = row(0, 1.0, 2e-3, amplitude=1.0)
-    off["training_hyperparams"]["gradient_steps"] = 8  # the track's sac recipe takes 4
+    off["training_hyperparams"]["gradient_steps"] = 4  # the track's sac recipe takes 8 on CDRA-Track-v0
     path.write_text("".join(json.dumps(r) + "\n" for r in [*rows, off]))
     cells = [line for line in render_validation(path).splitlines() if line.startswith("| sac on")]
-    assert len(cells) == 4 and sum("; gradient_steps=8 (recipe 4) |" in c for c in cells) == 1
+    assert len(cells) == 4 and sum("; gradient_steps=4 (recipe 8) |" in c for c in cells) == 1
 
 
 def test_a_validated_run_is_paired_with_the_board_run_of_its_training_revision():

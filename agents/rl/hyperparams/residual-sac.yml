@@ -58,6 +58,7 @@ _sac: &sac
 # Random references (the track's training envs)
 CDRA-Track-v0:
   <<: [*sac, *mdp_random]
+  gradient_steps: 8  # as sac.yml's on this id
 CDRA-Track-Horizontal-v0:
   <<: [*sac, *mdp_random]
 CDRA-Track-SoftCable-v0:

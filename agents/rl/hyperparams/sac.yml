@@ -58,13 +58,9 @@ _sac: &sac
   train_freq: 1
   # gradient_steps 8 was tried (5 seeds x 400k steps on CDRA-Track-v0, python -m agents.rl.validate):
   # validation shapes 6.6e-4 against 4's 1.5e-3, random references 4.3e-3 against 5.6e-3, at twice the
-  # training time (283 s against 141 s a run on 2 cores). A quick-budget side run of it, sac alone
-  # on the paper's world (git e93e3e3 with this line at 8; python -m benchmarks.leaderboard --budget
-  # quick --agents sac --tasks rhombus circle heldout --out DIR --workers 2; not published): rhombus
-  # 2.0e-4, circle 8.8e-4, heldout 1.1e-3 m^2 (mean of 5 seeds; the board's gs 4: 1.8e-3 / 4.1e-3 /
-  # 7.7e-4), 250-267 s a training against 150-160 s. Not taken yet: on CDRA-Track-v0 and its residual
-  # it would add about 9 min to the quick budget's 55 (64), every SAC env about 27 min; it needs a
-  # board of its own, run in one go, to show it within the hour (with fewer :rand rows, say).
+  # training time (283 s against 141 s a run on 2 cores): CDRA-Track-v0 takes it (below). The other
+  # ids keep 4: 8 was validated on CDRA-Track-v0 alone, and on every SAC env it would add about 27
+  # min to the quick budget (docs/leaderboard.md has what it cost there).
   gradient_steps: 4  # per step of the 64 envs: one update per 16 env steps
   ent_coef: auto
   target_entropy: auto
@@ -74,6 +70,7 @@ _sac: &sac
 # Random references (the track's training envs)
 CDRA-Track-v0:
   <<: [*sac, *mdp_random]
+  gradient_steps: 8  # one update per 8 env steps: validated above
 CDRA-Track-Horizontal-v0:
   <<: [*sac, *mdp_random]
 CDRA-Track-SoftCable-v0:
