@@ -86,10 +86,11 @@ BUDGETS: dict[str, Budget] = {
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, "sac:rand", "sac:world"),
-            cost="55 min on 2 workers, measured (the board of 2026-12-25 08:55 UTC, git c1c9615: 45 trainings and 576 "
-            "evaluations; the same trainings took 1.5-1.9x longer on a busier day): 5 seeds x 3 algorithms on "
-            "CDRA-Track-v0 and on the randomised plant, the residual learner on CDRA-Track-v0, and SAC on the "
-            "Horizontal and SoftCable worlds' own references (residual-sac:rand from standard on)",
+            cost="64 min on 2 workers, measured (the board of 2026-12-25 11:13 UTC, git 8eb2dbe: 35 trainings and 456 "
+            "evaluations, 57 min of training and 7 of evaluation; over the hour it is meant to stay within): 5 seeds x 3 "
+            "algorithms and the residual learner on CDRA-Track-v0 (SAC and the residual at 8 gradient steps per step "
+            "there, 290 / 345 s a training against 150 / 190 s at 4), SAC on the randomised plant and on the Horizontal "
+            "and SoftCable worlds' own references (ppo:rand, td3:rand and residual-sac:rand from standard on)",
         ),
         _budget(
             "standard",

@@ -210,6 +210,12 @@ RECIPES: dict[str, Recipe] = {
         lambda t: [["benchmarks.presets", "--steps", "20", "--out", f"{t}/docs"]],
         ("presets.md",),
     ),
+    "accel_limit": Recipe(
+        ("python -m benchmarks.accel_limit",),
+        lambda t: [["benchmarks.accel_limit", "--limits", "20", "320", "--tasks", "rhombus", "heldout-horizontal",
+                    "--suite", "smoke", "--max-steps", "20", "--out", f"{t}/docs/accel_limit.md"]],
+        ("accel_limit.md",),
+    ),
 }  # fmt: skip
 
 NOT_RUN: dict[str, str] = {}

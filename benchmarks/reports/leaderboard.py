@@ -400,6 +400,8 @@ def _revisions_note(meta: dict) -> str:
 
 HOLD_RATIO_TARGET = 100.0
 """Target: in every world, the best pure RL agent's mean MSE at least this many times below hold's on every task."""
+TRACK_LAW = "ik-bc-accel"
+"""The model-based law acting in the RL track's action mode, shown beside the learners' hold ratio."""
 
 
 def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[str]:
@@ -414,16 +416,28 @@ def _hold_ratio_lines(cells: dict, agents: list[str], tasks: list[str]) -> list[
         "",
     ]
     for world in dict.fromkeys(TASK_WORLDS.get(t, (t, None))[1] for t in tasks):
-        ratios = {}
+        ratios, law = {}, {}
         for t in (t for t in tasks if TASK_WORLDS.get(t, (t, None))[1] == world):
             means = [np.mean([r["mse"] for r in cells[(a, t)]]) for a in rl if cells[(a, t)]]
             if means and cells[("hold", t)]:
-                ratios[t] = np.mean([r["mse"] for r in cells[("hold", t)]]) / min(means)
+                hold = np.mean([r["mse"] for r in cells[("hold", t)]])
+                ratios[t] = hold / min(means)
+                if cells.get((TRACK_LAW, t)):
+                    law[t] = hold / np.mean([r["mse"] for r in cells[(TRACK_LAW, t)]])
         if ratios:
             worst = min(ratios, key=ratios.get)
             verdict = "met" if ratios[worst] >= HOLD_RATIO_TARGET else "missed"
             name = "the paper's world" if world is None else f"the {world} world"
-            out.append(f"- In {name}: {ratios[worst]:.3g}x on {worst}: {verdict}.")
+            beside = ""
+            if law:
+                lw = min(law, key=law.get)
+                beside = f" (`{TRACK_LAW}`, the model-based law acting in the track's mode: {law[lw]:.3g}x on {lw})"
+            out.append(f"- In {name}: {ratios[worst]:.3g}x on {worst}: {verdict}{beside}.")
+    if any(a == TRACK_LAW for a, _ in cells):
+        out.append(
+            "- What the track's acceleration limit leaves a controller that knows the plant, limit by limit: "
+            "[accel_limit.md](accel_limit.md), from `python -m benchmarks.accel_limit`."
+        )
     return out
 
 
@@ -506,8 +520,8 @@ def _target_lines(cells: dict, agents: list[str], budget: str) -> list[str]:
         "action mode, reward, networks): [rl_tuning.md](rl_tuning.md) and, in the acceleration action mode, "
         "[rl_tuning_accel.md](rl_tuning_accel.md), from `python -m agents.rl.sweep`. As one MDP, the track's "
         "20 s training references, their mixed family (on each reset a random curve or a random shape of the "
-        "paper's kind, never the rhombus or the circle themselves) and SAC's and TD3's 64 envs per training were "
-        "chosen on validation references (env seeds from 2001, never the paper tasks or the held-out references; "
+        "paper's kind, never the rhombus or the circle themselves), SAC's and TD3's 64 envs per training and SAC's "
+        "8 gradient steps per step of them on CDRA-Track-v0 were chosen on validation references (env seeds from 2001, never the paper tasks or the held-out references; "
         "the recipe files say what was measured), and amplitude 1.2 with a slip reward term was tried and not "
         "taken: it won on random references and lost on random shapes of the paper's kind, the validation set "
         "that ranks runs as the paper tasks do ([rl_track_tuning.md](rl_track_tuning.md#validation-of-the-recipes)); "
