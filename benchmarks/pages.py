@@ -55,7 +55,7 @@ PAGES: tuple[Page, ...] = (
                              "leaderboard/leaderboard.json"),
          "benchmarks.reports.mpc_adaptive:render_page", "python -m benchmarks.mpc_adaptive"),
     Page("presets.md", ("presets.json",), "benchmarks.reports.presets:render_page", "python -m benchmarks.presets"),
-    Page("accel_limit.md", ("accel_limit.json",), "benchmarks.reports.accel_limit:render_page", "python -m benchmarks.accel_limit"),
+    Page("accel_limit.md", ("accel_limit.json", "rl_track_tuning/validation.jsonl"), "benchmarks.reports.accel_limit:render_page", "python -m benchmarks.accel_limit"),
     Page("rl_track_tuning.md", ("rl_track_tuning/sac-CDRA-Track-v0.json", "rl_track_tuning/validation.jsonl", "rl_track_tuning/board_runs.jsonl"), "benchmarks.reports.rl_tuning:render_page",
          "python -m agents.rl.tune --algo sac --env CDRA-Track-v0 --trials 12 --timesteps 20000 --out runs/tune"),
     Page("rl_tuning.md", ("rl_tuning/sweep.json",), "benchmarks.reports.rl_tuning:render_tuning_page",

@@ -1,4 +1,4 @@
-"""docs/accel_limit.md, rendered from docs/accel_limit.json alone (``python -m benchmarks.accel_limit`` measures it)."""
+"""docs/accel_limit.md, rendered from docs/accel_limit.json and the stored validation rows (``python -m benchmarks.accel_limit`` measures the first)."""
 
 from __future__ import annotations
 
@@ -104,6 +104,66 @@ def render(data: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
+def render_learners(rows: list[dict[str, Any]], track: float) -> list[str]:
+    """The validation rows (``agents.rl.validate``'s) of every training env on which some run was
+    trained at another limit than the track's: the runs at each limit side by side, the rest of
+    their setting alike (algorithm, training env and steps, hyperparameters, validation set)."""
+
+    def limit(r: dict[str, Any]) -> float:
+        return float(r["training_env_kwargs"].get("accel_limit", track))
+
+    def setting(r: dict[str, Any]) -> str:
+        kw = {k: v for k, v in r["training_env_kwargs"].items() if k != "accel_limit"}
+        return json.dumps(
+            [r["algo"], r["training_env_id"], r["training_steps"], kw, r["training_hyperparams"], r["env_id"],
+             r.get("family") or "random", r.get("amplitude"), r["episodes"], r["duration"]],
+            sort_keys=True,
+        )  # fmt: skip
+
+    varied = {setting(r) for r in rows if limit(r) != track}
+    groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        if setting(r) in varied:
+            groups.setdefault((setting(r), limit(r)), []).append(r)
+    if not groups:
+        return []
+    out = [
+        "",
+        "## Learners trained at other limits",
+        "",
+        "Runs of `agents.rl.train` whose recipe differs from the track's in `accel_limit` alone, each scored by "
+        "`python -m agents.rl.validate` on validation references of its training env (env seeds from 2001: never a "
+        "training draw, a held-out reference or a paper task; the rows of "
+        "[rl_track_tuning.md](rl_track_tuning.md#validation-of-the-recipes)). Mean MSE over the training seeds "
+        "(m^2), each seed's, and the mean time with a joint on its stop per reference.",
+        "",
+        "| algorithm | training env, steps | validation | accel_limit | n seeds | mean MSE | seeds: MSE | on stop (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (_, lim), rs in sorted(groups.items()):
+        r0 = rs[0]
+        fam = "shapes" if (r0.get("family") or "random") == "shapes" else f"random, amplitude {r0.get('amplitude')}"
+        rs = sorted(rs, key=lambda r: (r.get("training_seed") is None, r.get("training_seed")))
+        mses = [r["mse"] for r in rs]
+        seeds = ", ".join(f"{r.get('training_seed')}: {r['mse']:.2g}" for r in rs)
+        on_stop = sum(r["time_on_stop_s"] for r in rs) / len(rs)
+        mark = " (the track's)" if lim == track else ""
+        out.append(
+            f"| {r0['algo']} | {r0['training_env_id']}, {r0['training_steps']:,} | {r0['env_id']}, {fam}, "
+            f"{r0['episodes']} x {r0['duration']:g} s | {lim:g}{mark} | "
+            f"{len(rs)} | {sum(mses) / len(mses):.2g} | {seeds} | {on_stop:.1f} |"
+        )
+    out.append("")
+    return out
+
+
 def render_page(docs: Path) -> str:
-    """The page from ``docs/accel_limit.json`` (``benchmarks.pages``)."""
-    return render(json.loads((docs / "accel_limit.json").read_text()))
+    """The page from ``docs/accel_limit.json`` and the validation rows of
+    ``docs/rl_track_tuning/validation.jsonl`` (``benchmarks.pages``)."""
+    data = json.loads((docs / "accel_limit.json").read_text())
+    text = render(data)
+    path = docs / "rl_track_tuning" / "validation.jsonl"
+    if path.is_file():
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        text = text.rstrip("\n") + "\n" + "\n".join(render_learners(rows, data["protocol"]["track_limit"]))
+    return text
