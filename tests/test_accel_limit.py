@@ -65,3 +65,22 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
             accel_limit.main(argv)
         assert e.value.code == 2
     assert not list(tmp_path.iterdir())
+
+
+def test_the_learners_section_sets_runs_at_another_limit_beside_the_tracks_and_nothing_else():
+    from benchmarks.reports.accel_limit import render_learners
+
+    def row(seed, mse, **env):
+        return {"algo": "sac", "training_env_id": "CDRA-Track-Horizontal-v0", "training_steps": 400_000,
+                "training_env_kwargs": {"action_mode": "acceleration", **env}, "training_hyperparams": {"gamma": 0.95},
+                "env_id": "CDRA-Track-Horizontal-v0", "family": "shapes", "amplitude": None, "episodes": 32,
+                "duration": 20.0, "mse": mse, "training_seed": seed, "time_on_stop_s": 2.0}  # fmt: skip
+
+    track = [row(0, 0.02), row(1, 0.04)]
+    other = [row(0, 0.005, accel_limit=1280.0)]
+    unrelated = {**row(0, 0.3), "training_env_id": "CDRA-Track-v0"}  # never trained at another limit
+    assert render_learners([*track, unrelated], 20.0) == []
+    lines = [line for line in render_learners([*track, *other, unrelated], 20.0) if line.startswith("| sac")]
+    assert len(lines) == 2
+    assert "| 20 (the track's) | 2 | 0.03 | 0: 0.02, 1: 0.04 | 2.0 |" in lines[0]
+    assert "| 1280 | 1 | 0.005 | 0: 0.005 | 2.0 |" in lines[1]

@@ -11,6 +11,14 @@
 #     so no action, and no exploration noise, can jerk the arm off its cables (docs/rl_tuning_accel.md
 #     measured SAC ahead in this mode);
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
+#   - accel_limit the env's 20 rad/s^2 (not written: the default). It bounds the Horizontal world: a
+#     pulley needs 0.46 s to cross the backlash at 20, and ik-bc acting in this mode is 0.06-0.27 m^2
+#     there (ik-bc in rate mode 1e-5), 100x below hold only from 1280 (docs/accel_limit.md). SAC at
+#     higher limits, 5 seeds x 400k steps, on validation shapes (python -m agents.rl.validate, env
+#     seeds from 2001): CDRA-Track-Horizontal-v0 1.9e-2 at 20, 7.3e-3 at 320, 7.9e-3 at 1280;
+#     CDRA-Track-v0 6.6e-4 at 20, 5.0e-3 at 1280. No one limit serves both: 20 kept, for every env id
+#     of the track (a limit of the Horizontal world's own, 2.5x better for SAC there, is not yet
+#     measured with every algorithm and on a board);
 #   - on the random-reference ids, 20 s training references (random curves over the whole joint
 #     range, amplitude 1.0: the paper tasks need joints near their limits), as the paper tasks last 20 s: on 5 s
 #     references a policy never meets the poses an arm drifts into later (joints on their stops, a
