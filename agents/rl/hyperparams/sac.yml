@@ -17,8 +17,9 @@
 #     higher limits, 5 seeds x 400k steps, on validation shapes (python -m agents.rl.validate, env
 #     seeds from 2001): CDRA-Track-Horizontal-v0 1.9e-2 at 20, 7.3e-3 at 320, 7.9e-3 at 1280;
 #     CDRA-Track-v0 6.6e-4 at 20, 5.0e-3 at 1280. No one limit serves both: 20 kept, for every env id
-#     of the track (a limit of the Horizontal world's own, on its validation shapes 2.5x better there
-#     for SAC and 12x for TD3 at 1280, td3.yml, is not yet measured on a board or for PPO);
+#     of the track for now. Not settled: on validation shapes 1280 is 2.5x better for SAC and 12x for
+#     TD3 in the Horizontal world (td3.yml), and PPO, which does not learn at 20, learns at 1280 in
+#     both worlds (0.64 -> 0.019 on CDRA-Track-v0, ppo.yml); not yet measured on a board;
 #   - on the random-reference ids, 20 s training references (random curves over the whole joint
 #     range, amplitude 1.0: the paper tasks need joints near their limits), as the paper tasks last 20 s: on 5 s
 #     references a policy never meets the poses an arm drifts into later (joints on their stops, a
