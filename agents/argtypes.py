@@ -1,9 +1,10 @@
-"""argparse types the commands share: whole numbers with a least value, refused with a message that
-says why (``--steps: must be >= 1, got 0``)."""
+"""argparse types the commands share: whole numbers with a least value and finite positive numbers,
+refused with a message that says why (``--steps: must be >= 1, got 0``)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 
 
@@ -21,3 +22,14 @@ def int_at_least(least: int) -> Callable[[str], int]:
 
     parse.__name__ = f"int >= {least}"
     return parse
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: the text as a float, ArgumentTypeError unless it is finite and > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
+    return value

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
 import agents
 import cdra_gym
+from agents.argtypes import int_at_least, positive_float
 from benchmarks.pages import replace_text
 from benchmarks.reports.accel_limit import render
 from cdra_gym.envs.cdra_env import DEFAULT_ACCEL_LIMIT
@@ -86,13 +86,6 @@ def measure(path: Path, protocol: dict[str, Any], fresh: bool = False) -> dict[s
     return data
 
 
-def _limit(text: str) -> float:
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0 rad/s^2, got {text}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.accel_limit",
@@ -101,7 +94,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument(
         "--limits",
-        type=_limit,
+        type=positive_float,
         nargs="+",
         default=list(LIMITS),
         help=f"accel_limit values to score ik-bc-accel at, rad/s^2 (default {' '.join(f'{v:g}' for v in LIMITS)})",
@@ -117,15 +110,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--suite", choices=sorted(SUITES), default="quick", help="held-out references of this budget (default quick)"
     )
-    parser.add_argument("--max-steps", type=int, default=None, help="cap each episode at N steps, >= 1 (a smoke run)")
+    parser.add_argument(
+        "--max-steps", type=int_at_least(1), default=None, help="cap each episode at N steps, >= 1 (a smoke run)"
+    )
     parser.add_argument(
         "--out", type=Path, default=REPO / "docs" / "accel_limit.md", help="page to write, its JSON beside it"
     )
     parser.add_argument("--render-only", action="store_true", help="rebuild the page from its JSON without measuring")
     parser.add_argument("--fresh", action="store_true", help="measure every result again, keeping none stored")
     args = parser.parse_args(argv)
-    if args.max_steps is not None and args.max_steps < 1:
-        parser.error(f"--max-steps must be >= 1, got {args.max_steps}")
     if args.out.suffix != ".md":
         parser.error(f"--out names the page, a .md file, got {args.out}")
     path = args.out.with_suffix(".json")

@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
+from agents.argtypes import positive_float
 from agents.rl.common import ALGOS
 from cdra_gym.envs.tracking import FAMILIES as TRACK_FAMILIES
 
@@ -127,13 +127,6 @@ def _amplitude_text(row: dict[str, Any]) -> str:
     return "shapes" if row.get("amplitude") is None else f"{row['amplitude']:g}"
 
 
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m agents.rl.validate",
@@ -145,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--amplitude",
         nargs="+",
-        type=_positive_float,
+        type=positive_float,
         default=[1.0],
         help="reference amplitudes, as a fraction of the joint limit (default 1.0; 1.2 dwells on the stops)",
     )
@@ -165,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--duration",
-        type=_positive_float,
+        type=positive_float,
         default=DEFAULT_DURATION,
         help=f"length of each reference in s (default {DEFAULT_DURATION:g})",
     )

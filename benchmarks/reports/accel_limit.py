@@ -7,10 +7,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from benchmarks.reports.leaderboard import HOLD_RATIO_TARGET as HOLD_RATIO
 from cdra_gym.evaluation import TASK_WORLDS
-
-HOLD_RATIO = 100.0
-"""The RL track's target in every world: >= 100x below hold's MSE on every task."""
 
 
 def crossing_time(backlash: float, accel_limit: float, max_speed: float) -> float:

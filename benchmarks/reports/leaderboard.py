@@ -400,7 +400,7 @@ def _revisions_note(meta: dict) -> str:
 
 HOLD_RATIO_TARGET = 100.0
 """Target: in every world, the best pure RL agent's mean MSE at least this many times below hold's on every task."""
-TRACK_LAW = "ik-bc-accel"
+TRACK_LAW = BASE_ROWS[DEFAULT_BASE]
 """The model-based law acting in the RL track's action mode, shown beside the learners' hold ratio."""
 
 
