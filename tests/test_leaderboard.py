@@ -210,7 +210,7 @@ def test_the_world_variant_trains_on_each_worlds_own_references_and_shares_the_o
         assert dirs[("sac:world", "circle-randomized", seed)] == dirs[("sac:rand", "circle-randomized", seed)]
         assert env_of[dirs[("sac:world", "circle-horizontal", seed)]] == "CDRA-Track-Horizontal-v0"
         assert env_of[dirs[("sac:world", "heldout-softcable", seed)]] == "CDRA-Track-SoftCable-v0"
-    assert "sac:world" in lb_plan.BUDGETS["quick"].agents
+    assert "sac:world" in lb_plan.BUDGETS["standard"].agents
 
 
 def test_harder_worlds_run_as_tasks_with_safety_figures(tmp_path):
