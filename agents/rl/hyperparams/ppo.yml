@@ -13,7 +13,7 @@
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
 #   - accel_limit the env's 20 rad/s^2 (sac.yml says why it is kept). PPO, 5 seeds x 200k steps,
 #     validation shapes (python -m agents.rl.validate, env seeds from 2001): CDRA-Track-v0 0.64 at 20
-#     (the quick board's runs: it does not learn), 0.019 at 1280; CDRA-Track-Horizontal-v0 0.66 at
+#     (the quick board's runs: it does not learn), 0.20 at 320, 0.019 at 1280; CDRA-Track-Horizontal-v0 0.66 at
 #     20, 0.015 at 1280 (docs/accel_limit.md): the limit may be what keeps PPO from learning here;
 #   - on the random-reference ids, 20 s training references (as the paper tasks), of the mixed
 #     family: on each reset a random curve over the whole joint range (amplitude 1.0: the paper

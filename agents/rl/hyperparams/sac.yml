@@ -16,7 +16,7 @@
 #     there (ik-bc in rate mode 1e-5), 100x below hold only from 1280 (docs/accel_limit.md). SAC at
 #     higher limits, 5 seeds x 400k steps, on validation shapes (python -m agents.rl.validate, env
 #     seeds from 2001): CDRA-Track-Horizontal-v0 1.9e-2 at 20, 7.3e-3 at 320, 7.9e-3 at 1280;
-#     CDRA-Track-v0 6.6e-4 at 20, 5.0e-3 at 1280. No one limit serves both: 20 kept, for every env id
+#     CDRA-Track-v0 6.6e-4 at 20, 5.1e-3 at 320, 5.0e-3 at 1280. No one limit serves both: 20 kept, for every env id
 #     of the track for now. Not settled: on validation shapes 1280 is 2.5x better for SAC and 12x for
 #     TD3 in the Horizontal world (td3.yml), and PPO, which does not learn at 20, learns at 1280 in
 #     both worlds (0.64 -> 0.019 on CDRA-Track-v0, ppo.yml); not yet measured on a board;
