@@ -86,11 +86,11 @@ BUDGETS: dict[str, Budget] = {
             seeds=5,
             train_steps={"ppo": 200_000, "sac": 400_000, "td3": 400_000},
             agents=(*CLASSICAL, *ALGOS, *RESIDUAL_LEARNERS, "sac:rand"),
-            cost="about 50 min on 2 workers, an estimate (the board of 2026-12-25 11:13 UTC, git 8eb2dbe, with sac:world "
-            "beside these took 64 min: 57 of training, 7 of evaluation; sac:world's 10 trainings were 27 CPU-min of it): "
-            "5 seeds x 3 algorithms and the residual learner on CDRA-Track-v0 (SAC and the residual at 8 gradient steps "
-            "per step there, 290 / 345 s a training against 150 / 190 s at 4) and SAC on the randomised plant "
-            "(ppo:rand, td3:rand, residual-sac:rand and the :world variants from standard on)",
+            cost="43 min on 2 workers, measured (the board of 2026-12-25 14:13 UTC, git 1aa7989: 25 trainings and 396 "
+            "evaluations, 38 min of training and 6 of evaluation): 5 seeds x 3 algorithms and the residual learner on "
+            "CDRA-Track-v0 (SAC and the residual at 8 gradient steps per step there, 255 / 305 s a training against "
+            "150 / 190 s at 4) and SAC on the randomised plant (ppo:rand, td3:rand, residual-sac:rand and the :world "
+            "variants from standard on)",
         ),
         _budget(
             "standard",
