@@ -96,12 +96,13 @@ BUDGETS: dict[str, Budget] = {
             "standard",
             "full",
             seeds=5,
-            train_steps={"ppo": 1_000_000, "sac": 2_000_000, "td3": 2_000_000},
+            train_steps={"ppo": 1_000_000, "sac": 1_000_000, "td3": 1_000_000},
             agents=(*DEFAULT_AGENTS, *(f"{a}:{v}" for v in ("rand", "world") for a in LEARNERS)),
-            cost="hours on 2 workers, an estimate (5 seeds x 3 algorithms and the residual learner, each on "
-            "CDRA-Track-v0, on the randomised plant and on each harder world's own references: 1M env steps for PPO, as rl-zoo uses for continuous control, "
-            "and 2M for SAC, TD3 and the residual, 5x the quick budget's, which the batched plant's 64 envs per "
-            "training make affordable); not yet run",
+            cost="about 5 h on 2 workers, an estimate (the quick board's training times scaled by steps: 4 h of "
+            "training, 80 of them, and about 50 min of evaluation on 10 held-out references of 20 s): 5 seeds x 3 "
+            "algorithms and the residual learner, each on CDRA-Track-v0, on the randomised plant and on each harder "
+            "world's own references, 1M env steps each, the scale rl-zoo uses for continuous control (2.5x the quick "
+            "budget's for SAC and TD3, 5x for PPO)",
         ),
         _budget(
             "full",
