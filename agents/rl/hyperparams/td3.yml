@@ -13,7 +13,7 @@
 #   - smooth_weight 0: in this mode the action already is the change of the pulley speed;
 #   - accel_limit the env's 20 rad/s^2 (sac.yml says why it is kept). TD3 on CDRA-Track-Horizontal-v0,
 #     5 seeds x 400k steps, validation shapes (python -m agents.rl.validate, env seeds from 2001):
-#     0.11 at 20, 9.3e-3 at 1280; on CDRA-Track-v0 0.015 at 20 (10 runs) and at 320 (docs/accel_limit.md);
+#     0.11 at 20, 9.3e-3 at 1280; on CDRA-Track-v0 0.016 at 20 (the quick board's models), 0.015 at 320 (docs/accel_limit.md);
 #   - on the random-reference ids, 20 s training references (as the paper tasks), of the mixed
 #     family: on each reset a random curve over the whole joint range (amplitude 1.0: the paper
 #     tasks need joints near their limits) or a random shape of the paper's kind, at even odds.
