@@ -1,6 +1,8 @@
 """The adaptive NN-MPC measured on the physics plant: the Randomized world's leaderboard
 tasks, random references on CDRA-Track-Randomized-v0, fixed plants at the corners of the
-Randomized box, the estimates' error over time, the other worlds, and the time per step.
+Randomized box, the estimates' error over time, the same corners on a finer plant step (where the
+plant's cable follows the continuous law the estimator assumes), the other worlds, and the time per
+step.
 
 Every section writes its own JSON under ``--out`` (default docs/mpc/adaptive/), so sections can run
 in separate processes and be re-run alone; ``--render-only`` rebuilds docs/mpc_adaptive.md and the
@@ -57,6 +59,11 @@ DOCS = REPO / "docs"
 OUT = DOCS / "mpc" / "adaptive"
 BOX = dict(WORLDS["Randomized"].randomize)
 CORNER_PICK: set[int] | None = None
+FINE_SUBSTEPS = 20
+"""pymunk steps per control step of the corners_fine section's plants (``ArmParams.substeps``; at
+least what the cable needs, ``ArmParams.pymunk_steps``): enough for the cable torque to follow the
+continuous elasto-backlash law to 1e-3 N m at the heavily damped corners, where the default 2 steps
+leave it 0.04-0.1 N m off (``cable_law_residual``)."""
 """Corners this process measures (``--corners``; None: all of the budget's)."""
 ESTIMATE_EVERY = 10
 """Steps between the stored estimates (50 ms)."""
@@ -95,6 +102,8 @@ class Budget:
     """How many corners of the box (None: all 16)."""
     corner_tasks: dict[str, tuple[str, ...]]
     """Agent -> the tasks it runs at every corner (rhombus, circle, heldout: the first held-out reference)."""
+    fine_corner_tasks: dict[str, tuple[str, ...]]
+    """Agent -> its tasks at every corner on the plant stepped with ``FINE_SUBSTEPS`` (corners_fine)."""
     world_tasks: tuple[str, ...]
     speed_steps: int
 
@@ -112,6 +121,7 @@ BUDGETS = {
             "nn-mpc-adaptive": EVALUATED,
             "ik-bc-adaptive": ("rhombus",),
         },
+        fine_corner_tasks={"nn-mpc-adaptive": EVALUATED},
         world_tasks=tuple(f"{t}{w}" for w in ("", "-horizontal", "-softcable") for t in EVALUATED),
         speed_steps=1000,
     ),
@@ -124,6 +134,7 @@ BUDGETS = {
         track_agents=("nn-mpc-adaptive",),
         corners=2,
         corner_tasks={"nn-mpc-adaptive": ("rhombus",), "ik-bc-adaptive": ("rhombus",)},
+        fine_corner_tasks={"nn-mpc-adaptive": ("rhombus",)},
         world_tasks=("rhombus", "rhombus-horizontal"),
         speed_steps=20,
     ),
@@ -151,6 +162,7 @@ def _estimate_errors(history: list[dict[str, Any]], truth: dict[str, float], dt:
     m = np.array([h["payload_mass"] for h in history])
     k = np.array([h["cable_stiffness"] for h in history])
     c = np.array([h["cable_damping"] for h in history])
+    m_sd = np.array([h.get("payload_sd", np.inf) for h in history])
     b_err = np.abs(b - truth["backlash"]).max(axis=1)
     b_tol = max(BACKLASH_TOL * truth["backlash"], BACKLASH_FLOOR)
     m_err = np.abs(m - truth["payload_mass"])
@@ -175,6 +187,7 @@ def _estimate_errors(history: list[dict[str, Any]], truth: dict[str, float], dt:
         "at_5s": {
             "backlash_error": float(b_err[at]),
             "payload_error": float(m_err[at]),
+            "payload_sd": float(m_sd[at]),
             "stiffness_ratio": float(k[at] / truth["cable_stiffness"]),
         },
         "final": {
@@ -183,6 +196,32 @@ def _estimate_errors(history: list[dict[str, Any]], truth: dict[str, float], dt:
             "cable_stiffness": float(k[-1]),
             "cable_damping": float(c[-1]),
         },
+    }
+
+
+def cable_law_residual(ep: Any, p: ArmParams) -> dict[str, float]:
+    """How closely the plant's cable torques follow the continuous elasto-backlash law at the
+    control step (docs/physics.md): each step's reported torque (``cable_tension`` times the pulley
+    radius) against the law's torque at the step's end, k e + c de/dt with de/dt the backward
+    difference of the deflection, over the steps where the cable pulled on the same side at both ends
+    of the step, below the slip cap. The median absolute difference (N m) and the median absolute
+    torque; the estimator's law is this one, so a plant that departs from it by a few percent of the
+    load biases what the estimator finds."""
+    d = np.cumsum(ep.joint_angles, axis=1) - ep.pulley_angles  # deflection, link minus pulley
+    tau = ep.cable_tension * p.pulley_radius
+    side = np.where(d >= 0, 1.0, -1.0)
+    pen = side * d - p.backlash / 2  # penetration beyond the deadband's edge on the deflected side
+    rate = np.diff(d, axis=0) / p.control_dt
+    law = -side[1:] * (p.cable_stiffness * pen[1:] + p.cable_damping * side[1:] * rate)
+    cap = p.cable_max_tension * p.pulley_radius
+    ok = (pen[1:] > 0) & (pen[:-1] > 0) & (side[1:] == side[:-1]) & (np.abs(law) < cap) & (-side[1:] * law > 0)
+    ok &= np.abs(tau[1:]) > 0
+    if not ok.any():
+        return {"median_abs_n_m": float("nan"), "median_torque_n_m": float("nan"), "steps": 0}
+    return {
+        "median_abs_n_m": float(np.median(np.abs(tau[1:] - law)[ok])),
+        "median_torque_n_m": float(np.median(np.abs(tau[1:])[ok])),
+        "steps": int(ok.sum()),
     }
 
 
@@ -202,8 +241,9 @@ def _episode_record(ep: Any, agent: Any, env: gym.Env, with_estimates: bool) -> 
         "time_on_stop_s": m.get("time_on_stop_s"),
         "time_slack_s": m.get("time_slack_s"),
         "time_at_slip_s": m.get("time_at_slip_s"),
-        "plant": _truth(base.params),
+        "plant": {**_truth(base.params), "pymunk_steps": base.params.pymunk_steps},
     }
+    rec["cable_law_residual"] = cable_law_residual(ep, base.params)
     stats = agent.stats() if hasattr(agent, "stats") else {}
     rec["fallback_step"] = stats.get("fallback_step")
     est = _estimator_of(agent)
@@ -261,6 +301,18 @@ def measure_corners(b: Budget) -> dict[str, Any]:
     """Fixed plants at the corners of the Randomized box: the paper tasks and the first held-out
     reference, each agent with its tasks (``Budget.corner_tasks``), the adaptive ones from the
     paper's plant as their prior (``PAPER_PRIOR``)."""
+    return _corner_runs(b, b.corner_tasks, {}, "corner")
+
+
+def measure_corners_fine(b: Budget) -> dict[str, Any]:
+    """The corners again on plants stepped with ``FINE_SUBSTEPS`` pymunk steps per control step:
+    what the estimator finds where the plant's cable follows the continuous law it assumes."""
+    return _corner_runs(b, b.fine_corner_tasks, {"substeps": FINE_SUBSTEPS}, "corner (fine step)")
+
+
+def _corner_runs(
+    b: Budget, corner_tasks: dict[str, tuple[str, ...]], extra: dict[str, Any], label: str
+) -> dict[str, Any]:
     factories = _agent_factories(PAPER_PRIOR)
     suite = SUITES[b.suite]
     ref = heldout_references(suite.heldout_seeds[:1], suite.heldout_duration)[0]
@@ -269,15 +321,15 @@ def measure_corners(b: Budget) -> dict[str, Any]:
     for i, corner in enumerate(picked):
         if CORNER_PICK is not None and i not in CORNER_PICK:
             continue
-        for name, tasks in b.corner_tasks.items():
+        for name, tasks in corner_tasks.items():
             for task in tasks:
-                kw: dict[str, Any] = {"params": corner}
+                kw: dict[str, Any] = {"params": {**corner, **extra}}
                 env_id = task_env_id(task)
                 if task == HELDOUT:
                     kw["reference"] = ref
                 rec = _run(factories[name](), env_id, 0, b.max_steps, **kw)
                 out[f"{i}|{task}|{name}"] = rec
-                _log(f"corner {i} {corner} {task} {name}: {rec['mse']:.3g}")
+                _log(f"{label} {i} {corner} {task} {name}: {rec['mse']:.3g}")
     return out
 
 
@@ -331,6 +383,7 @@ MEASURES = {
     "randomized": measure_randomized,
     "track": measure_track,
     "corners": measure_corners,
+    "corners_fine": measure_corners_fine,
     "worlds": measure_worlds,
     "speed": measure_speed,
 }

@@ -61,6 +61,58 @@ def test_the_swinging_soft_cable_is_not_read_as_payload():
     assert max(e.payload_mass for e in static.history) > 0.1 and static.estimate.cable_stiffness < 25.0
 
 
+def _estimate_under_ik_bc(params: dict, steps: int, prior: ArmParams | None = None) -> CableEstimator:
+    env = gym.make("CDRA-Rhombus-v0", params=params)
+    obs, info = env.reset(seed=0)
+    law = agents.make("ik-bc")
+    law.reset(env)
+    est = CableEstimator(prior or ArmParams())
+    for _ in range(steps):
+        est.update(info)
+        obs, *_, info = env.step(law.act(obs, info))
+    return est
+
+
+def test_a_heavily_damped_soft_cable_is_found_on_a_plant_that_resolves_its_damper():
+    """The Randomized box's soft, heavily damped corner (k = c = 1e3: the stretch lags the load by
+    c/k = 1 s) with 0.5 kg, on a plant stepped finely enough to follow the damper's force (20 pymunk
+    steps): the payload within 0.05 kg and the damping within 30% after 5 s of the rhombus, from the
+    paper's plant as the prior (c/k = 0.01 s)."""
+    plant = {"payload_mass": 0.5, "cable_stiffness": 1e3, "cable_damping": 1e3, "backlash": 0.0, "substeps": 20}
+    e = _estimate_under_ik_bc(plant, 1000).estimate
+    assert abs(e.payload_mass - 0.5) <= 0.05
+    assert abs(e.cable_damping / 1e3 - 1) <= 0.3
+
+
+def test_the_payload_s_posterior_sd_tells_where_the_motion_excites_it():
+    """After the same 5 s of the rhombus the payload's posterior sd is under the box's 0.5 kg on a
+    soft cable (its stretch shows the payload; the estimate is within 0.05 kg) and above it, more
+    than ten times the soft cable's, on the paper's stiff cable (0.5 kg stretches it by 2e-5 rad,
+    within the regression's misfit)."""
+    soft = _estimate_under_ik_bc({**PLANT, "payload_mass": 0.5, "cable_stiffness": 1e3}, 1000).estimate
+    stiff = _estimate_under_ik_bc({"payload_mass": 0.5}, 1000).estimate
+    assert soft.payload_sd < 0.5 and abs(soft.payload_mass - 0.5) <= 0.05
+    assert stiff.payload_sd > max(0.5, 10 * soft.payload_sd)
+    assert all(np.isfinite(h.payload_sd) for h in _estimate_under_ik_bc(PLANT, 5).history)
+
+
+def test_the_plant_s_cable_follows_the_continuous_law_closer_on_a_finer_step():
+    """docs/physics.md ("What it gives up"): with the paper's damping (c = 1e3) on a soft cable, the
+    plant's cable torque at the default 2 pymunk steps departs from k e + c de/dt by a few percent of
+    the load; at 20 steps by a fifth of that or less (``cable_law_residual``, 1 s of ik-bc's rhombus)."""
+    from benchmarks.mpc_adaptive import cable_law_residual
+
+    plant = {"payload_mass": 0.5, "cable_stiffness": 1e3, "cable_damping": 1e3, "backlash": 0.0}
+    res = {}
+    for steps in (2, 20):
+        env = gym.make("CDRA-Rhombus-v0", params={**plant, "substeps": steps})
+        ep = run_episode(env, agents.make("ik-bc"), seed=0, max_steps=200)
+        res[steps] = cable_law_residual(ep, env.unwrapped.params)
+        assert res[steps]["steps"] > 150 and 1.0 < res[steps]["median_torque_n_m"] < 4.0
+    assert res[2]["median_abs_n_m"] > 0.01 * res[2]["median_torque_n_m"]
+    assert res[20]["median_abs_n_m"] < 0.2 * res[2]["median_abs_n_m"]
+
+
 def test_estimator_reads_the_backlash_from_the_first_measurement():
     env = gym.make("CDRA-Circle-v0", params={"backlash": 1.2})
     _, info = env.reset(seed=0)
@@ -179,13 +231,17 @@ def test_cli_on_a_tiny_budget(tmp_path):
     from benchmarks import mpc_adaptive
 
     out = tmp_path / "adaptive"
-    mpc_adaptive.main(["--budget", "tiny", "--sections", "track,corners", "--out", str(out)])
+    mpc_adaptive.main(["--budget", "tiny", "--sections", "track,corners,corners_fine", "--out", str(out)])
     corners = json.loads((out / "corners.json").read_text())
     assert corners["budget"]["name"] == "tiny"
     rec = corners["results"]["0|rhombus|nn-mpc-adaptive"]
     assert rec["steps"] == 40 and rec["estimates"]["t"][0] == 0.0
+    assert rec["plant"]["pymunk_steps"] == 2 and rec["cable_law_residual"]["steps"] > 0
+    fine = json.loads((out / "corners_fine.json").read_text())["results"]["0|rhombus|nn-mpc-adaptive"]
+    assert fine["plant"]["pymunk_steps"] == mpc_adaptive.FINE_SUBSTEPS
     page = (out / "mpc_adaptive.md").read_text()
     assert "Fixed plants at the corners" in page and "CDRA-Track-Randomized-v0" in page
+    assert "finer plant step" in page
     assert (out / "estimates.png").exists()
     mpc_adaptive.main(["--render-only", "--out", str(out)])
     assert (out / "mpc_adaptive.md").read_text() == page

@@ -19,7 +19,7 @@ direction keeps its prior instead of winding up, as plain RLS with forgetting do
 shows from the first measurement on; the stiffness, the payload and the damping need the link
 angles to move (the cos phi_i must change, differently for two cables at least), and the payload
 and damping only where the cable is soft enough for m g L / k and c de/dt / k to show in the
-deflection (``identifiable`` says which are).
+deflection (``Estimate.payload_sd`` says how well the samples determine the payload).
 
 While the links accelerate the cables carry their inertia too: with ``inertia`` (the default) the
 load is the generalised force the chain needs, s_i (M(phi) phi'' + h(phi, phi'))_i + g |cos phi_i|
@@ -72,8 +72,10 @@ class EstimatorConfig:
     """Prior standard deviation of 1/k, rad/(N m) (covers k from 300 N m/rad up)."""
     prior_payload_compliance_sd: float = 1e-3
     """Prior standard deviation of m/k, kg rad/(N m)."""
-    prior_damping_ratio_sd: float = 0.05
-    """Prior standard deviation of c/k, s."""
+    prior_damping_ratio_sd: float = 1.0
+    """Prior standard deviation of c/k, s. It covers the Randomized world's box (c/k from 1e-4 to
+    1 s): with 0.05 s, the soft, heavily damped corner's 1 s stayed at a quarter of itself and the
+    payload took the misfit (0.31 kg off at 5 s of the rhombus against 0.045 with 1 s, measured)."""
     noise: float = 1e-3
     """Standard deviation of a sample's misfit to the law (rad): what the prior is weighed against."""
     settle_steps: int = 0
@@ -141,6 +143,12 @@ class Estimate:
     """1/k as fitted (before clipping), rad/(N m)."""
     payload_compliance: float
     """m/k as fitted, kg rad/(N m)."""
+    payload_sd: float = math.inf
+    """Posterior standard deviation of the payload, kg: how well the samples so far determine it
+    against ``EstimatorConfig.noise`` (from the regression's information matrix, to first order in
+    m = (m/k) / (1/k)). Where it stays large the motion has not excited the payload (a stiff
+    cable's stretch under it is below the misfit), and the estimate is the prior's pull, not a
+    measurement."""
 
     @property
     def backlash(self) -> np.ndarray:
@@ -162,6 +170,7 @@ class Estimate:
             "cable_stiffness": float(self.cable_stiffness),
             "cable_damping": float(self.cable_damping),
             "payload_mass": float(self.payload_mass),
+            "payload_sd": float(self.payload_sd),
         }
 
 
@@ -205,6 +214,7 @@ class CableEstimator:
         self._r = np.zeros((self.n_theta, self.n_theta))
         self._b = np.zeros(self.n_theta)
         self.theta = self._theta0.copy()
+        self._cov = np.linalg.inv(self._r0)  # posterior covariance of theta (the prior's, until data come)
         self._prev: tuple[np.ndarray, np.ndarray] | None = None  # (e, link speeds) of the last step
         self._steps = 0
         self.history: list[Estimate] = []
@@ -267,7 +277,9 @@ class CableEstimator:
             self._r = lam * self._r + (x.T * weight) @ x
             self._b = lam * self._b + (x.T * weight) @ e
             # posterior mean with the prior as a constant pseudo-measurement (no wind-up)
-            self.theta = self._solve(self._r + self._r0, self._b + self._r0 @ self._theta0)
+            a = self._r + self._r0
+            self.theta = self._solve(a, self._b + self._r0 @ self._theta0)
+            self._cov = np.linalg.inv(a)
         self.estimate = self._make_estimate()
         self.history.append(self.estimate)
         return self.estimate
@@ -301,6 +313,9 @@ class CableEstimator:
         th = self.theta
         lo, hi = cfg.stiffness_range
         alpha = _clip(float(th[3]), 1.0 / hi, 1.0 / lo)
+        m = float(th[4]) / alpha
+        cov = self._cov
+        var = cov[4, 4] - 2.0 * m * cov[3, 4] + m * m * cov[3, 3]  # of (m/k - m 1/k), whose change is k dm
         return Estimate(
             half_backlash=np.maximum(th[:3], 0.0),
             cable_stiffness=1.0 / alpha,
@@ -308,6 +323,7 @@ class CableEstimator:
             payload_mass=_clip(float(th[4]) / alpha, 0.0, cfg.payload_max),
             compliance=float(th[3]),
             payload_compliance=float(th[4]),
+            payload_sd=math.sqrt(max(var, 0.0)) / alpha,
         )
 
     # ------------------------------------------------------------------ reporting

@@ -10,7 +10,7 @@ from typing import Any
 
 from cdra_gym.tasks import HELDOUT
 
-SECTIONS = ("randomized", "track", "corners", "worlds", "speed")
+SECTIONS = ("randomized", "track", "corners", "corners_fine", "worlds", "speed")
 """The page's sections, one JSON file each (or several parts, ``SECTION-TAG.json``)."""
 
 TARGET_TASK = 1e-4
@@ -28,6 +28,10 @@ PAYLOAD_TOL = 0.05
 """Target: payload within 0.05 kg ..."""
 CONVERGE_S = 5.0
 """... within 5 s of motion."""
+PAYLOAD_IDENTIFIABLE_SD = 0.5
+"""... where the motion excites it: where the estimator's posterior sd of the payload at 5 s
+(``Estimate.payload_sd``) is below the Randomized box's payload range, 0.5 kg (the data say more
+than the box does)."""
 WORLD_TARGETS = {
     "rhombus": 1e-5,
     "circle": 5e-6,
@@ -81,7 +85,7 @@ def load_sections(out: Path) -> dict[str, Any]:
             else:
                 data[s]["results"].update(d["results"])  # a later part's rows replace an earlier one's
                 data[s]["parts"].append(part)
-        if s in data and s == "corners":
+        if s in data and s in ("corners", "corners_fine"):
             res = data[s]["results"]
             data[s]["results"] = dict(sorted(res.items(), key=lambda kv: int(kv[0].split("|")[0])))
     return data
@@ -127,6 +131,8 @@ def render(data: dict[str, Any], board: dict[tuple[str, str], float], rel: str) 
         lines += _track(data["track"])
     if "corners" in data:
         lines += _corners(data["corners"], rel)
+    if "corners_fine" in data:
+        lines += _corners_fine(data["corners_fine"], data.get("corners"))
     if "worlds" in data:
         lines += _worlds(data["worlds"], board)
     if "speed" in data:
@@ -225,6 +231,46 @@ def _corners(d: dict[str, Any], rel: str) -> list[str]:
         lines.append(f"- {n}, {t}: {_fmt(w)} ({'met' if w <= target else 'missed'}: target {_fmt(target)})")
     lines.append("")
     return lines + _estimate_section(d, rel)
+
+
+def _law_residuals(d: dict[str, Any] | None, heavy: bool) -> list[float]:
+    """The section's runs' ``cable_law_residual`` medians (N m) at the heavily damped corners
+    (c = 1e3: ``heavy``) or the lightly damped ones."""
+    if d is None:
+        return []
+    out = []
+    for r in d["results"].values():
+        law = r.get("cable_law_residual") or {}
+        if law.get("steps") and (r["plant"]["cable_damping"] >= 100) == heavy:
+            out.append(law["median_abs_n_m"])
+    return out
+
+
+def _span(xs: list[float]) -> str:
+    return "-" if not xs else f"{min(xs):.2g}-{max(xs):.2g}"
+
+
+def _corners_fine(d: dict[str, Any], coarse: dict[str, Any] | None) -> list[str]:
+    """The corners on a finer plant step: the plant's cable against the continuous law, then the estimates."""
+    steps = sorted({r["plant"].get("pymunk_steps") for r in d["results"].values()} - {None})
+    lines = [
+        "## The estimates on a finer plant step",
+        "",
+        "The estimator's law is the continuous elasto-backlash law (docs/physics.md). How closely the plant's "
+        "cable torque follows it at the control step (`cable_law_residual`: the median over each run's engaged "
+        "steps of the reported torque against k e + c de/dt at the step's end, N m; the torque itself is about "
+        "2 N m with the payload, 0.5 without): at the default step (section above) "
+        f"{_span(_law_residuals(coarse, True))} N m at the heavily damped corners (c = 1e3 N m s/rad, the paper's "
+        f"damping) and {_span(_law_residuals(coarse, False))} at the lightly damped ones (c = 10); on plants "
+        f"stepped with {', '.join(str(x) for x in steps)} pymunk steps per control step ({_prov(d)}) "
+        f"{_span(_law_residuals(d, True))} and {_span(_law_residuals(d, False))}. The plant's integrator is first "
+        'order (docs/physics.md, "What it gives up"): with c = 1e3 its cable torque at 2 steps departs from '
+        "the law by a few percent of the load, which moves a k = 1e3 cable's stretch by 4e-5 rad of 2e-3 "
+        "(the end effector by less than 0.1 mm) and biases an estimator that reads the payload from that "
+        "stretch. The same corners and tasks on the finer plant:",
+        "",
+    ]
+    return lines + _estimate_section(d, None, heading=False)
 
 
 def _worlds(d: dict[str, Any], board: dict[tuple[str, str], float]) -> list[str]:
@@ -343,28 +389,35 @@ def _summary(data: dict[str, Any]) -> list[str]:
     )
 
 
-def _estimate_section(d: dict[str, Any], rel: str) -> list[str]:
+def _estimate_section(d: dict[str, Any], rel: str | None, heading: bool = True) -> list[str]:
     res = d["results"]
     rows = [(k, r) for k, r in res.items() if k.endswith("|nn-mpc-adaptive") and r.get("estimates")]
     if not rows:
         return []
-    lines = [
-        "## The estimates",
-        "",
-        f"nn-mpc-adaptive's estimates at the corners, against the plant's values. Targets: backlash within "
-        f"{BACKLASH_TOL:.0%} (or {BACKLASH_FLOOR * 1e3:g} mrad where that is less) and payload within "
-        f"{PAYLOAD_TOL:g} kg within {CONVERGE_S:g} s of motion. `settled`: the time from which the error stays within "
-        "the tolerance to the episode's end (`never`: it does not). The payload shows in the deflection only "
-        "through its stretch of the cables, m g L / k: 0.05 kg stretches a k = 1e5 N m/rad cable by 6e-6 rad, "
-        "below what the regression resolves, so at the stiff corners the payload is not identifiable from "
-        "these measurements (nor does it move the arm there).",
-        "",
-        f"![estimate errors over time]({rel}/estimates.png)",
-        "",
-        "| corner | task | k (N m/rad) | payload (kg) | backlash error at 5 s (rad) | settled (s) | payload error at 5 s (kg) | settled (s) | k estimate / k at 5 s |",
-        "|---|---|---|---|---|---|---|---|---|",
+    lines = []
+    if heading:
+        lines += [
+            "## The estimates",
+            "",
+            f"nn-mpc-adaptive's estimates at the corners, against the plant's values. Targets: backlash within "
+            f"{BACKLASH_TOL:.0%} (or {BACKLASH_FLOOR * 1e3:g} mrad where that is less) and payload within "
+            f"{PAYLOAD_TOL:g} kg within {CONVERGE_S:g} s of motion, where the motion excites it. `settled`: the time "
+            "from which the error stays within the tolerance to the episode's end (`never`: it does not). The payload "
+            "shows in the deflection only through its stretch of the cables, m g L / k: 0.05 kg stretches a "
+            "k = 1e5 N m/rad cable by 6e-6 rad, below the regression's misfit. `payload sd`: the estimator's own "
+            "posterior standard deviation of the payload at 5 s (`Estimate.payload_sd`, against its assumed misfit "
+            f"of 1e-3 rad); where it is above {PAYLOAD_IDENTIFIABLE_SD:g} kg, the Randomized box's payload range, the "
+            "data have not determined the payload (the motion has not excited it) and the estimate is the prior's "
+            "pull, not a measurement.",
+            "",
+        ]
+    if rel is not None:
+        lines += [f"![estimate errors over time]({rel}/estimates.png)", ""]
+    lines += [
+        "| corner | task | k (N m/rad) | payload (kg) | backlash error at 5 s (rad) | settled (s) | payload error at 5 s (kg) | settled (s) | payload sd at 5 s (kg) | k estimate / k at 5 s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    counts = {"b": [0, 0], "m_soft": [0, 0], "m_stiff": [0, 0]}
+    counts = {"b": [0, 0], "m_soft": [0, 0], "m_stiff": [0, 0], "m_ident": [0, 0]}
     for key, r in rows:
         i, task, _ = key.split("|")
         e = r["estimates"]
@@ -373,23 +426,34 @@ def _estimate_section(d: dict[str, Any], rel: str) -> list[str]:
         def s(x: float | None) -> str:
             return "never" if x is None else f"{x:.2f}"
 
+        sd = e["at_5s"].get("payload_sd")
+
         lines.append(
             f"| {i} | {task} | {p['cable_stiffness']:g} | {p['payload_mass']:g} | {_fmt(e['at_5s']['backlash_error'])} | "
             f"{s(e['backlash_settled_s'])} | {_fmt(e['at_5s']['payload_error'])} | {s(e['payload_settled_s'])} | "
-            f"{e['at_5s']['stiffness_ratio']:.3g} |"
+            f"{_fmt(sd) if sd is not None else '-'} | {e['at_5s']['stiffness_ratio']:.3g} |"
         )
         counts["b"][1] += 1
         counts["b"][0] += e["backlash_settled_s"] is not None and e["backlash_settled_s"] <= CONVERGE_S
+        settled = e["payload_settled_s"] is not None and e["payload_settled_s"] <= CONVERGE_S
         key_m = "m_soft" if p["cable_stiffness"] < 1e4 else "m_stiff"
         counts[key_m][1] += 1
-        counts[key_m][0] += e["payload_settled_s"] is not None and e["payload_settled_s"] <= CONVERGE_S
+        counts[key_m][0] += settled
+        if sd is not None and sd <= PAYLOAD_IDENTIFIABLE_SD:
+            counts["m_ident"][1] += 1
+            counts["m_ident"][0] += settled
+    ident = (
+        f" Where the motion excited the payload (sd at 5 s within {PAYLOAD_IDENTIFIABLE_SD:g} kg: "
+        f"{counts['m_ident'][1]} runs), it settled in {counts['m_ident'][0]}."
+        if any("payload_sd" in r["estimates"]["at_5s"] for _, r in rows)
+        else ""
+    )
     lines += [
         "",
         f"Backlash settled within {CONVERGE_S:g} s in {counts['b'][0]} of {counts['b'][1]} runs; payload in "
         f"{counts['m_soft'][0]} of {counts['m_soft'][1]} runs on the soft cable (k = 1e3) and "
-        f"{counts['m_stiff'][0]} of {counts['m_stiff'][1]} on the stiff one (k = 1e5). The damping enters the "
-        "regression through the deflection's rate and is reported, not scored: in these tasks the links move "
-        "with their pulleys and the damper's force hardly shows.",
+        f"{counts['m_stiff'][0]} of {counts['m_stiff'][1]} on the stiff one (k = 1e5).{ident} The damping enters "
+        "the regression through the deflection's rate and is reported, not scored.",
         "",
     ]
     return lines
