@@ -59,12 +59,12 @@ DOCS = REPO / "docs"
 OUT = DOCS / "mpc" / "adaptive"
 BOX = dict(WORLDS["Randomized"].randomize)
 CORNER_PICK: set[int] | None = None
+"""Corners this process measures (``--corners``; None: all of the budget's)."""
 FINE_SUBSTEPS = 20
 """pymunk steps per control step of the corners_fine section's plants (``ArmParams.substeps``; at
-least what the cable needs, ``ArmParams.pymunk_steps``): enough for the cable torque to follow the
-continuous elasto-backlash law to 1e-3 N m at the heavily damped corners, where the default 2 steps
-leave it 0.04-0.1 N m off (``cable_law_residual``)."""
-"""Corners this process measures (``--corners``; None: all of the budget's)."""
+least what the cable needs, ``ArmParams.pymunk_steps``): fine enough for the heavily damped
+corners' cable torque to follow the continuous elasto-backlash law far closer than at the default
+2 steps (``cable_law_residual``; the figures on docs/mpc_adaptive.md)."""
 ESTIMATE_EVERY = 10
 """Steps between the stored estimates (50 ms)."""
 

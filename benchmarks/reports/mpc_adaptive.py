@@ -233,16 +233,17 @@ def _corners(d: dict[str, Any], rel: str) -> list[str]:
     return lines + _estimate_section(d, rel)
 
 
-def _law_residuals(d: dict[str, Any] | None, heavy: bool) -> list[float]:
-    """The section's runs' ``cable_law_residual`` medians (N m) at the heavily damped corners
-    (c = 1e3: ``heavy``) or the lightly damped ones."""
+def _law_residuals(d: dict[str, Any] | None, heavy: bool, key: str = "median_abs_n_m") -> list[float]:
+    """The section's runs' ``cable_law_residual`` figure ``key`` (N m: the median departure from
+    the law, or the median torque) at the heavily damped corners (c = 1e3: ``heavy``) or the
+    lightly damped ones."""
     if d is None:
         return []
     out = []
     for r in d["results"].values():
         law = r.get("cable_law_residual") or {}
         if law.get("steps") and (r["plant"]["cable_damping"] >= 100) == heavy:
-            out.append(law["median_abs_n_m"])
+            out.append(law[key])
     return out
 
 
@@ -258,16 +259,16 @@ def _corners_fine(d: dict[str, Any], coarse: dict[str, Any] | None) -> list[str]
         "",
         "The estimator's law is the continuous elasto-backlash law (docs/physics.md). How closely the plant's "
         "cable torque follows it at the control step (`cable_law_residual`: the median over each run's engaged "
-        "steps of the reported torque against k e + c de/dt at the step's end, N m; the torque itself is about "
-        "2 N m with the payload, 0.5 without): at the default step (section above) "
+        "steps of the reported torque against k e + c de/dt at the step's end, N m; the torque itself "
+        f"{_span(_law_residuals(coarse, True, 'median_torque_n_m'))} N m): at the default step (section above) "
         f"{_span(_law_residuals(coarse, True))} N m at the heavily damped corners (c = 1e3 N m s/rad, the paper's "
         f"damping) and {_span(_law_residuals(coarse, False))} at the lightly damped ones (c = 10); on plants "
         f"stepped with {', '.join(str(x) for x in steps)} pymunk steps per control step ({_prov(d)}) "
         f"{_span(_law_residuals(d, True))} and {_span(_law_residuals(d, False))}. The plant's integrator is first "
         'order (docs/physics.md, "What it gives up"): with c = 1e3 its cable torque at 2 steps departs from '
-        "the law by a few percent of the load, which moves a k = 1e3 cable's stretch by 4e-5 rad of 2e-3 "
-        "(the end effector by less than 0.1 mm) and biases an estimator that reads the payload from that "
-        "stretch. The same corners and tasks on the finer plant:",
+        "the law by a few percent of the load: little in the motion (that torque over k in the stretch), enough "
+        "to bias an estimator that reads the payload from a soft cable's stretch. The same corners and tasks on "
+        "the finer plant:",
         "",
     ]
     return lines + _estimate_section(d, None, heading=False)
